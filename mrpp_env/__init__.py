@@ -1,0 +1,49 @@
+"""mrpp_env — a fast PettingZoo environment of lidar disc robots in pymunk worlds.
+
+Public API::
+
+    EnvConfig, RewardConfig        # frozen, validated configuration
+    WorldLayout, generate_world    # one world (obstacles, starts, goals) and its generator
+    parallel_env, env              # the ParallelEnv and its AEC form
+    MRPPParallelEnv                # the env class
+    CommGraph, communication_graph, graph_from_observations   # team graph, numpy only
+    save_episode_gif               # run a policy for one episode and write an animated GIF
+
+The env is registered with PettingZoo as ``"mrpp/MRPP-v0"``::
+
+    import pettingzoo, mrpp_env
+    env = pettingzoo.make("parallel", "mrpp/MRPP-v0", map_type="complex")
+
+This package never imports torch.
+"""
+
+from mrpp_env.config import STOP_ACTION, EnvConfig, RewardConfig
+from mrpp_env.env import MRPPParallelEnv, env, parallel_env
+from mrpp_env.episode import EpisodeMetrics, run_episode, save_episode_gif
+from mrpp_env.graph import CommGraph, communication_graph, graph_from_observations
+from mrpp_env.registration import ENV_ID, register_envs
+from mrpp_env.world import WorldGenerationError, WorldLayout, generate_world
+
+__version__ = "0.1.0"
+
+register_envs()
+
+__all__ = [
+    "ENV_ID",
+    "STOP_ACTION",
+    "CommGraph",
+    "EnvConfig",
+    "EpisodeMetrics",
+    "MRPPParallelEnv",
+    "RewardConfig",
+    "WorldGenerationError",
+    "WorldLayout",
+    "communication_graph",
+    "env",
+    "generate_world",
+    "graph_from_observations",
+    "parallel_env",
+    "register_envs",
+    "run_episode",
+    "save_episode_gif",
+]

@@ -1,0 +1,229 @@
+"""Frozen, validated configuration of the MRPP environment.
+
+Every parameter of the paper's setting (DESIGN.md §2) lives here, with the project's
+default where the paper is silent. All lengths are metres, all angles radians, time is
+counted in env steps.
+
+Invalid values raise :class:`ValueError` naming the field and the value, e.g.::
+
+    >>> EnvConfig(n_robots=0)
+    Traceback (most recent call last):
+    ...
+    ValueError: EnvConfig.n_robots must be an integer >= 1, got 0
+
+Use :meth:`EnvConfig.replace` (or ``dataclasses.replace``) to derive variants; unknown
+field names are rejected rather than ignored.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+MapType = Literal["simple", "complex"]
+Placement = Literal["random", "grid"]
+Planner = Literal["visibility", "grid"]
+
+MAP_TYPES: tuple[str, ...] = ("simple", "complex")
+PLACEMENTS: tuple[str, ...] = ("random", "grid")
+PLANNERS: tuple[str, ...] = ("visibility", "grid")
+
+
+def _fail(owner: str, name: str, requirement: str, value: Any) -> None:
+    raise ValueError(f"{owner}.{name} must be {requirement}, got {value!r}")
+
+
+def _check_int(owner: str, name: str, value: Any, low: int, high: int | None = None) -> None:
+    ok = isinstance(value, int) and not isinstance(value, bool) and value >= low
+    if ok and high is not None:
+        ok = value <= high
+    if not ok:
+        bound = f">= {low}" if high is None else f"in [{low}, {high}]"
+        _fail(owner, name, f"an integer {bound}", value)
+
+
+def _check_float(
+    owner: str,
+    name: str,
+    value: Any,
+    low: float = 0.0,
+    *,
+    strict: bool = True,
+    high: float | None = None,
+) -> None:
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    ok = number and math.isfinite(value) and (value > low if strict else value >= low)
+    if ok and high is not None:
+        ok = value <= high
+    if not ok:
+        bound = f"{'>' if strict else '>='} {low}" + ("" if high is None else f" and <= {high}")
+        _fail(owner, name, f"a finite number {bound}", value)
+
+
+def _check_choice(owner: str, name: str, value: Any, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        _fail(owner, name, f"one of {choices}", value)
+
+
+def _check_bool(owner: str, name: str, value: Any) -> None:
+    if not isinstance(value, bool):
+        _fail(owner, name, "a bool", value)
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Weights of the per-robot reward shaping (used by RL, ignored by imitation).
+
+    For a live robot the reward of one step is::
+
+        r = progress * (d_prev - d_now)      # geodesic progress towards the goal, metres
+          + goal * reached_now               # one-off bonus on the step the goal is reached
+          - collision * collided             # contact that disturbed the commanded move
+          - time                             # per-step cost while the robot is live
+
+    ``d`` is the geodesic distance of :mod:`mrpp_env.planner` on the static map.
+    """
+
+    progress: float = 1.0
+    goal: float = 10.0
+    collision: float = 0.5
+    time: float = 0.01
+
+    def __post_init__(self) -> None:
+        for name in ("progress", "goal", "collision", "time"):
+            _check_float("RewardConfig", name, getattr(self, name), 0.0, strict=False)
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """All parameters of one MRPP world and its robots.
+
+    World
+        ``arena_size`` (20 m square, walls on the border), ``n_obstacles`` rectangles of
+        length drawn uniformly from ``obstacle_lengths`` and width ``obstacle_width``.
+        ``map_type`` "simple": angle 0, pi/2, pi with p = 1/4, 1/2, 1/4 (the paper's
+        (pi/2)·B(2, 0.5) on {0, 1, 2}); "complex": angle ~ U(0, 2 pi).
+    Robots
+        ``n_robots`` discs of ``robot_radius``. ``placement`` "random": starts and goals
+        uniform in free space with ``placement_clearance`` beyond the radius from
+        obstacles and teammates; "grid": starts on a lattice of ``grid_spacing`` (random
+        offset), the ``n_robots`` free lattice points nearest a random anchor (a compact
+        team), goals as in "random".
+    Motion
+        Each step moves a robot ``l_step`` along one of 8 world directions (or stops); a
+        robot within ``goal_tolerance`` (Euclidean) of its goal has reached it, is
+        terminated and parks. ``max_cycles`` steps, then truncation.
+        ``physics_substeps`` pymunk substeps per step, then ``settle_substeps`` with all
+        velocities zero that push out residual contact penetration.
+    Sensing
+        ``lidar_rays`` rays evenly over 360 degrees (ray k at angle 2 pi k / rays from +x,
+        counter-clockwise) up to ``lidar_range``; the field of view ``r_fov`` bounds the
+        local map (``local_map_size`` cells per side, covering +-r_fov), the goal
+        channel and teammate visibility; ``r_com`` is the communication radius (edge iff
+        distance < r_com). ``map_fov_arc`` also draws the max-range FOV arc of rays
+        that hit nothing into map channel 0 (the paper's "boundaries of the field of
+        view" read literally); by default channel 0 holds only lidar hits.
+    Expert
+        ``planner`` "visibility" (exact geodesic over obstacles inflated by
+        ``robot_radius + planner_margin``) or "grid" (the paper's planner on a
+        ``grid_resolution`` grid). ``expert_labels`` computes the expert action of every
+        live robot each step into ``infos`` (9 distance queries per robot).
+    """
+
+    arena_size: float = 20.0
+    n_obstacles: int = 30
+    obstacle_lengths: tuple[float, ...] = (1.0, 2.0, 3.0)
+    obstacle_width: float = 0.5
+    map_type: MapType = "simple"
+    placement: Placement = "random"
+    n_robots: int = 15
+    robot_radius: float = 0.2
+    placement_clearance: float = 0.05
+    grid_spacing: float = 3.0
+    l_step: float = 0.5
+    goal_tolerance: float = 0.5
+    max_cycles: int = 100
+    lidar_rays: int = 360
+    lidar_range: float = 5.0
+    r_fov: float = 5.0
+    r_com: float = 5.0
+    local_map_size: int = 40
+    map_fov_arc: bool = False
+    planner: Planner = "visibility"
+    planner_margin: float = 0.02
+    grid_resolution: float = 0.05
+    expert_labels: bool = True
+    physics_substeps: int = 10
+    settle_substeps: int = 2
+    max_world_attempts: int = 100
+    reward: RewardConfig = field(default_factory=RewardConfig)
+
+    def __post_init__(self) -> None:
+        o = "EnvConfig"
+        _check_float(o, "arena_size", self.arena_size, 0.0)
+        _check_int(o, "n_obstacles", self.n_obstacles, 0)
+        lengths = self.obstacle_lengths
+        if (
+            not isinstance(lengths, tuple)
+            or not lengths
+            or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v < math.inf
+                for v in lengths
+            )
+        ):
+            _fail(o, "obstacle_lengths", "a non-empty tuple of positive numbers", lengths)
+        _check_float(o, "obstacle_width", self.obstacle_width, 0.0)
+        _check_choice(o, "map_type", self.map_type, MAP_TYPES)
+        _check_choice(o, "placement", self.placement, PLACEMENTS)
+        _check_int(o, "n_robots", self.n_robots, 1)
+        _check_float(o, "robot_radius", self.robot_radius, 0.0, high=self.arena_size / 4)
+        _check_float(o, "placement_clearance", self.placement_clearance, 0.0, strict=False)
+        _check_float(o, "grid_spacing", self.grid_spacing, 2 * self.robot_radius)
+        _check_float(o, "l_step", self.l_step, 0.0, high=self.arena_size / 2)
+        _check_float(o, "goal_tolerance", self.goal_tolerance, 0.0)
+        _check_int(o, "max_cycles", self.max_cycles, 1)
+        _check_int(o, "lidar_rays", self.lidar_rays, 1)
+        _check_float(o, "lidar_range", self.lidar_range, 0.0)
+        _check_float(o, "r_fov", self.r_fov, 0.0)
+        _check_float(o, "r_com", self.r_com, 0.0)
+        _check_int(o, "local_map_size", self.local_map_size, 1)
+        _check_bool(o, "map_fov_arc", self.map_fov_arc)
+        _check_choice(o, "planner", self.planner, PLANNERS)
+        _check_float(o, "planner_margin", self.planner_margin, 0.0, strict=False)
+        _check_float(o, "grid_resolution", self.grid_resolution, 0.0, high=self.arena_size / 4)
+        _check_bool(o, "expert_labels", self.expert_labels)
+        _check_int(o, "physics_substeps", self.physics_substeps, 1)
+        _check_int(o, "settle_substeps", self.settle_substeps, 0)
+        _check_int(o, "max_world_attempts", self.max_world_attempts, 1)
+        if not isinstance(self.reward, RewardConfig):
+            _fail(o, "reward", "a RewardConfig", self.reward)
+
+    @property
+    def n_actions(self) -> int:
+        """Size of the discrete action space: 8 directions + stop."""
+        return 9
+
+    @property
+    def map_cell_size(self) -> float:
+        """Edge length (metres) of one local-map cell: 2 r_fov / d."""
+        return 2.0 * self.r_fov / self.local_map_size
+
+    def replace(self, **overrides: Any) -> EnvConfig:
+        """Return a copy with ``overrides`` applied; unknown names raise ``ValueError``.
+
+        A ``reward`` override may be a :class:`RewardConfig` or a dict of its fields.
+        """
+        known = {f.name for f in dataclasses.fields(self)}
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise ValueError(f"EnvConfig has no field(s) {unknown}; known fields: {sorted(known)}")
+        reward = overrides.get("reward")
+        if isinstance(reward, dict):
+            overrides["reward"] = RewardConfig(**reward)
+        return dataclasses.replace(self, **overrides)
+
+
+STOP_ACTION: int = 8
+"""Index of the stop action; 0..7 are the directions n·pi/4 counter-clockwise from +x."""

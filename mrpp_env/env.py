@@ -1,0 +1,409 @@
+"""The MRPP PettingZoo environment: lidar disc robots navigating to individual goals.
+
+.. code-block:: python
+
+    import mrpp_env
+
+    env = mrpp_env.parallel_env(map_type="complex", render_mode="rgb_array")
+    observations, infos = env.reset(seed=0)
+    while env.agents:
+        actions = {a: infos[a]["expert_action"] for a in env.agents}
+        observations, rewards, terminations, truncations, infos = env.step(actions)
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+from pettingzoo.utils.conversions import parallel_to_aec
+
+from mrpp_env.config import STOP_ACTION, EnvConfig
+from mrpp_env.geometry import ACTION_DIRECTIONS, obstacle_segments, wall_segments
+from mrpp_env.graph import CommGraph, communication_graph
+from mrpp_env.observation import ObservationBuilder, TeamObservation, observation_space
+from mrpp_env.physics import PhysicsWorld
+from mrpp_env.planner import DistanceField, build_distance_field, expert_actions
+from mrpp_env.rewards import shaped_rewards
+from mrpp_env.world import WorldLayout, generate_world_with_field
+
+RENDER_MODES: tuple[str, ...] = ("human", "rgb_array")
+STATE_ROBOT_FIELDS: tuple[str, ...] = ("x", "y", "goal_x", "goal_y", "active")
+STATE_OBSTACLE_FIELDS: tuple[str, ...] = ("cx", "cy", "length", "width", "cos", "sin")
+
+
+class MRPPParallelEnv(ParallelEnv):
+    """Multi-robot goal tracking among rectangular obstacles (MRPP-GeoGNN setting).
+
+    ``N = config.n_robots`` disc robots (agents ``robot_0 … robot_{N-1}``) each drive to
+    their own goal in a ``W × W`` arena of rotated rectangles. The world of each episode
+    comes from :func:`mrpp_env.generate_world` (or is given with
+    ``reset(options={"layout": layout})``).
+
+    **Actions** — ``Discrete(9)`` per robot: ``0..7`` move ``l_step`` metres along angle
+    ``n·pi/4`` counter-clockwise from +x (world frame), ``8`` stop. Every live agent must
+    get an action every step (see *Bad input*).
+
+    **Observations** — the per-agent ``Dict`` of :mod:`mrpp_env.observation`
+    (``local_map`` (3, d, d), ``lidar`` (R,), ``goal`` (2,), ``neighbor_mask`` (N,),
+    ``neighbor_offset`` (N, 2)), float32, world-aligned, relative to the robot.
+
+    **Dynamics** — pymunk contacts (:mod:`mrpp_env.physics`): unobstructed robots move
+    exactly ``l_step``; blocked ones stop or slide; nothing penetrates by more than 1 cm
+    or leaves the arena.
+
+    **Episode end** — a robot whose centre comes within ``goal_tolerance`` of its goal is
+    *terminated* and parks (its body stays as a static obstacle). After ``max_cycles``
+    steps every remaining robot is *truncated*. Finished agents leave ``env.agents``.
+
+    **Rewards** — :class:`mrpp_env.config.RewardConfig`: geodesic progress, goal bonus,
+    collision and time penalties.
+
+    **Infos** — for every agent that acted (and at reset): ``distance_to_goal`` (geodesic
+    metres on the static map), ``path_length`` (metres travelled so far), ``collided``
+    (bool, this step), ``reached`` (bool) and, when ``config.expert_labels`` (default),
+    ``expert_action`` (int, the expert's action for the *current* state, i.e. the label
+    of the observation returned alongside it).
+
+    **Team graph** — :meth:`communication_graph` (from the true positions) or
+    :func:`mrpp_env.graph_from_observations` (from the agents' observations).
+
+    **State** — :meth:`state`: float32 vector of ``N × (x, y, goal_x, goal_y, active)``
+    followed by ``M × (cx, cy, length, width, cos angle, sin angle)``.
+
+    **Rendering** — ``render_mode="rgb_array"`` returns an (H, W, 3) uint8 frame with
+    obstacles, robots, goals, communication edges, trajectories and the lidar of robot
+    :attr:`lidar_robot`; ``"human"`` shows it in a matplotlib window.
+
+    **Bad input** — ``step`` raises ``ValueError`` naming the agent and the value for an
+    action that is not an integer (bools, floats, NaN included), out of ``0..8``, for an
+    unknown or finished agent, or missing for a live agent. Nothing is clipped.
+
+    **Seeding** — ``reset(seed=s)`` reseeds the env's generator; ``reset()`` continues
+    it. The same seed gives the same episode for the same actions.
+    """
+
+    metadata = {
+        "name": "mrpp_v0",
+        "render_modes": list(RENDER_MODES),
+        "render_fps": 8,
+        "is_parallelizable": True,
+    }
+
+    def __init__(
+        self, config: EnvConfig | None = None, render_mode: str | None = None, **overrides: Any
+    ) -> None:
+        if config is not None and not isinstance(config, EnvConfig):
+            raise ValueError(f"config must be an EnvConfig or None, got {config!r}")
+        config = config or EnvConfig()
+        self.config: EnvConfig = config.replace(**overrides) if overrides else config
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(
+                f"render_mode must be one of {RENDER_MODES} or None, got {render_mode!r}"
+            )
+        self.render_mode = render_mode
+        n = self.config.n_robots
+        self.possible_agents = [f"robot_{i}" for i in range(n)]
+        self.agents: list[str] = []
+        self._agent_index = {a: i for i, a in enumerate(self.possible_agents)}
+        self.observation_spaces = {a: observation_space(self.config) for a in self.possible_agents}
+        self.action_spaces = {
+            a: spaces.Discrete(self.config.n_actions) for a in self.possible_agents
+        }
+        self.state_space = _state_space(self.config)
+        self.lidar_robot: int = 0
+        """Index of the robot whose lidar :meth:`render` draws."""
+        self._rng: np.random.Generator | None = None
+        self._viewer = None
+        self.layout: WorldLayout | None = None
+
+    # ----------------------------------------------------------------- spaces
+    def observation_space(self, agent: str) -> spaces.Dict:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Discrete:
+        return self.action_spaces[agent]
+
+    # ------------------------------------------------------------------ reset
+    def reset(
+        self, seed: int | None = None, options: Mapping[str, Any] | None = None
+    ) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, dict[str, Any]]]:
+        """Start an episode on a new world (or ``options["layout"]``)."""
+        cfg = self.config
+        options = dict(options or {})
+        unknown = sorted(set(options) - {"layout"})
+        if unknown:
+            raise ValueError(f"reset options has unknown key(s) {unknown}; known: ['layout']")
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        elif self._rng is None:
+            self._rng = np.random.default_rng()
+        layout = options.get("layout")
+        if layout is None:
+            layout, field = generate_world_with_field(cfg, self._rng)
+        else:
+            if not isinstance(layout, WorldLayout):
+                raise ValueError(f"options['layout'] must be a WorldLayout, got {layout!r}")
+            layout.check_compatible(cfg)
+            field = build_distance_field(cfg, layout.obstacles, layout.goals)
+        self.layout = layout
+        self._field: DistanceField = field
+        self._physics = PhysicsWorld(
+            layout.obstacles,
+            cfg.arena_size,
+            cfg.robot_radius,
+            layout.starts,
+            cfg.physics_substeps,
+            cfg.settle_substeps,
+        )
+        edges = obstacle_segments(layout.obstacles)
+        self._observer = ObservationBuilder(
+            cfg, np.concatenate([edges, wall_segments(cfg.arena_size)]), edges
+        )
+        n = cfg.n_robots
+        self._positions = np.array(layout.starts, dtype=np.float64)
+        self._goals = np.array(layout.goals, dtype=np.float64)
+        self._active = np.ones(n, dtype=bool)
+        self._reached = np.zeros(n, dtype=bool)
+        self._path_length = np.zeros(n, dtype=np.float64)
+        self._collided = np.zeros(n, dtype=bool)
+        self._trajectories: list[list[np.ndarray]] = [[p.copy()] for p in self._positions]
+        self.num_steps = 0
+        self.agents = list(self.possible_agents)
+        ids = np.arange(n)
+        self._labels = np.full(n, -1, dtype=np.int64)
+        self._distance = np.full(n, np.nan)
+        self._update_expert(ids)
+        team = self._observer.build(self._positions, self._goals, self._active)
+        if self.render_mode == "human":
+            self.render()
+        return self._split(team), self._infos(ids)
+
+    # ------------------------------------------------------------------- step
+    def step(self, actions: Mapping[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        """Apply one action per live agent; see the class docstring for the contract."""
+        if not self.agents:
+            raise RuntimeError("step() called with no live agents: call reset() first")
+        cfg = self.config
+        chosen = self._validate_actions(actions)
+        live = np.flatnonzero(self._active)
+        displacement = np.zeros((cfg.n_robots, 2))
+        displacement[live] = ACTION_DIRECTIONS[chosen[live]] * cfg.l_step
+        before = self._positions
+        self._positions, collided = self._physics.step(displacement)
+        moved = np.hypot(*(self._positions - before).T)
+        self._path_length[live] += moved[live]
+        self._collided = collided & self._active
+        for i in live:
+            self._trajectories[i].append(self._positions[i].copy())
+        self.num_steps += 1
+
+        distance_before = self._distance[live]
+        to_goal = np.hypot(*(self._positions[live] - self._goals[live]).T)
+        reached_now = to_goal <= cfg.goal_tolerance
+        for i in live[reached_now]:
+            self._physics.park(int(i))
+        self._reached[live[reached_now]] = True
+        self._active[live[reached_now]] = False
+        self._update_expert(live)
+
+        reward = shaped_rewards(
+            cfg.reward, distance_before, self._distance[live], reached_now, self._collided[live]
+        )
+        truncate = self.num_steps >= cfg.max_cycles
+        names = [self.possible_agents[i] for i in live]
+        rewards = {a: float(r) for a, r in zip(names, reward)}
+        terminations = {a: bool(t) for a, t in zip(names, reached_now)}
+        truncations = {a: bool(truncate and not t) for a, t in zip(names, reached_now)}
+        observer_mask = np.zeros(cfg.n_robots, dtype=bool)
+        observer_mask[live] = True
+        team = self._observer.build(
+            self._positions, self._goals, self._active, observers=observer_mask
+        )
+        observations = self._split(team)
+        infos = self._infos(live)
+        self.agents = [a for a in names if not (terminations[a] or truncations[a])]
+        if self.render_mode == "human":
+            self.render()
+        return observations, rewards, terminations, truncations, infos
+
+    def _validate_actions(self, actions: Mapping[str, Any]) -> np.ndarray:
+        if not isinstance(actions, Mapping):
+            raise ValueError(f"actions must be a dict agent -> int, got {actions!r}")
+        chosen = np.full(self.config.n_robots, STOP_ACTION, dtype=np.int64)
+        n_actions = self.config.n_actions
+        for agent, value in actions.items():
+            index = self._agent_index.get(agent)
+            if index is None:
+                raise ValueError(
+                    f"action for unknown agent {agent!r} (value {value!r}); "
+                    f"agents are {self.possible_agents[0]}..{self.possible_agents[-1]}"
+                )
+            if not self._active[index]:
+                raise ValueError(f"action for finished agent {agent!r} (value {value!r})")
+            chosen[index] = _as_action(agent, value, n_actions)
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise ValueError(
+                f"missing action for live agent {missing[0]!r} (value None); every live "
+                f"agent needs an action each step ({len(missing)} missing: {missing})"
+            )
+        return chosen
+
+    # ---------------------------------------------------------------- helpers
+    def _update_expert(self, ids: np.ndarray) -> None:
+        """Refresh the geodesic distance (and the expert label) of robots ``ids``."""
+        if not len(ids):
+            return
+        pos = self._positions[ids]
+        if self.config.expert_labels:
+            self._labels[ids], self._distance[ids] = expert_actions(
+                self._field, pos, ids, self.layout.obstacles, self.config
+            )
+        else:
+            self._distance[ids] = self._field.distance(pos, ids)
+        self._labels[ids[self._reached[ids]]] = STOP_ACTION
+
+    def _split(self, team: TeamObservation) -> dict[str, dict[str, np.ndarray]]:
+        return {self.possible_agents[i]: team.agent(row) for row, i in enumerate(team.robot_ids)}
+
+    def _infos(self, ids: np.ndarray) -> dict[str, dict[str, Any]]:
+        infos = {}
+        for i in ids:
+            info: dict[str, Any] = {
+                "distance_to_goal": float(self._distance[i]),
+                "path_length": float(self._path_length[i]),
+                "collided": bool(self._collided[i]),
+                "reached": bool(self._reached[i]),
+            }
+            if self.config.expert_labels:
+                info["expert_action"] = int(self._labels[i])
+            infos[self.possible_agents[i]] = info
+        return infos
+
+    # ------------------------------------------------------------ team views
+    def communication_graph(self) -> CommGraph:
+        """The communication graph of the live robots (see :mod:`mrpp_env.graph`)."""
+        return communication_graph(
+            self._positions, self._active, self.config.r_com, self.possible_agents
+        )
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(N, 2) float64 robot centres in metres (a copy)."""
+        return self._positions.copy()
+
+    @property
+    def goals(self) -> np.ndarray:
+        """(N, 2) float64 goals in metres (a copy)."""
+        return self._goals.copy()
+
+    @property
+    def reached(self) -> np.ndarray:
+        """(N,) bool robots that reached their goal (a copy)."""
+        return self._reached.copy()
+
+    @property
+    def distance_field(self) -> DistanceField:
+        """The expert's distance-to-goal field of the current world."""
+        return self._field
+
+    def state(self) -> np.ndarray:
+        """Global state for centralised critics, float32 (see the class docstring)."""
+        robots = np.column_stack([self._positions, self._goals, self._active.astype(np.float64)])
+        obs = self.layout.obstacles
+        rows = np.column_stack([obs[:, :4], np.cos(obs[:, 4]), np.sin(obs[:, 4])])
+        return np.concatenate([robots.ravel(), rows.ravel()]).astype(np.float32)
+
+    # ------------------------------------------------------------- rendering
+    def render(self) -> np.ndarray | None:
+        """Draw the current state (see the class docstring); ``None`` in human mode."""
+        if self.render_mode is None:
+            warnings.warn("render() called without a render_mode", stacklevel=2)
+            return None
+        from mrpp_env.render import HumanViewer, render_frame
+
+        frame = render_frame(self.render_scene())
+        if self.render_mode == "rgb_array":
+            return frame
+        if self._viewer is None:
+            self._viewer = HumanViewer()
+        self._viewer.show(frame)
+        return None
+
+    def render_scene(self):
+        """The :class:`mrpp_env.render.RenderScene` of the current state."""
+        from mrpp_env.render import RenderScene
+
+        if self.layout is None:
+            raise RuntimeError("render_scene() needs reset() first")
+        graph = self.communication_graph()
+        lidar_robot = self.lidar_robot if self._active[self.lidar_robot] else None
+        ranges = None
+        if lidar_robot is not None:
+            ranges = self._observer.lidar(self._positions, lidar_robot)
+        return RenderScene(
+            arena_size=self.config.arena_size,
+            obstacles=self.layout.obstacles,
+            robot_radius=self.config.robot_radius,
+            positions=self._positions.copy(),
+            goals=self._goals.copy(),
+            active=self._active.copy(),
+            reached=self._reached.copy(),
+            edges=graph.node_ids[graph.edge_index],
+            lidar_robot=lidar_robot,
+            lidar_ranges=ranges,
+            trajectories=[np.array(t) for t in self._trajectories],
+            step=self.num_steps,
+        )
+
+    def close(self) -> None:
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
+
+
+def _as_action(agent: str, value: Any, n_actions: int) -> int:
+    """Validate one action value: an integer (Python, numpy, or 0-d integer array)."""
+    raw = value
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value[()]
+    integer = isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+    if not integer:
+        kind = "NaN" if isinstance(value, float) and math.isnan(value) else "not an integer"
+        raise ValueError(f"action for agent {agent!r} is {kind}: {raw!r}")
+    if not 0 <= int(value) < n_actions:
+        raise ValueError(f"action for agent {agent!r} out of range 0..{n_actions - 1}: {raw!r}")
+    return int(value)
+
+
+def _state_space(config: EnvConfig) -> spaces.Box:
+    w = config.arena_size
+    n, m = config.n_robots, config.n_obstacles
+    robot_low = np.tile([0.0, 0.0, 0.0, 0.0, 0.0], n)
+    robot_high = np.tile([w, w, w, w, 1.0], n)
+    big = 2.0 * w
+    obstacle_low = np.tile([-big, -big, 0.0, 0.0, -1.0, -1.0], m)
+    obstacle_high = np.tile([big, big, big, big, 1.0, 1.0], m)
+    return spaces.Box(
+        np.concatenate([robot_low, obstacle_low]).astype(np.float32),
+        np.concatenate([robot_high, obstacle_high]).astype(np.float32),
+        dtype=np.float32,
+    )
+
+
+def parallel_env(
+    config: EnvConfig | None = None, render_mode: str | None = None, **overrides: Any
+) -> MRPPParallelEnv:
+    """The ``ParallelEnv``; keyword ``overrides`` are :class:`EnvConfig` fields."""
+    return MRPPParallelEnv(config, render_mode=render_mode, **overrides)
+
+
+def env(config: EnvConfig | None = None, render_mode: str | None = None, **overrides: Any):
+    """The AEC form (PettingZoo's ``parallel_to_aec`` of :func:`parallel_env`)."""
+    return parallel_to_aec(parallel_env(config, render_mode=render_mode, **overrides))

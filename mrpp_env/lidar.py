@@ -1,0 +1,271 @@
+"""2-D lidar: a compiled (numba) scan with angular culling, and a plain-numpy reference.
+
+Ray ``k`` of ``n_rays`` leaves the robot centre at angle ``2·pi·k / n_rays``
+counter-clockwise from +x (world frame) and returns the distance in metres to the first
+hit among
+
+* static segments — obstacle rectangle edges and the four arena walls, and
+* discs — the other robots (live and parked), radius ``disc_radius``;
+
+``max_range`` where nothing is hit within range. A robot never sees its own disc, and a
+disc that contains the sensor origin is ignored (robots never overlap by more than the
+physics tolerance, so this only matters for degenerate input).
+
+The compiled kernel avoids the naive rays × primitives loop: each primitive within range
+is projected to the angular interval it covers as seen from the sensor, and only the rays
+inside that interval (padded by one ray on each side) are intersected with it. The cost
+is therefore proportional to the angular depth complexity of the scene (a few primitives
+per ray), not to the number of primitives. The reference implementation intersects every
+ray with every primitive in vectorised numpy; the two agree to float64 rounding (the
+tests check 1e-6 m).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+_TWO_PI = 2.0 * math.pi
+
+
+def ray_directions(n_rays: int) -> tuple[np.ndarray, np.ndarray]:
+    """(cos, sin) of the ``n_rays`` ray angles, each (n_rays,) float64."""
+    angles = np.arange(n_rays, dtype=np.float64) * (_TWO_PI / n_rays)
+    return np.cos(angles), np.sin(angles)
+
+
+@numba.njit(cache=True, inline="always")
+def _segment_hit(ox, oy, dx, dy, x0, y0, ex, ey):
+    """Distance along ray (o, d) to segment p + u·e, u ∈ [0, 1]; inf when missed."""
+    denom = dx * ey - dy * ex
+    if abs(denom) < 1e-15:
+        return np.inf
+    wx = x0 - ox
+    wy = y0 - oy
+    t = (wx * ey - wy * ex) / denom
+    u = (wx * dy - wy * dx) / denom
+    if t >= 0.0 and u >= 0.0 and u <= 1.0:
+        return t
+    return np.inf
+
+
+@numba.njit(cache=True, inline="always")
+def _disc_hit(ox, oy, dx, dy, cx, cy, radius):
+    """Distance along ray (o, d) to the near side of a disc; inf when missed."""
+    wx = cx - ox
+    wy = cy - oy
+    b = wx * dx + wy * dy
+    if b <= 0.0:
+        return np.inf
+    perp2 = wx * wx + wy * wy - b * b
+    r2 = radius * radius
+    if perp2 > r2:
+        return np.inf
+    return b - math.sqrt(r2 - perp2)
+
+
+@numba.njit(cache=True, inline="always")
+def _point_segment_distance(px, py, x0, y0, x1, y1):
+    ex = x1 - x0
+    ey = y1 - y0
+    ll = ex * ex + ey * ey
+    u = 0.0
+    if ll > 0.0:
+        u = ((px - x0) * ex + (py - y0) * ey) / ll
+        u = min(1.0, max(0.0, u))
+    qx = x0 + u * ex - px
+    qy = y0 + u * ey - py
+    return math.sqrt(qx * qx + qy * qy)
+
+
+@numba.njit(cache=True)
+def _scan_kernel(origin_ids, discs, disc_radius, segments, cos_t, sin_t, max_range, out):
+    n_rays = cos_t.shape[0]
+    step = _TWO_PI / n_rays
+    for row in range(origin_ids.shape[0]):
+        me = origin_ids[row]
+        ox = discs[me, 0]
+        oy = discs[me, 1]
+        for k in range(n_rays):
+            out[row, k] = max_range
+        for s in range(segments.shape[0]):
+            x0 = segments[s, 0]
+            y0 = segments[s, 1]
+            x1 = segments[s, 2]
+            y1 = segments[s, 3]
+            if _point_segment_distance(ox, oy, x0, y0, x1, y1) > max_range:
+                continue
+            a0 = math.atan2(y0 - oy, x0 - ox)
+            a1 = math.atan2(y1 - oy, x1 - ox)
+            span = a1 - a0
+            if span > math.pi:
+                span -= _TWO_PI
+            elif span < -math.pi:
+                span += _TWO_PI
+            start = a0
+            if span < 0.0:
+                start = a1
+                span = -span
+            k_lo = int(math.floor(start / step)) - 1
+            k_hi = int(math.ceil((start + span) / step)) + 1
+            ex = x1 - x0
+            ey = y1 - y0
+            for kk in range(k_lo, k_hi + 1):
+                k = kk % n_rays
+                t = _segment_hit(ox, oy, cos_t[k], sin_t[k], x0, y0, ex, ey)
+                if t < out[row, k]:
+                    out[row, k] = t
+        for j in range(discs.shape[0]):
+            if j == me:
+                continue
+            wx = discs[j, 0] - ox
+            wy = discs[j, 1] - oy
+            dist = math.sqrt(wx * wx + wy * wy)
+            if dist <= disc_radius or dist - disc_radius > max_range:
+                continue
+            centre = math.atan2(wy, wx)
+            half = math.asin(disc_radius / dist)
+            k_lo = int(math.floor((centre - half) / step)) - 1
+            k_hi = int(math.ceil((centre + half) / step)) + 1
+            for kk in range(k_lo, k_hi + 1):
+                k = kk % n_rays
+                t = _disc_hit(ox, oy, cos_t[k], sin_t[k], discs[j, 0], discs[j, 1], disc_radius)
+                if t < out[row, k]:
+                    out[row, k] = t
+
+
+def lidar_scan(
+    origin_ids: np.ndarray,
+    discs: np.ndarray,
+    disc_radius: float,
+    segments: np.ndarray,
+    n_rays: int,
+    max_range: float,
+) -> np.ndarray:
+    """Compiled lidar scan for several robots at once.
+
+    Args:
+        origin_ids: (K,) int indices into ``discs`` of the robots that scan.
+        discs: (N, 2) float64 centres of all robots (the sensors and the obstacles).
+        disc_radius: robot radius in metres.
+        segments: (S, 4) float64 static segments ``[x0, y0, x1, y1]`` (obstacle edges,
+            walls), e.g. from :func:`mrpp_env.geometry.obstacle_segments`.
+        n_rays: rays per scan.
+        max_range: maximum range in metres.
+
+    Returns:
+        (K, n_rays) float64 ranges in metres, ``max_range`` where nothing is hit.
+    """
+    cos_t, sin_t = ray_directions(n_rays)
+    out = np.empty((len(origin_ids), n_rays), dtype=np.float64)
+    _scan_kernel(
+        np.ascontiguousarray(origin_ids, dtype=np.int64),
+        np.ascontiguousarray(discs, dtype=np.float64),
+        float(disc_radius),
+        np.ascontiguousarray(segments, dtype=np.float64).reshape(-1, 4),
+        cos_t,
+        sin_t,
+        float(max_range),
+        out,
+    )
+    return out
+
+
+def lidar_scan_reference(
+    origin_ids: np.ndarray,
+    discs: np.ndarray,
+    disc_radius: float,
+    segments: np.ndarray,
+    n_rays: int,
+    max_range: float,
+) -> np.ndarray:
+    """Plain-numpy lidar: every ray against every primitive (same contract as
+    :func:`lidar_scan`; slow, for tests)."""
+    origin_ids = np.asarray(origin_ids, dtype=np.int64)
+    discs = np.asarray(discs, dtype=np.float64).reshape(-1, 2)
+    segments = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
+    cos_t, sin_t = ray_directions(n_rays)
+    out = np.full((len(origin_ids), n_rays), float(max_range))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for row, me in enumerate(origin_ids):
+            o = discs[me]
+            # Segments: (R, S) intersection parameters.
+            p = segments[:, :2] - o
+            e = segments[:, 2:] - segments[:, :2]
+            denom = cos_t[:, None] * e[None, :, 1] - sin_t[:, None] * e[None, :, 0]
+            t = (p[None, :, 0] * e[None, :, 1] - p[None, :, 1] * e[None, :, 0]) / denom
+            u = (p[None, :, 0] * sin_t[:, None] - p[None, :, 1] * cos_t[:, None]) / denom
+            ok = (np.abs(denom) >= 1e-15) & (t >= 0) & (u >= 0) & (u <= 1)
+            hit = np.where(ok, t, np.inf).min(axis=1, initial=np.inf)
+            # Discs of the other robots.
+            others = np.delete(discs, me, axis=0) - o
+            dist = np.hypot(others[:, 0], others[:, 1])
+            others = others[dist > disc_radius]
+            b = cos_t[:, None] * others[None, :, 0] + sin_t[:, None] * others[None, :, 1]
+            perp2 = (others**2).sum(axis=1)[None, :] - b**2
+            ok = (b > 0) & (perp2 <= disc_radius**2)
+            t_disc = b - np.sqrt(np.maximum(disc_radius**2 - perp2, 0.0))
+            hit = np.minimum(hit, np.where(ok, t_disc, np.inf).min(axis=1, initial=np.inf))
+            out[row] = np.minimum(out[row], hit)
+    return out
+
+
+@numba.njit(cache=True)
+def _line_of_sight_kernel(points, pair_i, pair_j, segments, out):
+    for p in range(pair_i.shape[0]):
+        ax = points[pair_i[p], 0]
+        ay = points[pair_i[p], 1]
+        bx = points[pair_j[p], 0]
+        by = points[pair_j[p], 1]
+        dx = bx - ax
+        dy = by - ay
+        clear = True
+        for s in range(segments.shape[0]):
+            x0 = segments[s, 0]
+            y0 = segments[s, 1]
+            x1 = segments[s, 2]
+            y1 = segments[s, 3]
+            if max(x0, x1) < min(ax, bx) or min(x0, x1) > max(ax, bx):
+                continue
+            if max(y0, y1) < min(ay, by) or min(y0, y1) > max(ay, by):
+                continue
+            ex = x1 - x0
+            ey = y1 - y0
+            denom = dx * ey - dy * ex
+            if abs(denom) < 1e-15:
+                continue
+            wx = x0 - ax
+            wy = y0 - ay
+            t = (wx * ey - wy * ex) / denom
+            u = (wx * dy - wy * dx) / denom
+            if t >= 0.0 and t <= 1.0 and u >= 0.0 and u <= 1.0:
+                clear = False
+                break
+        out[p] = clear
+
+
+def line_of_sight(
+    points: np.ndarray, pair_i: np.ndarray, pair_j: np.ndarray, segments: np.ndarray
+) -> np.ndarray:
+    """Whether the straight segment ``points[i] → points[j]`` crosses no static segment.
+
+    Args:
+        points: (N, 2) float64 positions.
+        pair_i, pair_j: (P,) int indices of the pairs to test.
+        segments: (S, 4) occluding segments (obstacle edges; walls never occlude
+            two points inside the arena).
+
+    Returns:
+        (P,) bool, True where the line of sight is clear.
+    """
+    out = np.empty(len(pair_i), dtype=np.bool_)
+    _line_of_sight_kernel(
+        np.ascontiguousarray(points, dtype=np.float64),
+        np.ascontiguousarray(pair_i, dtype=np.int64),
+        np.ascontiguousarray(pair_j, dtype=np.int64),
+        np.ascontiguousarray(segments, dtype=np.float64).reshape(-1, 4),
+        out,
+    )
+    return out

@@ -1,0 +1,233 @@
+"""Per-robot observations from the world state (never from pixels).
+
+Every observation is a ``gymnasium.spaces.Dict`` of float32 arrays in the world-aligned
+frame of the robot (shared compass, origin at the robot centre; no absolute position is
+ever observed, so translating the world leaves every observation unchanged):
+
+=================  ============  ==========================================================
+key                shape         meaning
+=================  ============  ==========================================================
+``local_map``      (3, d, d)     ch 0 obstacle boundary: cells of lidar hit points (plus,
+                                 with ``map_fov_arc``, the end points of rays that hit
+                                 nothing, i.e. the field-of-view arc); ch 1 live teammates
+                                 within ``r_fov`` in line of sight (obstacles occlude,
+                                 teammates do not), the cell of their centre; ch 2 the goal
+                                 cell when ``|goal| <= r_fov``, else the outermost cell of
+                                 the map along the goal bearing.
+``lidar``          (R,)          ranges in metres, ``lidar_range`` where nothing is hit.
+``goal``           (2,)          (dx, dy) to the goal in metres, shortened to length
+                                 ``r_fov`` when farther (direction only outside the FOV).
+``neighbor_mask``  (N,)          1 for live teammates closer than ``r_com`` (indexed as
+                                 ``possible_agents``; 0 for self and finished robots).
+``neighbor_offset``(N, 2)        (dx, dy) to those teammates in metres, 0 elsewhere.
+=================  ============  ==========================================================
+
+Local-map layout: ``local_map[c, row, col]`` covers ``[-r_fov, r_fov]²`` around the
+robot with cells of ``2·r_fov/d`` metres; ``col`` grows with +x (east) and ``row`` grows
+with +y (north), so cell ``(row, col)`` spans x ∈ [-r_fov + col·cell, -r_fov +
+(col+1)·cell) and likewise y with ``row``. Points on the far border fall in the last
+cell. Cells hold 1.0 where marked, else 0.0.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from gymnasium import spaces
+
+from mrpp_env.config import EnvConfig
+from mrpp_env.lidar import lidar_scan, line_of_sight, ray_directions
+
+OBSERVATION_KEYS: tuple[str, ...] = (
+    "local_map",
+    "lidar",
+    "goal",
+    "neighbor_mask",
+    "neighbor_offset",
+)
+
+
+def observation_space(config: EnvConfig) -> spaces.Dict:
+    """The per-agent observation space of ``config`` (see the module table)."""
+    d = config.local_map_size
+    n = config.n_robots
+    reach = max(config.r_com, config.r_fov)
+    return spaces.Dict(
+        {
+            "local_map": spaces.Box(0.0, 1.0, shape=(3, d, d), dtype=np.float32),
+            "lidar": spaces.Box(
+                0.0, config.lidar_range, shape=(config.lidar_rays,), dtype=np.float32
+            ),
+            "goal": spaces.Box(-config.r_fov, config.r_fov, shape=(2,), dtype=np.float32),
+            "neighbor_mask": spaces.Box(0.0, 1.0, shape=(n,), dtype=np.float32),
+            "neighbor_offset": spaces.Box(-reach, reach, shape=(n, 2), dtype=np.float32),
+        }
+    )
+
+
+@dataclass(frozen=True)
+class TeamObservation:
+    """Observations of the live robots, batched.
+
+    Attributes:
+        robot_ids: (K,) int64 indices (into ``possible_agents``) of the live robots.
+        local_map: (K, 3, d, d) float32.
+        lidar: (K, R) float32 metres.
+        goal: (K, 2) float32 metres.
+        neighbor_mask: (K, N) float32.
+        neighbor_offset: (K, N, 2) float32 metres.
+    """
+
+    robot_ids: np.ndarray
+    local_map: np.ndarray
+    lidar: np.ndarray
+    goal: np.ndarray
+    neighbor_mask: np.ndarray
+    neighbor_offset: np.ndarray
+
+    def agent(self, row: int) -> dict[str, np.ndarray]:
+        """The observation dict of the ``row``-th live robot (views, not copies)."""
+        return {key: getattr(self, key)[row] for key in OBSERVATION_KEYS}
+
+
+@numba.njit(cache=True, inline="always")
+def _cell(v, half, cell, d):
+    i = int(math.floor((v + half) / cell))
+    if i == d and v <= half:  # exactly on the far border
+        i = d - 1
+    return i
+
+
+@numba.njit(cache=True)
+def _rasterise_kernel(
+    ranges, cos_t, sin_t, lidar_range, fov_arc, visible_offsets, visible_mask, goal_cells, half, out
+):
+    k_rows, n_rays = ranges.shape
+    d = out.shape[2]
+    cell = 2.0 * half / d
+    for row in range(k_rows):
+        for k in range(n_rays):
+            r = ranges[row, k]
+            if r >= lidar_range and not fov_arc:
+                continue
+            x = r * cos_t[k]
+            y = r * sin_t[k]
+            cx = _cell(x, half, cell, d)
+            cy = _cell(y, half, cell, d)
+            if 0 <= cx < d and 0 <= cy < d:
+                out[row, 0, cy, cx] = 1.0
+        for j in range(visible_mask.shape[1]):
+            if visible_mask[row, j]:
+                cx = _cell(visible_offsets[row, j, 0], half, cell, d)
+                cy = _cell(visible_offsets[row, j, 1], half, cell, d)
+                if 0 <= cx < d and 0 <= cy < d:
+                    out[row, 1, cy, cx] = 1.0
+        out[row, 2, goal_cells[row, 1], goal_cells[row, 0]] = 1.0
+
+
+def goal_cells(goal_offsets: np.ndarray, r_fov: float, d: int) -> np.ndarray:
+    """Map cell (col, row) of the goal channel for each (K, 2) goal offset (metres).
+
+    Inside the FOV the goal's own cell; outside, the goal bearing is followed to the
+    map's outer ring (the square border ``max(|x|, |y|) = r_fov``). Returns (K, 2) int64.
+    """
+    g = np.asarray(goal_offsets, dtype=np.float64).reshape(-1, 2)
+    dist = np.hypot(g[:, 0], g[:, 1])
+    inf_norm = np.maximum(np.abs(g).max(axis=1), 1e-12)
+    outside = dist > r_fov
+    g = np.where(outside[:, None], g * (r_fov / inf_norm)[:, None], g)
+    cell = 2.0 * r_fov / d
+    idx = np.floor((g + r_fov) / cell).astype(np.int64)
+    return np.clip(idx, 0, d - 1)
+
+
+class ObservationBuilder:
+    """Computes :class:`TeamObservation` for a fixed world (obstacles) and config.
+
+    Args:
+        config: the env config.
+        segments: (S, 4) lidar segments (obstacle edges + walls).
+        occluders: (S', 4) segments that block line of sight (obstacle edges).
+    """
+
+    def __init__(self, config: EnvConfig, segments: np.ndarray, occluders: np.ndarray) -> None:
+        self.config = config
+        self.segments = np.ascontiguousarray(segments, dtype=np.float64)
+        self.occluders = np.ascontiguousarray(occluders, dtype=np.float64)
+        self._cos, self._sin = ray_directions(config.lidar_rays)
+
+    def lidar(self, positions: np.ndarray, robot: int) -> np.ndarray:
+        """(R,) float64 lidar ranges of one robot in metres."""
+        cfg = self.config
+        return lidar_scan(
+            np.array([robot]),
+            positions,
+            cfg.robot_radius,
+            self.segments,
+            cfg.lidar_rays,
+            cfg.lidar_range,
+        )[0]
+
+    def build(
+        self,
+        positions: np.ndarray,
+        goals: np.ndarray,
+        active: np.ndarray,
+        observers: np.ndarray | None = None,
+    ) -> TeamObservation:
+        """Observe the robots.
+
+        Args:
+            positions: (N, 2) float64 centres of all robots (parked ones occlude lidar).
+            goals: (N, 2) float64 goals.
+            active: (N,) bool live robots: the teammates that appear in ``neighbor_*``
+                and map channel 1.
+            observers: (N,) bool robots to observe for; default ``active`` (the env
+                also observes for robots that finished in this step).
+
+        Returns:
+            The observers' :class:`TeamObservation` (rows in robot-index order).
+        """
+        cfg = self.config
+        ids = np.flatnonzero(active if observers is None else observers).astype(np.int64)
+        k = len(ids)
+        n = cfg.n_robots
+        ranges = lidar_scan(
+            ids, positions, cfg.robot_radius, self.segments, cfg.lidar_rays, cfg.lidar_range
+        )
+        offsets = positions[None, :, :] - positions[ids][:, None, :]  # (K, N, 2)
+        dist = np.hypot(offsets[..., 0], offsets[..., 1])
+        teammate = active[None, :] & (ids[:, None] != np.arange(n)[None, :])
+        neighbor = teammate & (dist < cfg.r_com)
+        in_fov = teammate & (dist <= cfg.r_fov)
+        rows, cols = np.nonzero(in_fov)
+        visible = np.zeros((k, n), dtype=np.bool_)
+        if len(rows):
+            visible[rows, cols] = line_of_sight(positions, ids[rows], cols, self.occluders)
+        goal = goals[ids] - positions[ids]
+        maps = np.zeros((k, 3, cfg.local_map_size, cfg.local_map_size), dtype=np.float32)
+        _rasterise_kernel(
+            ranges,
+            self._cos,
+            self._sin,
+            float(cfg.lidar_range),
+            bool(cfg.map_fov_arc),
+            offsets,
+            visible,
+            goal_cells(goal, cfg.r_fov, cfg.local_map_size),
+            float(cfg.r_fov),
+            maps,
+        )
+        goal_len = np.hypot(goal[:, 0], goal[:, 1])
+        scale = np.minimum(1.0, cfg.r_fov / np.maximum(goal_len, 1e-12))
+        return TeamObservation(
+            robot_ids=ids,
+            local_map=maps,
+            lidar=ranges.astype(np.float32),
+            goal=np.clip(goal * scale[:, None], -cfg.r_fov, cfg.r_fov).astype(np.float32),
+            neighbor_mask=neighbor.astype(np.float32),
+            neighbor_offset=np.where(neighbor[..., None], offsets, 0.0).astype(np.float32),
+        )
