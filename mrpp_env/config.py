@@ -128,8 +128,14 @@ class EnvConfig:
     Expert
         ``planner`` "visibility" (exact geodesic over obstacles inflated by
         ``robot_radius + planner_margin``) or "grid" (the paper's planner on a
-        ``grid_resolution`` grid). ``expert_labels`` computes the expert action of every
-        live robot each step into ``infos`` (9 distance queries per robot).
+        ``grid_resolution`` grid). The 0.1 m margin keeps the expert out of gaps
+        narrower than 2·(r + margin) = 0.6 m, which a greedy 8-direction, 0.5 m-step
+        robot rarely threads: measured over 48 expert episodes (30 and 40 obstacles,
+        both map types and placements, seeds 2000–2011) the team reaches 92.2 % of its
+        goals with a 0.02 m margin, 94.9 % with 0.05 m, 97.1 % with 0.1 m
+        (``python benchmarks/expert_success.py`` reruns this). ``expert_labels``
+        computes the expert action of every live robot each step into ``infos`` (9
+        distance queries per robot).
     """
 
     arena_size: float = 20.0
@@ -152,11 +158,11 @@ class EnvConfig:
     local_map_size: int = 40
     map_fov_arc: bool = False
     planner: Planner = "visibility"
-    planner_margin: float = 0.02
+    planner_margin: float = 0.1
     grid_resolution: float = 0.05
     expert_labels: bool = True
-    physics_substeps: int = 10
-    settle_substeps: int = 2
+    physics_substeps: int = 20
+    settle_substeps: int = 3
     max_world_attempts: int = 100
     reward: RewardConfig = field(default_factory=RewardConfig)
 

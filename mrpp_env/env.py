@@ -137,8 +137,11 @@ class MRPPParallelEnv(ParallelEnv):
         cfg = self.config
         options = dict(options or {})
         unknown = sorted(set(options) - {"layout"})
-        if unknown:
-            raise ValueError(f"reset options has unknown key(s) {unknown}; known: ['layout']")
+        if unknown:  # a warning, not an error: PettingZoo's own checker passes extra keys
+            warnings.warn(
+                f"reset options has unknown key(s) {unknown}, ignored; known: ['layout']",
+                stacklevel=2,
+            )
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         elif self._rng is None:

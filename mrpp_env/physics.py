@@ -59,8 +59,8 @@ class PhysicsWorld:
         arena_size: float,
         robot_radius: float,
         starts: np.ndarray,
-        substeps: int = 10,
-        settle_substeps: int = 2,
+        substeps: int = 20,
+        settle_substeps: int = 3,
     ) -> None:
         self.substeps = int(substeps)
         self.settle_substeps = int(settle_substeps)

@@ -150,15 +150,23 @@ def _octagon_data(
 
     Returns:
         polys (M, 8, 2) ccw vertices; normals (M, 8, 2) outward unit normal of edge
-        i → i+1; offsets (M, 8) with ``n·p <= offset`` inside; bbox (M, 4)
-        ``[xmin, ymin, xmax, ymax]``.
+        i → i+1 (long sides first); offsets (M, 8) with ``n·p <= offset`` inside;
+        bbox (M, 7) ``[xmin, ymin, xmax, ymax, cx, cy, circumradius]``.
     """
     polys = np.ascontiguousarray(inflated_polygons(obstacles, inflation)).reshape(-1, 8, 2)
     edges = np.roll(polys, -1, axis=1) - polys
     normals = np.stack([edges[..., 1], -edges[..., 0]], axis=-1)
     normals /= np.linalg.norm(normals, axis=-1, keepdims=True)
     offsets = np.einsum("mij,mij->mi", normals, polys)
-    bbox = np.concatenate([polys.min(axis=1), polys.max(axis=1)], axis=1)
+    # Test the four long sides first: clipping and inside tests exit earlier.
+    order = [1, 3, 5, 7, 0, 2, 4, 6]
+    normals = normals[:, order]
+    offsets = offsets[:, order]
+    centre = polys.mean(axis=1)
+    radius = np.linalg.norm(polys - centre[:, None, :], axis=-1).max(axis=1, initial=0.0)
+    bbox = np.concatenate(
+        [polys.min(axis=1), polys.max(axis=1), centre, radius[:, None]], axis=1
+    )
     return (
         polys,
         np.ascontiguousarray(normals),
@@ -176,6 +184,7 @@ def _segment_blocked(ax, ay, bx, by, normals, offsets, bbox, eps):  # pragma: no
     ymax = max(ay, by)
     dx = bx - ax
     dy = by - ay
+    length = math.sqrt(dx * dx + dy * dy)
     for m in range(normals.shape[0]):
         if (
             xmax <= bbox[m, 0] + eps
@@ -183,6 +192,9 @@ def _segment_blocked(ax, ay, bx, by, normals, offsets, bbox, eps):  # pragma: no
             or ymax <= bbox[m, 1] + eps
             or ymin >= bbox[m, 3] - eps
         ):
+            continue
+        # Bounding circle against the segment's line.
+        if abs(dx * (bbox[m, 5] - ay) - dy * (bbox[m, 4] - ax)) >= bbox[m, 6] * length:
             continue
         t0 = 0.0
         t1 = 1.0
@@ -485,12 +497,31 @@ def _goal_vertex_distances(
 
 
 @njit(cache=True)
+def _sift_down(key, idx, i, size):  # pragma: no cover
+    """Restore the min-heap property below position ``i`` of (key, idx)[:size]."""
+    while True:
+        left = 2 * i + 1
+        if left >= size:
+            return
+        c = left
+        if left + 1 < size and key[left + 1] < key[left]:
+            c = left + 1
+        if key[i] <= key[c]:
+            return
+        key[i], key[c] = key[c], key[i]
+        idx[i], idx[c] = idx[c], idx[i]
+        i = c
+
+
+@njit(cache=True)
 def _visibility_query(
     points,
     goal_ids,
     lo,
     hi,
     verts,
+    prev_v,
+    next_v,
     vert_dist,
     goals,
     goal_extra,
@@ -502,11 +533,18 @@ def _visibility_query(
     eps_free,
     eps_seg,
 ):  # pragma: no cover
-    """(K,) geodesic distances of points (K, 2) to goals ``goal_ids`` (K,)."""
+    """(K,) geodesic distances of points (K, 2) to goals ``goal_ids`` (K,).
+
+    Candidate vertices are those with a finite goal distance at which the segment from
+    the query is tangent to the vertex's octagon (the first bend of a shortest path is
+    such a vertex); they are popped from a min-heap of ``|q - v| + D_g(v)`` and the
+    first visible one gives the exact distance.
+    """
     k_count = points.shape[0]
     n = verts.shape[0]
     out = np.empty(k_count)
-    bound = np.empty(n)
+    key = np.empty(n)
+    idx = np.empty(n, dtype=np.int64)
     for k in range(k_count):
         g = goal_ids[k]
         qx, qy, extra = _project_free(
@@ -521,26 +559,36 @@ def _visibility_query(
         if not _segment_blocked(qx, qy, gx, gy, normals, offsets, bbox, eps_seg):
             out[k] = math.hypot(gx - qx, gy - qy) + extra
             continue
+        size = 0
         for v in range(n):
             dv = vert_dist[g, v]
-            if dv < np.inf:
-                bound[v] = math.hypot(verts[v, 0] - qx, verts[v, 1] - qy) + dv
-            else:
-                bound[v] = np.inf
+            if dv == np.inf:
+                continue
+            vx = verts[v, 0]
+            vy = verts[v, 1]
+            dx = vx - qx
+            dy = vy - qy
+            s1 = dx * (prev_v[v, 1] - vy) - dy * (prev_v[v, 0] - vx)
+            s2 = dx * (next_v[v, 1] - vy) - dy * (next_v[v, 0] - vx)
+            if s1 * s2 < 0.0:  # both octagon neighbours strictly on opposite sides
+                tol = 1e-9 * (abs(dx) + abs(dy))
+                if (s1 > tol and s2 < -tol) or (s1 < -tol and s2 > tol):
+                    continue
+            key[size] = math.sqrt(dx * dx + dy * dy) + dv
+            idx[size] = v
+            size += 1
+        for i in range(size // 2 - 1, -1, -1):
+            _sift_down(key, idx, i, size)
         result = np.inf
-        while True:
-            best = np.inf
-            u = -1
-            for v in range(n):
-                if bound[v] < best:
-                    best = bound[v]
-                    u = v
-            if u < 0:
-                break
+        while size > 0:
+            u = idx[0]
             if not _segment_blocked(qx, qy, verts[u, 0], verts[u, 1], normals, offsets, bbox, eps_seg):
-                result = best
+                result = key[0]
                 break
-            bound[u] = np.inf
+            size -= 1
+            key[0] = key[size]
+            idx[0] = idx[size]
+            _sift_down(key, idx, 0, size)
         out[k] = result + extra
     return out
 
@@ -574,6 +622,7 @@ class VisibilityGraphPlanner:
         bbox: np.ndarray,
         crossings: np.ndarray,
         vertices: np.ndarray,
+        vertex_neighbours: tuple[np.ndarray, np.ndarray],
         edge_length: np.ndarray,
         vertex_distance: np.ndarray,
         projected_goals: np.ndarray,
@@ -588,6 +637,7 @@ class VisibilityGraphPlanner:
         self._bbox = bbox
         self._crossings = crossings
         self.vertices = vertices
+        self._prev, self._next = vertex_neighbours
         self.edge_length = edge_length
         self.vertex_distance = vertex_distance
         self.projected_goals = projected_goals
@@ -621,10 +671,12 @@ class VisibilityGraphPlanner:
         next_all = np.roll(polys, -1, axis=1).reshape(-1, 2)
         keep = ~_points_blocked(flat, lo, hi, normals, offsets, bbox, EPS_FREE)
         verts = np.ascontiguousarray(flat[keep])
+        prev_v = np.ascontiguousarray(prev_all[keep])
+        next_v = np.ascontiguousarray(next_all[keep])
         edge_length = _visibility_edges(
             verts,
-            np.ascontiguousarray(prev_all[keep]),
-            np.ascontiguousarray(next_all[keep]),
+            prev_v,
+            next_v,
             normals,
             offsets,
             bbox,
@@ -646,6 +698,7 @@ class VisibilityGraphPlanner:
             bbox=bbox,
             crossings=crossings,
             vertices=verts,
+            vertex_neighbours=(prev_v, next_v),
             edge_length=edge_length,
             vertex_distance=vertex_distance,
             projected_goals=proj_goals,
@@ -677,6 +730,8 @@ class VisibilityGraphPlanner:
             self._lo,
             self._hi,
             self.vertices,
+            self._prev,
+            self._next,
             self.vertex_distance,
             self.projected_goals,
             self.goal_offset,
@@ -1175,9 +1230,17 @@ def _move_collides(positions, obstacles, directions, arena_size, radius, l_step)
     lo = radius
     hi = arena_size - radius
     tiny = 1e-12
+    near = np.empty(m_count, dtype=np.int64)
     for k in range(n):
         px = positions[k, 0]
         py = positions[k, 1]
+        n_near = 0
+        for m in range(m_count):
+            ex = px - obstacles[m, 0]
+            ey = py - obstacles[m, 1]
+            if ex * ex + ey * ey <= reach[m] * reach[m]:
+                near[n_near] = m
+                n_near += 1
         for a in range(a_count):
             mx = directions[a, 0] * l_step
             my = directions[a, 1] * l_step
@@ -1192,11 +1255,10 @@ def _move_collides(positions, obstacles, directions, arena_size, radius, l_step)
                 if v_end > 0.0 and v_end > max(lo - s, s - hi, 0.0) + tiny:
                     hit = True
             if not hit:
-                for m in range(m_count):
+                for r in range(n_near):
+                    m = near[r]
                     cx = obstacles[m, 0]
                     cy = obstacles[m, 1]
-                    if math.hypot(px - cx, py - cy) > reach[m]:
-                        continue
                     c = cos_a[m]
                     sn = sin_a[m]
                     ax = c * (px - cx) + sn * (py - cy)

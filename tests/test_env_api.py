@@ -250,12 +250,12 @@ def test_bad_config_and_options() -> None:
     with pytest.raises(ValueError, match="render_mode"):
         mrpp_env.parallel_env(render_mode="ascii")
     env = mrpp_env.parallel_env()
-    with pytest.raises(ValueError, match="unknown key"):
+    with pytest.warns(UserWarning, match="unknown key"):
         env.reset(options={"map": 1})
     with pytest.raises(ValueError, match="n_robots"):
         env.reset(options={"layout": _layout([[5, 5]], [[6, 6]])})
     with pytest.raises(RuntimeError, match="reset"):
-        env.step({})
+        mrpp_env.parallel_env().step({})
 
 
 def test_impossible_world_gives_clear_error() -> None:
