@@ -1,6 +1,6 @@
 """Single-core speed of the mrpp env, its lidar and its expert, and of the same scene in VMAS.
 
-Command (default run, about 1.5–3 minutes on a 2-core machine)::
+Command (the default run takes about a minute on a 2-core machine, half of it VMAS)::
 
     python benchmarks/env_speed.py [--steps 2000] [--seed 0] [--json OUT.json] [--skip-vmas]
 
@@ -21,7 +21,8 @@ What each number means
     when ``env.agents`` is empty (after ``max_cycles`` = 100 steps, or when every robot
     reached its goal) are not. ``env-steps/s`` = steps / total step time;
     ``agent-steps/s`` = (live agents summed over the timed steps) / total step time;
-    ``ms/step`` = mean step time; ``reset ms`` = mean ``env.reset()`` time (world
+    ``ms/step`` = mean step time (``median`` and ``p99`` of the per-step times beside it,
+    to spot outliers from other processes); ``reset ms`` = mean ``env.reset()`` time (world
     generation, expert distance field, physics and first observation).
 ``lidar (15 robots)``
     ``mrpp_env.lidar.lidar_scan`` of all 15 robots of a generated world (one call =
@@ -46,7 +47,8 @@ The targets of the speed issue are printed beside the measurements: ≥ 1000 env
 with labels off, ≥ 400 with labels on, ≥ 20× VMAS (single env), expert build ≤ 50 ms
 (each checked at 30 and at 40 obstacles).
 
-``--json OUT`` writes every number with the seed, the step counts, the full
+``--profile STEPS`` also prints a cProfile of that many steps (40 obstacles, labels on),
+sorted by own time. ``--json OUT`` writes every number with the seed, the step counts, the full
 ``EnvConfig`` of each case, the versions and the machine.
 """
 
@@ -122,7 +124,7 @@ def bench_env(config: mrpp_env.EnvConfig, steps: int, seed: int) -> dict[str, An
         env.action_space(agent).seed(seed + i)
     env.step({a: env.action_space(a).sample() for a in env.agents})  # numba warm-up
 
-    step_time = 0.0
+    step_times: list[float] = []
     reset_times: list[float] = []
     agent_steps = 0
     episodes_done = 0
@@ -137,13 +139,14 @@ def bench_env(config: mrpp_env.EnvConfig, steps: int, seed: int) -> dict[str, An
         agent_steps += len(actions)
         t0 = clock()
         env.step(actions)
-        step_time += clock() - t0
+        step_times.append(clock() - t0)
     if not reset_times:  # a short run: measure a few resets anyway
         for _ in range(3):
             t0 = clock()
             env.reset()
             reset_times.append(clock() - t0)
     env.close()
+    step_time = float(np.sum(step_times))
     return {
         "steps": steps,
         "episodes_finished": episodes_done,
@@ -151,6 +154,9 @@ def bench_env(config: mrpp_env.EnvConfig, steps: int, seed: int) -> dict[str, An
         "env_steps_per_s": steps / step_time,
         "agent_steps_per_s": agent_steps / step_time,
         "ms_per_step": step_time / steps * 1e3,
+        "ms_per_step_median": float(np.median(step_times)) * 1e3,
+        "ms_per_step_p99": float(np.percentile(step_times, 99)) * 1e3,
+        "ms_per_step_max": float(np.max(step_times)) * 1e3,
         "mean_live_agents": agent_steps / steps,
         "reset_ms_mean": float(np.mean(reset_times)) * 1e3,
         "resets_timed": len(reset_times),
@@ -207,6 +213,33 @@ def bench_expert(config: mrpp_env.EnvConfig, seed: int, n_worlds: int) -> dict[s
         "build_ms_max": float(ms.max()),
         "world_gen_ms_mean": float(np.mean(gen_times) * 1e3),
     }
+
+
+def profile_env(config: mrpp_env.EnvConfig, steps: int, seed: int, top: int = 20) -> None:
+    """cProfile ``steps`` random-action env steps (resets included) and print the top
+    functions by own time: which part of a step dominates."""
+    import cProfile
+    import pstats
+
+    env = mrpp_env.parallel_env(config=config)
+    env.reset(seed=seed)
+    for i, agent in enumerate(env.possible_agents):
+        env.action_space(agent).seed(seed + i)
+    env.step({a: env.action_space(a).sample() for a in env.agents})
+
+    def run() -> None:
+        for _ in range(steps):
+            if not env.agents:
+                env.reset()
+            env.step({a: env.action_space(a).sample() for a in env.agents})
+
+    profiler = cProfile.Profile()
+    profiler.runcall(run)
+    print(
+        f"\ncProfile: {steps} steps, {config.n_obstacles} obstacles, "
+        f"expert_labels={config.expert_labels} (profiling overhead inflates Python-heavy parts)"
+    )
+    pstats.Stats(profiler, stream=sys.stdout).sort_stats("tottime").print_stats(top)
 
 
 # --------------------------------------------------------------------------------- VMAS
@@ -266,9 +299,12 @@ def print_report(results: dict[str, Any]) -> list[dict[str, Any]]:
     )
     checks: list[dict[str, Any]] = []
 
-    header = f"{'case':<30}{'env-steps/s':>13}{'agent-steps/s':>15}{'ms/step':>9}{'reset ms':>10}"
-    print("\n" + header + f"  {'target':<22}")
-    print("-" * (len(header) + 24))
+    header = (
+        f"{'case':<28}{'env-steps/s':>12}{'agent-steps/s':>15}{'ms/step':>9}{'median':>8}"
+        f"{'p99':>7}{'reset ms':>10}  target (env-steps/s)"
+    )
+    print("\n" + header)
+    print("-" * len(header))
     for n_obs in OBSTACLE_COUNTS:
         block = results["mrpp"][str(n_obs)]
         for key, label, target in (
@@ -287,8 +323,9 @@ def print_report(results: dict[str, Any]) -> list[dict[str, Any]]:
             )
             name = f"env, {label}, {n_obs} obst"
             print(
-                f"{name:<30}{fmt(r['env_steps_per_s']):>13}"
+                f"{name:<28}{fmt(r['env_steps_per_s']):>12}"
                 f"{fmt(r['agent_steps_per_s'], 0):>15}{fmt(r['ms_per_step'], 3):>9}"
+                f"{fmt(r['ms_per_step_median'], 3):>8}{fmt(r['ms_per_step_p99'], 2):>7}"
                 f"{fmt(r['reset_ms_mean'], 1):>10}  >= {target:g}: {verdict(ok)}"
             )
 
@@ -378,6 +415,13 @@ def main(argv: list[str] | None = None) -> int:
         type=int,
         default=20,
         help=f"VMAS step calls with num_envs={VMAS_BATCH} (each counts {VMAS_BATCH} env-steps)",
+    )
+    parser.add_argument(
+        "--profile",
+        type=int,
+        default=0,
+        metavar="STEPS",
+        help="also cProfile this many steps (40 obstacles, labels on) and print the top functions",
     )
     args = parser.parse_args(argv)
     if args.steps < 1:
@@ -484,6 +528,8 @@ def main(argv: list[str] | None = None) -> int:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(results, indent=2))
         print(f"wrote {args.json}")
+    if args.profile > 0:
+        profile_env(make_config(VMAS_OBSTACLES, True), args.profile, args.seed)
     return 0
 
 
