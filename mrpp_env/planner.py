@@ -37,8 +37,12 @@ Configuration space
     ``min_v |q - v| + D_g(v)`` over vertices ``v`` visible from ``q``. The bounds
     ``|q - v| + D_g(v)`` are computed for all ``v`` and visibility is tested in
     increasing order of the bound, stopping at the first visible vertex (its bound is
-    then exactly the minimum), so a query usually costs one or two segment tests.
-    All queries of one call run in a single numba kernel.
+    then exactly the minimum). Only vertices at which the segment from ``q`` is tangent
+    to their octagon are candidates (the first bend of a shortest path is such a
+    vertex), and when consecutive queries share a goal (the 9 candidate moves of one
+    robot) the previous answer plus the hop between them bounds the next one, so
+    vertices above that bound are never scanned; neither shortcut changes a result.
+    All queries of one call run in a single numba kernel (~1.3 µs per query).
 
     Points in the inflation zone: robots may physically be closer to an obstacle than
     ``r + margin`` (a candidate move may also end there). Such a point, or one outside
@@ -59,8 +63,8 @@ Configuration space
     goal, seeded at the free nodes of the goal's cell with their Euclidean offsets,
     gives a field of shape ``(G, n, n)``. Query: bilinear interpolation of the field
     when the 4 surrounding nodes are finite, else ``min(field(node) + |q - node|)`` over
-    the finite nodes of the first ring around ``q`` that has any, plus two more rings
-    (``inf`` if none). The grid overestimates geodesic length by up to ~8 % with a
+    the free nodes of the first ring of nodes around ``q`` that has a free one, plus two
+    more rings (the nearest free nodes; ``inf`` if they cannot reach the goal). The grid overestimates geodesic length by up to ~8 % with a
     direction bias; it exists to reproduce the paper.
 
 :func:`fine_grid_reference_distance`
@@ -101,8 +105,6 @@ EPS_FREE: float = 1e-9
 """A point is blocked only when it is deeper than this (metres) inside an octagon."""
 EPS_SEGMENT: float = 1e-7
 """Octagons are shrunk by this (metres) for segment visibility tests (touching is free)."""
-
-_INF = np.inf
 
 
 @runtime_checkable
@@ -164,9 +166,7 @@ def _octagon_data(
     offsets = offsets[:, order]
     centre = polys.mean(axis=1)
     radius = np.linalg.norm(polys - centre[:, None, :], axis=-1).max(axis=1, initial=0.0)
-    bbox = np.concatenate(
-        [polys.min(axis=1), polys.max(axis=1), centre, radius[:, None]], axis=1
-    )
+    bbox = np.concatenate([polys.min(axis=1), polys.max(axis=1), centre, radius[:, None]], axis=1)
     return (
         polys,
         np.ascontiguousarray(normals),
@@ -328,7 +328,9 @@ def _boundary_crossings(polys, bbox, lo, hi, normals, offsets, eps):  # pragma: 
 
 
 @njit(cache=True)
-def _project_free(qx, qy, lo, hi, polys, normals, offsets, bbox, crossings, eps):  # pragma: no cover
+def _project_free(
+    qx, qy, lo, hi, polys, normals, offsets, bbox, crossings, eps
+):  # pragma: no cover
     """Nearest free point to q: ``(x, y, distance)``; distance 0 if q is free, inf if none."""
     cx = min(max(qx, lo), hi)
     cy = min(max(qy, lo), hi)
@@ -398,7 +400,9 @@ def _project_free(qx, qy, lo, hi, polys, normals, offsets, bbox, crossings, eps)
 
 
 @njit(cache=True)
-def _project_points(points, lo, hi, polys, normals, offsets, bbox, crossings, eps):  # pragma: no cover
+def _project_points(
+    points, lo, hi, polys, normals, offsets, bbox, crossings, eps
+):  # pragma: no cover
     """Vectorised :func:`_project_free`: (K, 2) points -> (K, 2) projections, (K,) distances."""
     k_count = points.shape[0]
     proj = np.empty((k_count, 2))
@@ -519,10 +523,8 @@ def _visibility_query(
     goal_ids,
     lo,
     hi,
-    verts,
-    prev_v,
-    next_v,
-    vert_dist,
+    goal_vertices,
+    goal_vertex_count,
     goals,
     goal_extra,
     polys,
@@ -535,61 +537,95 @@ def _visibility_query(
 ):  # pragma: no cover
     """(K,) geodesic distances of points (K, 2) to goals ``goal_ids`` (K,).
 
-    Candidate vertices are those with a finite goal distance at which the segment from
-    the query is tangent to the vertex's octagon (the first bend of a shortest path is
-    such a vertex); they are popped from a min-heap of ``|q - v| + D_g(v)`` and the
-    first visible one gives the exact distance.
+    ``goal_vertices[g, j]`` = ``[x, y, prev_x, prev_y, next_x, next_y, D_g]`` of the
+    ``goal_vertex_count[g]`` vertices reachable from goal ``g``, sorted by ``D_g``.
+    Candidate vertices are those at which the segment from the query is tangent to the
+    vertex's octagon (the first bend of a shortest path is such a vertex); they are
+    popped from a min-heap of ``|q - v| + D_g(v)`` and the first visible one gives the
+    exact distance. When the previous query had the same goal and sees this one,
+    ``U = |q - q_prev| + d(q_prev)`` bounds the answer and vertices with a bound above
+    ``U`` are never scanned; this cannot change the result (the popped prefix of the
+    heap is the same), only the time.
     """
     k_count = points.shape[0]
-    n = verts.shape[0]
+    n = goal_vertices.shape[1]
     out = np.empty(k_count)
     key = np.empty(n)
     idx = np.empty(n, dtype=np.int64)
+    prev_g = -1
+    prev_x = 0.0
+    prev_y = 0.0
+    prev_inner = np.inf
     for k in range(k_count):
         g = goal_ids[k]
         qx, qy, extra = _project_free(
             points[k, 0], points[k, 1], lo, hi, polys, normals, offsets, bbox, crossings, eps_free
         )
-        extra += goal_extra[g]
-        if not math.isfinite(extra):
-            out[k] = np.inf
-            continue
         gx = goals[g, 0]
         gy = goals[g, 1]
-        if not _segment_blocked(qx, qy, gx, gy, normals, offsets, bbox, eps_seg):
-            out[k] = math.hypot(gx - qx, gy - qy) + extra
-            continue
-        size = 0
-        for v in range(n):
-            dv = vert_dist[g, v]
-            if dv == np.inf:
-                continue
-            vx = verts[v, 0]
-            vy = verts[v, 1]
-            dx = vx - qx
-            dy = vy - qy
-            s1 = dx * (prev_v[v, 1] - vy) - dy * (prev_v[v, 0] - vx)
-            s2 = dx * (next_v[v, 1] - vy) - dy * (next_v[v, 0] - vx)
-            if s1 * s2 < 0.0:  # both octagon neighbours strictly on opposite sides
-                tol = 1e-9 * (abs(dx) + abs(dy))
-                if (s1 > tol and s2 < -tol) or (s1 < -tol and s2 > tol):
+        inner = np.inf
+        if not math.isfinite(extra + goal_extra[g]):
+            pass
+        elif not _segment_blocked(qx, qy, gx, gy, normals, offsets, bbox, eps_seg):
+            inner = math.hypot(gx - qx, gy - qy)
+        else:
+            upper = np.inf
+            if prev_g == g and prev_inner < np.inf:
+                step = math.hypot(qx - prev_x, qy - prev_y)
+                if step < 1.0 and not _segment_blocked(
+                    qx, qy, prev_x, prev_y, normals, offsets, bbox, eps_seg
+                ):
+                    upper = step + prev_inner
+            cut = upper * (1.0 + 1e-9) + 1e-12
+            size = 0
+            for j in range(goal_vertex_count[g]):
+                dv = goal_vertices[g, j, 6]
+                if dv > cut:
+                    break
+                vx = goal_vertices[g, j, 0]
+                vy = goal_vertices[g, j, 1]
+                dx = vx - qx
+                dy = vy - qy
+                if max(abs(dx), abs(dy)) + dv > cut:
                     continue
-            key[size] = math.sqrt(dx * dx + dy * dy) + dv
-            idx[size] = v
-            size += 1
-        for i in range(size // 2 - 1, -1, -1):
-            _sift_down(key, idx, i, size)
-        result = np.inf
-        while size > 0:
-            u = idx[0]
-            if not _segment_blocked(qx, qy, verts[u, 0], verts[u, 1], normals, offsets, bbox, eps_seg):
-                result = key[0]
-                break
-            size -= 1
-            key[0] = key[size]
-            idx[0] = idx[size]
-            _sift_down(key, idx, 0, size)
-        out[k] = result + extra
+                s1 = dx * (goal_vertices[g, j, 3] - vy) - dy * (goal_vertices[g, j, 2] - vx)
+                s2 = dx * (goal_vertices[g, j, 5] - vy) - dy * (goal_vertices[g, j, 4] - vx)
+                if s1 * s2 < 0.0:  # both octagon neighbours strictly on opposite sides
+                    tol = 1e-9 * (abs(dx) + abs(dy))
+                    if (s1 > tol and s2 < -tol) or (s1 < -tol and s2 > tol):
+                        continue
+                bound = math.sqrt(dx * dx + dy * dy) + dv
+                if bound > cut:
+                    continue
+                key[size] = bound
+                idx[size] = j
+                size += 1
+            for i in range(size // 2 - 1, -1, -1):
+                _sift_down(key, idx, i, size)
+            inner = upper  # fallback, reached only through rounding
+            while size > 0:
+                j = idx[0]
+                if not _segment_blocked(
+                    qx,
+                    qy,
+                    goal_vertices[g, j, 0],
+                    goal_vertices[g, j, 1],
+                    normals,
+                    offsets,
+                    bbox,
+                    eps_seg,
+                ):
+                    inner = key[0]
+                    break
+                size -= 1
+                key[0] = key[size]
+                idx[0] = idx[size]
+                _sift_down(key, idx, 0, size)
+        out[k] = inner + extra + goal_extra[g]
+        prev_g = g
+        prev_x = qx
+        prev_y = qy
+        prev_inner = inner
     return out
 
 
@@ -622,7 +658,7 @@ class VisibilityGraphPlanner:
         bbox: np.ndarray,
         crossings: np.ndarray,
         vertices: np.ndarray,
-        vertex_neighbours: tuple[np.ndarray, np.ndarray],
+        goal_vertices: tuple[np.ndarray, np.ndarray],
         edge_length: np.ndarray,
         vertex_distance: np.ndarray,
         projected_goals: np.ndarray,
@@ -637,7 +673,7 @@ class VisibilityGraphPlanner:
         self._bbox = bbox
         self._crossings = crossings
         self.vertices = vertices
-        self._prev, self._next = vertex_neighbours
+        self._goal_vertices, self._goal_vertex_count = goal_vertices
         self.edge_length = edge_length
         self.vertex_distance = vertex_distance
         self.projected_goals = projected_goals
@@ -658,7 +694,7 @@ class VisibilityGraphPlanner:
             inflation: obstacle and wall inflation in metres (robot radius + margin).
 
         Returns:
-            The planner. About 5-15 ms for 40 obstacles and 15 goals after compilation.
+            The planner (about 3 ms for 40 obstacles and 15 goals, once compiled).
         """
         obstacles, goals = _check_inputs(obstacles, goals, arena_size, inflation)
         arena_size = float(arena_size)
@@ -688,6 +724,14 @@ class VisibilityGraphPlanner:
         vertex_distance = _goal_vertex_distances(
             proj_goals, goal_offset, verts, edge_length, normals, offsets, bbox, EPS_SEGMENT
         )
+        # Per goal, the reachable vertices sorted by distance, packed for the query kernel.
+        order = np.argsort(vertex_distance, axis=1, kind="stable")
+        per_vertex = np.concatenate([verts, prev_v, next_v], axis=1)  # (V, 6)
+        goal_vertices = np.concatenate(
+            [per_vertex[order], np.take_along_axis(vertex_distance, order, axis=1)[..., None]],
+            axis=2,
+        )
+        goal_vertex_count = np.isfinite(vertex_distance).sum(axis=1).astype(np.int64)
         return cls(
             goals=goals,
             arena_size=arena_size,
@@ -698,7 +742,7 @@ class VisibilityGraphPlanner:
             bbox=bbox,
             crossings=crossings,
             vertices=verts,
-            vertex_neighbours=(prev_v, next_v),
+            goal_vertices=(np.ascontiguousarray(goal_vertices), goal_vertex_count),
             edge_length=edge_length,
             vertex_distance=vertex_distance,
             projected_goals=proj_goals,
@@ -729,10 +773,8 @@ class VisibilityGraphPlanner:
             goal_ids,
             self._lo,
             self._hi,
-            self.vertices,
-            self._prev,
-            self._next,
-            self.vertex_distance,
+            self._goal_vertices,
+            self._goal_vertex_count,
             self.projected_goals,
             self.goal_offset,
             self.polygons,
@@ -897,7 +939,7 @@ def _grid_fields(blocked, res, goals):  # pragma: no cover
 
 
 @njit(cache=True)
-def _grid_query(points, goal_ids, fields, res):  # pragma: no cover
+def _grid_query(points, goal_ids, fields, blocked, res):  # pragma: no cover
     """(K,) interpolated grid distances (see :class:`GridPlanner`)."""
     n = fields.shape[1]
     k_count = points.shape[0]
@@ -932,13 +974,13 @@ def _grid_query(points, goal_ids, fields, res):  # pragma: no cover
                 for j in range(max(cj - ring, 0), min(cj + ring, n - 1) + 1):
                     if not edge_i and j != cj - ring and j != cj + ring:
                         continue
-                    f = fields[g, i, j]
-                    if f < np.inf:
-                        d = f + math.hypot(qx - (i + 0.5) * res, qy - (j + 0.5) * res)
-                        if d < best:
-                            best = d
-                        if found_ring < 0:
-                            found_ring = ring
+                    if blocked[i, j]:
+                        continue
+                    if found_ring < 0:
+                        found_ring = ring
+                    d = fields[g, i, j] + math.hypot(qx - (i + 0.5) * res, qy - (j + 0.5) * res)
+                    if d < best:
+                        best = d
             ring += 1
         out[k] = best
     return out
@@ -1032,7 +1074,7 @@ class GridPlanner:
             )
         if goal_ids.size and (goal_ids.min() < 0 or goal_ids.max() >= len(self.goals)):
             raise ValueError(f"goal_ids must be in [0, {len(self.goals)}), got {goal_ids}")
-        return _grid_query(points, goal_ids, self.fields, self.resolution)
+        return _grid_query(points, goal_ids, self.fields, self.blocked, self.resolution)
 
 
 def build_distance_field(
@@ -1056,7 +1098,9 @@ def build_distance_field(
         return GridPlanner.build(
             obstacles, goals, config.arena_size, inflation, config.grid_resolution
         )
-    raise ValueError(f"EnvConfig.planner must be one of ('visibility', 'grid'), got {config.planner!r}")
+    raise ValueError(
+        f"EnvConfig.planner must be one of ('visibility', 'grid'), got {config.planner!r}"
+    )
 
 
 # ----------------------------------------------------------------------- reference search
@@ -1165,7 +1209,15 @@ def fine_grid_reference_distance(
     )
     return float(
         _reference_search(
-            free, res, int(si * n + sj), int(gi * n + gj), moves, normals, offsets, bbox, EPS_SEGMENT
+            free,
+            res,
+            int(si * n + sj),
+            int(gi * n + gj),
+            moves,
+            normals,
+            offsets,
+            bbox,
+            EPS_SEGMENT,
         )
     )
 
@@ -1217,7 +1269,9 @@ def _segment_box_distance(ax, ay, bx, by, hx, hy):  # pragma: no cover
 
 
 @njit(cache=True)
-def _move_collides(positions, obstacles, directions, arena_size, radius, l_step):  # pragma: no cover
+def _move_collides(
+    positions, obstacles, directions, arena_size, radius, l_step
+):  # pragma: no cover
     n = positions.shape[0]
     a_count = directions.shape[0]
     m_count = obstacles.shape[0]
@@ -1318,11 +1372,14 @@ def expert_actions(
 ) -> tuple[np.ndarray, np.ndarray]:
     """The expert's labels: greedy descent of the geodesic distance field.
 
-    ``a* = argmin_a d(p + l_step·dir_a, G)`` over the 9 actions (stop included, with
-    ``d(p, G)``), a colliding move (:func:`move_collides` with the robot radius) costing
-    infinity; this is the paper's ``argmin_a [l_step + d(P_a, G)]`` since ``l_step`` is
-    constant. Ties go to the lowest index. A robot within ``config.goal_tolerance``
-    (Euclidean) of its goal, or whose every candidate is infinite, gets ``STOP_ACTION``.
+    ``a* = argmin_a d(p + l_step·dir_a, G)`` over the 8 moves, a colliding move
+    (:func:`move_collides` with the robot radius) costing infinity; this is the paper's
+    ``argmin_a [l_step + d(P_a, G)]`` since ``l_step`` is constant. Ties go to the
+    lowest index. As in the paper the expert stops only at the goal: ``STOP_ACTION``
+    when the robot is within ``config.goal_tolerance`` (Euclidean) of its goal, or when
+    every move collides. Stop is *not* a candidate elsewhere, so a robot in a local
+    minimum of the 8-direction descent keeps moving (and its label never teaches a
+    policy to freeze away from the goal).
 
     Args:
         field: the map's distance field.
@@ -1337,15 +1394,62 @@ def expert_actions(
     """
     positions = np.ascontiguousarray(positions, dtype=np.float64).reshape(-1, 2)
     goal_ids = np.ascontiguousarray(goal_ids, dtype=np.int64).reshape(-1)
-    n = positions.shape[0]
-    candidates = (positions[:, None, :] + config.l_step * ACTION_DIRECTIONS[None]).reshape(-1, 2)
-    cost = field.distance(candidates, np.repeat(goal_ids, 9)).reshape(n, 9)
-    distance_to_goal = cost[:, STOP_ACTION].copy()
-    cost[move_collides(positions, obstacles, config.arena_size, config.robot_radius, config.l_step)] = (
-        _INF
+    obstacles = np.ascontiguousarray(obstacles, dtype=np.float64).reshape(-1, 5)
+    candidates, candidate_goals = _expert_candidates(
+        positions, goal_ids, ACTION_DIRECTIONS, float(config.l_step)
     )
-    actions = np.argmin(cost, axis=1).astype(np.int64)
-    offset = positions - field.goals[goal_ids]
-    at_goal = np.hypot(offset[:, 0], offset[:, 1]) <= config.goal_tolerance
-    actions[at_goal | ~np.isfinite(cost.min(axis=1))] = STOP_ACTION
-    return actions, distance_to_goal
+    cost = np.asarray(field.distance(candidates, candidate_goals), dtype=np.float64)
+    collides = _move_collides(
+        positions,
+        obstacles,
+        ACTION_DIRECTIONS,
+        float(config.arena_size),
+        float(config.robot_radius),
+        float(config.l_step),
+    )
+    goals = np.ascontiguousarray(field.goals, dtype=np.float64)
+    return _select_actions(
+        cost, collides, positions, goals, goal_ids, float(config.goal_tolerance), STOP_ACTION
+    )
+
+
+@njit(cache=True)
+def _expert_candidates(positions, goal_ids, directions, l_step):  # pragma: no cover
+    """(9N, 2) candidate positions ``p + l_step·dir_a`` (robot-major) and their (9N,) goals."""
+    n = positions.shape[0]
+    a_count = directions.shape[0]
+    points = np.empty((n * a_count, 2))
+    ids = np.empty(n * a_count, dtype=np.int64)
+    for k in range(n):
+        for a in range(a_count):
+            points[k * a_count + a, 0] = positions[k, 0] + l_step * directions[a, 0]
+            points[k * a_count + a, 1] = positions[k, 1] + l_step * directions[a, 1]
+            ids[k * a_count + a] = goal_ids[k]
+    return points, ids
+
+
+@njit(cache=True)
+def _select_actions(
+    cost, collides, positions, goals, goal_ids, tolerance, stop
+):  # pragma: no cover
+    """Argmin over non-colliding candidates (ties: lowest index) and the stop rules."""
+    n = positions.shape[0]
+    a_count = collides.shape[1]
+    actions = np.empty(n, dtype=np.int64)
+    distance = np.empty(n)
+    for k in range(n):
+        distance[k] = cost[k * a_count + stop]
+        best = np.inf
+        choice = stop
+        for a in range(a_count):
+            if a == stop:
+                continue
+            c = cost[k * a_count + a]
+            if not collides[k, a] and c < best:
+                best = c
+                choice = a
+        g = goal_ids[k]
+        if math.hypot(positions[k, 0] - goals[g, 0], positions[k, 1] - goals[g, 1]) <= tolerance:
+            choice = stop
+        actions[k] = choice
+    return actions, distance
