@@ -29,8 +29,8 @@ from mrpp_env.planner import (
 
 W = 20.0
 RADIUS = 0.2
-INFLATION = 0.22
 CONFIG = EnvConfig()
+INFLATION = CONFIG.robot_radius + CONFIG.planner_margin  # the env's default
 SETTINGS = settings(
     max_examples=12,
     deadline=None,
@@ -228,7 +228,7 @@ def test_goal_in_inflation_zone_is_projected() -> None:
     obstacles = np.array([[10.0, 10.0, 2.0, 0.5, 0.0]])
     goal = np.array([[10.0, 10.35]])  # 0.1 m from the top side: inside the inflation
     planner = VisibilityGraphPlanner.build(obstacles, goal, W, INFLATION)
-    assert planner.goal_offset[0] == pytest.approx(0.12, abs=1e-12)
+    assert planner.goal_offset[0] == pytest.approx(INFLATION - 0.1, abs=1e-12)
     d = planner.distance(np.array([[10.0, 8.0]]), np.array([0]))[0]
     assert np.isfinite(d) and d > 2.35
 
@@ -285,20 +285,58 @@ def test_visibility_matches_fine_grid_reference(world: tuple[int, str, int]) -> 
     assert d_wide <= d_ref + 1e-9
 
 
-def test_visibility_matches_reference_without_narrow_corridors() -> None:
-    """Same inflation for both: within 1 % in the (vast) majority of random draws."""
-    close = []
-    for seed in range(12):
-        rng = np.random.default_rng(500 + seed)
-        obstacles = random_obstacles(rng, 30, ("simple", "complex")[seed % 2])
-        start, goal = free_points(rng, obstacles, 2, step=0.05)
-        planner = VisibilityGraphPlanner.build(obstacles, goal[None], W, INFLATION)
-        d_vis = planner.distance(start[None], np.array([0]))[0]
-        d_ref = fine_grid_reference_distance(obstacles, W, INFLATION, start, goal, 0.05, 5)
-        if np.isfinite(d_ref):
-            assert d_vis <= d_ref + 1e-9
-            close.append(d_ref <= 1.01 * d_vis)
-    assert len(close) >= 8 and np.mean(close) >= 0.8
+def _separation(p: np.ndarray, q: np.ndarray) -> float:
+    """Distance between two convex polygons (V, 2), 0 when they overlap (SAT)."""
+    for poly in (p, q):
+        edges = np.roll(poly, -1, axis=0) - poly
+        normals = np.stack([edges[:, 1], -edges[:, 0]], axis=1)
+        pp, qq = p @ normals.T, q @ normals.T
+        if np.any((pp.max(0) < qq.min(0)) | (qq.max(0) < pp.min(0))):
+            break
+    else:
+        return 0.0
+    d = [
+        point_segment_distance(v[None], a, np.roll(a, -1, 0)).min()
+        for a, b in ((p, q), (q, p))
+        for v in b
+    ]
+    return float(min(d))
+
+
+def without_narrow_corridors(obstacles: np.ndarray, gap: float) -> np.ndarray:
+    """Drop obstacles whose inflated octagon leaves a corridor narrower than ``gap``
+    (but open) to another octagon or to the free box; the reference grid cannot pass
+    such corridors, the exact planner can."""
+    polys = inflated_polygons(obstacles, INFLATION)
+    keep = np.ones(len(obstacles), dtype=bool)
+    for i, p in enumerate(polys):
+        box = np.concatenate([p - INFLATION, (W - INFLATION) - p]).min()
+        if 0.0 < box < gap:
+            keep[i] = False
+            continue
+        for j in range(i):
+            if keep[j] and 0.0 < _separation(p, polys[j]) < gap:
+                keep[i] = False
+                break
+    return obstacles[keep]
+
+
+@SETTINGS
+@given(world=world_strategy())
+def test_visibility_within_one_percent_of_fine_grid_reference(world) -> None:
+    """Same inflation for both, worlds without corridors narrower than 3 grid cells:
+    ``vis <= ref <= 1.01 vis`` and the same reachability."""
+    seed, map_type, count = world
+    rng = np.random.default_rng(seed)
+    obstacles = without_narrow_corridors(random_obstacles(rng, count, map_type), 0.15)
+    start, goal = free_points(rng, obstacles, 2, clearance=INFLATION + 0.01, step=0.05)
+    planner = VisibilityGraphPlanner.build(obstacles, goal[None], W, INFLATION)
+    d_vis = planner.distance(start[None], np.array([0]))[0]
+    d_ref = fine_grid_reference_distance(obstacles, W, INFLATION, start, goal, 0.05, 5)
+    assert np.isfinite(d_vis) == np.isfinite(d_ref)
+    assume(np.isfinite(d_vis))
+    assert d_vis <= d_ref + 1e-9
+    assert d_ref <= 1.01 * d_vis + 1e-9
 
 
 @SETTINGS
@@ -374,11 +412,12 @@ def test_grid_planner_close_to_visibility_planner() -> None:
     for seed in range(3):
         rng = np.random.default_rng(77 + seed)
         obstacles = random_obstacles(rng, 35, ("simple", "complex")[seed % 2])
-        goals = free_points(rng, obstacles, 15)
+        obstacles = without_narrow_corridors(obstacles, 0.15)  # the grid cannot pass them
+        goals = free_points(rng, obstacles, 15, clearance=INFLATION + 0.01)
         vis = VisibilityGraphPlanner.build(obstacles, goals, W, INFLATION)
         grid = GridPlanner.build(obstacles, goals, W, INFLATION, resolution=0.05)
         assert grid.fields.shape == (15, 400, 400)
-        pts = free_points(rng, obstacles, 60)
+        pts = free_points(rng, obstacles, 60, clearance=INFLATION + 0.01)
         ids = rng.integers(0, 15, size=60)
         dv, dg = vis.distance(pts, ids), grid.distance(pts, ids)
         assert np.array_equal(np.isfinite(dv), np.isfinite(dg))
