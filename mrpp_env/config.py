@@ -131,8 +131,8 @@ class EnvConfig:
         ``grid_resolution`` grid). The 0.1 m margin keeps the expert out of gaps
         narrower than 2·(r + margin) = 0.6 m, which a greedy 8-direction, 0.5 m-step
         robot rarely threads: measured over 48 expert episodes (30 and 40 obstacles,
-        both map types and placements, seeds 2000–2011) the team reaches 92.2 % of its
-        goals with a 0.02 m margin, 94.9 % with 0.05 m, 97.1 % with 0.1 m
+        both map types and placements, seeds 2000–2011) the team reaches 93.5 % of its
+        goals with a 0.02 m margin, 94.9 % with 0.05 m, 96.9 % with 0.1 m
         (``python benchmarks/expert_success.py`` reruns this). ``expert_labels``
         computes the expert action of every live robot each step into ``infos`` (9
         distance queries per robot).

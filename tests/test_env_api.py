@@ -262,3 +262,20 @@ def test_impossible_world_gives_clear_error() -> None:
     config = EnvConfig(n_obstacles=500, max_world_attempts=3)
     with pytest.raises(mrpp_env.WorldGenerationError, match="n_obstacles=500"):
         mrpp_env.generate_world(config, np.random.default_rng(0))
+
+
+def test_grid_planner_option_drives_the_team() -> None:
+    """The paper's grid planner as the expert: labels mostly agree with the exact one."""
+    exact = mrpp_env.parallel_env(n_obstacles=20)
+    grid = mrpp_env.parallel_env(n_obstacles=20, planner="grid")
+    _, infos_exact = exact.reset(seed=3)
+    _, infos_grid = grid.reset(options={"layout": exact.layout})
+    agree = np.mean(
+        [infos_exact[a]["expert_action"] == infos_grid[a]["expert_action"] for a in exact.agents]
+    )
+    assert agree >= 0.6
+    for a in exact.agents:
+        d_exact, d_grid = infos_exact[a]["distance_to_goal"], infos_grid[a]["distance_to_goal"]
+        assert d_exact <= d_grid + 0.05 <= 1.1 * d_exact + 0.1
+    metrics = mrpp_env.run_episode(grid, options={"layout": exact.layout})
+    assert metrics.success_rate >= 0.8
