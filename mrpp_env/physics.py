@@ -96,10 +96,11 @@ class PhysicsWorld:
             self._bodies.append(body)
         self._space = space
         self._parked = np.zeros(len(self._bodies), dtype=bool)
+        self._positions = self.positions
 
     @property
     def positions(self) -> np.ndarray:
-        """(N, 2) float64 robot centres in metres (a fresh array)."""
+        """(N, 2) float64 robot centres in metres, read from pymunk (a fresh array)."""
         return np.array([tuple(b.position) for b in self._bodies], dtype=np.float64)
 
     @property
@@ -117,7 +118,7 @@ class PhysicsWorld:
         Returns:
             ``(positions, collided)``: (N, 2) float64 centres after the step and (N,) bool.
         """
-        before = self.positions
+        before = self._positions
         moving = [
             (body, float(dx), float(dy))
             for body, (dx, dy), parked in zip(
@@ -138,6 +139,7 @@ class PhysicsWorld:
         for body, _, _ in moving:
             body.velocity = (0.0, 0.0)
         after = self.positions
+        self._positions = after
         commanded = np.where(self._parked[:, None], 0.0, displacements)
         error = np.hypot(*(after - before - commanded).T)
         return after, error > COLLISION_TOLERANCE
