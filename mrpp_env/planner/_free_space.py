@@ -1,0 +1,300 @@
+"""Free-space geometry kernels shared by the planners: inflated octagons, blocked points
+and segments, projection of points in the inflation zone onto free space."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from mrpp_env.geometry import inflated_polygons
+
+EPS_FREE: float = 1e-9
+"""A point is blocked only when it is deeper than this (metres) inside an octagon."""
+EPS_SEGMENT: float = 1e-7
+"""Octagons are shrunk by this (metres) for segment visibility tests (touching is free)."""
+
+
+def _check_inputs(
+    obstacles: np.ndarray, goals: np.ndarray, arena_size: float, inflation: float
+) -> tuple[np.ndarray, np.ndarray]:
+    obstacles = np.ascontiguousarray(obstacles, dtype=np.float64).reshape(-1, 5)
+    goals = np.ascontiguousarray(goals, dtype=np.float64).reshape(-1, 2)
+    if not (math.isfinite(inflation) and inflation > 0):
+        raise ValueError(f"inflation must be a finite number > 0, got {inflation!r}")
+    if not (math.isfinite(arena_size) and arena_size > 2 * inflation):
+        raise ValueError(f"arena_size must be > 2 * inflation, got {arena_size!r}")
+    return obstacles, goals
+
+
+def _octagon_data(
+    obstacles: np.ndarray, inflation: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Octagons and their half-planes.
+
+    Returns:
+        polys (M, 8, 2) ccw vertices; normals (M, 8, 2) outward unit normal of edge
+        i → i+1 (long sides first); offsets (M, 8) with ``n·p <= offset`` inside;
+        bbox (M, 7) ``[xmin, ymin, xmax, ymax, cx, cy, circumradius]``.
+    """
+    polys = np.ascontiguousarray(inflated_polygons(obstacles, inflation)).reshape(-1, 8, 2)
+    edges = np.roll(polys, -1, axis=1) - polys
+    normals = np.stack([edges[..., 1], -edges[..., 0]], axis=-1)
+    normals /= np.linalg.norm(normals, axis=-1, keepdims=True)
+    offsets = np.einsum("mij,mij->mi", normals, polys)
+    # Test the four long sides first: clipping and inside tests exit earlier.
+    order = [1, 3, 5, 7, 0, 2, 4, 6]
+    normals = normals[:, order]
+    offsets = offsets[:, order]
+    centre = polys.mean(axis=1)
+    radius = np.linalg.norm(polys - centre[:, None, :], axis=-1).max(axis=1, initial=0.0)
+    bbox = np.concatenate([polys.min(axis=1), polys.max(axis=1), centre, radius[:, None]], axis=1)
+    return (
+        polys,
+        np.ascontiguousarray(normals),
+        np.ascontiguousarray(offsets),
+        np.ascontiguousarray(bbox),
+    )
+
+
+@njit(cache=True)
+def _segment_blocked(ax, ay, bx, by, normals, offsets, bbox, eps):  # pragma: no cover
+    """True if segment a-b crosses the interior of an octagon shrunk by ``eps``."""
+    xmin = min(ax, bx)
+    xmax = max(ax, bx)
+    ymin = min(ay, by)
+    ymax = max(ay, by)
+    dx = bx - ax
+    dy = by - ay
+    length = math.sqrt(dx * dx + dy * dy)
+    for m in range(normals.shape[0]):
+        if (
+            xmax <= bbox[m, 0] + eps
+            or xmin >= bbox[m, 2] - eps
+            or ymax <= bbox[m, 1] + eps
+            or ymin >= bbox[m, 3] - eps
+        ):
+            continue
+        # Bounding circle against the segment's line.
+        if abs(dx * (bbox[m, 5] - ay) - dy * (bbox[m, 4] - ax)) >= bbox[m, 6] * length:
+            continue
+        t0 = 0.0
+        t1 = 1.0
+        hit = True
+        for i in range(normals.shape[1]):
+            nx = normals[m, i, 0]
+            ny = normals[m, i, 1]
+            num = offsets[m, i] - eps - (nx * ax + ny * ay)
+            den = nx * dx + ny * dy
+            if den == 0.0:
+                if num <= 0.0:
+                    hit = False
+                    break
+            elif den > 0.0:
+                t = num / den
+                if t < t1:
+                    t1 = t
+            else:
+                t = num / den
+                if t > t0:
+                    t0 = t
+            if t0 >= t1:
+                hit = False
+                break
+        if hit:
+            return True
+    return False
+
+
+@njit(cache=True)
+def _point_blocked(x, y, normals, offsets, bbox, eps):  # pragma: no cover
+    """True if (x, y) is deeper than ``eps`` inside some octagon."""
+    for m in range(normals.shape[0]):
+        if x <= bbox[m, 0] or x >= bbox[m, 2] or y <= bbox[m, 1] or y >= bbox[m, 3]:
+            continue
+        inside = True
+        for i in range(normals.shape[1]):
+            if normals[m, i, 0] * x + normals[m, i, 1] * y - offsets[m, i] >= -eps:
+                inside = False
+                break
+        if inside:
+            return True
+    return False
+
+
+@njit(cache=True)
+def _points_blocked(points, lo, hi, normals, offsets, bbox, eps):  # pragma: no cover
+    """(K,) bool: outside the box [lo, hi]² (by more than eps) or strictly in an octagon."""
+    out = np.zeros(points.shape[0], dtype=np.bool_)
+    for k in range(points.shape[0]):
+        x = points[k, 0]
+        y = points[k, 1]
+        if x < lo - eps or x > hi + eps or y < lo - eps or y > hi + eps:
+            out[k] = True
+        else:
+            out[k] = _point_blocked(x, y, normals, offsets, bbox, eps)
+    return out
+
+
+@njit(cache=True)
+def _boundary_crossings(polys, bbox, lo, hi, normals, offsets, eps):  # pragma: no cover
+    """Free intersection points of octagon edges with each other and with the box sides.
+
+    These (with the octagon vertices) are the corners of the free space's boundary;
+    the projection of a blocked point onto free space may land on one of them.
+
+    Returns:
+        (P, 2) float64 points.
+    """
+    m_count = polys.shape[0]
+    cap = 64
+    out = np.empty((cap, 2))
+    n = 0
+    for a in range(m_count):
+        for b in range(a, m_count + 1):
+            if b < m_count:
+                if b == a:
+                    continue
+                if (
+                    bbox[a, 2] < bbox[b, 0]
+                    or bbox[b, 2] < bbox[a, 0]
+                    or bbox[a, 3] < bbox[b, 1]
+                    or bbox[b, 3] < bbox[a, 1]
+                ):
+                    continue
+                n_other = 8
+            else:
+                n_other = 4  # the four box sides
+            for i in range(8):
+                px = polys[a, i, 0]
+                py = polys[a, i, 1]
+                rx = polys[a, (i + 1) % 8, 0] - px
+                ry = polys[a, (i + 1) % 8, 1] - py
+                for j in range(n_other):
+                    if b < m_count:
+                        qx = polys[b, j, 0]
+                        qy = polys[b, j, 1]
+                        sx = polys[b, (j + 1) % 8, 0] - qx
+                        sy = polys[b, (j + 1) % 8, 1] - qy
+                    else:  # box side j from corner j to corner j + 1 (ccw from (lo, lo))
+                        qx = lo if (j == 0 or j == 3) else hi
+                        qy = lo if (j == 0 or j == 1) else hi
+                        ex = lo if (j == 2 or j == 3) else hi
+                        ey = lo if j == 0 else (hi if (j == 1 or j == 2) else lo)
+                        sx = ex - qx
+                        sy = ey - qy
+                    den = rx * sy - ry * sx
+                    if abs(den) < 1e-15:
+                        continue
+                    wx = qx - px
+                    wy = qy - py
+                    t = (wx * sy - wy * sx) / den
+                    u = (wx * ry - wy * rx) / den
+                    if t < 0.0 or t > 1.0 or u < 0.0 or u > 1.0:
+                        continue
+                    x = px + t * rx
+                    y = py + t * ry
+                    if x < lo - eps or x > hi + eps or y < lo - eps or y > hi + eps:
+                        continue
+                    if _point_blocked(x, y, normals, offsets, bbox, eps):
+                        continue
+                    if n == cap:
+                        bigger = np.empty((2 * cap, 2))
+                        bigger[:n] = out[:n]
+                        out = bigger
+                        cap *= 2
+                    out[n, 0] = x
+                    out[n, 1] = y
+                    n += 1
+    return out[:n].copy()
+
+
+@njit(cache=True)
+def _project_free(
+    qx, qy, lo, hi, polys, normals, offsets, bbox, crossings, eps
+):  # pragma: no cover
+    """Nearest free point to q: ``(x, y, distance)``; distance 0 if q is free, inf if none."""
+    cx = min(max(qx, lo), hi)
+    cy = min(max(qy, lo), hi)
+    if not _point_blocked(cx, cy, normals, offsets, bbox, eps):
+        return cx, cy, math.hypot(qx - cx, qy - cy)
+    best = np.inf
+    bx = cx
+    by = cy
+    # Projections onto octagon edges.
+    for m in range(polys.shape[0]):
+        ddx = max(bbox[m, 0] - qx, 0.0, qx - bbox[m, 2])
+        ddy = max(bbox[m, 1] - qy, 0.0, qy - bbox[m, 3])
+        if math.hypot(ddx, ddy) >= best:
+            continue
+        for i in range(8):
+            ax = polys[m, i, 0]
+            ay = polys[m, i, 1]
+            ex = polys[m, (i + 1) % 8, 0] - ax
+            ey = polys[m, (i + 1) % 8, 1] - ay
+            ll = ex * ex + ey * ey
+            t = 0.0
+            if ll > 0.0:
+                t = min(max(((qx - ax) * ex + (qy - ay) * ey) / ll, 0.0), 1.0)
+            px = ax + t * ex
+            py = ay + t * ey
+            d = math.hypot(qx - px, qy - py)
+            if d >= best:
+                continue
+            if px < lo - eps or px > hi + eps or py < lo - eps or py > hi + eps:
+                continue
+            if _point_blocked(px, py, normals, offsets, bbox, eps):
+                continue
+            best = d
+            bx = px
+            by = py
+    # Projections onto the box sides and its corners.
+    for j in range(8):
+        if j == 0:
+            px, py = lo, cy
+        elif j == 1:
+            px, py = hi, cy
+        elif j == 2:
+            px, py = cx, lo
+        elif j == 3:
+            px, py = cx, hi
+        elif j == 4:
+            px, py = lo, lo
+        elif j == 5:
+            px, py = hi, lo
+        elif j == 6:
+            px, py = lo, hi
+        else:
+            px, py = hi, hi
+        d = math.hypot(qx - px, qy - py)
+        if d < best and not _point_blocked(px, py, normals, offsets, bbox, eps):
+            best = d
+            bx = px
+            by = py
+    # Corners of the free space's boundary.
+    for j in range(crossings.shape[0]):
+        d = math.hypot(qx - crossings[j, 0], qy - crossings[j, 1])
+        if d < best:
+            best = d
+            bx = crossings[j, 0]
+            by = crossings[j, 1]
+    return bx, by, best
+
+
+@njit(cache=True)
+def _project_points(
+    points, lo, hi, polys, normals, offsets, bbox, crossings, eps
+):  # pragma: no cover
+    """Vectorised :func:`_project_free`: (K, 2) points -> (K, 2) projections, (K,) distances."""
+    k_count = points.shape[0]
+    proj = np.empty((k_count, 2))
+    dist = np.empty(k_count)
+    for k in range(k_count):
+        x, y, d = _project_free(
+            points[k, 0], points[k, 1], lo, hi, polys, normals, offsets, bbox, crossings, eps
+        )
+        proj[k, 0] = x
+        proj[k, 1] = y
+        dist[k] = d
+    return proj, dist
