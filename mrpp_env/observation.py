@@ -157,7 +157,6 @@ class ObservationBuilder:
         self.config = config
         self.segments = np.ascontiguousarray(segments, dtype=np.float64)
         self.occluders = np.ascontiguousarray(occluders, dtype=np.float64)
-        self._cos, self._sin = ray_directions(config.lidar_rays)
 
     def lidar(self, positions: np.ndarray, robot: int) -> np.ndarray:
         """(R,) float64 lidar ranges of one robot in metres."""
@@ -171,6 +170,34 @@ class ObservationBuilder:
             cfg.lidar_range,
         )[0]
 
+    def sense(
+        self, positions: np.ndarray, active: np.ndarray, ids: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The raw sensing of robots ``ids``: what a stored snapshot must keep.
+
+        Args:
+            positions: (N, 2) float64 centres of all robots (parked ones occlude lidar).
+            active: (N,) bool live robots (the teammates that can be seen).
+            ids: (K,) int observers.
+
+        Returns:
+            ``(lidar, visible)``: (K, R) float32 ranges in metres and (K, N) bool, live
+            teammate ``j`` within ``r_fov`` with a clear line of sight from ``ids[k]``.
+        """
+        cfg = self.config
+        ids = np.asarray(ids, dtype=np.int64)
+        ranges = lidar_scan(
+            ids, positions, cfg.robot_radius, self.segments, cfg.lidar_rays, cfg.lidar_range
+        )
+        offsets = positions[None, :, :] - positions[ids][:, None, :]
+        dist = np.hypot(offsets[..., 0], offsets[..., 1])
+        teammate = active[None, :] & (ids[:, None] != np.arange(len(positions))[None, :])
+        rows, cols = np.nonzero(teammate & (dist <= cfg.r_fov))
+        visible = np.zeros((len(ids), len(positions)), dtype=np.bool_)
+        if len(rows):
+            visible[rows, cols] = line_of_sight(positions, ids[rows], cols, self.occluders)
+        return ranges.astype(np.float32), visible
+
     def build(
         self,
         positions: np.ndarray,
@@ -178,7 +205,7 @@ class ObservationBuilder:
         active: np.ndarray,
         observers: np.ndarray | None = None,
     ) -> TeamObservation:
-        """Observe the robots.
+        """Observe the robots (:meth:`sense`, then :func:`assemble_observations`).
 
         Args:
             positions: (N, 2) float64 centres of all robots (parked ones occlude lidar).
@@ -191,43 +218,64 @@ class ObservationBuilder:
         Returns:
             The observers' :class:`TeamObservation` (rows in robot-index order).
         """
-        cfg = self.config
         ids = np.flatnonzero(active if observers is None else observers).astype(np.int64)
-        k = len(ids)
-        n = cfg.n_robots
-        ranges = lidar_scan(
-            ids, positions, cfg.robot_radius, self.segments, cfg.lidar_rays, cfg.lidar_range
-        )
-        offsets = positions[None, :, :] - positions[ids][:, None, :]  # (K, N, 2)
-        dist = np.hypot(offsets[..., 0], offsets[..., 1])
-        teammate = active[None, :] & (ids[:, None] != np.arange(n)[None, :])
-        neighbor = teammate & (dist < cfg.r_com)
-        in_fov = teammate & (dist <= cfg.r_fov)
-        rows, cols = np.nonzero(in_fov)
-        visible = np.zeros((k, n), dtype=np.bool_)
-        if len(rows):
-            visible[rows, cols] = line_of_sight(positions, ids[rows], cols, self.occluders)
-        goal = goals[ids] - positions[ids]
-        maps = np.zeros((k, 3, cfg.local_map_size, cfg.local_map_size), dtype=np.float32)
-        _rasterise_kernel(
-            ranges,
-            self._cos,
-            self._sin,
-            float(cfg.lidar_range),
-            bool(cfg.map_fov_arc),
-            offsets,
-            visible,
-            goal_cells(goal, cfg.r_fov, cfg.local_map_size),
-            float(cfg.r_fov),
-            maps,
-        )
-        goal_len = np.hypot(goal[:, 0], goal[:, 1])
-        scale = np.minimum(1.0, cfg.r_fov / np.maximum(goal_len, 1e-12))
-        return TeamObservation(
-            robot_ids=ids,
-            local_map=maps,
-            lidar=ranges.astype(np.float32),
-            goal=np.clip(goal * scale[:, None], -cfg.r_fov, cfg.r_fov).astype(np.float32),
-            neighbor_mask=neighbor.astype(np.float32),
-            neighbor_offset=np.where(neighbor[..., None], offsets, 0.0).astype(np.float32),
-        )
+        lidar, visible = self.sense(positions, active, ids)
+        return assemble_observations(self.config, positions, goals, active, ids, lidar, visible)
+
+
+def assemble_observations(
+    config: EnvConfig,
+    positions: np.ndarray,
+    goals: np.ndarray,
+    active: np.ndarray,
+    ids: np.ndarray,
+    lidar: np.ndarray,
+    visible: np.ndarray,
+) -> TeamObservation:
+    """Observations from the raw sensing of :meth:`ObservationBuilder.sense`.
+
+    Deterministic and exact: the env and a stored data set snapshot that keep
+    ``positions``, ``goals``, ``active``, ``lidar`` (float32) and ``visible`` give
+    bit-identical observations.
+
+    Args:
+        config: the env config.
+        positions: (N, 2) float64 robot centres; goals: (N, 2) float64.
+        active: (N,) bool live robots (teammates in ``neighbor_*``).
+        ids: (K,) int observers.
+        lidar: (K, R) float32 ranges in metres.
+        visible: (K, N) bool teammates drawn in map channel 1.
+    """
+    cfg = config
+    ids = np.asarray(ids, dtype=np.int64)
+    positions = np.asarray(positions, dtype=np.float64)
+    n = len(positions)
+    offsets = positions[None, :, :] - positions[ids][:, None, :]  # (K, N, 2)
+    dist = np.hypot(offsets[..., 0], offsets[..., 1])
+    teammate = np.asarray(active)[None, :] & (ids[:, None] != np.arange(n)[None, :])
+    neighbor = teammate & (dist < cfg.r_com)
+    goal = np.asarray(goals, dtype=np.float64)[ids] - positions[ids]
+    maps = np.zeros((len(ids), 3, cfg.local_map_size, cfg.local_map_size), dtype=np.float32)
+    cos_t, sin_t = ray_directions(cfg.lidar_rays)
+    _rasterise_kernel(
+        np.ascontiguousarray(lidar, dtype=np.float64),
+        cos_t,
+        sin_t,
+        float(cfg.lidar_range),
+        bool(cfg.map_fov_arc),
+        offsets,
+        np.ascontiguousarray(visible, dtype=np.bool_),
+        goal_cells(goal, cfg.r_fov, cfg.local_map_size),
+        float(cfg.r_fov),
+        maps,
+    )
+    goal_len = np.hypot(goal[:, 0], goal[:, 1])
+    scale = np.minimum(1.0, cfg.r_fov / np.maximum(goal_len, 1e-12))
+    return TeamObservation(
+        robot_ids=ids,
+        local_map=maps,
+        lidar=np.asarray(lidar, dtype=np.float32),
+        goal=np.clip(goal * scale[:, None], -cfg.r_fov, cfg.r_fov).astype(np.float32),
+        neighbor_mask=neighbor.astype(np.float32),
+        neighbor_offset=np.where(neighbor[..., None], offsets, 0.0).astype(np.float32),
+    )
