@@ -216,6 +216,20 @@ class EnvConfig:
         """Edge length (metres) of one local-map cell: 2 r_fov / d."""
         return 2.0 * self.r_fov / self.local_map_size
 
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict of every field (``reward`` as a nested dict)."""
+        out = dataclasses.asdict(self)
+        out["obstacle_lengths"] = list(self.obstacle_lengths)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> EnvConfig:
+        """Inverse of :meth:`to_dict`; unknown keys raise ``ValueError``."""
+        data = dict(data)
+        if "obstacle_lengths" in data:
+            data["obstacle_lengths"] = tuple(data["obstacle_lengths"])
+        return cls().replace(**data)
+
     def replace(self, **overrides: Any) -> EnvConfig:
         """Return a copy with ``overrides`` applied; unknown names raise ``ValueError``.
 

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import collections
 from dataclasses import dataclass
+from typing import NoReturn
 
 import numpy as np
 
@@ -226,36 +227,67 @@ def generate_world(config: EnvConfig, rng: np.random.Generator) -> WorldLayout:
     return generate_world_with_field(config, rng)[0]
 
 
+def _try_placement(
+    config: EnvConfig,
+    obstacles: np.ndarray,
+    rng: np.random.Generator,
+    failures: collections.Counter[str],
+) -> tuple[WorldLayout, DistanceField] | None:
+    """One attempt at starts and goals on ``obstacles``; ``None`` (and a counted
+    failure reason) when placement or reachability fails."""
+    if config.placement == "grid":
+        starts = sample_grid_positions(obstacles, config, rng)
+    else:
+        starts = sample_free_positions(obstacles, config, rng)
+    if starts is None:
+        failures["placing the starts"] += 1
+        return None
+    goals = sample_free_positions(obstacles, config, rng, avoid=starts)
+    if goals is None:
+        failures["placing the goals"] += 1
+        return None
+    field = build_distance_field(config, obstacles, goals)
+    if not np.all(np.isfinite(field.distance(starts, np.arange(config.n_robots)))):
+        failures["goal reachability"] += 1
+        return None
+    return WorldLayout(obstacles=obstacles, starts=starts, goals=goals), field
+
+
+def _give_up(config: EnvConfig, failures: collections.Counter[str], what: str) -> NoReturn:
+    summary = ", ".join(f"{k}: {v}" for k, v in failures.most_common())
+    raise WorldGenerationError(
+        f"could not generate {what} for n_obstacles={config.n_obstacles}, "
+        f"n_robots={config.n_robots}, placement={config.placement!r}, "
+        f"arena_size={config.arena_size} in max_world_attempts={config.max_world_attempts} "
+        f"attempts (failures — {summary})"
+    )
+
+
 def generate_world_with_field(
     config: EnvConfig, rng: np.random.Generator
 ) -> tuple[WorldLayout, DistanceField]:
     """Like :func:`generate_world`, also returning the expert's distance field of the
     world (built anyway for the reachability check; the env reuses it at reset)."""
-
     failures: collections.Counter[str] = collections.Counter()
     for _ in range(config.max_world_attempts):
-        obstacles = sample_obstacles(config, rng)
-        if config.placement == "grid":
-            starts = sample_grid_positions(obstacles, config, rng)
-        else:
-            starts = sample_free_positions(obstacles, config, rng)
-        if starts is None:
-            failures["placing the starts"] += 1
-            continue
-        goals = sample_free_positions(obstacles, config, rng, avoid=starts)
-        if goals is None:
-            failures["placing the goals"] += 1
-            continue
-        field = build_distance_field(config, obstacles, goals)
-        dist = field.distance(starts, np.arange(config.n_robots))
-        if not np.all(np.isfinite(dist)):
-            failures["goal reachability"] += 1
-            continue
-        return WorldLayout(obstacles=obstacles, starts=starts, goals=goals), field
-    summary = ", ".join(f"{k}: {v}" for k, v in failures.most_common())
-    raise WorldGenerationError(
-        f"could not generate a world for n_obstacles={config.n_obstacles}, "
-        f"n_robots={config.n_robots}, placement={config.placement!r}, "
-        f"arena_size={config.arena_size} in max_world_attempts={config.max_world_attempts} "
-        f"attempts (failures — {summary})"
-    )
+        placed = _try_placement(config, sample_obstacles(config, rng), rng, failures)
+        if placed is not None:
+            return placed
+    _give_up(config, failures, "a world")
+
+
+def generate_placement(
+    config: EnvConfig, obstacles: np.ndarray, rng: np.random.Generator
+) -> tuple[WorldLayout, DistanceField]:
+    """New starts and goals (per ``config.placement``) on fixed ``obstacles``.
+
+    Used to draw several team snapshots of one world. Raises
+    :class:`WorldGenerationError` after ``config.max_world_attempts`` failed attempts.
+    """
+    failures: collections.Counter[str] = collections.Counter()
+    obstacles = np.asarray(obstacles, dtype=np.float64).reshape(-1, 5)
+    for _ in range(config.max_world_attempts):
+        placed = _try_placement(config, obstacles, rng, failures)
+        if placed is not None:
+            return placed
+    _give_up(config, failures, "a placement")

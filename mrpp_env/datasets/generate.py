@@ -1,0 +1,494 @@
+"""Generate the paper's expert data sets: sharded, deterministic, resumable.
+
+Data sets
+    ``simple-grid``, ``simple-random``, ``complex-grid``, ``complex-random``: map type ×
+    placement of :class:`mrpp_env.EnvConfig` (every other parameter from the base
+    config, by default the env defaults).
+Worlds and snapshots
+    World ``w`` (0, 1, …) draws everything from ``np.random.default_rng([seed,
+    dataset_id, w])``, so its content does not depend on the number of workers or on
+    which other worlds exist. Each world gives ``snapshots_per_world`` team snapshots
+    (default 4; the last world may give fewer so that the total is exactly the number
+    asked for):
+
+    * ``source="snapshot"`` (default, as the paper): every snapshot is a fresh placement
+      of starts and goals (per the data set's placement rule) on the world's obstacles;
+      the snapshot is the team at its starts.
+    * ``source="rollout"``: one placement, an expert-driven episode in the env, and the
+      snapshots are states sampled uniformly (without replacement) among its steps
+      that still have a live robot; finished robots are parked (inactive) there.
+Splits
+    By world, 3:1:1 train:test:val, cyclically: world ``w`` belongs to
+    ``("train", "train", "train", "test", "val")[w % 5]``. No world is in two splits.
+Sample
+    One snapshot = the world's obstacles and, per robot, its position, goal, whether it
+    is live, its float32 lidar ranges, which teammates it sees (line of sight), its
+    expert label and its geodesic distance to goal. Observations (local maps included)
+    and the communication graph are re-assembled from these at load time, bit-exactly
+    (:func:`mrpp_env.observation.assemble_observations`): storing the 3×40×40 maps would
+    cost 19 KB per robot, the lidar costs ~0.7 KB per robot after shuffle + zlib.
+Storage
+    Shards ``{split}-{index:05d}.shard`` (:mod:`mrpp_env.datasets.shards`) of up to
+    ``snapshots_per_shard`` snapshots of consecutive worlds of one split, and
+    ``manifest.json`` with the plan (data set, source, seed, counts, config), every
+    shard's split, worlds, snapshot count, size and SHA-256, and label / neighbour
+    statistics. A run writes the manifest first (``"complete": false``) and rewrites it
+    when done; rerunning the same command skips every shard that is already on disk and
+    valid (resume), regenerates shards that are missing or damaged, and refuses a
+    folder that holds a data set generated with other parameters.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mrpp_env.config import EnvConfig
+from mrpp_env.datasets.shards import (
+    FORMAT_VERSION,
+    ShardError,
+    file_sha256,
+    read_shard,
+    write_shard,
+)
+from mrpp_env.env import MRPPParallelEnv
+from mrpp_env.geometry import obstacle_segments, wall_segments
+from mrpp_env.observation import ObservationBuilder
+from mrpp_env.planner import expert_actions
+from mrpp_env.world import generate_placement, generate_world_with_field
+
+DATASETS: dict[str, tuple[str, str]] = {
+    "simple-grid": ("simple", "grid"),
+    "simple-random": ("simple", "random"),
+    "complex-grid": ("complex", "grid"),
+    "complex-random": ("complex", "random"),
+}
+"""Data set name → (map_type, placement)."""
+SOURCES: tuple[str, ...] = ("snapshot", "rollout")
+SPLITS: tuple[str, ...] = ("train", "test", "val")
+SPLIT_CYCLE: tuple[str, ...] = ("train", "train", "train", "test", "val")
+MANIFEST = "manifest.json"
+
+
+def dataset_config(name: str, base: EnvConfig | None = None) -> EnvConfig:
+    """The env config of data set ``name`` (``base`` with its map type and placement)."""
+    if name not in DATASETS:
+        raise ValueError(f"dataset must be one of {sorted(DATASETS)}, got {name!r}")
+    map_type, placement = DATASETS[name]
+    return (base or EnvConfig()).replace(map_type=map_type, placement=placement)
+
+
+@dataclass(frozen=True)
+class ShardTask:
+    """One shard of the plan: consecutive worlds of one split and their snapshot counts."""
+
+    split: str
+    index: int
+    worlds: tuple[int, ...]
+    counts: tuple[int, ...]
+
+    @property
+    def filename(self) -> str:
+        return f"{self.split}-{self.index:05d}.shard"
+
+    @property
+    def snapshots(self) -> int:
+        return sum(self.counts)
+
+
+def plan_shards(
+    snapshots: int, snapshots_per_world: int, snapshots_per_shard: int
+) -> list[ShardTask]:
+    """Assign worlds to splits and shards (see the module docstring)."""
+    for name, value in (
+        ("snapshots", snapshots),
+        ("snapshots_per_world", snapshots_per_world),
+        ("snapshots_per_shard", snapshots_per_shard),
+    ):
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+    n_worlds = -(-snapshots // snapshots_per_world)
+    counts = [snapshots_per_world] * n_worlds
+    counts[-1] = snapshots - snapshots_per_world * (n_worlds - 1)
+    worlds_per_shard = max(1, snapshots_per_shard // snapshots_per_world)
+    tasks = []
+    for split in SPLITS:
+        members = [w for w in range(n_worlds) if SPLIT_CYCLE[w % len(SPLIT_CYCLE)] == split]
+        for index, start in enumerate(range(0, len(members), worlds_per_shard)):
+            chunk = tuple(members[start : start + worlds_per_shard])
+            tasks.append(ShardTask(split, index, chunk, tuple(counts[w] for w in chunk)))
+    return tasks
+
+
+def world_rng(seed: int, dataset: str, world: int) -> np.random.Generator:
+    """The generator of world ``world`` of ``dataset`` for ``seed``."""
+    return np.random.default_rng([seed, sorted(DATASETS).index(dataset), world])
+
+
+def _team_record(
+    config: EnvConfig,
+    builder: ObservationBuilder,
+    positions: np.ndarray,
+    goals: np.ndarray,
+    active: np.ndarray,
+    labels: np.ndarray,
+    distance: np.ndarray,
+    step: int,
+) -> dict[str, np.ndarray]:
+    """Arrays of one snapshot; rows of inactive robots hold zeros / -1 / nan."""
+    n, rays = config.n_robots, config.lidar_rays
+    ids = np.flatnonzero(active)
+    lidar = np.zeros((n, rays), dtype=np.float32)
+    visible = np.zeros((n, n), dtype=bool)
+    lidar[ids], visible[ids] = builder.sense(positions, active, ids)
+    return {
+        "positions": np.asarray(positions, dtype=np.float64),
+        "goals": np.asarray(goals, dtype=np.float64),
+        "active": np.asarray(active, dtype=bool),
+        "lidar": lidar,
+        "visible": visible,
+        "labels": np.where(active, labels, -1).astype(np.int8),
+        "distance": np.where(active, distance, np.nan).astype(np.float32),
+        "step": np.int32(step),
+    }
+
+
+def world_snapshots(
+    config: EnvConfig, source: str, count: int, rng: np.random.Generator
+) -> tuple[np.ndarray, list[dict[str, np.ndarray]]]:
+    """The obstacles of one world and ``count`` snapshot records drawn from ``rng``."""
+    layout, field = generate_world_with_field(config, rng)
+    edges = obstacle_segments(layout.obstacles)
+    builder = ObservationBuilder(
+        config, np.concatenate([edges, wall_segments(config.arena_size)]), edges
+    )
+    n = config.n_robots
+    everyone = np.ones(n, dtype=bool)
+    records = []
+    if source == "snapshot":
+        for k in range(count):
+            if k:
+                layout, field = generate_placement(config, layout.obstacles, rng)
+            labels, distance = expert_actions(
+                field, layout.starts, np.arange(n), layout.obstacles, config
+            )
+            records.append(
+                _team_record(
+                    config, builder, layout.starts, layout.goals, everyone, labels, distance, 0
+                )
+            )
+        return layout.obstacles, records
+    if source != "rollout":
+        raise ValueError(f"source must be one of {SOURCES}, got {source!r}")
+    states = list(_expert_rollout(config, layout))
+    picks = np.sort(rng.choice(len(states), size=count, replace=len(states) < count))
+    for t in picks:
+        positions, active, labels, distance = states[t]
+        records.append(
+            _team_record(config, builder, positions, layout.goals, active, labels, distance, t)
+        )
+    return layout.obstacles, records
+
+
+def _expert_rollout(config: EnvConfig, layout) -> Iterator[tuple[np.ndarray, ...]]:
+    """(positions, active, labels, distance) of every state of an expert episode that
+    still has a live robot (state t = after t steps)."""
+    env = MRPPParallelEnv(config.replace(expert_labels=True))
+    _, infos = env.reset(options={"layout": layout})
+    n = config.n_robots
+    while env.agents:
+        active = np.zeros(n, dtype=bool)
+        labels = np.full(n, -1, dtype=np.int64)
+        distance = np.full(n, np.nan)
+        for agent in env.agents:
+            i = env.possible_agents.index(agent)
+            active[i] = True
+            labels[i] = infos[agent]["expert_action"]
+            distance[i] = infos[agent]["distance_to_goal"]
+        yield env.positions, active, labels, distance
+        _, _, _, _, infos = env.step({a: infos[a]["expert_action"] for a in env.agents})
+
+
+@dataclass(frozen=True)
+class _Job:
+    task: ShardTask
+    config: EnvConfig
+    dataset: str
+    source: str
+    seed: int
+    out: Path
+
+
+def _shard_meta(job: _Job) -> dict[str, Any]:
+    t = job.task
+    return {
+        "dataset": job.dataset,
+        "source": job.source,
+        "seed": job.seed,
+        "split": t.split,
+        "index": t.index,
+        "worlds": list(t.worlds),
+        "counts": list(t.counts),
+        "config": job.config.to_dict(),
+    }
+
+
+def build_shard(job: _Job) -> dict[str, Any]:
+    """Generate and write one shard; returns its manifest entry."""
+    obstacles, world_of, records = [], [], []
+    for row, (world, count) in enumerate(zip(job.task.worlds, job.task.counts)):
+        obs, recs = world_snapshots(
+            job.config, job.source, count, world_rng(job.seed, job.dataset, world)
+        )
+        obstacles.append(obs)
+        world_of += [row] * len(recs)
+        records += recs
+    arrays = {key: np.stack([r[key] for r in records]) for key in records[0]}
+    arrays["world_row"] = np.asarray(world_of, dtype=np.int32)
+    arrays["world_ids"] = np.asarray(job.task.worlds, dtype=np.int64)
+    arrays["obstacles"] = np.stack(obstacles)
+    path = job.out / job.task.filename
+    size = write_shard(path, arrays, _shard_meta(job))
+    return _entry(job, path, size, arrays)
+
+
+def _entry(job: _Job, path: Path, size: int, arrays: dict[str, np.ndarray]) -> dict[str, Any]:
+    return {
+        "file": path.name,
+        "split": job.task.split,
+        "index": job.task.index,
+        "worlds": list(job.task.worlds),
+        "snapshots": job.task.snapshots,
+        "bytes": size,
+        "sha256": file_sha256(path),
+        "stats": shard_stats(job.config, arrays),
+    }
+
+
+def shard_stats(config: EnvConfig, arrays: dict[str, np.ndarray]) -> dict[str, list[int]]:
+    """Histograms of one shard: expert labels (9 bins) and live-neighbour counts per
+    live robot (0..N-1)."""
+    active = arrays["active"]
+    labels = arrays["labels"][active].astype(np.int64)
+    pos = arrays["positions"]
+    dist = np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1)
+    link = (dist < config.r_com) & active[:, :, None] & active[:, None, :]
+    link &= ~np.eye(config.n_robots, dtype=bool)[None]
+    degree = link.sum(axis=2)[active]
+    return {
+        "labels": np.bincount(labels, minlength=config.n_actions).tolist(),
+        "degree": np.bincount(degree, minlength=config.n_robots).tolist(),
+    }
+
+
+def _reuse(job: _Job) -> dict[str, Any] | None:
+    """The manifest entry of an existing valid shard for ``job``, else ``None``."""
+    path = job.out / job.task.filename
+    if not path.exists():
+        return None
+    try:
+        arrays, meta = read_shard(path)
+    except ShardError:
+        return None
+    if meta != json.loads(json.dumps(_shard_meta(job))):
+        return None
+    return _entry(job, path, path.stat().st_size, arrays)
+
+
+def _plan_record(
+    dataset: str,
+    source: str,
+    seed: int,
+    snapshots: int,
+    per_world: int,
+    per_shard: int,
+    config: EnvConfig,
+) -> dict[str, Any]:
+    return {
+        "format_version": FORMAT_VERSION,
+        "dataset": dataset,
+        "source": source,
+        "seed": seed,
+        "snapshots": snapshots,
+        "snapshots_per_world": per_world,
+        "snapshots_per_shard": per_shard,
+        "config": config.to_dict(),
+    }
+
+
+def _write_json(path: Path, data: dict[str, Any]) -> None:
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+@dataclass(frozen=True)
+class GenerationSummary:
+    """What one ``generate_dataset`` call did."""
+
+    out: Path
+    snapshots: int
+    generated_snapshots: int
+    reused_shards: int
+    seconds: float
+    bytes_total: int
+    label_histogram: list[int]
+    mean_degree: float
+
+    @property
+    def snapshots_per_second(self) -> float:
+        return self.generated_snapshots / self.seconds if self.seconds > 0 else float("nan")
+
+    @property
+    def bytes_per_snapshot(self) -> float:
+        return self.bytes_total / self.snapshots
+
+    def lines(self) -> list[str]:
+        hist = self.label_histogram
+        total = max(1, sum(hist))
+        labels = " ".join(f"{a}:{c / total:.1%}" for a, c in enumerate(hist))
+        return [
+            f"wrote {self.snapshots} snapshots to {self.out} "
+            f"({self.generated_snapshots} generated now, {self.reused_shards} shards reused)",
+            f"throughput {self.snapshots_per_second:.1f} snapshots/s over {self.seconds:.1f} s",
+            f"size {self.bytes_per_snapshot / 1024:.2f} KiB/snapshot "
+            f"({self.bytes_total / 2**20:.2f} MiB in all)",
+            f"labels (0-7 directions, 8 stop) {labels}",
+            f"mean neighbour degree {self.mean_degree:.2f}",
+        ]
+
+
+def generate_dataset(
+    dataset: str,
+    snapshots: int,
+    out: str | os.PathLike,
+    seed: int = 0,
+    workers: int = 1,
+    source: str = "snapshot",
+    snapshots_per_world: int = 4,
+    snapshots_per_shard: int = 256,
+    base_config: EnvConfig | None = None,
+    resume: bool = True,
+    progress: bool = True,
+) -> GenerationSummary:
+    """Generate (or finish generating) data set ``dataset`` into folder ``out``.
+
+    Args:
+        dataset: one of :data:`DATASETS`.
+        snapshots: total number of team snapshots.
+        out: output folder (created).
+        seed: master seed; the output is byte-identical for any ``workers``.
+        workers: processes (1 = in this process).
+        source: "snapshot" (fresh placements) or "rollout" (expert episodes).
+        snapshots_per_world: snapshots drawn from each world.
+        snapshots_per_shard: upper bound of snapshots per shard file.
+        base_config: env parameters other than map type and placement.
+        resume: reuse valid shards already in ``out``; with ``False`` every shard is
+            regenerated.
+        progress: show a tqdm bar.
+
+    Raises:
+        ValueError: bad arguments, or ``out`` holds a data set with other parameters.
+    """
+    from tqdm.auto import tqdm
+
+    config = dataset_config(dataset, base_config)
+    if source not in SOURCES:
+        raise ValueError(f"source must be one of {SOURCES}, got {source!r}")
+    if not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    tasks = plan_shards(snapshots, snapshots_per_world, snapshots_per_shard)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    plan = _plan_record(
+        dataset, source, seed, snapshots, snapshots_per_world, snapshots_per_shard, config
+    )
+    manifest_path = out / MANIFEST
+    if manifest_path.exists():
+        try:
+            previous = json.loads(manifest_path.read_text())
+        except ValueError as error:
+            raise ShardError(f"{manifest_path}: not valid JSON ({error})") from error
+        for key, value in plan.items():
+            if json.loads(json.dumps(value)) != previous.get(key):
+                raise ValueError(
+                    f"{out} holds a data set with {key}={previous.get(key)!r}, not {value!r}: "
+                    "use another --out folder (or delete this one)"
+                )
+    _write_json(manifest_path, {**plan, "complete": False})
+    for stale in out.glob(".*.tmp-*"):
+        stale.unlink()
+
+    jobs = [_Job(t, config, dataset, source, seed, out) for t in tasks]
+    entries: dict[str, dict[str, Any]] = {}
+    pending = []
+    for job in jobs:
+        entry = _reuse(job) if resume else None
+        if entry is None:
+            pending.append(job)
+        else:
+            entries[job.task.filename] = entry
+    start = time.perf_counter()
+    bar = tqdm(
+        total=snapshots,
+        initial=sum(e["snapshots"] for e in entries.values()),
+        desc=f"generate {dataset}",
+        unit="snap",
+        disable=not progress,
+    )
+    if workers == 1 or len(pending) <= 1:
+        results: Iterator[dict[str, Any]] = map(build_shard, pending)
+        pool = None
+    else:
+        pool = mp.get_context("fork" if os.name == "posix" else "spawn").Pool(workers)
+        results = pool.imap_unordered(build_shard, pending)
+    try:
+        for entry in results:
+            entries[entry["file"]] = entry
+            bar.update(entry["snapshots"])
+    finally:
+        if pool is not None:
+            pool.terminate()
+        bar.close()
+    seconds = time.perf_counter() - start
+
+    ordered = [entries[j.task.filename] for j in jobs]
+    labels = np.sum([e["stats"]["labels"] for e in ordered], axis=0).astype(int).tolist()
+    degree = np.sum([e["stats"]["degree"] for e in ordered], axis=0)
+    splits = {
+        split: {
+            "worlds": sum(len(e["worlds"]) for e in ordered if e["split"] == split),
+            "snapshots": sum(e["snapshots"] for e in ordered if e["split"] == split),
+            "shards": sum(1 for e in ordered if e["split"] == split),
+        }
+        for split in SPLITS
+    }
+    _write_json(
+        manifest_path,
+        {
+            **plan,
+            "complete": True,
+            "splits": splits,
+            "shards": [{k: v for k, v in e.items() if k != "stats"} for e in ordered],
+            "label_histogram": labels,
+            "degree_histogram": degree.astype(int).tolist(),
+        },
+    )
+    return GenerationSummary(
+        out=out,
+        snapshots=snapshots,
+        generated_snapshots=sum(j.task.snapshots for j in pending),
+        reused_shards=len(jobs) - len(pending),
+        seconds=seconds,
+        bytes_total=sum(e["bytes"] for e in ordered),
+        label_histogram=labels,
+        mean_degree=float((degree * np.arange(len(degree))).sum() / max(1, degree.sum())),
+    )

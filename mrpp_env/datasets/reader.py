@@ -1,0 +1,169 @@
+"""Read a generated data set: manifest, shards, and team snapshots as observations.
+
+:class:`DatasetReader` validates the manifest and, on first access, each shard (see
+:mod:`mrpp_env.datasets.shards`); :class:`Snapshot` re-assembles the observations
+(bit-identical to the env's) and the communication graph of one stored team state.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mrpp_env.config import EnvConfig
+from mrpp_env.datasets.generate import MANIFEST, SPLITS
+from mrpp_env.datasets.shards import FORMAT_VERSION, ShardError, file_sha256, read_shard
+from mrpp_env.graph import CommGraph, communication_graph
+from mrpp_env.observation import TeamObservation, assemble_observations
+
+
+@dataclass(frozen=True, eq=False)
+class Snapshot:
+    """One stored team state (N robots, R rays, M obstacles).
+
+    Attributes:
+        world: global world id.
+        obstacles: (M, 5) float64.
+        positions, goals: (N, 2) float64 metres.
+        active: (N,) bool live robots (the others are parked).
+        lidar: (N, R) float32 metres (zeros for inactive robots).
+        visible: (N, N) bool teammates in line of sight within r_fov.
+        labels: (N,) int8 expert actions, -1 for inactive robots.
+        distance: (N,) float32 geodesic distance to goal (nan for inactive robots).
+        step: env step of the state (0 for "snapshot" data sets).
+    """
+
+    config: EnvConfig
+    world: int
+    obstacles: np.ndarray
+    positions: np.ndarray
+    goals: np.ndarray
+    active: np.ndarray
+    lidar: np.ndarray
+    visible: np.ndarray
+    labels: np.ndarray
+    distance: np.ndarray
+    step: int
+
+    @property
+    def robot_ids(self) -> np.ndarray:
+        """(K,) int64 indices of the live robots (the rows of :meth:`observations`)."""
+        return np.flatnonzero(self.active)
+
+    def observations(self) -> TeamObservation:
+        """The live robots' observations, exactly as the env returned them."""
+        ids = self.robot_ids
+        return assemble_observations(
+            self.config,
+            self.positions,
+            self.goals,
+            self.active,
+            ids,
+            self.lidar[ids],
+            self.visible[ids],
+        )
+
+    def graph(self) -> CommGraph:
+        """Communication graph of the live robots (see :mod:`mrpp_env.graph`)."""
+        agents = [f"robot_{i}" for i in range(self.config.n_robots)]
+        return communication_graph(self.positions, self.active, self.config.r_com, agents)
+
+
+class DatasetReader:
+    """A data set folder written by :func:`mrpp_env.datasets.generate_dataset`.
+
+    Args:
+        root: the folder holding ``manifest.json`` and the shards.
+        verify_files: also check each shard file's SHA-256 against the manifest when
+            it is first loaded (the shard's own payload checksum is always checked).
+
+    Raises:
+        ShardError: missing / invalid / incomplete manifest or a wrong format version.
+    """
+
+    def __init__(self, root: str | os.PathLike, verify_files: bool = True) -> None:
+        self.root = Path(root)
+        path = self.root / MANIFEST
+        try:
+            manifest = json.loads(path.read_text())
+        except FileNotFoundError as error:
+            raise ShardError(f"{path}: no manifest (not a data set folder?)") from error
+        except ValueError as error:
+            raise ShardError(f"{path}: manifest is not valid JSON ({error})") from error
+        if manifest.get("format_version") != FORMAT_VERSION:
+            raise ShardError(
+                f"{path}: format version {manifest.get('format_version')!r}, this package "
+                f"reads {FORMAT_VERSION}; regenerate the data set"
+            )
+        if not manifest.get("complete"):
+            raise ShardError(f"{path}: generation did not finish; rerun it to resume")
+        self.manifest: dict[str, Any] = manifest
+        self.config = EnvConfig.from_dict(manifest["config"])
+        self.verify_files = verify_files
+        self._cache: dict[str, dict[str, np.ndarray]] = {}
+
+    def shards(self, split: str) -> list[dict[str, Any]]:
+        """Manifest entries of the shards of ``split``, in order."""
+        if split not in SPLITS:
+            raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+        return [s for s in self.manifest["shards"] if s["split"] == split]
+
+    def __len__(self) -> int:
+        return int(self.manifest["snapshots"])
+
+    def split_size(self, split: str) -> int:
+        return sum(s["snapshots"] for s in self.shards(split))
+
+    def load_shard(self, entry: dict[str, Any]) -> dict[str, np.ndarray]:
+        """The arrays of one shard (validated; cached by file name)."""
+        name = entry["file"]
+        if name not in self._cache:
+            path = self.root / name
+            if self.verify_files and path.exists() and file_sha256(path) != entry["sha256"]:
+                raise ShardError(f"{path}: file checksum differs from the manifest")
+            arrays, _ = read_shard(path)
+            if len(arrays["labels"]) != entry["snapshots"]:
+                raise ShardError(
+                    f"{path}: {len(arrays['labels'])} snapshots, manifest says {entry['snapshots']}"
+                )
+            self._cache[name] = arrays
+        return self._cache[name]
+
+    @cached_property
+    def _index(self) -> dict[str, list[tuple[dict[str, Any], int]]]:
+        return {
+            split: [(e, i) for e in self.shards(split) for i in range(e["snapshots"])]
+            for split in SPLITS
+        }
+
+    def snapshot(self, split: str, index: int) -> Snapshot:
+        """Snapshot ``index`` of ``split`` (0-based, shard order)."""
+        entries = self._index[split] if split in SPLITS else self.shards(split)
+        if not 0 <= index < len(entries):
+            raise IndexError(f"{split} has {len(entries)} snapshots, got index {index}")
+        entry, row = entries[index]
+        return snapshot_from_arrays(self.config, self.load_shard(entry), row)
+
+
+def snapshot_from_arrays(config: EnvConfig, arrays: dict[str, np.ndarray], row: int) -> Snapshot:
+    """Snapshot ``row`` of a shard's arrays."""
+    world_row = int(arrays["world_row"][row])
+    return Snapshot(
+        config=config,
+        world=int(arrays["world_ids"][world_row]),
+        obstacles=arrays["obstacles"][world_row],
+        positions=arrays["positions"][row],
+        goals=arrays["goals"][row],
+        active=arrays["active"][row],
+        lidar=arrays["lidar"][row],
+        visible=arrays["visible"][row],
+        labels=arrays["labels"][row],
+        distance=arrays["distance"][row],
+        step=int(arrays["step"][row]),
+    )
