@@ -21,8 +21,8 @@ Splits
     By world, 3:1:1 train:test:val, cyclically: world ``w`` belongs to
     ``("train", "train", "train", "test", "val")[w % 5]``. No world is in two splits.
 Sample
-    One snapshot = the world's obstacles and, per robot, its position, goal, whether it
-    is live, its float32 lidar ranges, which teammates it sees (line of sight), its
+    One snapshot = the world's obstacles and, per robot, its episode start (equal to
+    its position for "snapshot" data sets), position, goal, whether it is live, its float32 lidar ranges, which teammates it sees (line of sight), its
     expert label and its geodesic distance to goal. Observations (local maps included)
     and the communication graph are re-assembled from these at load time, bit-exactly
     (:func:`mrpp_env.observation.assemble_observations`): storing the 3×40×40 maps would
@@ -136,6 +136,7 @@ def world_rng(seed: int, dataset: str, world: int) -> np.random.Generator:
 def _team_record(
     config: EnvConfig,
     builder: ObservationBuilder,
+    starts: np.ndarray,
     positions: np.ndarray,
     goals: np.ndarray,
     active: np.ndarray,
@@ -150,6 +151,7 @@ def _team_record(
     visible = np.zeros((n, n), dtype=bool)
     lidar[ids], visible[ids] = builder.sense(positions, active, ids)
     return {
+        "starts": np.asarray(starts, dtype=np.float64),
         "positions": np.asarray(positions, dtype=np.float64),
         "goals": np.asarray(goals, dtype=np.float64),
         "active": np.asarray(active, dtype=bool),
@@ -182,7 +184,15 @@ def world_snapshots(
             )
             records.append(
                 _team_record(
-                    config, builder, layout.starts, layout.goals, everyone, labels, distance, 0
+                    config,
+                    builder,
+                    layout.starts,
+                    layout.starts,
+                    layout.goals,
+                    everyone,
+                    labels,
+                    distance,
+                    0,
                 )
             )
         return layout.obstacles, records
@@ -193,7 +203,9 @@ def world_snapshots(
     for t in picks:
         positions, active, labels, distance = states[t]
         records.append(
-            _team_record(config, builder, positions, layout.goals, active, labels, distance, t)
+            _team_record(
+                config, builder, layout.starts, positions, layout.goals, active, labels, distance, t
+            )
         )
     return layout.obstacles, records
 

@@ -30,6 +30,9 @@ class Snapshot:
     Attributes:
         world: global world id.
         obstacles: (M, 5) float64.
+        starts: (N, 2) float64 start of the episode the state belongs to (replay it
+            with ``WorldLayout(obstacles, starts, goals)``; equals ``positions`` for
+            "snapshot" data sets).
         positions, goals: (N, 2) float64 metres.
         active: (N,) bool live robots (the others are parked).
         lidar: (N, R) float32 metres (zeros for inactive robots).
@@ -42,6 +45,7 @@ class Snapshot:
     config: EnvConfig
     world: int
     obstacles: np.ndarray
+    starts: np.ndarray
     positions: np.ndarray
     goals: np.ndarray
     active: np.ndarray
@@ -158,6 +162,7 @@ def snapshot_from_arrays(config: EnvConfig, arrays: dict[str, np.ndarray], row: 
         config=config,
         world=int(arrays["world_ids"][world_row]),
         obstacles=arrays["obstacles"][world_row],
+        starts=arrays["starts"][row],
         positions=arrays["positions"][row],
         goals=arrays["goals"][row],
         active=arrays["active"][row],
