@@ -8,6 +8,9 @@ generated world; prints the episode metrics and writes an animated GIF.
 same command to resume an interrupted run.
 
 ``mrpp dataset-stats DIR`` — label / neighbour / distance report of a data set.
+
+``mrpp train --model NAME --hops H --data DIR --out RUN`` — behaviour cloning
+(:mod:`mrpp_agents.train`; needs torch, imported only by this command).
 """
 
 from __future__ import annotations
@@ -63,6 +66,44 @@ def _dataset_stats(args: argparse.Namespace) -> int:
     return 0
 
 
+def _option(text: str) -> tuple[str, object]:
+    """``key=value`` with value read as JSON when it parses (numbers, bools), else str."""
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"--option must be key=value, got {text!r}")
+    key, raw = text.split("=", 1)
+    try:
+        value = json.loads(raw)
+    except ValueError:
+        value = raw
+    return key, value
+
+
+def _train(args: argparse.Namespace) -> int:
+    from mrpp_agents.train import TrainConfig, train
+
+    config = TrainConfig(
+        epochs=args.epochs,
+        iterations=args.iterations,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        weight_decay=args.weight_decay,
+        seed=args.seed,
+        num_workers=args.workers,
+        device=args.device,
+    )
+    result = train(
+        args.model,
+        args.data,
+        args.out,
+        hops=args.hops,
+        config=config,
+        model_options=dict(args.option),
+        resume=args.resume,
+    )
+    print(json.dumps(result, indent=2))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mrpp", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -92,6 +133,29 @@ def build_parser() -> argparse.ArgumentParser:
     stats = sub.add_parser("dataset-stats", help="write stats.json/.md/.png of a data set")
     stats.add_argument("dir", type=Path)
     stats.set_defaults(func=_dataset_stats)
+
+    tr = sub.add_parser("train", help="behaviour cloning of a policy on a data set")
+    tr.add_argument("--model", required=True, help="cnn, graphsage, magat, ggnn or geognn")
+    tr.add_argument("--hops", type=int, default=2)
+    tr.add_argument("--data", type=Path, required=True, help="data set folder")
+    tr.add_argument("--out", type=Path, required=True, help="run directory")
+    tr.add_argument("--epochs", type=int, default=100)
+    tr.add_argument("--iterations", type=int, default=1000, help="batches per epoch")
+    tr.add_argument("--batch-size", type=int, default=16, help="team snapshots per batch")
+    tr.add_argument("--lr", type=float, default=1e-3)
+    tr.add_argument("--weight-decay", type=float, default=1e-4)
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--device", default="cpu", help="cpu or cuda[:i]")
+    tr.add_argument("--workers", type=int, default=0, help="DataLoader workers")
+    tr.add_argument("--resume", action="store_true", help="continue the run in --out")
+    tr.add_argument(
+        "--option",
+        type=_option,
+        action="append",
+        default=[],
+        help="model option key=value, e.g. edge_basis=rbf (repeatable)",
+    )
+    tr.set_defaults(func=_train)
     return parser
 
 

@@ -1,0 +1,482 @@
+"""Torch data loading of the expert data sets (:mod:`mrpp_env.datasets`).
+
+One sample is one **team snapshot**: the K live robots of one stored team state, their
+observations (re-assembled bit-exactly as the env returns them), their expert labels and
+the team's communication graph (:mod:`mrpp_env.graph`).
+
+Pieces
+    :class:`TeamSnapshotDataset`
+        ``torch.utils.data.Dataset`` of one split; ``dataset[i]`` is a
+        :class:`TeamSample`. Worker-safe (see below).
+    :func:`collate_teams`
+        list of :class:`TeamSample` → :class:`TeamBatch` (flat layout, below).
+    :class:`ShardBlockSampler`
+        shuffling that stays cheap on sharded data (below).
+    :func:`make_loader`
+        a ``DataLoader`` wired with all of the above and a seeded generator.
+
+Batch layout: FLAT (graph-library style), not padded
+    A batch of B teams with K_b robots and E_b edges each is stored as ONE graph of
+    ``num_nodes = sum K_b`` nodes and ``num_edges = sum E_b`` edges, as
+    torch_geometric's ``Batch``:
+
+    =================  =====================  ===========================================
+    field              shape                  meaning
+    =================  =====================  ===========================================
+    node tensors       (sum K, ...)           teams' robots concatenated in team order
+    ``edge_index``     (2, sum E) int64       team b's node-local edges + ``ptr[b]``;
+                                              row 0 source j, row 1 target i
+    ``edge_attr``      (sum E, 2) float32     (r_ij metres, theta_ij radians)
+    ``batch``          (sum K,) int64         team index (0..B-1) of each node
+    ``ptr``            (B+1,) int64           node offsets: team b is nodes
+                                              ``ptr[b]:ptr[b+1]``
+    ``edge_ptr``       (B+1,) int64           edge offsets, likewise
+    =================  =====================  ===========================================
+
+    Why flat: teams have different sizes (robots that finished are parked in rollout
+    data sets) and very different edge counts, so padding to (B, K_max, ...) with a
+    (B, K_max, K_max) adjacency would waste memory and need masks in every layer. The
+    teams of a batch are *disjoint* subgraphs of one big graph (no edge ever joins two
+    teams, since edges are offset by their own team's ``ptr``), so a GNN layer is a
+    single gather / ``index_add_`` (scatter) over ``edge_index``, e.g. mean
+    aggregation::
+
+        src, dst = batch.edge_index
+        msg = h[src]                                         # (E, F)
+        agg = torch.zeros_like(h).index_add_(0, dst, msg)    # (sum K, F)
+        deg = torch.zeros(len(h)).index_add_(0, dst, torch.ones(len(dst)))
+        agg = agg / deg.clamp(min=1)[:, None]                # isolated robots: 0
+
+    and per-robot outputs line up with ``labels`` (sum K,) for cross-entropy. The CNN
+    encoder runs on ``local_map`` (sum K, 3, d, d) as one image batch.
+
+Worker safety and caching
+    The dataset pickles only its plan (root folder, split, config, shard entries and an
+    index), never decoded arrays: each process (the main one or a ``DataLoader``
+    worker) decodes the shards it needs itself and keeps the last ``cache_shards``
+    decoded shards in a small per-process LRU (default 4 shards; a 256-snapshot shard
+    of 15 robots decodes to ~6 MB, it takes ~30 ms to decode and ~0.2 ms to assemble
+    one sample). A cache inherited through ``fork`` is discarded (the cache is keyed
+    by process id).
+
+Shuffling
+    A uniform permutation of a large split visits a different shard at nearly every
+    sample, so with a small LRU it decodes a shard per sample (~100× slower).
+    :class:`ShardBlockSampler` (``make_loader(shuffle=True)``) instead permutes the
+    shards, groups them into blocks of ``block_shards`` (≤ the cache size), and
+    permutes the samples within each block; ``shuffle="uniform"`` gives the plain
+    permutation. Both are deterministic for a seed; successive epochs differ.
+
+Torch is imported here (``mrpp_agents`` requires it); :mod:`mrpp_env` never imports it.
+"""
+
+from __future__ import annotations
+
+import os
+from collections import OrderedDict
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset, Sampler
+
+from mrpp_env.config import EnvConfig
+from mrpp_env.datasets import DatasetReader, ShardError
+from mrpp_env.datasets.reader import Snapshot, snapshot_from_arrays
+from mrpp_env.datasets.shards import file_sha256, read_shard
+
+__all__ = [
+    "ShardBlockSampler",
+    "TeamBatch",
+    "TeamSample",
+    "TeamSnapshotDataset",
+    "collate_teams",
+    "make_loader",
+]
+
+# Per-node tensors: stacked / concatenated along dim 0 (one row per live robot).
+NODE_FIELDS: tuple[str, ...] = (
+    "robot_ids",
+    "local_map",
+    "lidar",
+    "goal",
+    "neighbor_mask",
+    "neighbor_offset",
+    "labels",
+    "distance",
+)
+
+
+@dataclass(frozen=True)
+class TeamSample:
+    """One team snapshot (K live robots of N, R lidar rays, E directed edges).
+
+    Attributes:
+        robot_ids: (K,) int64 index of each node among the N robots (``possible_agents``).
+        local_map: (K, 3, d, d) float32 local maps (obstacles, teammates, goal), {0, 1}.
+        lidar: (K, R) float32 ranges in metres.
+        goal: (K, 2) float32 (dx, dy) to the goal in metres, clipped to length r_fov.
+        neighbor_mask: (K, N) float32 1 for live teammates closer than r_com.
+        neighbor_offset: (K, N, 2) float32 (dx, dy) to those teammates in metres.
+        labels: (K,) int64 expert actions (0-7 directions, 8 stop).
+        distance: (K,) float32 geodesic distance to goal in metres.
+        edge_index: (2, E) int64 node-local (0..K-1); row 0 source j, row 1 target i.
+        edge_attr: (E, 2) float32 (r_ij metres, theta_ij radians in (-pi, pi]).
+        world: global world id; step: env step of the state; index: index in the split.
+    """
+
+    robot_ids: torch.Tensor
+    local_map: torch.Tensor
+    lidar: torch.Tensor
+    goal: torch.Tensor
+    neighbor_mask: torch.Tensor
+    neighbor_offset: torch.Tensor
+    labels: torch.Tensor
+    distance: torch.Tensor
+    edge_index: torch.Tensor
+    edge_attr: torch.Tensor
+    world: int
+    step: int
+    index: int
+
+    @property
+    def num_nodes(self) -> int:
+        return int(self.labels.shape[0])
+
+    @property
+    def num_edges(self) -> int:
+        return int(self.edge_index.shape[1])
+
+    @classmethod
+    def from_snapshot(cls, snapshot: Snapshot, index: int = -1) -> TeamSample:
+        """Tensors of one :class:`mrpp_env.datasets.Snapshot` (observations re-assembled)."""
+        obs = snapshot.observations()
+        graph = snapshot.graph()
+        ids = obs.robot_ids
+        return cls(
+            robot_ids=torch.from_numpy(np.asarray(ids, dtype=np.int64)),
+            local_map=torch.from_numpy(obs.local_map),
+            lidar=torch.from_numpy(obs.lidar),
+            goal=torch.from_numpy(obs.goal),
+            neighbor_mask=torch.from_numpy(obs.neighbor_mask),
+            neighbor_offset=torch.from_numpy(obs.neighbor_offset),
+            labels=torch.from_numpy(snapshot.labels[ids].astype(np.int64)),
+            distance=torch.from_numpy(snapshot.distance[ids].astype(np.float32)),
+            edge_index=torch.from_numpy(np.ascontiguousarray(graph.edge_index, dtype=np.int64)),
+            edge_attr=torch.from_numpy(np.ascontiguousarray(graph.edge_attr, dtype=np.float32)),
+            world=int(snapshot.world),
+            step=int(snapshot.step),
+            index=int(index),
+        )
+
+
+@dataclass
+class TeamBatch:
+    """B team snapshots in the flat layout of the module docstring.
+
+    Attributes:
+        robot_ids, local_map, lidar, goal, neighbor_mask, neighbor_offset, labels,
+            distance: the :class:`TeamSample` node tensors concatenated, (sum K, ...).
+        edge_index: (2, sum E) int64 batch-global node indices (source row 0, target
+            row 1); edges never join two teams.
+        edge_attr: (sum E, 2) float32 (r_ij metres, theta_ij radians).
+        batch: (sum K,) int64 team index of each node.
+        ptr: (B+1,) int64 node offsets; edge_ptr: (B+1,) int64 edge offsets.
+        worlds, steps, indices: (B,) int64 world id, env step and split index per team.
+        num_teams: B.
+    """
+
+    robot_ids: torch.Tensor
+    local_map: torch.Tensor
+    lidar: torch.Tensor
+    goal: torch.Tensor
+    neighbor_mask: torch.Tensor
+    neighbor_offset: torch.Tensor
+    labels: torch.Tensor
+    distance: torch.Tensor
+    edge_index: torch.Tensor
+    edge_attr: torch.Tensor
+    batch: torch.Tensor
+    ptr: torch.Tensor
+    edge_ptr: torch.Tensor
+    worlds: torch.Tensor
+    steps: torch.Tensor
+    indices: torch.Tensor
+    num_teams: int
+
+    @property
+    def num_nodes(self) -> int:
+        return int(self.labels.shape[0])
+
+    @property
+    def num_edges(self) -> int:
+        return int(self.edge_index.shape[1])
+
+    def _map(self, fn) -> TeamBatch:
+        return replace(
+            self,
+            **{
+                f.name: fn(getattr(self, f.name))
+                for f in fields(self)
+                if isinstance(getattr(self, f.name), torch.Tensor)
+            },
+        )
+
+    def to(self, device: str | torch.device, non_blocking: bool = False) -> TeamBatch:
+        """A copy with every tensor on ``device``."""
+        return self._map(lambda t: t.to(device, non_blocking=non_blocking))
+
+    def pin_memory(self) -> TeamBatch:
+        """A copy in page-locked memory (called by ``DataLoader(pin_memory=True)``;
+        needs an accelerator: plain tensors raise without one)."""
+        return self._map(lambda t: t.pin_memory())
+
+    def is_pinned(self) -> bool:
+        return all(
+            getattr(self, f.name).is_pinned()
+            for f in fields(self)
+            if isinstance(getattr(self, f.name), torch.Tensor)
+        )
+
+
+def collate_teams(samples: Sequence[TeamSample]) -> TeamBatch:
+    """Concatenate team samples into one flat :class:`TeamBatch` (module docstring).
+
+    Team b's nodes become ``ptr[b]:ptr[b+1]`` and its node-local edges are shifted by
+    ``ptr[b]``. Teams without edges (isolated robots) and, in principle, without nodes
+    are fine.
+    """
+    if not samples:
+        raise ValueError("collate_teams needs at least one sample")
+    nodes = torch.tensor([s.num_nodes for s in samples], dtype=torch.int64)
+    edges = torch.tensor([s.num_edges for s in samples], dtype=torch.int64)
+    ptr = torch.zeros(len(samples) + 1, dtype=torch.int64)
+    ptr[1:] = torch.cumsum(nodes, 0)
+    edge_ptr = torch.zeros(len(samples) + 1, dtype=torch.int64)
+    edge_ptr[1:] = torch.cumsum(edges, 0)
+    node_tensors = {name: torch.cat([getattr(s, name) for s in samples]) for name in NODE_FIELDS}
+    edge_index = torch.cat([s.edge_index for s in samples], dim=1)
+    edge_index += torch.repeat_interleave(ptr[:-1], edges)[None, :]
+    return TeamBatch(
+        **node_tensors,
+        edge_index=edge_index,
+        edge_attr=torch.cat([s.edge_attr for s in samples]),
+        batch=torch.repeat_interleave(torch.arange(len(samples)), nodes),
+        ptr=ptr,
+        edge_ptr=edge_ptr,
+        worlds=torch.tensor([s.world for s in samples], dtype=torch.int64),
+        steps=torch.tensor([s.step for s in samples], dtype=torch.int64),
+        indices=torch.tensor([s.index for s in samples], dtype=torch.int64),
+        num_teams=len(samples),
+    )
+
+
+class TeamSnapshotDataset(Dataset):
+    """The team snapshots of one split of a generated data set.
+
+    Args:
+        root: data set folder (``manifest.json`` + shards).
+        split: "train", "test" or "val".
+        cache_shards: decoded shards kept per process (LRU, ≥ 1).
+        verify_files: check each shard file's SHA-256 against the manifest when it is
+            decoded (the payload checksum is always checked).
+
+    Only the manifest is read here; shards are decoded lazily in the process that
+    needs them (see the module docstring).
+    """
+
+    def __init__(
+        self,
+        root: str | os.PathLike,
+        split: str = "train",
+        cache_shards: int = 4,
+        verify_files: bool = True,
+    ) -> None:
+        if not isinstance(cache_shards, int) or cache_shards < 1:
+            raise ValueError(f"cache_shards must be an integer >= 1, got {cache_shards!r}")
+        reader = DatasetReader(root, verify_files=verify_files)
+        self.root = Path(root)
+        self.split = split
+        self.cache_shards = cache_shards
+        self.verify_files = verify_files
+        self._config = reader.config
+        self.entries: list[dict[str, Any]] = reader.shards(split)
+        counts = np.array([e["snapshots"] for e in self.entries], dtype=np.int64)
+        self.shard_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        """(S+1,) first split index of each shard."""
+        self._cache: OrderedDict[int, dict[str, np.ndarray]] = OrderedDict()
+        self._cache_pid = os.getpid()
+
+    @property
+    def config(self) -> EnvConfig:
+        """The env config the data set was generated with."""
+        return self._config
+
+    @property
+    def num_shards(self) -> int:
+        return len(self.entries)
+
+    def __len__(self) -> int:
+        return int(self.shard_offsets[-1])
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_cache"] = OrderedDict()  # never ship decoded arrays to workers
+        return state
+
+    def locate(self, index: int) -> tuple[int, int]:
+        """(shard number, row in the shard) of split index ``index``."""
+        if not 0 <= index < len(self):
+            raise IndexError(f"{self.split} has {len(self)} snapshots, got index {index}")
+        shard = int(np.searchsorted(self.shard_offsets, index, side="right")) - 1
+        return shard, int(index - self.shard_offsets[shard])
+
+    def _shard(self, shard: int) -> dict[str, np.ndarray]:
+        if self._cache_pid != os.getpid():  # inherited through fork: not ours
+            self._cache = OrderedDict()
+            self._cache_pid = os.getpid()
+        arrays = self._cache.get(shard)
+        if arrays is not None:
+            self._cache.move_to_end(shard)
+            return arrays
+        entry = self.entries[shard]
+        path = self.root / entry["file"]
+        if self.verify_files and path.exists() and file_sha256(path) != entry["sha256"]:
+            raise ShardError(f"{path}: file checksum differs from the manifest")
+        arrays, _ = read_shard(path)
+        if len(arrays["labels"]) != entry["snapshots"]:
+            raise ShardError(
+                f"{path}: {len(arrays['labels'])} snapshots, manifest says {entry['snapshots']}"
+            )
+        self._cache[shard] = arrays
+        while len(self._cache) > self.cache_shards:
+            self._cache.popitem(last=False)
+        return arrays
+
+    def snapshot(self, index: int) -> Snapshot:
+        """The numpy :class:`mrpp_env.datasets.Snapshot` behind ``self[index]``."""
+        index = int(index)
+        if index < 0:
+            index += len(self)
+        shard, row = self.locate(index)
+        return snapshot_from_arrays(self._config, self._shard(shard), row)
+
+    def __getitem__(self, index: int) -> TeamSample:
+        index = int(index)
+        if index < 0:
+            index += len(self)
+        return TeamSample.from_snapshot(self.snapshot(index), index)
+
+
+class ShardBlockSampler(Sampler[int]):
+    """Shard-aware shuffling: permute shards, then samples within blocks of shards.
+
+    Each epoch: the shards are permuted, cut into consecutive blocks of
+    ``block_shards`` shards, and the split indices of each block are permuted; blocks
+    follow each other. With ``block_shards`` ≤ the dataset's ``cache_shards`` each
+    process decodes every shard about once per epoch.
+
+    Args:
+        dataset: the :class:`TeamSnapshotDataset`.
+        block_shards: shards mixed together (default the dataset's ``cache_shards``).
+        generator: torch generator (deterministic order for its seed).
+    """
+
+    def __init__(
+        self,
+        dataset: TeamSnapshotDataset,
+        block_shards: int | None = None,
+        generator: torch.Generator | None = None,
+    ) -> None:
+        self.offsets = torch.as_tensor(dataset.shard_offsets)
+        self.block_shards = int(block_shards or dataset.cache_shards)
+        if self.block_shards < 1:
+            raise ValueError(f"block_shards must be >= 1, got {block_shards!r}")
+        self.generator = generator
+
+    def __len__(self) -> int:
+        return int(self.offsets[-1])
+
+    def __iter__(self) -> Iterator[int]:
+        order = torch.randperm(len(self.offsets) - 1, generator=self.generator).tolist()
+        for start in range(0, len(order), self.block_shards):
+            block = torch.cat(
+                [
+                    torch.arange(int(self.offsets[s]), int(self.offsets[s + 1]))
+                    for s in order[start : start + self.block_shards]
+                ]
+            )
+            perm = torch.randperm(len(block), generator=self.generator)
+            yield from block[perm].tolist()
+
+
+def make_loader(
+    root: str | os.PathLike | TeamSnapshotDataset,
+    split: str = "train",
+    batch_size: int = 16,
+    shuffle: bool | str | None = None,
+    num_workers: int = 0,
+    seed: int = 0,
+    drop_last: bool = False,
+    pin_memory: bool = False,
+    cache_shards: int = 4,
+    persistent_workers: bool | None = None,
+    prefetch_factor: int | None = None,
+    **kwargs: Any,
+) -> DataLoader:
+    """A ``DataLoader`` of :class:`TeamBatch` es over one split.
+
+    Args:
+        root: data set folder, or an existing :class:`TeamSnapshotDataset`.
+        split: "train", "test" or "val" (ignored when ``root`` is a dataset).
+        batch_size: team snapshots per batch (the paper: 16).
+        shuffle: ``True`` → :class:`ShardBlockSampler`, ``"uniform"`` → uniform
+            permutation, ``False`` → split order; default ``True`` for "train" only.
+        num_workers: loader processes (0 = in this process).
+        seed: seeds the order (and the workers' base seed): the same seed gives the same
+            batches whatever ``num_workers``; each new epoch (iteration) a new order.
+        drop_last: drop the last incomplete batch.
+        pin_memory: page-locked batches (needs an accelerator).
+        cache_shards: per-process LRU size of decoded shards (also the shuffle block).
+        persistent_workers: keep workers between epochs (default: when num_workers > 0).
+        prefetch_factor: batches prefetched per worker (torch default when None).
+        **kwargs: passed on to ``DataLoader``.
+    """
+    if isinstance(root, TeamSnapshotDataset):
+        dataset = root
+        split = dataset.split
+    else:
+        dataset = TeamSnapshotDataset(root, split, cache_shards=cache_shards)
+    if shuffle is None:
+        shuffle = split == "train"
+    # Two generators: the sampler's draws then do not depend on how often the loader
+    # draws its workers' base seed (once per epoch, or once with persistent workers).
+    order = torch.Generator().manual_seed(int(seed))
+    generator = torch.Generator().manual_seed(int(seed) + 1)
+    if shuffle == "uniform":
+        sampler: Sampler[int] = torch.utils.data.RandomSampler(dataset, generator=order)
+    elif shuffle is True:
+        sampler = ShardBlockSampler(dataset, generator=order)
+    elif shuffle is False:
+        sampler = torch.utils.data.SequentialSampler(dataset)
+    else:
+        raise ValueError(f"shuffle must be True, False or 'uniform', got {shuffle!r}")
+    if persistent_workers is None:
+        persistent_workers = num_workers > 0
+    if num_workers > 0 and prefetch_factor is not None:
+        kwargs["prefetch_factor"] = prefetch_factor
+    return DataLoader(
+        dataset,
+        batch_size=batch_size,
+        sampler=sampler,
+        num_workers=num_workers,
+        collate_fn=collate_teams,
+        pin_memory=pin_memory,
+        drop_last=drop_last,
+        generator=generator,
+        persistent_workers=persistent_workers,
+        **kwargs,
+    )
