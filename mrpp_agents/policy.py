@@ -1,0 +1,263 @@
+"""One protocol for every team policy: scores per live robot, act = argmax.
+
+A :class:`Policy` maps the live robots' observations (and the env's ``infos``) to a
+``(9,)`` float64 *score* vector per robot — higher is better: logits, log-probabilities,
+negative costs, a one-hot label, anything whose order means preference. The executed
+action is the argmax (ties go to the lowest action index, ``np.argmax``'s rule). Wrappers
+such as :class:`mrpp_agents.safety.SafeSequentialPolicy` use the whole ranking, not
+only the top action.
+
+A policy is also a *team policy* in the sense of :mod:`mrpp_env.episode`: calling
+``policy(observations, infos)`` builds the communication graph from the observations
+and returns ``{agent: action}``, so ``mrpp_env.run_episode(env, policy)`` works.
+
+.. code-block:: python
+
+    import mrpp_env
+    from mrpp_agents.policy import ExpertPolicy, FunctionPolicy
+
+    env = mrpp_env.parallel_env()
+    metrics = mrpp_env.run_episode(env, ExpertPolicy(), seed=0)
+
+    toward_goal = FunctionPolicy(lambda obs: mrpp_env.geometry.ACTION_DIRECTIONS @ obs["goal"])
+
+Implementations here:
+
+* :class:`ExpertPolicy` — one-hot scores on ``infos[agent]["expert_action"]``.
+* :class:`FunctionPolicy` — a per-robot function ``obs -> (9,) scores`` (robots
+  independent; the quickest way to plug in an idea).
+* :class:`TorchPolicy` — a torch module ``net(local_map, edge_index, edge_attr) ->
+  logits`` over the team graph (torch imported lazily).
+
+Agent names are ``robot_0 … robot_{N-1}`` (the env's ``possible_agents``); ``N`` is read
+from the length of an observation's ``neighbor_mask``.
+"""
+
+from __future__ import annotations
+
+import abc
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+
+from mrpp_env.graph import CommGraph, graph_from_observations
+
+N_ACTIONS: int = 9
+"""Actions per robot: 0..7 move along ``n·pi/4`` (world frame), 8 stop."""
+
+STOP_ACTION: int = 8
+
+
+def possible_agents_from_observations(observations: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """``["robot_0", …, "robot_{N-1}"]`` with ``N = len(neighbor_mask)`` of any observation."""
+    if not observations:
+        return []
+    first = next(iter(observations.values()))
+    n = int(np.asarray(first["neighbor_mask"]).shape[0])
+    return [f"robot_{i}" for i in range(n)]
+
+
+def check_scores(agent: str, value: Any) -> np.ndarray:
+    """Validate one robot's scores: returns a (9,) float64 copy; ``ValueError`` if bad.
+
+    ``-inf`` is allowed (an action the policy rules out); NaN is not.
+    """
+    scores = np.array(value, dtype=np.float64)
+    if scores.shape != (N_ACTIONS,):
+        raise ValueError(
+            f"scores for agent {agent!r} must have shape ({N_ACTIONS},), got {scores.shape}"
+        )
+    if np.isnan(scores).any():
+        raise ValueError(f"scores for agent {agent!r} contain NaN: {scores}")
+    return scores
+
+
+def ranking(scores: np.ndarray) -> np.ndarray:
+    """Actions from most to least preferred: descending score, ties → lowest index.
+
+    Args:
+        scores: (9,) float scores.
+
+    Returns:
+        (9,) int64 action indices; ``ranking(s)[0] == np.argmax(s)``.
+    """
+    return np.argsort(-np.asarray(scores, dtype=np.float64), kind="stable").astype(np.int64)
+
+
+class Policy(abc.ABC):
+    """Team policy: scores for every live robot; act = argmax; callable as
+    ``policy(observations, infos)`` so ``mrpp_env.run_episode(env, policy)`` works.
+
+    Subclasses implement :meth:`scores`; override :meth:`reset` if they keep state
+    across steps (call it before each episode: ``run_episode`` does not).
+    """
+
+    def reset(self) -> None:  # noqa: B027 - an optional hook, deliberately a no-op
+        """Start a new episode (default: nothing to reset)."""
+
+    @abc.abstractmethod
+    def scores(
+        self,
+        observations: Mapping[str, dict],
+        graph: CommGraph,
+        infos: Mapping[str, dict],
+    ) -> dict[str, np.ndarray]:
+        """(9,) float64 preference per live agent (higher = better; e.g. logits).
+
+        Args:
+            observations: per live agent, the env's observation dict (see
+                :mod:`mrpp_env.observation`).
+            graph: the communication graph of those agents (node ``k`` is
+                ``graph.agents[k]``, in increasing robot index).
+            infos: per live agent, the env's info dict.
+
+        Returns:
+            ``{agent: (9,) float64}`` for every agent in ``observations``.
+        """
+
+    def act(
+        self,
+        observations: Mapping[str, dict],
+        graph: CommGraph,
+        infos: Mapping[str, dict],
+    ) -> dict[str, int]:
+        """``{agent: argmax of its scores}`` (ties → lowest action index)."""
+        scores = self.scores(observations, graph, infos)
+        missing = [a for a in observations if a not in scores]
+        if missing:
+            raise ValueError(
+                f"{type(self).__name__}.scores returned no scores for agent(s) {missing}"
+            )
+        return {a: int(np.argmax(check_scores(a, scores[a]))) for a in observations}
+
+    def __call__(
+        self, observations: Mapping[str, dict], infos: Mapping[str, dict]
+    ) -> dict[str, int]:
+        """Team-policy form: builds the graph from the observations, then :meth:`act`."""
+        if not observations:
+            return {}
+        graph = graph_from_observations(
+            observations, possible_agents_from_observations(observations)
+        )
+        return self.act(observations, graph, infos)
+
+
+class ExpertPolicy(Policy):
+    """One-hot scores on the env's expert label ``infos[agent]["expert_action"]``.
+
+    Needs the env's ``expert_labels=True`` (the default). The expert is privileged (it
+    plans on the global map); use it as the reference row, or as a teacher.
+    """
+
+    def scores(self, observations, graph, infos) -> dict[str, np.ndarray]:
+        out = {}
+        for agent in observations:
+            info = infos.get(agent, {})
+            if "expert_action" not in info:
+                raise ValueError(
+                    f"ExpertPolicy needs infos[{agent!r}]['expert_action']: create the env "
+                    "with expert_labels=True (the default) and pass its infos"
+                )
+            label = info["expert_action"]
+            if isinstance(label, bool) or not isinstance(label, (int, np.integer)):
+                raise ValueError(f"expert_action of {agent!r} is not an integer: {label!r}")
+            if not 0 <= int(label) < N_ACTIONS:
+                raise ValueError(
+                    f"expert_action of {agent!r} is {label!r}, outside 0..{N_ACTIONS - 1}"
+                )
+            one_hot = np.zeros(N_ACTIONS, dtype=np.float64)
+            one_hot[int(label)] = 1.0
+            out[agent] = one_hot
+        return out
+
+
+class FunctionPolicy(Policy):
+    """Wrap a per-robot function ``fn(obs) -> (9,) scores``; robots act independently.
+
+    Args:
+        fn: called with one robot's observation dict (keys ``local_map`` (3, d, d),
+            ``lidar`` (R,), ``goal`` (2,), ``neighbor_mask`` (N,), ``neighbor_offset``
+            (N, 2); float32, metres, world-aligned); returns 9 scores (any array-like).
+        name: shown in ``repr``.
+    """
+
+    def __init__(self, fn: Callable[[Mapping[str, np.ndarray]], Any], name: str | None = None):
+        if not callable(fn):
+            raise ValueError(f"FunctionPolicy needs a callable, got {fn!r}")
+        self.fn = fn
+        self.name = name or getattr(fn, "__name__", type(fn).__name__)
+
+    def __repr__(self) -> str:
+        return f"FunctionPolicy({self.name})"
+
+    def scores(self, observations, graph, infos) -> dict[str, np.ndarray]:
+        return {a: check_scores(a, self.fn(obs)) for a, obs in observations.items()}
+
+
+class TorchPolicy(Policy):
+    """Wrap a torch module over the team graph.
+
+    ``net(local_map, edge_index, edge_attr) -> logits`` with
+
+    * ``local_map``: (n, 3, d, d) float32, the live robots' local maps stacked in graph
+      node order (``graph.agents``);
+    * ``edge_index``: (2, E) int64, ``graph.edge_index`` (row 0 source j, row 1 target i);
+    * ``edge_attr``: (E, 2) float32, ``graph.edge_attr`` = ``(r_ij [m], theta_ij [rad])``;
+    * ``logits``: (n, 9), any float dtype.
+
+    The module runs in eval mode under ``torch.no_grad()`` on ``device``; its previous
+    train/eval mode is restored afterwards. Scores are the logits as float64 numpy.
+
+    Args:
+        net: the ``torch.nn.Module``.
+        device: where inputs are placed (``"cpu"``, ``"cuda"``, a ``torch.device``); the
+            module is moved there once, at construction.
+    """
+
+    def __init__(self, net, device: Any = "cpu"):
+        torch = _import_torch()
+        if not isinstance(net, torch.nn.Module):
+            raise ValueError(f"TorchPolicy needs a torch.nn.Module, got {type(net).__name__}")
+        self.device = torch.device(device)
+        self.net = net.to(self.device)
+
+    def logits(self, observations, graph: CommGraph) -> np.ndarray:
+        """(n, 9) float64 logits of ``graph.agents`` in node order."""
+        torch = _import_torch()
+        n = graph.num_nodes
+        if n == 0:
+            return np.zeros((0, N_ACTIONS))
+        maps = np.stack([np.asarray(observations[a]["local_map"]) for a in graph.agents])
+        local_map = torch.as_tensor(maps, dtype=torch.float32, device=self.device)
+        edge_index = torch.as_tensor(graph.edge_index, dtype=torch.int64, device=self.device)
+        edge_attr = torch.as_tensor(graph.edge_attr, dtype=torch.float32, device=self.device)
+        was_training = self.net.training
+        self.net.eval()
+        try:
+            with torch.no_grad():
+                out = self.net(local_map, edge_index, edge_attr)
+        finally:
+            self.net.train(was_training)
+        out = out.detach().to("cpu", torch.float64).numpy()
+        if out.shape != (n, N_ACTIONS):
+            raise ValueError(
+                f"{type(self.net).__name__} returned logits of shape {tuple(out.shape)}, "
+                f"expected ({n}, {N_ACTIONS})"
+            )
+        return out
+
+    def scores(self, observations, graph, infos) -> dict[str, np.ndarray]:
+        logits = self.logits(observations, graph)
+        return {a: logits[k].copy() for k, a in enumerate(graph.agents)}
+
+
+def _import_torch():
+    try:
+        import torch
+    except ImportError as err:  # pragma: no cover - depends on the machine
+        raise ImportError(
+            "TorchPolicy needs torch: pip install 'mrpp-geognn[agents]' "
+            "(CPU-only: pip install torch --index-url https://download.pytorch.org/whl/cpu)"
+        ) from err
+    return torch
