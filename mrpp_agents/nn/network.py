@@ -1,0 +1,246 @@
+r"""The policy network: encoder -> ``hops`` interaction layers -> action mapper.
+
+========== ============================================ =====================================
+name        interaction layer                            options (``**layer_options``)
+========== ============================================ =====================================
+cnn         none (encoder + mapper; ``hops`` ignored)    --
+graphsage   :class:`~.layers.SAGELayer`                  --
+magat       :class:`~.layers.MAGATLayer`                 ``heads=1``, ``bottleneck=None``
+ggnn        :class:`~.layers.GGNNLayer`                  ``edge_hidden=64``
+geognn      :class:`~.layers.GeoGNNLayer`                ``edge_basis="bbf-sbf"``,
+                                                         ``angular_basis="legendre"``,
+                                                         ``num_radial=6``, ``num_spherical=7``,
+                                                         ``num_gaussians=50``,
+                                                         ``envelope_exponent=None``
+========== ============================================ =====================================
+
+Choices (the brief leaves them open):
+
+* ``"cnn"`` has no interaction layer, so ``hops`` is **ignored** for it and stored as 0
+  (``PolicyNet("cnn", hops=2).hops == 0``), so that a sweep over models x hops can build
+  every cell; for the GNNs ``hops`` must be 1, 2 or 3.
+* Layer options are validated against the chosen layer (an unknown option is a
+  ``ValueError``) and :meth:`PolicyNet.config` records every option with its resolved
+  value, so a checkpoint rebuilds the same network even if a default changes later.
+* The layers' distance scale / basis cutoff is ``r_com`` (``c = r_COM`` in the paper).
+* Each hop uses its own weights (layers are not shared across hops).
+
+Decentralised execution: :meth:`PolicyNet.decentralised_forward` runs the same weights
+robot by robot (each robot encodes only its own map, and at each hop reads only the
+messages of its neighbours and the ``(r, theta)`` of those links); in ``eval()`` mode it
+equals :meth:`PolicyNet.forward` up to float rounding (BatchNorm in training mode uses
+batch statistics, so the two differ there).
+"""
+
+from __future__ import annotations
+
+import inspect
+from typing import Any
+
+import torch
+from torch import Tensor, nn
+
+from .encoder import ActionMapper, MiniVGGEncoder
+from .layers import GeoGNNLayer, GGNNLayer, InteractionLayer, MAGATLayer, SAGELayer
+
+__all__ = ["NETWORKS", "PolicyNet"]
+
+NETWORKS = ("cnn", "graphsage", "magat", "ggnn", "geognn")
+
+_LAYERS: dict[str, type[InteractionLayer] | None] = {
+    "cnn": None,
+    "graphsage": SAGELayer,
+    "magat": MAGATLayer,
+    "ggnn": GGNNLayer,
+    "geognn": GeoGNNLayer,
+}
+_HOPS = (1, 2, 3)
+_WIRED = ("self", "channels", "cutoff")  # layer arguments that PolicyNet sets itself
+
+
+def _layer_defaults(name: str) -> dict[str, Any]:
+    """The options of network ``name``'s layer with their defaults (from its signature)."""
+    cls = _LAYERS[name]
+    if cls is None:
+        return {}
+    params = inspect.signature(cls.__init__).parameters.values()
+    return {p.name: p.default for p in params if p.name not in _WIRED}
+
+
+class PolicyNet(nn.Module):
+    r"""Decentralised policy for the MRPP env (paper §IV-A and its baselines):
+
+    .. math::
+        \mathbf{h}^{(0)}_i = \mathrm{Enc}(\mathbf{x}_i), \qquad
+        \mathbf{h}^{(l+1)} = \mathrm{Layer}_l(\mathbf{h}^{(l)}, \mathcal{E}, \{(r_{ij},
+        \theta_{ij})\}), \qquad \mathbf{o}_i = \mathrm{Map}(\mathbf{h}^{(hops)}_i)
+
+    with :class:`~.encoder.MiniVGGEncoder`, the layer of ``name`` (see the module table)
+    and :class:`~.encoder.ActionMapper`.
+
+    Args:
+        name (str): one of :data:`NETWORKS`.
+        hops (int): number of interaction layers, 1..3 (ignored for ``"cnn"``).
+            (default: :obj:`2`)
+        features (int): feature size ``F``. (default: :obj:`128`)
+        map_size (int): local-map side ``d``. (default: :obj:`40`)
+        n_actions (int): number of actions. (default: :obj:`9`)
+        r_com (float): communication radius in metres, the layers' cutoff ``c``.
+            (default: :obj:`5.0`)
+        **layer_options: options of the interaction layer (module table).
+
+    Shapes:
+        - **inputs:** ``local_map`` :math:`(n, 3, d, d)` float32, ``edge_index``
+          :math:`(2, E)` int64 (row 0 source ``j``, row 1 target ``i``), ``edge_attr``
+          :math:`(E, 2)` float32 (r metres, theta radians)
+        - **output:** logits :math:`(n, n_{actions})`
+    """
+
+    def __init__(
+        self,
+        name: str,
+        hops: int = 2,
+        features: int = 128,
+        map_size: int = 40,
+        n_actions: int = 9,
+        r_com: float = 5.0,
+        **layer_options: Any,
+    ) -> None:
+        super().__init__()
+        if name not in NETWORKS:
+            raise ValueError(f"name must be one of {NETWORKS}, got {name!r}")
+        if name == "cnn":
+            hops = 0
+        elif isinstance(hops, bool) or hops not in _HOPS:
+            raise ValueError(f"hops must be one of {_HOPS} for {name!r}, got {hops!r}")
+        for arg, value in (
+            ("features", features),
+            ("map_size", map_size),
+            ("n_actions", n_actions),
+        ):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{arg} must be a positive int, got {value!r}")
+        if not float(r_com) > 0:
+            raise ValueError(f"r_com must be > 0, got {r_com!r}")
+        options = _layer_defaults(name)
+        unknown = sorted(set(layer_options) - set(options))
+        if unknown:
+            raise ValueError(
+                f"unknown layer option(s) {unknown} for {name!r}; allowed: {sorted(options)}"
+            )
+        options.update(layer_options)
+
+        self.name, self.hops, self.features = name, int(hops), features
+        self.map_size, self.n_actions, self.r_com = map_size, n_actions, float(r_com)
+        self.layer_options = options
+        self.encoder = MiniVGGEncoder(3, map_size, features)
+        self.layers = nn.ModuleList(self._make_layer() for _ in range(self.hops))
+        self.mapper = ActionMapper(features, n_actions)
+
+    def _make_layer(self) -> InteractionLayer:
+        cls = _LAYERS[self.name]
+        assert cls is not None
+        wired = {"channels": self.features}
+        if "cutoff" in inspect.signature(cls.__init__).parameters:
+            wired["cutoff"] = self.r_com
+        return cls(**wired, **self.layer_options)
+
+    def reset_parameters(self) -> None:
+        """Re-initialise every weight (torch's default init; seed with
+        ``torch.manual_seed``)."""
+        self.encoder.reset_parameters()
+        for layer in self.layers:
+            layer.reset_parameters()
+        self.mapper.reset_parameters()
+
+    # -- the three stages ------------------------------------------------------------------
+
+    def encode(self, local_map: Tensor) -> Tensor:
+        """Observation features, (n, 3, d, d) -> (n, F)."""
+        return self.encoder(local_map)
+
+    def interact(self, h: Tensor, edge_index: Tensor, edge_attr: Tensor) -> Tensor:
+        """All ``hops`` interaction layers, (n, F) -> (n, F) (identity for ``"cnn"``)."""
+        if edge_index.dim() != 2 or edge_index.shape[0] != 2:
+            raise ValueError(f"edge_index must have shape (2, E), got {tuple(edge_index.shape)}")
+        if edge_attr.shape != (edge_index.shape[1], 2):
+            raise ValueError(
+                f"edge_attr must have shape (E, 2) = ({edge_index.shape[1]}, 2), "
+                f"got {tuple(edge_attr.shape)}"
+            )
+        for layer in self.layers:
+            h = layer(h, edge_index, edge_attr)
+        return h
+
+    def decide(self, h: Tensor) -> Tensor:
+        """Action logits, (n, F) -> (n, n_actions)."""
+        return self.mapper(h)
+
+    def forward(self, local_map: Tensor, edge_index: Tensor, edge_attr: Tensor) -> Tensor:
+        return self.decide(self.interact(self.encode(local_map), edge_index, edge_attr))
+
+    def decentralised_forward(
+        self, local_map: Tensor, edge_index: Tensor, edge_attr: Tensor
+    ) -> Tensor:
+        """:meth:`forward`, executed robot by robot as on the real team.
+
+        Robot ``i`` encodes only ``local_map[i]``; at each hop every robot broadcasts
+        ``layer.send`` of its own current feature, and robot ``i`` updates only its own
+        feature from the messages of its in-neighbours and the ``(r, theta)`` of those
+        edges (it never sees the team's feature matrix). Slow (Python loops); it exists
+        to check that the batched :meth:`forward` is decentralisable. Equal to
+        :meth:`forward` in ``eval()`` mode.
+
+        Shapes: as :meth:`forward`.
+        """
+        n = local_map.shape[0]
+        src, dst = edge_index[0], edge_index[1]
+        inbox = [torch.nonzero(dst == i).flatten() for i in range(n)]
+        h = [self.encode(local_map[i : i + 1]) for i in range(n)]  # each (1, F)
+        for layer in self.layers:
+            outbox = [layer.send(h_i) for h_i in h]  # what each robot broadcasts, (1, M)
+            new_h = []
+            for i in range(n):
+                edges = inbox[i]
+                heard = [outbox[int(j)] for j in src[edges]]
+                msg = torch.cat(heard) if heard else h[i].new_zeros(0, layer.message_channels)
+                index = torch.zeros(len(edges), dtype=torch.long, device=h[i].device)
+                new_h.append(layer.receive(h[i], msg, edge_attr[edges], index))
+            h = new_h
+        if not h:  # an empty team
+            return self.decide(local_map.new_zeros(0, self.features))
+        return torch.cat([self.decide(h_i) for h_i in h])
+
+    # -- bookkeeping -----------------------------------------------------------------------
+
+    def message_bytes_per_step(self) -> int:
+        """Bytes one robot broadcasts per env step: the sum over hops of the message
+        size times the parameters' element size (``hops * F * 4`` for float32; 0 for
+        ``"cnn"``; ``hops * bottleneck * 4`` for a MAGAT bottleneck)."""
+        size = next(self.parameters()).element_size()
+        return int(sum(layer.message_channels for layer in self.layers) * size)
+
+    def num_parameters(self) -> int:
+        """Number of learnable scalars."""
+        return int(sum(p.numel() for p in self.parameters()))
+
+    def config(self) -> dict[str, Any]:
+        """JSON-able constructor arguments, with every layer option resolved:
+        ``PolicyNet.from_config(net.config())`` rebuilds the same architecture."""
+        return {
+            "name": self.name,
+            "hops": self.hops,
+            "features": self.features,
+            "map_size": self.map_size,
+            "n_actions": self.n_actions,
+            "r_com": self.r_com,
+            **self.layer_options,
+        }
+
+    @classmethod
+    def from_config(cls, config: dict[str, Any]) -> PolicyNet:
+        """Inverse of :meth:`config` (weights not included: ``load_state_dict`` them)."""
+        return cls(**config)
+
+    def extra_repr(self) -> str:
+        return f"name={self.name!r}, hops={self.hops}"

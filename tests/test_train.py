@@ -1,0 +1,135 @@
+"""Behaviour cloning runs and checkpoints: files, determinism, resume, safe loading."""
+
+from __future__ import annotations
+
+import csv
+import json
+import pickle
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+import mrpp_env  # noqa: E402
+from mrpp_agents import load_policy, make_policy  # noqa: E402
+from mrpp_agents.checkpoint import CheckpointError, load_network  # noqa: E402
+from mrpp_agents.train import TrainConfig, train  # noqa: E402
+from mrpp_env.datasets import generate_dataset  # noqa: E402
+
+TINY = TrainConfig(epochs=2, iterations=3, batch_size=4, seed=0)
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    root = tmp_path_factory.mktemp("data")
+    generate_dataset(
+        "simple-grid",
+        40,
+        root,
+        base_config=mrpp_env.EnvConfig(n_robots=5, n_obstacles=10),
+        snapshots_per_shard=8,
+        progress=False,
+    )
+    return root
+
+
+def _weights(run):
+    return torch.load(run / "best.pt", weights_only=True)
+
+
+def test_run_directory_contents(data, tmp_path) -> None:
+    result = train("geognn", data, tmp_path / "run", hops=2, config=TINY, progress=False)
+    run = tmp_path / "run"
+    for name in ("config.json", "best.pt", "last.pt", "metrics.csv", "test_metrics.json"):
+        assert (run / name).is_file(), name
+    assert list((run / "tensorboard").iterdir())
+    rows = list(csv.DictReader((run / "metrics.csv").read_text().splitlines()))
+    assert [int(r["epoch"]) for r in rows] == [1, 2]
+    assert 0.0 <= result["test_accuracy"] <= 1.0 and result["test_robots"] > 0
+    assert json.loads((run / "test_metrics.json").read_text()) == result
+    config = json.loads((run / "config.json").read_text())
+    assert config["model"]["name"] == "geognn" and config["training"]["iterations"] == 3
+
+
+def test_same_seed_same_run_and_resume_matches(data, tmp_path) -> None:
+    cfg = TrainConfig(epochs=3, iterations=3, batch_size=4, seed=1)
+    train("graphsage", data, tmp_path / "a", hops=1, config=cfg, progress=False)
+    train("graphsage", data, tmp_path / "b", hops=1, config=cfg, progress=False)
+    for k, v in _weights(tmp_path / "a").items():
+        assert torch.equal(v, _weights(tmp_path / "b")[k]), k
+    # interrupted after 1 epoch, then resumed to 3
+    short = TrainConfig(epochs=1, iterations=3, batch_size=4, seed=1)
+    train("graphsage", data, tmp_path / "c", hops=1, config=short, progress=False)
+    train("graphsage", data, tmp_path / "c", hops=1, config=cfg, resume=True, progress=False)
+    last_a = torch.load(tmp_path / "a" / "last.pt", weights_only=True)["model"]
+    last_c = torch.load(tmp_path / "c" / "last.pt", weights_only=True)["model"]
+    for k, v in last_a.items():
+        assert torch.equal(v, last_c[k]), k
+    assert (tmp_path / "a" / "metrics.csv").read_text().count("\n") == (
+        tmp_path / "c" / "metrics.csv"
+    ).read_text().count("\n")
+
+
+def test_checkpoint_round_trip_gives_identical_logits(data, tmp_path) -> None:
+    train("magat", data, tmp_path / "run", hops=2, config=TINY, progress=False)
+    net = load_network(tmp_path / "run")
+    fresh = make_policy("magat", hops=2, map_size=40)
+    fresh.net.load_state_dict(_weights(tmp_path / "run"))
+    env = mrpp_env.parallel_env(n_robots=5, n_obstacles=10, placement="grid")
+    obs, infos = env.reset(seed=3)
+    graph = env.communication_graph()
+    policy = load_policy(tmp_path / "run")
+    a = policy.logits(obs, graph)
+    b = fresh.logits(obs, graph)
+    np.testing.assert_array_equal(a, b)
+    assert net.training is False
+    assert set(policy(obs, infos)) == set(env.agents)
+
+
+def test_unsafe_corrupted_and_mismatched_checkpoints_are_refused(data, tmp_path) -> None:
+    run = tmp_path / "run"
+    train("cnn", data, run, hops=2, config=TINY, progress=False)
+
+    class Boom:
+        def __reduce__(self):
+            return (print, ("this would run code",))
+
+    with open(run / "best.pt", "wb") as f:
+        pickle.dump({"weight": Boom()}, f)
+    with pytest.raises(CheckpointError, match="best.pt"):
+        load_policy(run)
+    torch.save({"weight": Boom()}, run / "best.pt")
+    with pytest.raises(CheckpointError, match="refused"):
+        load_policy(run)
+    (run / "best.pt").write_bytes(b"\x00garbage")
+    with pytest.raises(CheckpointError, match="not a readable torch checkpoint"):
+        load_policy(run)
+    other = tmp_path / "other"
+    train("geognn", data, other, hops=1, config=TINY, progress=False)
+    (run / "best.pt").write_bytes((other / "best.pt").read_bytes())
+    with pytest.raises(CheckpointError, match="do not match the architecture"):
+        load_policy(run)
+    with pytest.raises(CheckpointError, match="no run config"):
+        load_policy(tmp_path)
+
+
+def test_bad_training_config_names_the_field() -> None:
+    with pytest.raises(ValueError, match=r"TrainConfig.iterations must be an integer >= 1, got 0"):
+        TrainConfig(iterations=0)
+    with pytest.raises(ValueError, match="TrainConfig.lr"):
+        TrainConfig(lr=float("nan"))
+
+
+def test_train_cli(data, tmp_path, capsys) -> None:
+    from mrpp_env.cli import main
+
+    args = ["train", "--model", "geognn", "--hops", "1", "--data", str(data)]
+    args += ["--out", str(tmp_path / "run"), "--epochs", "1", "--iterations", "2"]
+    args += ["--option", "angular_basis=fourier", "--batch-size", "4"]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    result = json.loads(out[out.index("{") :])
+    assert result["model"] == "geognn" and result["hops"] == 1
+    config = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert "fourier" in json.dumps(config["model"])
