@@ -84,9 +84,8 @@ import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
 from mrpp_env.config import EnvConfig
-from mrpp_env.datasets import DatasetReader, ShardError
-from mrpp_env.datasets.reader import Snapshot, snapshot_from_arrays
-from mrpp_env.datasets.shards import file_sha256, read_shard
+from mrpp_env.datasets import DatasetReader
+from mrpp_env.datasets.reader import Snapshot, load_checked_shard, snapshot_from_arrays
 
 __all__ = [
     "ShardBlockSampler",
@@ -342,15 +341,7 @@ class TeamSnapshotDataset(Dataset):
         if arrays is not None:
             self._cache.move_to_end(shard)
             return arrays
-        entry = self.entries[shard]
-        path = self.root / entry["file"]
-        if self.verify_files and path.exists() and file_sha256(path) != entry["sha256"]:
-            raise ShardError(f"{path}: file checksum differs from the manifest")
-        arrays, _ = read_shard(path)
-        if len(arrays["labels"]) != entry["snapshots"]:
-            raise ShardError(
-                f"{path}: {len(arrays['labels'])} snapshots, manifest says {entry['snapshots']}"
-            )
+        arrays = load_checked_shard(self.root, self.entries[shard], self.verify_files)
         self._cache[shard] = arrays
         while len(self._cache) > self.cache_shards:
             self._cache.popitem(last=False)

@@ -128,15 +128,7 @@ class DatasetReader:
         """The arrays of one shard (validated; cached by file name)."""
         name = entry["file"]
         if name not in self._cache:
-            path = self.root / name
-            if self.verify_files and path.exists() and file_sha256(path) != entry["sha256"]:
-                raise ShardError(f"{path}: file checksum differs from the manifest")
-            arrays, _ = read_shard(path)
-            if len(arrays["labels"]) != entry["snapshots"]:
-                raise ShardError(
-                    f"{path}: {len(arrays['labels'])} snapshots, manifest says {entry['snapshots']}"
-                )
-            self._cache[name] = arrays
+            self._cache[name] = load_checked_shard(self.root, entry, self.verify_files)
         return self._cache[name]
 
     @cached_property
@@ -153,6 +145,23 @@ class DatasetReader:
             raise IndexError(f"{split} has {len(entries)} snapshots, got index {index}")
         entry, row = entries[index]
         return snapshot_from_arrays(self.config, self.load_shard(entry), row)
+
+
+def load_checked_shard(
+    root: str | os.PathLike, entry: dict[str, Any], verify_files: bool = True
+) -> dict[str, np.ndarray]:
+    """Read the shard of manifest ``entry`` under ``root``, checking it against the
+    manifest (file SHA-256 when ``verify_files``, snapshot count) on top of the shard's
+    own validation. Raises :class:`ShardError` naming the file."""
+    path = Path(root) / entry["file"]
+    if verify_files and path.exists() and file_sha256(path) != entry["sha256"]:
+        raise ShardError(f"{path}: file checksum differs from the manifest")
+    arrays, _ = read_shard(path)
+    if len(arrays["labels"]) != entry["snapshots"]:
+        raise ShardError(
+            f"{path}: {len(arrays['labels'])} snapshots, manifest says {entry['snapshots']}"
+        )
+    return arrays
 
 
 def snapshot_from_arrays(config: EnvConfig, arrays: dict[str, np.ndarray], row: int) -> Snapshot:
