@@ -12,7 +12,7 @@ Epochs and data order
     continuing into a new pass when one ends. So a resumed run (``resume=True``)
     restarts at the first unfinished epoch with exactly the data it would have seen,
     and the same seed gives the same run on CPU (``torch.use_deterministic_algorithms``
-    is switched on for CPU runs), whatever the number of loader workers.
+    is switched on for CPU runs and restored afterwards), whatever the number of loader workers.
 Accuracy
     Correct predictions / all live robots of a split (DESIGN.md §7), network in eval
     mode.
@@ -156,8 +156,25 @@ def train(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     device = torch.device(cfg.device)
-    if device.type == "cpu":
-        torch.use_deterministic_algorithms(True)
+    previous = torch.are_deterministic_algorithms_enabled()
+    torch.use_deterministic_algorithms(device.type == "cpu" or previous)
+    try:
+        return _train(model, data, out, hops, cfg, device, model_options, resume, progress)
+    finally:
+        torch.use_deterministic_algorithms(previous)
+
+
+def _train(
+    model: str,
+    data: str | os.PathLike,
+    out: Path,
+    hops: int,
+    cfg: TrainConfig,
+    device: torch.device,
+    model_options: dict[str, Any] | None,
+    resume: bool,
+    progress: bool,
+) -> dict[str, Any]:
     train_set = TeamSnapshotDataset(data, "train")
     env_cfg = train_set.config
     torch.manual_seed(cfg.seed)
@@ -179,10 +196,8 @@ def train(
     scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(optimizer)
     start_epoch, best_accuracy = 0, -1.0
     if resume and (out / LAST_FILE).exists():
-        previous = read_run_config(out)
-        for key in ("model",):
-            if previous[key] != run_config[key]:
-                raise CheckpointError(f"{out / CONFIG_FILE}: run was started with another {key}")
+        if read_run_config(out)["model"] != run_config["model"]:
+            raise CheckpointError(f"{out / CONFIG_FILE}: the run was started with another model")
         state = load_safely(out / LAST_FILE, device)
         load_state(net, state["model"], out / LAST_FILE)
         optimizer.load_state_dict(state["optimizer"])
