@@ -11,6 +11,9 @@ same command to resume an interrupted run.
 
 ``mrpp train --model NAME --hops H --data DIR --out RUN`` — behaviour cloning
 (:mod:`mrpp_agents.train`; needs torch, imported only by this command).
+
+``mrpp evaluate --policy expert|RUN_DIR --map-type simple|complex --maps 500 --seed S``
+— closed-loop evaluation with bootstrap intervals (:mod:`mrpp_agents.evaluate`).
 """
 
 from __future__ import annotations
@@ -104,6 +107,26 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _evaluate(args: argparse.Namespace) -> int:
+    from mrpp_agents.evaluate import evaluate
+
+    result = evaluate(
+        args.policy,
+        map_type=args.map_type,
+        maps=args.maps,
+        seed=args.seed,
+        safety=args.safety == "on",
+        workers=args.workers,
+        gif=args.gif,
+        out=args.out,
+        device=args.device,
+    )
+    print(result.table())
+    if args.out is not None:
+        print(f"wrote {args.out / 'evaluation.json'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mrpp", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -156,6 +179,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="model option key=value, e.g. edge_basis=rbf (repeatable)",
     )
     tr.set_defaults(func=_train)
+
+    ev = sub.add_parser("evaluate", help="closed-loop evaluation on seeded worlds")
+    ev.add_argument("--policy", required=True, help="'expert' or a run directory")
+    ev.add_argument("--map-type", choices=["simple", "complex"], default="complex")
+    ev.add_argument("--maps", type=int, default=500)
+    ev.add_argument("--seed", type=int, default=0)
+    ev.add_argument("--safety", choices=["on", "off"], default="on")
+    ev.add_argument("--workers", type=int, default=1)
+    ev.add_argument("--gif", type=int, default=0, help="write GIFs of the first N maps")
+    ev.add_argument("--out", type=Path, default=None, help="folder for evaluation.json")
+    ev.add_argument("--device", default="cpu")
+    ev.set_defaults(func=_evaluate)
     return parser
 
 

@@ -21,11 +21,14 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from mrpp_env import metrics
+from mrpp_env.metrics import EpisodeRecord
 
 TeamPolicy = Callable[[Mapping[str, Any], Mapping[str, Mapping[str, Any]]], Mapping[str, int]]
 
@@ -50,9 +53,29 @@ class EpisodeMetrics:
     mean_path_length: float
     mean_expert_length: float
     wall_time_s: float
+    record: EpisodeRecord = field(repr=False, compare=False)
+
+    @classmethod
+    def from_record(cls, record: EpisodeRecord, wall_time_s: float) -> EpisodeMetrics:
+        one = [record]
+        return cls(
+            n_robots=record.n_robots,
+            success_rate=metrics.success_rate(one),
+            all_reached=bool(record.reached.all()),
+            flowtime_increase_success=metrics.flowtime_increase(one, "success"),
+            flowtime_increase_all=metrics.flowtime_increase(one, "all"),
+            collisions_per_robot=metrics.collisions_per_robot(one),
+            makespan=record.makespan,
+            steps=record.steps,
+            mean_path_length=float(record.path_length.mean()),
+            mean_expert_length=float(record.expert_length.mean()),
+            wall_time_s=wall_time_s,
+            record=record,
+        )
 
     def as_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        """The scalar metrics (without the raw record)."""
+        return {k: v for k, v in asdict(self).items() if k != "record"}
 
 
 def run_episode(
@@ -78,9 +101,9 @@ def run_episode(
     n = env.config.n_robots
     expert_length = np.array([infos[a]["distance_to_goal"] for a in env.possible_agents])
     path_length = np.zeros(n)
-    collisions = 0
-    reached = np.zeros(n, dtype=bool)
-    makespan = 0
+    collisions = np.zeros(n, dtype=np.int64)
+    reach_step = np.full(n, -1, dtype=np.int64)
+    policy_seconds, decisions = 0.0, 0
     if frames is not None:
         frames.append(env.render())
     bar = None
@@ -90,38 +113,35 @@ def run_episode(
         bar = tqdm(total=env.config.max_cycles, desc="episode", unit="step")
     while env.agents:
         live = env.agents
+        tick = time.perf_counter()
         actions = policy({a: observations[a] for a in live}, {a: infos[a] for a in live})
+        policy_seconds += time.perf_counter() - tick
+        decisions += len(live)
         observations, _, terminations, _, infos = env.step(actions)
         for agent, info in infos.items():
             i = env.possible_agents.index(agent)
             path_length[i] = info["path_length"]
-            collisions += int(info["collided"])
+            collisions[i] += int(info["collided"])
             if terminations[agent]:
-                reached[i] = True
-                makespan = env.num_steps
+                reach_step[i] = env.num_steps
         if frames is not None:
             frames.append(env.render())
         if bar is not None:
             bar.update(1)
     if bar is not None:
         bar.close()
-    steps = env.num_steps
-    increase = (path_length - expert_length) / np.maximum(expert_length, 1e-9)
-    return EpisodeMetrics(
-        n_robots=n,
-        success_rate=float(reached.mean()),
-        all_reached=bool(reached.all()),
-        flowtime_increase_success=float(increase[reached].mean())
-        if reached.any()
-        else float("nan"),
-        flowtime_increase_all=float(increase.mean()),
-        collisions_per_robot=collisions / n,
-        makespan=makespan if reached.all() else env.config.max_cycles,
-        steps=steps,
-        mean_path_length=float(path_length.mean()),
-        mean_expert_length=float(expert_length.mean()),
-        wall_time_s=time.perf_counter() - start,
+    record = EpisodeRecord(
+        reached=reach_step >= 0,
+        path_length=path_length,
+        expert_length=expert_length,
+        collisions=collisions,
+        reach_step=reach_step,
+        steps=env.num_steps,
+        max_cycles=env.config.max_cycles,
+        policy_seconds=policy_seconds,
+        decisions=decisions,
     )
+    return EpisodeMetrics.from_record(record, time.perf_counter() - start)
 
 
 def save_episode_gif(

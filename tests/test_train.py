@@ -133,3 +133,16 @@ def test_train_cli(data, tmp_path, capsys) -> None:
     assert result["model"] == "geognn" and result["hops"] == 1
     config = json.loads((tmp_path / "run" / "config.json").read_text())
     assert "fourier" in json.dumps(config["model"])
+
+
+def test_trained_run_evaluates_in_closed_loop(data, tmp_path) -> None:
+    from mrpp_agents.evaluate import evaluate
+
+    run = tmp_path / "run"
+    train("ggnn", data, run, hops=1, config=TINY, progress=False)
+    small = mrpp_env.EnvConfig(n_robots=5, n_obstacles=10)
+    kwargs = dict(map_type="simple", maps=2, seed=0, base_config=small, progress=False)
+    safe = evaluate(run, safety=True, **kwargs).summary
+    raw = evaluate(run, safety=False, **kwargs).summary
+    assert 0.0 <= safe["success_rate"]["value"] <= 1.0
+    assert safe["collisions_per_robot"]["value"] <= raw["collisions_per_robot"]["value"]
