@@ -127,6 +127,27 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _bench(args: argparse.Namespace) -> int:
+    from mrpp_agents.bench import run_bench
+
+    results = run_bench(
+        args.preset,
+        only=[t for t in args.only.split(",") if t],
+        backend=args.backend,
+        ray_address=args.ray_address,
+        out=args.out,
+        workers=args.workers,
+    )
+    failed = [c["key"] for c in results["cells"] if c["status"] != "ok"]
+    out = args.out or Path("bench") / args.preset
+    print(
+        f"{len(results['cells'])} cells, {len(failed)} failed; wrote {out}/results.json, tables.md"
+    )
+    for key in failed:
+        print(f"  failed: {key}")
+    return 1 if failed else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mrpp", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -191,6 +212,15 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--out", type=Path, default=None, help="folder for evaluation.json")
     ev.add_argument("--device", default="cpu")
     ev.set_defaults(func=_evaluate)
+
+    be = sub.add_parser("bench", help="regenerate the paper's tables (resumable)")
+    be.add_argument("--preset", choices=["smoke", "quick", "paper"], default="smoke")
+    be.add_argument("--only", default="table1,table2,table3,speed", help="comma-separated tables")
+    be.add_argument("--backend", choices=["local", "ray"], default="local")
+    be.add_argument("--ray-address", default=None, help="Ray cluster address (default: local)")
+    be.add_argument("--out", type=Path, default=None, help="default bench/<preset>")
+    be.add_argument("--workers", type=int, default=1, help="local processes per stage")
+    be.set_defaults(func=_bench)
     return parser
 
 
