@@ -8,7 +8,8 @@ Worlds
     policy evaluated with the same seed and map type sees exactly the same worlds
     (paired comparisons).
 Policies
-    ``"expert"``, or a run directory of :func:`mrpp_agents.train.train`. With
+    ``"expert"``, a run directory of :func:`mrpp_agents.train.train`, or a shipped
+    pretrained name (:data:`mrpp_agents.pretrained.PRETRAINED`). With
     ``safety=True`` (the default, as in the paper's experiments) the policy runs inside
     :class:`~mrpp_agents.safety.SafeSequentialPolicy`; the expert is never wrapped (its
     moves are collision-free by construction).
@@ -34,6 +35,7 @@ import numpy as np
 
 import mrpp_env
 from mrpp_agents.policy import ExpertPolicy, Policy
+from mrpp_agents.pretrained import PRETRAINED
 from mrpp_agents.registry import load_policy
 from mrpp_agents.safety import SafeSequentialPolicy
 from mrpp_env.metrics import EpisodeRecord, summarize
@@ -58,10 +60,12 @@ def build_policy(
     """The policy named by ``spec`` ("expert" or a run directory), optionally wrapped."""
     if str(spec) == "expert":
         return ExpertPolicy()
-    path = Path(spec)
-    if not path.is_dir():
-        raise ValueError(f"--policy must be 'expert' or a run directory, got {str(spec)!r}")
-    policy = load_policy(path, device=device)
+    if str(spec) not in PRETRAINED and not Path(spec).is_dir():
+        raise ValueError(
+            f"--policy must be 'expert', a run directory or one of {sorted(PRETRAINED)}, "
+            f"got {str(spec)!r}"
+        )
+    policy = load_policy(spec, device=device)
     return SafeSequentialPolicy(policy, config) if safety else policy
 
 

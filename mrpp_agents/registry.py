@@ -26,6 +26,7 @@ from typing import Any
 from mrpp_agents.checkpoint import BEST_FILE, load_network
 from mrpp_agents.nn import NETWORKS, PolicyNet
 from mrpp_agents.policy import ExpertPolicy, Policy, TorchPolicy
+from mrpp_agents.pretrained import PRETRAINED, pretrained_path
 
 POLICIES: tuple[str, ...] = ("expert", *NETWORKS)
 
@@ -42,5 +43,8 @@ def make_policy(name: str, hops: int = 2, device: str = "cpu", **options: Any) -
 
 
 def load_policy(run_dir: str | os.PathLike, device: str = "cpu", which: str = BEST_FILE) -> Policy:
-    """The trained policy of a run directory (:mod:`mrpp_agents.checkpoint`)."""
+    """The trained policy of a run directory (:mod:`mrpp_agents.checkpoint`) or of a
+    shipped pretrained name (:data:`mrpp_agents.pretrained.PRETRAINED`)."""
+    if str(run_dir) in PRETRAINED:
+        run_dir = pretrained_path(str(run_dir))
     return TorchPolicy(load_network(run_dir, which=which, device=device), device=device)

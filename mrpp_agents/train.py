@@ -234,7 +234,7 @@ def _train(
             loss.backward()
             optimizer.step()
             n = int(batch.labels.numel())
-            loss_sum += float(loss) * n
+            loss_sum += loss.item() * n
             correct += int((logits.detach().argmax(dim=1) == batch.labels).sum())
             total += n
             bar.update(1)

@@ -95,4 +95,12 @@ def test_evaluate_cli_rejects_unknown_policy(capsys) -> None:
     from mrpp_env.cli import main
 
     assert main(["evaluate", "--policy", "no-such-run", "--maps", "1"]) == 2
-    assert "must be 'expert' or a run directory" in capsys.readouterr().err
+    assert "must be 'expert', a run directory" in capsys.readouterr().err
+
+
+def test_unknown_pretrained_name_is_a_clear_error() -> None:
+    pytest.importorskip("torch")
+    from mrpp_agents.pretrained import pretrained_path
+
+    with pytest.raises(ValueError, match="unknown pretrained policy 'resnet'"):
+        pretrained_path("resnet")

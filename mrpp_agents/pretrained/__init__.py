@@ -1,0 +1,42 @@
+"""Pretrained checkpoints shipped with the package (run directories, see
+:mod:`mrpp_agents.checkpoint`).
+
+=====================  ==============================================================
+name                   checkpoint
+=====================  ==============================================================
+``cnn-pretrained``     CNN, trained by ``mrpp bench --preset quick`` on ``simple-random``
+``geognn-pretrained``  GeoGNN, 2 hops, the same data and budget
+=====================  ==============================================================
+
+They are produced (and can be reproduced) with::
+
+    mrpp bench --preset quick --only table1 --out bench/quick
+    python benchmarks/ship_pretrained.py bench/quick
+
+which copies the harness's seed-0 runs ``table1/simple-random/{cnn,geognn}/h2/s0``
+here. Each folder's ``test_metrics.json`` holds the test accuracy they reached.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+PRETRAINED_DIR = Path(__file__).resolve().parent
+PRETRAINED: dict[str, str] = {
+    "cnn-pretrained": "table1/simple-random/cnn/h2/s0",
+    "geognn-pretrained": "table1/simple-random/geognn/h2/s0",
+}
+"""Shipped name → the harness cell that trained it."""
+
+
+def pretrained_path(name: str) -> Path:
+    """The run directory of a shipped checkpoint; ``ValueError`` if unknown or absent."""
+    if name not in PRETRAINED:
+        raise ValueError(f"unknown pretrained policy {name!r}; shipped: {sorted(PRETRAINED)}")
+    path = PRETRAINED_DIR / name
+    if not (path / "best.pt").is_file():
+        raise ValueError(
+            f"pretrained policy {name!r} is not in this installation ({path} has no best.pt); "
+            "build it with benchmarks/ship_pretrained.py"
+        )
+    return path
