@@ -104,3 +104,19 @@ def test_unknown_pretrained_name_is_a_clear_error() -> None:
 
     with pytest.raises(ValueError, match="unknown pretrained policy 'resnet'"):
         pretrained_path("resnet")
+
+
+@pytest.mark.parametrize("name", ["cnn-pretrained", "geognn-pretrained"])
+def test_shipped_pretrained_policies_load_and_act(name) -> None:
+    pytest.importorskip("torch")
+    import mrpp_env
+    from mrpp_agents import load_policy
+    from mrpp_agents.pretrained import pretrained_path
+
+    metrics = json.loads((pretrained_path(name) / "test_metrics.json").read_text())
+    assert metrics["test_accuracy"] > 0.5  # far above chance (1/8 directions)
+    policy = load_policy(name)
+    env = mrpp_env.parallel_env(expert_labels=False)
+    obs, infos = env.reset(seed=0)
+    actions = policy(obs, infos)
+    assert set(actions) == set(env.agents) and all(0 <= a <= 8 for a in actions.values())
