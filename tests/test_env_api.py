@@ -141,7 +141,8 @@ def test_layout_option_replays_the_world() -> None:
     layout = env.layout
     obs_b, _ = mrpp_env.parallel_env().reset(seed=99, options={"layout": layout})
     _assert_same(obs_a, obs_b)
-    assert mrpp_env.parallel_env().reset(seed=2)[0]["robot_0"]["goal"] is not None
+    other, _ = mrpp_env.parallel_env().reset(seed=2)
+    assert not np.array_equal(other["robot_0"]["lidar"], obs_a["robot_0"]["lidar"])
 
 
 def test_communication_graph_matches_observations() -> None:
