@@ -86,14 +86,22 @@ def _init_worker() -> None:
     torch.set_num_threads(1)  # one core per worker process
 
 
-def _run_block(block: _Block) -> list[EpisodeRecord]:
-    policy = build_policy(block.spec, block.config, block.safety, block.device)
-    env = mrpp_env.parallel_env(block.config)
+def run_on_layouts(
+    policy: Policy, config: mrpp_env.EnvConfig, layouts: list[mrpp_env.WorldLayout]
+) -> list[EpisodeRecord]:
+    """One episode of ``policy`` (reset before each) per world, in order, in this process."""
+    env = mrpp_env.parallel_env(config)
     records = []
-    for layout in evaluation_layouts(block.config, block.count, block.seed, block.first):
+    for layout in layouts:
         policy.reset()
         records.append(mrpp_env.run_episode(env, policy, options={"layout": layout}).record)
     return records
+
+
+def _run_block(block: _Block) -> list[EpisodeRecord]:
+    policy = build_policy(block.spec, block.config, block.safety, block.device)
+    layouts = evaluation_layouts(block.config, block.count, block.seed, block.first)
+    return run_on_layouts(policy, block.config, layouts)
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,10 @@ same command to resume an interrupted run.
 
 ``mrpp evaluate --policy expert|RUN_DIR --map-type simple|complex --maps 500 --seed S``
 — closed-loop evaluation with bootstrap intervals (:mod:`mrpp_agents.evaluate`).
+
+``mrpp finetune --init RUN_DIR --timesteps N --out DIR [--device D]`` — PPO fine-tuning
+of a BC policy (:mod:`mrpp_agents.rl.finetune`; needs stable-baselines3); the result is
+a run directory that ``mrpp evaluate --policy DIR`` loads. ``--resume`` continues it.
 """
 
 from __future__ import annotations
@@ -127,6 +131,48 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _finetune(args: argparse.Namespace) -> int:
+    from mrpp_agents.rl.finetune import FinetuneConfig, finetune
+
+    config = None
+    if not args.resume:
+        config = FinetuneConfig(
+            timesteps=args.timesteps or FinetuneConfig.timesteps,
+            n_envs=args.n_envs,
+            n_steps=args.n_steps,
+            batch_size=args.batch_size,
+            n_epochs=args.epochs,
+            learning_rate=args.lr,
+            ent_coef=args.ent_coef,
+            freeze_encoder=not args.train_encoder,
+            critic_warmup=args.critic_warmup,
+            map_type=args.map_type,
+            env_overrides=dict(args.env),
+            eval_every=args.eval_every,
+            eval_maps=args.eval_maps,
+            eval_seed=args.eval_seed,
+            safety=args.safety == "on",
+            seed=args.seed,
+            device=args.device,
+        )
+    result = finetune(args.init, args.out, config, resume=args.resume, timesteps=args.timesteps)
+    keys = ("success_rate", "flowtime_increase_success", "timesteps")
+    print(
+        json.dumps(
+            {
+                "out": result["out"],
+                "timesteps": result["timesteps"],
+                **{
+                    name: {k: result[name][k] for k in keys} if result[name] else None
+                    for name in ("baseline", "best", "final")
+                },
+            },
+            indent=2,
+        )
+    )
+    return 0
+
+
 def _bench(args: argparse.Namespace) -> int:
     from mrpp_agents.bench import run_bench
 
@@ -212,6 +258,40 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--out", type=Path, default=None, help="folder for evaluation.json")
     ev.add_argument("--device", default="cpu")
     ev.set_defaults(func=_evaluate)
+
+    ft = sub.add_parser("finetune", help="PPO fine-tuning of a BC policy (resumable)")
+    ft.add_argument("--init", required=True, help="BC run directory or pretrained name")
+    ft.add_argument(
+        "--timesteps",
+        type=int,
+        default=None,
+        help="team steps in all (default 20000; with --resume: a new total)",
+    )
+    ft.add_argument("--out", type=Path, required=True, help="output run directory")
+    ft.add_argument("--device", default="cpu", help="cpu or cuda[:i]")
+    ft.add_argument("--resume", action="store_true", help="continue the run in --out")
+    ft.add_argument("--map-type", choices=["simple", "complex"], default="complex")
+    ft.add_argument("--n-envs", type=int, default=4, help="teams per rollout")
+    ft.add_argument("--n-steps", type=int, default=128, help="steps per team per rollout")
+    ft.add_argument("--batch-size", type=int, default=64, help="team steps per minibatch")
+    ft.add_argument("--epochs", type=int, default=4, help="PPO epochs per rollout")
+    ft.add_argument("--lr", type=float, default=5e-5)
+    ft.add_argument("--ent-coef", type=float, default=0.0)
+    ft.add_argument("--critic-warmup", type=int, default=2, help="critic-only rollouts")
+    ft.add_argument("--train-encoder", action="store_true", help="also train the CNN encoder")
+    ft.add_argument("--eval-every", type=int, default=2048, help="team steps between validations")
+    ft.add_argument("--eval-maps", type=int, default=20)
+    ft.add_argument("--eval-seed", type=int, default=1, help="validation worlds' seed")
+    ft.add_argument("--safety", choices=["on", "off"], default="on", help="for validation")
+    ft.add_argument("--seed", type=int, default=0)
+    ft.add_argument(
+        "--env",
+        type=_option,
+        action="append",
+        default=[],
+        help="EnvConfig override key=value, e.g. n_robots=8 (repeatable)",
+    )
+    ft.set_defaults(func=_finetune)
 
     be = sub.add_parser("bench", help="regenerate the paper's tables (resumable)")
     be.add_argument("--preset", choices=["smoke", "quick", "paper"], default="smoke")
