@@ -54,7 +54,8 @@ def _results():
         _t1("simple-random", "geognn", 2, 0, 0.791),
         _t1("simple-random", "geognn", 2, 1, 0.812),
         _t1("simple-random", "geognn", 2, 2, 0.797),
-        _t1("simple-random", "cnn", 1, 0, 0.654),
+        # The harness records the preset's hops for CNN (hops 2 here): it still goes in 1hop.
+        _t1("simple-random", "cnn", 2, 0, 0.654),
         _t1("simple-random", "magat", 2, 0, None, status="failed", error="Traceback\nBoom: OOM"),
         # g-GNN: one seed failed, one ok.
         _t1("simple-random", "ggnn", 2, 0, 0.701),

@@ -126,11 +126,11 @@ def _failed(cell: dict) -> bool:
 
 
 def _hops_key(model: Any, hops: Any) -> int | None:
-    """Column of a cell: CNN (no interaction layer) always sits in the 1-hop column."""
-    h = _int_or_none(hops)
-    if model == "cnn" and h in (None, 0):
+    """Column of a cell: CNN (no interaction layer, so its ``hops`` is ignored and the
+    harness trains it once) always sits in the 1-hop column, as in the paper."""
+    if model == "cnn":
         return 1
-    return h
+    return _int_or_none(hops)
 
 
 class _Footnotes:
