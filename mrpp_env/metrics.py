@@ -141,6 +141,44 @@ def bootstrap_ci(
     return float(lo), float(hi)
 
 
+def paired_bootstrap_ci(
+    baseline: Sequence[EpisodeRecord],
+    candidate: Sequence[EpisodeRecord],
+    metric: Callable[[Sequence[EpisodeRecord]], float],
+    samples: int = 1000,
+    level: float = 0.95,
+    seed: int = 0,
+) -> tuple[float, float, float]:
+    """``metric(candidate) - metric(baseline)`` and its paired percentile bootstrap interval.
+
+    ``baseline[m]`` and ``candidate[m]`` must be episodes on the same world ``m`` (e.g. two
+    :func:`mrpp_agents.evaluate.evaluate` runs with the same seed and map type); every
+    resample draws the same maps for both, so the shared difficulty of a world cancels
+    and the interval is much tighter than the two separate intervals suggest.
+
+    Returns:
+        ``(difference, ci_low, ci_high)``.
+    """
+    if len(baseline) != len(candidate):
+        raise ValueError(
+            f"paired records must have equal length, got {len(baseline)} and {len(candidate)}"
+        )
+    diff = metric(candidate) - metric(baseline)
+    if not baseline:
+        return diff, float("nan"), float("nan")
+    rng = np.random.default_rng(seed)
+    picks = rng.integers(0, len(baseline), size=(samples, len(baseline)))
+    values = np.array(
+        [metric([candidate[i] for i in row]) - metric([baseline[i] for i in row]) for row in picks]
+    )
+    values = values[np.isfinite(values)]
+    if not len(values):
+        return diff, float("nan"), float("nan")
+    alpha = (1 - level) / 2
+    lo, hi = np.quantile(values, [alpha, 1 - alpha])
+    return float(diff), float(lo), float(hi)
+
+
 def summarize(
     records: Sequence[EpisodeRecord], samples: int = 1000, seed: int = 0
 ) -> dict[str, dict[str, float]]:

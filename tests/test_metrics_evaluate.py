@@ -15,6 +15,7 @@ from mrpp_env.metrics import (
     decision_latency_ms,
     flowtime_increase,
     makespan,
+    paired_bootstrap_ci,
     success_rate,
     summarize,
 )
@@ -55,6 +56,28 @@ def test_hand_computed_metrics() -> None:
     assert decision_latency_ms([A, B], "robot") == pytest.approx(1e3 * 1.5 / 280)
     with pytest.raises(ValueError, match="which"):
         flowtime_increase([A], "some")
+
+
+def test_paired_bootstrap_cancels_shared_map_difficulty() -> None:
+    # Ten maps of very different difficulty; the candidate reaches one more robot of
+    # three on every map: the paired difference is exactly +1/3 on every resample.
+    easy = [_record([1, 1, 0], [1, 1, 1], [1, 1, 1], [0, 0, 0], 50) for _ in range(5)]
+    hard = [_record([0, 0, 0], [1, 1, 1], [1, 1, 1], [0, 0, 0], 100) for _ in range(5)]
+    better_easy = [_record([1, 1, 1], [1, 1, 1], [1, 1, 1], [0, 0, 0], 50) for _ in range(5)]
+    better_hard = [_record([1, 0, 0], [1, 1, 1], [1, 1, 1], [0, 0, 0], 100) for _ in range(5)]
+    base, cand = easy + hard, better_easy + better_hard
+    diff, lo, hi = paired_bootstrap_ci(base, cand, success_rate, samples=200)
+    assert diff == pytest.approx(1 / 3)
+    assert lo == pytest.approx(1 / 3) and hi == pytest.approx(1 / 3)
+    # Unpaired intervals of the two are wide and overlap.
+    assert (
+        bootstrap_ci(cand, success_rate, samples=200)[0]
+        < bootstrap_ci(base, success_rate, samples=200)[1]
+    )
+    # Swapping the roles flips the sign; unequal lengths are an error.
+    assert paired_bootstrap_ci(cand, base, success_rate, samples=50)[0] == pytest.approx(-1 / 3)
+    with pytest.raises(ValueError, match="equal length"):
+        paired_bootstrap_ci(base, cand[:-1], success_rate)
 
 
 def test_bootstrap_interval_brackets_and_is_seeded() -> None:
