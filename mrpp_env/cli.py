@@ -137,7 +137,7 @@ def _finetune(args: argparse.Namespace) -> int:
     config = None
     if not args.resume:
         config = FinetuneConfig(
-            timesteps=args.timesteps or FinetuneConfig.timesteps,
+            timesteps=FinetuneConfig.timesteps if args.timesteps is None else args.timesteps,
             n_envs=args.n_envs,
             n_steps=args.n_steps,
             batch_size=args.batch_size,

@@ -148,6 +148,23 @@ class FinetuneConfig:
                 raise ValueError(f"FinetuneConfig.{name} must be in (0, 1], got {value!r}")
         if self.target_kl is not None:
             _check_number("target_kl", self.target_kl, strict=True)
+        if self.batch_size < 2 or self.n_envs * self.n_steps < 2:
+            raise ValueError(
+                "FinetuneConfig.batch_size and n_envs * n_steps must be >= 2 (PPO normalises "
+                f"advantages over a minibatch), got batch_size={self.batch_size}, "
+                f"n_envs * n_steps={self.n_envs * self.n_steps}"
+            )
+        hidden = self.value_hidden
+        if (
+            isinstance(hidden, (str, bytes))
+            or not hasattr(hidden, "__len__")
+            or not len(hidden)
+            or not all(isinstance(h, int) and not isinstance(h, bool) and h >= 1 for h in hidden)
+        ):
+            raise ValueError(
+                f"FinetuneConfig.value_hidden must be a non-empty sequence of integers >= 1, "
+                f"got {hidden!r}"
+            )
         if self.team_reward not in TEAM_REWARDS:
             raise ValueError(
                 f"FinetuneConfig.team_reward must be one of {TEAM_REWARDS}, "
@@ -156,6 +173,16 @@ class FinetuneConfig:
         if self.device.startswith("cuda") and not torch.cuda.is_available():
             raise ValueError(f"FinetuneConfig.device={self.device!r} but CUDA is not available")
         object.__setattr__(self, "value_hidden", tuple(self.value_hidden))
+        if not isinstance(self.env_overrides, dict):
+            raise ValueError(
+                f"FinetuneConfig.env_overrides must be a dict of EnvConfig fields, "
+                f"got {self.env_overrides!r}"
+            )
+        # JSON (config.json) turns tuples into lists; EnvConfig's tuple fields want tuples
+        overrides = {
+            k: tuple(v) if isinstance(v, list) else v for k, v in self.env_overrides.items()
+        }
+        object.__setattr__(self, "env_overrides", overrides)
         self.env_config()  # validates map_type and env_overrides (EnvConfig's errors)
 
     def env_config(self) -> mrpp_env.EnvConfig:
@@ -271,12 +298,14 @@ class _Run:
         records = run_on_layouts(policy, self.eval_config, self.layouts)
         summary = summarize(records, seed=cfg.eval_seed)
         row: dict[str, Any] = {"timesteps": int(model.num_timesteps)}
+        logger = getattr(model, "_logger", None)
         for name in EVAL_METRICS:
             m = summary[name]
             row.update(
                 {name: m["value"], f"{name}_ci_low": m["ci_low"], name + "_ci_high": m["ci_high"]}
             )
-            model.logger.record(f"eval/{name}", m["value"])
+            if logger is not None:  # a loaded model has none until it learns
+                logger.record(f"eval/{name}", m["value"])
         row["seconds"] = round(time.perf_counter() - t0, 2)
         row["best"] = self.best is None or _score(row) > _score(self.best)
         if row["best"]:
@@ -400,28 +429,17 @@ def finetune(
                 f"{out}: already holds a run; resume it (--resume, resume=True) or pick a new directory"
             )
         config = config or FinetuneConfig()
-        out.mkdir(parents=True, exist_ok=True)
-        write_json_atomic(
-            {
-                "format": CHECKPOINT_FORMAT,
-                "model": init_config["model"],
-                "training": {"finetune": asdict(config), "init": str(init)},
-                "data": init_config.get("data", {}),
-            },
-            config_path,
-        )
     device = torch.device(config.device)
     previous = torch.are_deterministic_algorithms_enabled()
     torch.use_deterministic_algorithms(device.type == "cpu" or previous)
     try:
-        return _learn(init_dir, init_config, out, config, resume, progress)
+        return _learn(str(init), init_dir, init_config, out, config, resume, progress)
     finally:
         torch.use_deterministic_algorithms(previous)
 
 
-def _learn(init_dir, init_config, out: Path, config: FinetuneConfig, resume, progress):
+def _learn(init, init_dir, init_config, out: Path, config: FinetuneConfig, resume, progress):
     venv = _make_venv(config)
-    run = _Run(out, config, progress)
     tensorboard = _tensorboard_dir(out)
     if resume:
         model = PPO.load(out / PPO_FILE, env=venv, device=config.device)
@@ -453,6 +471,19 @@ def _learn(init_dir, init_config, out: Path, config: FinetuneConfig, resume, pro
             device=config.device,
         )
         load_bc_weights(model.policy, load_safely(init_dir / BEST_FILE, "cpu"))
+        # Only now, with a model that builds, does ``out`` become a (resumable) run.
+        out.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(
+            {
+                "format": CHECKPOINT_FORMAT,
+                "model": init_config["model"],
+                "training": {"finetune": asdict(config), "init": init},
+                "data": init_config.get("data", {}),
+            },
+            out / CONFIG_FILE,
+        )
+        model.save(out / PPO_FILE)
+    run = _Run(out, config, progress)
     rollout = config.n_envs * config.n_steps
     remaining = max(0, config.timesteps - model.num_timesteps)
     callbacks = CallbackList(
@@ -470,8 +501,10 @@ def _learn(init_dir, init_config, out: Path, config: FinetuneConfig, resume, pro
             tb_log_name="ppo",
             progress_bar=False,
         )
-    final = run.validate(model) if run.next_eval - config.eval_every < model.num_timesteps else None
-    model.logger.dump(model.num_timesteps)
+    last = run.rows[-1]["timesteps"] if run.rows else -1
+    final = run.validate(model) if last < model.num_timesteps else None
+    if remaining:
+        model.logger.dump(model.num_timesteps)
     run.write_progress(model, finished=True)
     rows = run.rows
     venv.close()

@@ -299,14 +299,26 @@ def load_bc_weights(policy: TeamGNNPolicy, state_dict: dict[str, Tensor]) -> Non
     unknown = [k for k in state_dict if not any(k.startswith(p) for p in parts)]
     if unknown:
         raise ValueError(f"BC state dict has keys outside encoder/layers/mapper: {unknown[:5]}")
-    for prefix, module in parts.items():
+    subs = {}
+    for prefix, module in parts.items():  # check every part before changing any
         sub = {k[len(prefix) :]: v for k, v in state_dict.items() if k.startswith(prefix)}
-        try:
-            module.load_state_dict(sub, strict=True)
-        except RuntimeError as error:
+        own = module.state_dict()
+        if set(sub) != set(own):
+            missing, extra = sorted(set(own) - set(sub)), sorted(set(sub) - set(own))
             raise ValueError(
-                f"BC weights do not fit the policy's {prefix[:-1]}: {str(error).splitlines()[0]}"
-            ) from error
+                f"BC weights do not fit the policy's {prefix[:-1]}: missing {missing[:5]}, "
+                f"unexpected {extra[:5]}"
+            )
+        bad = [k for k in own if tuple(sub[k].shape) != tuple(own[k].shape)]
+        if bad:
+            k = bad[0]
+            raise ValueError(
+                f"BC weights do not fit the policy's {prefix[:-1]}: {prefix}{k} has shape "
+                f"{tuple(sub[k].shape)}, the policy {tuple(own[k].shape)}"
+            )
+        subs[prefix] = sub
+    for prefix, module in parts.items():
+        module.load_state_dict(subs[prefix], strict=True)
 
 
 def export_policy_net(policy: TeamGNNPolicy) -> PolicyNet:
