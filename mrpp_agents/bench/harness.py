@@ -288,8 +288,20 @@ def _execute(cells: list[Cell], preset: str, root: Path, backend: str, workers: 
         return
     import multiprocessing as mp
 
-    with mp.get_context("spawn").Pool(workers) as pool:
+    threads = max(1, (os.cpu_count() or 1) // workers)
+    with mp.get_context("spawn").Pool(
+        workers, initializer=_limit_threads, initargs=(threads,)
+    ) as pool:
         yield from pool.imap_unordered(_run_cell_star, [(c, preset, str(root)) for c in cells])
+
+
+def _limit_threads(threads: int) -> None:
+    """Give each worker process its share of the cores: by default torch takes them all
+    in every process, and oversubscribed OpenMP threads spin (on 2 cores, 2 workers with
+    2 threads each spent over 19 CPU-minutes on a Table II cell that needs about 2)."""
+    import torch
+
+    torch.set_num_threads(threads)
 
 
 def _run_cell_star(args) -> dict[str, Any]:
