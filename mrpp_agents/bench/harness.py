@@ -182,7 +182,7 @@ def _run_train(cell: Cell, preset: Preset, root: Path) -> dict[str, Any]:
         "test_accuracy": result["test_accuracy"],
         "val_accuracy": result["best_val_accuracy"],
         "parameters": result["parameters"],
-        "run_dir": str(run_dir),
+        "run_dir": str(run_dir.relative_to(root)),  # relative: the folder can move
     }
 
 
@@ -194,7 +194,7 @@ def _best_run(root: Path, preset: Preset, dataset: str, model: str, hops: int) -
         if path.exists():
             rec = json.loads(path.read_text())
             if rec["status"] == "ok" and rec["val_accuracy"] > best_acc:
-                best, best_acc = Path(rec["run_dir"]), rec["val_accuracy"]
+                best, best_acc = root / rec["run_dir"], rec["val_accuracy"]
     if best is None:
         raise RuntimeError(f"no finished table1 run for {dataset}/{model}/h{hops}")
     return best
@@ -216,7 +216,8 @@ def _run_evaluate(cell: Cell, preset: Preset, root: Path) -> dict[str, Any]:
         base_config=_env_config(preset),
         progress=False,
     )
-    return {"summary": result.summary, "maps": preset.eval_maps, "run_dir": policy}
+    run_dir = policy if policy == "expert" else str(Path(policy).relative_to(root))
+    return {"summary": result.summary, "maps": preset.eval_maps, "run_dir": run_dir}
 
 
 def _run_speed(cell: Cell, preset: Preset, root: Path) -> dict[str, Any]:
