@@ -1,5 +1,5 @@
-"""The benchmark harness: data sets → Table I/III training cells → Table II evaluation
-cells → speed cells, resumable, on local processes or Ray.
+"""The benchmark harness: data sets → Table I/III training cells → Table II/III
+closed-loop evaluation cells → speed cells, resumable, on local processes or Ray.
 
 Layout of ``--out`` (default ``bench/<preset>``)::
 
@@ -12,7 +12,7 @@ Layout of ``--out`` (default ``bench/<preset>``)::
 A cell whose record says "ok" is skipped on the next run (resume); a failed cell (its
 exception is recorded with the traceback's last line) is retried on the next run and
 never stops the others. Stages run in order because they depend on each other (Table II
-evaluates Table I's runs); the cells within a stage run in parallel: ``backend="local"``
+evaluates Table I's runs, Table III's closed-loop cells its own ablation runs); the cells within a stage run in parallel: ``backend="local"``
 uses ``workers`` spawned processes, ``backend="ray"`` submits each cell as a Ray task
 (``ray.init(address=...)``; a local instance when no address is given).
 """
@@ -84,8 +84,9 @@ def plan(preset: Preset, only: Iterable[str] = TABLES) -> list[list[Cell]]:
         [Cell(f"data/{ds}", "data", {"dataset": ds}) for ds in sorted(need_data)],
         train_cells,
     ]
+    evals: list[Cell] = []
     if "table2" in only:
-        evals = [
+        evals += [
             Cell(f"table2/{m}/expert", "table2", {"map_type": m, "model": "expert"})
             for m in preset.eval_map_types
         ]
@@ -104,7 +105,24 @@ def plan(preset: Preset, only: Iterable[str] = TABLES) -> list[list[Cell]]:
                         },
                     )
                 )
-        stages.append(evals)
+    if "table3" in only:
+        # Table III's FT/SR: each variant in closed loop on the map type of its data set
+        map_type = preset.ablation_dataset.split("-", 1)[0]
+        for variant in preset.ablation_variants:
+            evals.append(
+                Cell(
+                    f"table3/{map_type}/geognn-{variant}/h{preset.ablation_hops}",
+                    "table3",
+                    {
+                        "map_type": map_type,
+                        "model": "geognn",
+                        "hops": preset.ablation_hops,
+                        "dataset": preset.ablation_dataset,
+                        "variant": variant,
+                    },
+                )
+            )
+    stages.append(evals)
     if "speed" in only:
         stages.append([Cell(f"speed/{name}", "speed", {"name": name}) for name in SPEED_SCRIPTS])
     return [s for s in stages if s]
@@ -186,17 +204,21 @@ def _run_train(cell: Cell, preset: Preset, root: Path) -> dict[str, Any]:
     }
 
 
-def _best_run(root: Path, preset: Preset, dataset: str, model: str, hops: int) -> Path:
-    """The table1 run of (dataset, model, hops) with the best validation accuracy."""
+def _best_run(
+    root: Path, preset: Preset, dataset: str, model: str, hops: int, variant: str | None = None
+) -> Path:
+    """The training run of (dataset, model, hops) with the best validation accuracy: of
+    Table I, or of Table III's ``variant``."""
     best, best_acc = None, -1.0
+    table, name = ("table1", model) if variant is None else ("table3", f"{model}-{variant}")
     for seed in preset.seeds:
-        path = root / "cells" / f"table1/{dataset}/{model}/h{hops}/s{seed}.json"
+        path = root / "cells" / f"{table}/{dataset}/{name}/h{hops}/s{seed}.json"
         if path.exists():
             rec = json.loads(path.read_text())
             if rec["status"] == "ok" and rec["val_accuracy"] > best_acc:
                 best, best_acc = root / rec["run_dir"], rec["val_accuracy"]
     if best is None:
-        raise RuntimeError(f"no finished table1 run for {dataset}/{model}/h{hops}")
+        raise RuntimeError(f"no finished {table} run for {dataset}/{name}/h{hops}")
     return best
 
 
@@ -206,7 +228,7 @@ def _run_evaluate(cell: Cell, preset: Preset, root: Path) -> dict[str, Any]:
     p = cell.params
     policy = "expert"
     if p["model"] != "expert":
-        policy = str(_best_run(root, preset, p["dataset"], p["model"], p["hops"]))
+        policy = str(_best_run(root, preset, p["dataset"], p["model"], p["hops"], p.get("variant")))
     result = evaluate(
         policy,
         map_type=p["map_type"],
@@ -237,10 +259,16 @@ def _run_speed(cell: Cell, preset: Preset, root: Path) -> dict[str, Any]:
         return {"figures": json.loads(target.read_text())}
 
 
+def _run_table3(cell: Cell, preset: Preset, root: Path) -> dict[str, Any]:
+    """Table III has training cells (per data set) and closed-loop cells (per map type)."""
+    runner = _run_evaluate if "map_type" in cell.params else _run_train
+    return runner(cell, preset, root)
+
+
 _RUNNERS: dict[str, Callable[[Cell, Preset, Path], dict[str, Any]]] = {
     "data": _run_data,
     "table1": _run_train,
-    "table3": _run_train,
+    "table3": _run_table3,
     "table2": _run_evaluate,
     "speed": _run_speed,
 }

@@ -15,7 +15,8 @@ preset     what it runs
 Table II evaluates the models trained on ``{map_type}-random`` at ``table2_hops`` (the
 best seed by validation accuracy), inside the paper's safe sequential execution, next to
 the expert. Table III trains GeoGNN at ``ablation_hops`` with each ``edge_basis`` (and our
-``angular_basis="fourier"``) on ``ablation_dataset``.
+``angular_basis="fourier"``) on ``ablation_dataset``, and evaluates each variant (best
+seed) the same way on ``eval_maps`` maps of that data set's map type (its FT/SR columns).
 """
 
 from __future__ import annotations
