@@ -8,7 +8,8 @@ Command (the README's figures; about 40 minutes on a 2-core CPU)::
 1. ``mrpp_agents.rl.finetune`` from ``--init`` for ``--timesteps`` team steps on
    ``--map-type`` worlds (15 robots; :class:`~mrpp_agents.rl.FinetuneConfig` defaults
    otherwise: validation on 20 worlds of seed 1 every 2048 steps, best checkpoint kept).
-   Rerunning the command resumes an unfinished run.
+   ``--lr`` overrides the learning rate (default 5e-5). Rerunning the command resumes
+   an unfinished run.
 2. Evaluates the BC policy and the fine-tuned run on the same ``--test-maps`` *test*
    worlds (seed ``--test-seed``, default 0, never used for checkpoint selection), inside
    the safe sequential execution, as ``mrpp evaluate`` does.
@@ -42,6 +43,7 @@ def main() -> None:
     parser.add_argument("--test-maps", type=int, default=50)
     parser.add_argument("--test-seed", type=int, default=0)
     parser.add_argument("--seed", type=int, default=0, help="fine-tuning seed")
+    parser.add_argument("--lr", type=float, default=FinetuneConfig.learning_rate)
     parser.add_argument("--workers", type=int, default=2, help="evaluation processes")
     parser.add_argument("--out", type=Path, default=Path("bench/finetune"))
     args = parser.parse_args()
@@ -51,7 +53,9 @@ def main() -> None:
     resume = state.is_file() and (run_dir / "ppo_last.zip").is_file()
     t0 = time.perf_counter()
     if not (resume and json.loads(state.read_text()).get("finished")):
-        config = FinetuneConfig(timesteps=args.timesteps, map_type=args.map_type, seed=args.seed)
+        config = FinetuneConfig(
+            timesteps=args.timesteps, map_type=args.map_type, seed=args.seed, learning_rate=args.lr
+        )
         finetune(
             args.init,
             run_dir,
@@ -86,6 +90,7 @@ def main() -> None:
         "test_maps": args.test_maps,
         "test_seed": args.test_seed,
         "seed": args.seed,
+        "learning_rate": args.lr,
         "train_seconds": round(train_seconds, 1),
         "hardware": f"{platform.machine()}, {torch.get_num_threads()} torch threads",
         "versions": {"torch": torch.__version__, "python": platform.python_version()},
@@ -102,7 +107,8 @@ def main() -> None:
         return f"{scale * m['value']:.3f} [{scale * m['ci_low']:.3f}, {scale * m['ci_high']:.3f}]"
 
     print(
-        f"\n{args.init} → PPO {args.timesteps} team steps ({train_seconds / 60:.1f} min), "
+        f"\n{args.init} → PPO {args.timesteps} team steps, lr {args.lr:g} "
+        f"({train_seconds / 60:.1f} min), "
         f"{args.test_maps} {args.map_type} test worlds (seed {args.test_seed})\n"
     )
     print("| metric | BC | fine-tuned | fine-tuned − BC (paired) |")
