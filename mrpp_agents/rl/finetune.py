@@ -302,7 +302,7 @@ class _Run:
         for name in EVAL_METRICS:
             m = summary[name]
             row.update(
-                {name: m["value"], f"{name}_ci_low": m["ci_low"], name + "_ci_high": m["ci_high"]}
+                {name: m["value"], f"{name}_ci_low": m["ci_low"], f"{name}_ci_high": m["ci_high"]}
             )
             if logger is not None:  # a loaded model has none until it learns
                 logger.record(f"eval/{name}", m["value"])
