@@ -35,8 +35,11 @@ when ``max_cycles`` steps have passed with some robot still driving.
 
 **Info** — ``reached`` (robots at their goal, int), ``collisions`` (robots whose move a
 contact disturbed this step, int), ``expert_action`` ((N,) int64, -1 for finished
-robots; only with ``expert_labels``) and, on the last step, ``is_success`` (all robots
-reached; stable-baselines3 logs its mean) and ``success_rate`` (fraction reached).
+robots; only with ``expert_labels``); after a step also ``robot_rewards`` ((N,) float64,
+each robot's own reward, 0 for robots that did not act) and ``robot_acted`` ((N,) bool,
+the robots that were live during the step), for per-robot credit assignment; on the
+last step ``is_success`` (all robots reached; stable-baselines3 logs its mean) and
+``success_rate`` (fraction reached).
 
 **Seeding** — ``reset(seed=s)`` seeds the wrapped env (so the same seed gives the same
 world as ``parallel_env().reset(seed=s)``); ``reset(options={"layout": layout})`` replays
@@ -154,7 +157,13 @@ class MRPPTeamEnv(gym.Env):
         done = not self.parallel_env.agents
         terminated = done and bool(self.parallel_env.reached.all())
         truncated = done and not terminated
-        return self._copy(), reward, terminated, truncated, self._team_info(infos, done)
+        info = self._team_info(infos, done)
+        info["robot_rewards"] = np.zeros(self.config.n_robots, dtype=np.float64)
+        info["robot_acted"] = np.zeros(self.config.n_robots, dtype=bool)
+        for agent, value in rewards.items():
+            info["robot_rewards"][self._index[agent]] = value
+            info["robot_acted"][self._index[agent]] = True
+        return self._copy(), reward, terminated, truncated, info
 
     def render(self):
         return self.parallel_env.render()

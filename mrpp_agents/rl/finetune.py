@@ -75,9 +75,14 @@ from mrpp_agents.evaluate import evaluation_layouts, run_on_layouts
 from mrpp_agents.policy import TorchPolicy
 from mrpp_agents.pretrained import PRETRAINED, pretrained_path
 from mrpp_agents.rl.policy import TeamGNNPolicy, export_policy_net, load_bc_weights
+from mrpp_agents.rl.robot_ppo import RobotGNNPolicy, RobotPPO
 from mrpp_agents.safety import SafeSequentialPolicy
 from mrpp_env.metrics import summarize
 from mrpp_env.team_env import TEAM_REWARDS, MRPPTeamEnv
+
+ADVANTAGES: tuple[str, ...] = ("robot", "team")
+"""``"robot"``: :class:`~mrpp_agents.rl.robot_ppo.RobotPPO` (each robot's own reward,
+per-robot critic and GAE); ``"team"``: SB3's PPO on the team reward."""
 
 PPO_FILE = "ppo_last.zip"
 EVAL_FILE = "eval.csv"
@@ -99,8 +104,8 @@ class FinetuneConfig:
     PPO: ``n_envs`` teams × ``n_steps`` steps per rollout, ``n_epochs`` passes of
     minibatches of ``batch_size`` team steps, ``learning_rate``, ``gamma``,
     ``gae_lambda``, ``clip_range``, ``ent_coef``, ``vf_coef``, ``max_grad_norm``,
-    ``target_kl`` (``None``: no early stop). Policy: ``freeze_encoder``,
-    ``value_hidden``, ``critic_warmup`` (rollouts). Env: ``map_type``, ``team_reward``,
+    ``target_kl`` (``None``: no early stop), ``advantages`` (:data:`ADVANTAGES`).
+    Policy: ``freeze_encoder``, ``value_hidden``, ``critic_warmup`` (rollouts). Env: ``map_type``, ``team_reward``,
     ``env_overrides`` (:class:`mrpp_env.EnvConfig` fields). Validation: every
     ``eval_every`` team steps on ``eval_maps`` worlds of ``eval_seed``, with ``safety``.
     """
@@ -121,6 +126,7 @@ class FinetuneConfig:
     freeze_encoder: bool = True
     value_hidden: tuple[int, ...] = (256, 256)
     critic_warmup: int = 2
+    advantages: str = "robot"
     map_type: str = "complex"
     team_reward: str = "sum"
     env_overrides: dict[str, Any] = field(default_factory=dict)
@@ -164,6 +170,10 @@ class FinetuneConfig:
             raise ValueError(
                 f"FinetuneConfig.value_hidden must be a non-empty sequence of integers >= 1, "
                 f"got {hidden!r}"
+            )
+        if self.advantages not in ADVANTAGES:
+            raise ValueError(
+                f"FinetuneConfig.advantages must be one of {ADVANTAGES}, got {self.advantages!r}"
             )
         if self.team_reward not in TEAM_REWARDS:
             raise ValueError(
@@ -441,14 +451,17 @@ def finetune(
 def _learn(init, init_dir, init_config, out: Path, config: FinetuneConfig, resume, progress):
     venv = _make_venv(config)
     tensorboard = _tensorboard_dir(out)
+    algorithm, policy_class = (
+        (RobotPPO, RobotGNNPolicy) if config.advantages == "robot" else (PPO, TeamGNNPolicy)
+    )
     if resume:
-        model = PPO.load(out / PPO_FILE, env=venv, device=config.device)
+        model = algorithm.load(out / PPO_FILE, env=venv, device=config.device)
         model.tensorboard_log = tensorboard
         venv.seed(config.seed + model.num_timesteps)
         model._last_obs = None  # force a reset with the new seeds
     else:
-        model = PPO(
-            TeamGNNPolicy,
+        model = algorithm(
+            policy_class,
             venv,
             learning_rate=config.learning_rate,
             n_steps=config.n_steps,

@@ -183,24 +183,30 @@ class TeamHeads(nn.Module):
         pinned[STOP_ACTION] = 0.0
         self.register_buffer("finished_logits", pinned, persistent=False)
 
-    def _split(self, features: Tensor) -> tuple[Tensor, Tensor]:
+    def split(self, features: Tensor) -> tuple[Tensor, Tensor]:
+        """Per-robot features (B, N, F) and the live mask (B, N) bool."""
         n, f = self.n_robots, self.features
         return features[:, : n * f].reshape(-1, n, f), features[:, n * f :] > 0.5
 
     def forward_actor(self, features: Tensor) -> Tensor:
-        h, live = self._split(features)
+        h, live = self.split(features)
         logits = self.mapper(h.reshape(-1, self.features)).reshape(*live.shape, self.n_actions)
         logits = torch.where(live[..., None], logits, self.finished_logits.to(logits.dtype))
         return logits.reshape(live.shape[0], -1)
 
-    def forward_critic(self, features: Tensor) -> Tensor:
-        h, live = self._split(features.detach())
+    def pool(self, h: Tensor, live: Tensor) -> Tensor:
+        """Team summary (B, 2F + 1): masked mean and max of ``h`` (B, N, F) over the live
+        robots (B, N) bool, and the live fraction (zeros for a team with no live robot)."""
         weight = live.float()[..., None]
         count = weight.sum(dim=1)
         mean = (h * weight).sum(dim=1) / count.clamp(min=1.0)
         peak = torch.where(live[..., None], h, torch.finfo(h.dtype).min).amax(dim=1)
         peak = torch.where(count > 0, peak, torch.zeros_like(peak))
-        return self.critic(torch.cat([mean, peak, count / self.n_robots], dim=1))
+        return torch.cat([mean, peak, count / self.n_robots], dim=1)
+
+    def forward_critic(self, features: Tensor) -> Tensor:
+        h, live = self.split(features.detach())
+        return self.critic(self.pool(h, live))
 
     def forward(self, features: Tensor) -> tuple[Tensor, Tensor]:
         return self.forward_actor(features), self.forward_critic(features)
