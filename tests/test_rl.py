@@ -641,8 +641,12 @@ def test_critic_warmup_trains_only_the_critic(warmup_run, bc_state) -> None:
     final = _final_policy_state(out)
     assert _states_equal(final, initial, "features_extractor.")
     assert _states_equal(final, initial, "mlp_extractor.mapper.")
-    assert not _states_equal(final, initial, "mlp_extractor.critic.")
-    assert not _states_equal(final, initial, "value_net.")
+    # the critic that learns: RobotPPO's per-robot critic, or the team critic of plain PPO
+    if any(k.startswith("robot_critic.") for k in final):
+        assert not _states_equal(final, initial, "robot_critic.")
+    else:
+        assert not _states_equal(final, initial, "mlp_extractor.critic.")
+        assert not _states_equal(final, initial, "value_net.")
     actor = _final_net_state(out)
     assert all(torch.equal(actor[k], v) for k, v in bc_state.items())
 
