@@ -8,8 +8,8 @@ Command (the README's figures; about 40 minutes on a 2-core CPU)::
 1. ``mrpp_agents.rl.finetune`` from ``--init`` for ``--timesteps`` team steps on
    ``--map-type`` worlds (15 robots; :class:`~mrpp_agents.rl.FinetuneConfig` defaults
    otherwise: validation on 20 worlds of seed 1 every 2048 steps, best checkpoint kept).
-   ``--lr`` overrides the learning rate (default 5e-5). Rerunning the command resumes
-   an unfinished run.
+   ``--lr``, ``--ent-coef`` and ``--advantages`` override those settings. Rerunning the
+   command resumes an unfinished run.
 2. Evaluates the BC policy and the fine-tuned run on the same ``--test-maps`` *test*
    worlds (seed ``--test-seed``, default 0, never used for checkpoint selection), inside
    the safe sequential execution, as ``mrpp evaluate`` does.
@@ -44,6 +44,10 @@ def main() -> None:
     parser.add_argument("--test-seed", type=int, default=0)
     parser.add_argument("--seed", type=int, default=0, help="fine-tuning seed")
     parser.add_argument("--lr", type=float, default=FinetuneConfig.learning_rate)
+    parser.add_argument("--ent-coef", type=float, default=FinetuneConfig.ent_coef)
+    parser.add_argument(
+        "--advantages", choices=["robot", "team"], default=FinetuneConfig.advantages
+    )
     parser.add_argument("--workers", type=int, default=2, help="evaluation processes")
     parser.add_argument("--out", type=Path, default=Path("bench/finetune"))
     args = parser.parse_args()
@@ -54,7 +58,12 @@ def main() -> None:
     t0 = time.perf_counter()
     if not (resume and json.loads(state.read_text()).get("finished")):
         config = FinetuneConfig(
-            timesteps=args.timesteps, map_type=args.map_type, seed=args.seed, learning_rate=args.lr
+            timesteps=args.timesteps,
+            map_type=args.map_type,
+            seed=args.seed,
+            learning_rate=args.lr,
+            ent_coef=args.ent_coef,
+            advantages=args.advantages,
         )
         finetune(
             args.init,
@@ -91,6 +100,8 @@ def main() -> None:
         "test_seed": args.test_seed,
         "seed": args.seed,
         "learning_rate": args.lr,
+        "ent_coef": args.ent_coef,
+        "advantages": args.advantages,
         "train_seconds": round(train_seconds, 1),
         "hardware": f"{platform.machine()}, {torch.get_num_threads()} torch threads",
         "versions": {"torch": torch.__version__, "python": platform.python_version()},

@@ -146,6 +146,7 @@ def _finetune(args: argparse.Namespace) -> int:
             ent_coef=args.ent_coef,
             freeze_encoder=not args.train_encoder,
             critic_warmup=args.critic_warmup,
+            advantages=args.advantages,
             map_type=args.map_type,
             env_overrides=dict(args.env),
             eval_every=args.eval_every,
@@ -278,6 +279,12 @@ def build_parser() -> argparse.ArgumentParser:
     ft.add_argument("--lr", type=float, default=5e-5)
     ft.add_argument("--ent-coef", type=float, default=0.0)
     ft.add_argument("--critic-warmup", type=int, default=2, help="critic-only rollouts")
+    ft.add_argument(
+        "--advantages",
+        choices=["robot", "team"],
+        default="robot",
+        help="per-robot credit (RobotPPO) or the team reward (PPO)",
+    )
     ft.add_argument("--train-encoder", action="store_true", help="also train the CNN encoder")
     ft.add_argument("--eval-every", type=int, default=2048, help="team steps between validations")
     ft.add_argument("--eval-maps", type=int, default=20)

@@ -4,6 +4,9 @@
   over :class:`mrpp_env.MRPPTeamEnv` whose actor is the BC :class:`PolicyNet`
   (encoder + interaction layers in :class:`TeamGraphExtractor`, the action mapper in
   :class:`TeamHeads`), with :func:`load_bc_weights` / :func:`export_policy_net`.
+* :mod:`mrpp_agents.rl.robot_ppo` — :class:`RobotPPO` / :class:`RobotGNNPolicy`: PPO with
+  per-robot rewards, critic and GAE inside the team sample (the default of
+  :func:`finetune`, ``advantages="robot"``).
 * :mod:`mrpp_agents.rl.finetune` — :func:`finetune` (PPO from a BC run directory, with
   closed-loop validation, best checkpoint, TensorBoard, resume); ``mrpp finetune`` on
   the command line.
@@ -20,10 +23,14 @@ from mrpp_agents.rl.policy import (
     load_bc_weights,
     team_graph,
 )
+from mrpp_agents.rl.robot_ppo import RobotGNNPolicy, RobotPPO, RobotRolloutBuffer
 
 __all__ = [
     "EVAL_METRICS",
     "FinetuneConfig",
+    "RobotGNNPolicy",
+    "RobotPPO",
+    "RobotRolloutBuffer",
     "TeamGNNPolicy",
     "TeamGraphExtractor",
     "TeamHeads",

@@ -30,6 +30,10 @@ Choices (the issue leaves them open):
   inside :class:`~mrpp_agents.safety.SafeSequentialPolicy` when ``safety`` (default).
   Training rollouts run the raw sampled actions (the safety layer would change the
   executed action and so break PPO's likelihood ratio).
+* **Per-robot credit** (``advantages="robot"``, the default): :class:`~mrpp_agents.rl.
+  robot_ppo.RobotPPO` gives each robot the advantage of its own reward with a per-robot
+  critic; ``"team"`` is SB3's PPO on the summed team reward (one advantage for all
+  robots' actions).
 * **Critic warm-up.** The value head starts untrained; for the first
   ``critic_warmup`` rollouts only the critic learns (the actor's parameters are
   frozen), so early advantages are not noise that drags the BC actor around.

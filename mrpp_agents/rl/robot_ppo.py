@@ -43,6 +43,10 @@ from mrpp_agents.rl.policy import TeamGNNPolicy
 class RobotGNNPolicy(TeamGNNPolicy):
     """:class:`TeamGNNPolicy` plus a per-robot critic and per-robot likelihoods.
 
+    The per-robot critic (``robot_critic``) replaces the pooled team critic of the
+    parent class, which :class:`RobotPPO` never calls (it is built by SB3 and stays at
+    its initial weights).
+
     Shapes (batch ``B`` of team observations, ``N`` robots):
         - :meth:`robot_forward`: actions (B, N) int64, values (B, N), log_probs (B, N)
         - :meth:`robot_evaluate`: values, log_probs, entropy, each (B, N)
