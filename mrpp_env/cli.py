@@ -276,8 +276,8 @@ def build_parser() -> argparse.ArgumentParser:
     ft.add_argument("--n-steps", type=int, default=128, help="steps per team per rollout")
     ft.add_argument("--batch-size", type=int, default=64, help="team steps per minibatch")
     ft.add_argument("--epochs", type=int, default=4, help="PPO epochs per rollout")
-    ft.add_argument("--lr", type=float, default=5e-5)
-    ft.add_argument("--ent-coef", type=float, default=0.0)
+    ft.add_argument("--lr", type=float, default=2e-4)
+    ft.add_argument("--ent-coef", type=float, default=0.01)
     ft.add_argument("--critic-warmup", type=int, default=2, help="critic-only rollouts")
     ft.add_argument(
         "--advantages",

@@ -37,8 +37,10 @@ Choices (the issue leaves them open):
 * **Critic warm-up.** The value head starts untrained; for the first
   ``critic_warmup`` rollouts only the critic learns (the actor's parameters are
   frozen), so early advantages are not noise that drags the BC actor around.
-* **Conservative PPO.** Small learning rate (5e-5), clip 0.1, ``target_kl`` 0.02 early
-  stopping: fine-tuning should move the BC policy a little, not relearn it.
+* **PPO settings** are the best of the four recipes measured in the README
+  (``benchmarks/finetune_gain.py``): learning rate 2e-4, entropy bonus 0.01, clip 0.1,
+  ``target_kl`` 0.02 early stopping, per-robot advantages. Even that recipe's gain over
+  BC was small and only borderline significant at 12k team steps.
 * **Timesteps are team steps** (one env step of the whole team); SB3 rounds the budget
   up to whole rollouts of ``n_envs · n_steps``.
 * **Determinism.** The same ``seed`` gives the same run on CPU (SB3 seeds torch, numpy
@@ -119,11 +121,11 @@ class FinetuneConfig:
     n_steps: int = 128
     batch_size: int = 64
     n_epochs: int = 4
-    learning_rate: float = 5e-5
+    learning_rate: float = 2e-4
     gamma: float = 0.99
     gae_lambda: float = 0.95
     clip_range: float = 0.1
-    ent_coef: float = 0.0
+    ent_coef: float = 0.01
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
     target_kl: float | None = 0.02
