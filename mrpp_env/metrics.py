@@ -133,6 +133,11 @@ def bootstrap_ci(
     rng = np.random.default_rng(seed)
     picks = rng.integers(0, len(records), size=(samples, len(records)))
     values = np.array([metric([records[i] for i in row]) for row in picks])
+    return _percentile_interval(values, level)
+
+
+def _percentile_interval(values: np.ndarray, level: float) -> tuple[float, float]:
+    """Central ``level`` interval of the finite bootstrap ``values`` (NaNs if none)."""
     values = values[np.isfinite(values)]
     if not len(values):
         return float("nan"), float("nan")
@@ -171,12 +176,7 @@ def paired_bootstrap_ci(
     values = np.array(
         [metric([candidate[i] for i in row]) - metric([baseline[i] for i in row]) for row in picks]
     )
-    values = values[np.isfinite(values)]
-    if not len(values):
-        return diff, float("nan"), float("nan")
-    alpha = (1 - level) / 2
-    lo, hi = np.quantile(values, [alpha, 1 - alpha])
-    return float(diff), float(lo), float(hi)
+    return (float(diff), *_percentile_interval(values, level))
 
 
 def summarize(

@@ -83,6 +83,7 @@ from mrpp_agents.pretrained import PRETRAINED, pretrained_path
 from mrpp_agents.rl.policy import TeamGNNPolicy, export_policy_net, load_bc_weights
 from mrpp_agents.rl.robot_ppo import RobotGNNPolicy, RobotPPO
 from mrpp_agents.safety import SafeSequentialPolicy
+from mrpp_env.config import _check_float, _check_int
 from mrpp_env.metrics import summarize
 from mrpp_env.team_env import TEAM_REWARDS, MRPPTeamEnv
 
@@ -101,6 +102,9 @@ EVAL_METRICS: tuple[str, ...] = (
     "makespan",
 )
 """Validation metrics written to ``eval.csv`` and TensorBoard (``eval/<name>``)."""
+
+
+_OWNER = "FinetuneConfig"
 
 
 @dataclass(frozen=True)
@@ -146,20 +150,17 @@ class FinetuneConfig:
     def __post_init__(self) -> None:
         positive = ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs")
         for name in (*positive, "eval_every", "eval_maps"):
-            _check_int(name, getattr(self, name), 1)
+            _check_int(_OWNER, name, getattr(self, name), 1)
         for name in ("critic_warmup", "seed", "eval_seed"):
-            _check_int(name, getattr(self, name), 0)
+            _check_int(_OWNER, name, getattr(self, name), 0)
         for name in ("learning_rate", "clip_range", "max_grad_norm"):
-            _check_number(name, getattr(self, name), strict=True)
+            _check_float(_OWNER, name, getattr(self, name))
         for name in ("ent_coef", "vf_coef"):
-            _check_number(name, getattr(self, name), strict=False)
+            _check_float(_OWNER, name, getattr(self, name), strict=False)
         for name in ("gamma", "gae_lambda"):
-            value = getattr(self, name)
-            _check_number(name, value, strict=True)
-            if value > 1:
-                raise ValueError(f"FinetuneConfig.{name} must be in (0, 1], got {value!r}")
+            _check_float(_OWNER, name, getattr(self, name), high=1.0)
         if self.target_kl is not None:
-            _check_number("target_kl", self.target_kl, strict=True)
+            _check_float(_OWNER, "target_kl", self.target_kl)
         if self.batch_size < 2 or self.n_envs * self.n_steps < 2:
             raise ValueError(
                 "FinetuneConfig.batch_size and n_envs * n_steps must be >= 2 (PPO normalises "
@@ -210,18 +211,6 @@ class FinetuneConfig:
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> FinetuneConfig:
         return cls(**data)
-
-
-def _check_int(name: str, value: Any, low: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
-        raise ValueError(f"FinetuneConfig.{name} must be an integer >= {low}, got {value!r}")
-
-
-def _check_number(name: str, value: Any, strict: bool) -> None:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-    if not ok or (value <= 0 if strict else value < 0):
-        bound = "> 0" if strict else ">= 0"
-        raise ValueError(f"FinetuneConfig.{name} must be a finite number {bound}, got {value!r}")
 
 
 # --------------------------------------------------------------------------- callbacks
@@ -296,9 +285,8 @@ class _Run:
 
     def __init__(self, out: Path, config: FinetuneConfig, progress: bool) -> None:
         self.out, self.config, self.progress = out, config, progress
-        env_config = config.env_config()
-        self.eval_config = env_config
-        self.layouts = evaluation_layouts(env_config, config.eval_maps, config.eval_seed)
+        self.eval_config = config.env_config()
+        self.layouts = evaluation_layouts(self.eval_config, config.eval_maps, config.eval_seed)
         state = _read_progress(out)
         self.best: dict[str, Any] | None = state.get("best")
         self.rows: list[dict[str, Any]] = state.get("evaluations", [])
@@ -430,15 +418,15 @@ def finetune(
     if resume:
         if not (out / PPO_FILE).is_file():
             raise ValueError(f"{out}: nothing to resume (no {PPO_FILE})")
-        stored = FinetuneConfig.from_json(read_run_config(out)["training"]["finetune"])
+        run_config = read_run_config(out)
+        stored = FinetuneConfig.from_json(run_config["training"]["finetune"])
         if config is not None and config != stored:
             raise ValueError(f"{out}: resume with a different config than the stored one")
         config = stored
         if timesteps is not None and timesteps != config.timesteps:
             config = replace(config, timesteps=timesteps)
-            stored_json = read_run_config(out)
-            stored_json["training"]["finetune"] = asdict(config)
-            write_json_atomic(stored_json, config_path)
+            run_config["training"]["finetune"] = asdict(config)
+            write_json_atomic(run_config, config_path)
     else:
         if config_path.exists():
             raise ValueError(

@@ -149,6 +149,15 @@ class TeamGraphExtractor(BaseFeaturesExtractor):
         return torch.cat([h.reshape(b, n * self.features), active], dim=1)
 
 
+def tanh_mlp(in_features: int, hidden: Sequence[int]) -> nn.Sequential:
+    """``Linear -> Tanh`` for each size of ``hidden`` (the critics' trunk)."""
+    sizes = [int(in_features), *map(int, hidden)]
+    layers: list[nn.Module] = []
+    for a, b in zip(sizes[:-1], sizes[1:]):
+        layers += [nn.Linear(a, b), nn.Tanh()]
+    return nn.Sequential(*layers)
+
+
 class TeamHeads(nn.Module):
     """SB3's ``mlp_extractor``: the BC action mapper (actor) and a pooled critic.
 
@@ -172,13 +181,9 @@ class TeamHeads(nn.Module):
             raise ValueError(f"value_hidden must be positive sizes, got {value_hidden!r}")
         self.n_robots, self.features, self.n_actions = n_robots, features, n_actions
         self.mapper = ActionMapper(features, n_actions)
-        sizes = [2 * features + 1, *map(int, value_hidden)]
-        critic: list[nn.Module] = []
-        for a, b in zip(sizes[:-1], sizes[1:]):
-            critic += [nn.Linear(a, b), nn.Tanh()]
-        self.critic = nn.Sequential(*critic)
+        self.critic = tanh_mlp(2 * features + 1, value_hidden)
         self.latent_dim_pi = n_robots * n_actions
-        self.latent_dim_vf = sizes[-1]
+        self.latent_dim_vf = int(value_hidden[-1])
         pinned = torch.full((n_actions,), torch.finfo(torch.float32).min / 2)
         pinned[STOP_ACTION] = 0.0
         self.register_buffer("finished_logits", pinned, persistent=False)

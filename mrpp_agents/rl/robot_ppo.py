@@ -37,7 +37,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from torch import Tensor, nn
 from torch.nn import functional as F
 
-from mrpp_agents.rl.policy import TeamGNNPolicy
+from mrpp_agents.rl.policy import TeamGNNPolicy, tanh_mlp
 
 
 class RobotGNNPolicy(TeamGNNPolicy):
@@ -55,12 +55,8 @@ class RobotGNNPolicy(TeamGNNPolicy):
 
     def _build(self, lr_schedule) -> None:
         super()._build(lr_schedule)
-        f = self.features_extractor.features
-        sizes = [3 * f + 1, *self.value_hidden]
-        layers: list[nn.Module] = []
-        for a, b in zip(sizes[:-1], sizes[1:]):
-            layers += [nn.Linear(a, b), nn.Tanh()]
-        self.robot_critic = nn.Sequential(*layers, nn.Linear(sizes[-1], 1))
+        trunk = tanh_mlp(3 * self.features_extractor.features + 1, self.value_hidden)
+        self.robot_critic = nn.Sequential(*trunk, nn.Linear(self.value_hidden[-1], 1))
         trainable = [p for p in self.parameters() if p.requires_grad]
         self.optimizer = self.optimizer_class(trainable, lr=lr_schedule(1), **self.optimizer_kwargs)
 
