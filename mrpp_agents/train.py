@@ -23,7 +23,6 @@ Run directory layout: :mod:`mrpp_agents.checkpoint`.
 from __future__ import annotations
 
 import csv
-import math
 import os
 import time
 from dataclasses import asdict, dataclass
@@ -48,6 +47,7 @@ from mrpp_agents.checkpoint import (
 )
 from mrpp_agents.data import TeamBatch, TeamSnapshotDataset, make_loader
 from mrpp_agents.nn import PolicyNet
+from mrpp_env.validation import check_float, check_int
 
 METRIC_FIELDS = (
     "epoch",
@@ -59,6 +59,9 @@ METRIC_FIELDS = (
     "val_accuracy",
     "seconds",
 )
+
+
+_OWNER = "TrainConfig"
 
 
 @dataclass(frozen=True)
@@ -76,15 +79,11 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         for name in ("epochs", "iterations", "batch_size"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ValueError(f"TrainConfig.{name} must be an integer >= 1, got {value!r}")
+            check_int(_OWNER, name, getattr(self, name), 1)
         for name in ("lr", "weight_decay"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-                raise ValueError(f"TrainConfig.{name} must be a finite number >= 0, got {value!r}")
-        if self.num_workers < 0:
-            raise ValueError(f"TrainConfig.num_workers must be >= 0, got {self.num_workers!r}")
+            check_float(_OWNER, name, getattr(self, name), strict=False)
+        check_int(_OWNER, "seed", self.seed, 0)
+        check_int(_OWNER, "num_workers", self.num_workers, 0)
         if self.device.startswith("cuda") and not torch.cuda.is_available():
             raise ValueError(f"TrainConfig.device={self.device!r} but CUDA is not available")
 

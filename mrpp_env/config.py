@@ -22,6 +22,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from mrpp_env.validation import check_bool, check_choice, check_float, check_int, fail
+
 MapType = Literal["simple", "complex"]
 Placement = Literal["random", "grid"]
 Planner = Literal["visibility", "grid"]
@@ -29,47 +31,6 @@ Planner = Literal["visibility", "grid"]
 MAP_TYPES: tuple[str, ...] = ("simple", "complex")
 PLACEMENTS: tuple[str, ...] = ("random", "grid")
 PLANNERS: tuple[str, ...] = ("visibility", "grid")
-
-
-def _fail(owner: str, name: str, requirement: str, value: Any) -> None:
-    raise ValueError(f"{owner}.{name} must be {requirement}, got {value!r}")
-
-
-def _check_int(owner: str, name: str, value: Any, low: int, high: int | None = None) -> None:
-    ok = isinstance(value, int) and not isinstance(value, bool) and value >= low
-    if ok and high is not None:
-        ok = value <= high
-    if not ok:
-        bound = f">= {low}" if high is None else f"in [{low}, {high}]"
-        _fail(owner, name, f"an integer {bound}", value)
-
-
-def _check_float(
-    owner: str,
-    name: str,
-    value: Any,
-    low: float = 0.0,
-    *,
-    strict: bool = True,
-    high: float | None = None,
-) -> None:
-    number = isinstance(value, (int, float)) and not isinstance(value, bool)
-    ok = number and math.isfinite(value) and (value > low if strict else value >= low)
-    if ok and high is not None:
-        ok = value <= high
-    if not ok:
-        bound = f"{'>' if strict else '>='} {low}" + ("" if high is None else f" and <= {high}")
-        _fail(owner, name, f"a finite number {bound}", value)
-
-
-def _check_choice(owner: str, name: str, value: Any, choices: tuple[str, ...]) -> None:
-    if value not in choices:
-        _fail(owner, name, f"one of {choices}", value)
-
-
-def _check_bool(owner: str, name: str, value: Any) -> None:
-    if not isinstance(value, bool):
-        _fail(owner, name, "a bool", value)
 
 
 @dataclass(frozen=True)
@@ -93,7 +54,7 @@ class RewardConfig:
 
     def __post_init__(self) -> None:
         for name in ("progress", "goal", "collision", "time"):
-            _check_float("RewardConfig", name, getattr(self, name), 0.0, strict=False)
+            check_float("RewardConfig", name, getattr(self, name), 0.0, strict=False)
 
 
 @dataclass(frozen=True)
@@ -168,8 +129,8 @@ class EnvConfig:
 
     def __post_init__(self) -> None:
         o = "EnvConfig"
-        _check_float(o, "arena_size", self.arena_size, 0.0)
-        _check_int(o, "n_obstacles", self.n_obstacles, 0)
+        check_float(o, "arena_size", self.arena_size, 0.0)
+        check_int(o, "n_obstacles", self.n_obstacles, 0)
         lengths = self.obstacle_lengths
         if (
             not isinstance(lengths, tuple)
@@ -179,32 +140,32 @@ class EnvConfig:
                 for v in lengths
             )
         ):
-            _fail(o, "obstacle_lengths", "a non-empty tuple of positive numbers", lengths)
-        _check_float(o, "obstacle_width", self.obstacle_width, 0.0)
-        _check_choice(o, "map_type", self.map_type, MAP_TYPES)
-        _check_choice(o, "placement", self.placement, PLACEMENTS)
-        _check_int(o, "n_robots", self.n_robots, 1)
-        _check_float(o, "robot_radius", self.robot_radius, 0.0, high=self.arena_size / 4)
-        _check_float(o, "placement_clearance", self.placement_clearance, 0.0, strict=False)
-        _check_float(o, "grid_spacing", self.grid_spacing, 2 * self.robot_radius)
-        _check_float(o, "l_step", self.l_step, 0.0, high=self.arena_size / 2)
-        _check_float(o, "goal_tolerance", self.goal_tolerance, 0.0)
-        _check_int(o, "max_cycles", self.max_cycles, 1)
-        _check_int(o, "lidar_rays", self.lidar_rays, 1)
-        _check_float(o, "lidar_range", self.lidar_range, 0.0)
-        _check_float(o, "r_fov", self.r_fov, 0.0)
-        _check_float(o, "r_com", self.r_com, 0.0)
-        _check_int(o, "local_map_size", self.local_map_size, 1)
-        _check_bool(o, "map_fov_arc", self.map_fov_arc)
-        _check_choice(o, "planner", self.planner, PLANNERS)
-        _check_float(o, "planner_margin", self.planner_margin, 0.0, strict=False)
-        _check_float(o, "grid_resolution", self.grid_resolution, 0.0, high=self.arena_size / 4)
-        _check_bool(o, "expert_labels", self.expert_labels)
-        _check_int(o, "physics_substeps", self.physics_substeps, 1)
-        _check_int(o, "settle_substeps", self.settle_substeps, 0)
-        _check_int(o, "max_world_attempts", self.max_world_attempts, 1)
+            fail(o, "obstacle_lengths", "a non-empty tuple of positive numbers", lengths)
+        check_float(o, "obstacle_width", self.obstacle_width, 0.0)
+        check_choice(o, "map_type", self.map_type, MAP_TYPES)
+        check_choice(o, "placement", self.placement, PLACEMENTS)
+        check_int(o, "n_robots", self.n_robots, 1)
+        check_float(o, "robot_radius", self.robot_radius, 0.0, high=self.arena_size / 4)
+        check_float(o, "placement_clearance", self.placement_clearance, 0.0, strict=False)
+        check_float(o, "grid_spacing", self.grid_spacing, 2 * self.robot_radius)
+        check_float(o, "l_step", self.l_step, 0.0, high=self.arena_size / 2)
+        check_float(o, "goal_tolerance", self.goal_tolerance, 0.0)
+        check_int(o, "max_cycles", self.max_cycles, 1)
+        check_int(o, "lidar_rays", self.lidar_rays, 1)
+        check_float(o, "lidar_range", self.lidar_range, 0.0)
+        check_float(o, "r_fov", self.r_fov, 0.0)
+        check_float(o, "r_com", self.r_com, 0.0)
+        check_int(o, "local_map_size", self.local_map_size, 1)
+        check_bool(o, "map_fov_arc", self.map_fov_arc)
+        check_choice(o, "planner", self.planner, PLANNERS)
+        check_float(o, "planner_margin", self.planner_margin, 0.0, strict=False)
+        check_float(o, "grid_resolution", self.grid_resolution, 0.0, high=self.arena_size / 4)
+        check_bool(o, "expert_labels", self.expert_labels)
+        check_int(o, "physics_substeps", self.physics_substeps, 1)
+        check_int(o, "settle_substeps", self.settle_substeps, 0)
+        check_int(o, "max_world_attempts", self.max_world_attempts, 1)
         if not isinstance(self.reward, RewardConfig):
-            _fail(o, "reward", "a RewardConfig", self.reward)
+            fail(o, "reward", "a RewardConfig", self.reward)
 
     @property
     def n_actions(self) -> int:

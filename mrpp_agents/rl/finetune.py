@@ -83,9 +83,9 @@ from mrpp_agents.pretrained import PRETRAINED, pretrained_path
 from mrpp_agents.rl.policy import TeamGNNPolicy, export_policy_net, load_bc_weights
 from mrpp_agents.rl.robot_ppo import RobotGNNPolicy, RobotPPO
 from mrpp_agents.safety import SafeSequentialPolicy
-from mrpp_env.config import _check_float, _check_int
 from mrpp_env.metrics import summarize
 from mrpp_env.team_env import TEAM_REWARDS, MRPPTeamEnv
+from mrpp_env.validation import check_choice, check_float, check_int, check_int_tuple
 
 ADVANTAGES: tuple[str, ...] = ("robot", "team")
 """``"robot"``: :class:`~mrpp_agents.rl.robot_ppo.RobotPPO` (each robot's own reward,
@@ -150,46 +150,30 @@ class FinetuneConfig:
     def __post_init__(self) -> None:
         positive = ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs")
         for name in (*positive, "eval_every", "eval_maps"):
-            _check_int(_OWNER, name, getattr(self, name), 1)
+            check_int(_OWNER, name, getattr(self, name), 1)
         for name in ("critic_warmup", "seed", "eval_seed"):
-            _check_int(_OWNER, name, getattr(self, name), 0)
+            check_int(_OWNER, name, getattr(self, name), 0)
         for name in ("learning_rate", "clip_range", "max_grad_norm"):
-            _check_float(_OWNER, name, getattr(self, name))
+            check_float(_OWNER, name, getattr(self, name))
         for name in ("ent_coef", "vf_coef"):
-            _check_float(_OWNER, name, getattr(self, name), strict=False)
+            check_float(_OWNER, name, getattr(self, name), strict=False)
         for name in ("gamma", "gae_lambda"):
-            _check_float(_OWNER, name, getattr(self, name), high=1.0)
+            check_float(_OWNER, name, getattr(self, name), high=1.0)
         if self.target_kl is not None:
-            _check_float(_OWNER, "target_kl", self.target_kl)
+            check_float(_OWNER, "target_kl", self.target_kl)
         if self.batch_size < 2 or self.n_envs * self.n_steps < 2:
             raise ValueError(
                 "FinetuneConfig.batch_size and n_envs * n_steps must be >= 2 (PPO normalises "
                 f"advantages over a minibatch), got batch_size={self.batch_size}, "
                 f"n_envs * n_steps={self.n_envs * self.n_steps}"
             )
-        hidden = self.value_hidden
-        if (
-            isinstance(hidden, (str, bytes))
-            or not hasattr(hidden, "__len__")
-            or not len(hidden)
-            or not all(isinstance(h, int) and not isinstance(h, bool) and h >= 1 for h in hidden)
-        ):
-            raise ValueError(
-                f"FinetuneConfig.value_hidden must be a non-empty sequence of integers >= 1, "
-                f"got {hidden!r}"
-            )
-        if self.advantages not in ADVANTAGES:
-            raise ValueError(
-                f"FinetuneConfig.advantages must be one of {ADVANTAGES}, got {self.advantages!r}"
-            )
-        if self.team_reward not in TEAM_REWARDS:
-            raise ValueError(
-                f"FinetuneConfig.team_reward must be one of {TEAM_REWARDS}, "
-                f"got {self.team_reward!r}"
-            )
+        object.__setattr__(
+            self, "value_hidden", check_int_tuple(_OWNER, "value_hidden", self.value_hidden)
+        )
+        check_choice(_OWNER, "advantages", self.advantages, ADVANTAGES)
+        check_choice(_OWNER, "team_reward", self.team_reward, TEAM_REWARDS)
         if self.device.startswith("cuda") and not torch.cuda.is_available():
             raise ValueError(f"FinetuneConfig.device={self.device!r} but CUDA is not available")
-        object.__setattr__(self, "value_hidden", tuple(self.value_hidden))
         if not isinstance(self.env_overrides, dict):
             raise ValueError(
                 f"FinetuneConfig.env_overrides must be a dict of EnvConfig fields, "
