@@ -108,6 +108,48 @@ def _origin_to_segments(starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
     return np.hypot(*(starts + t[:, None] * d).T)
 
 
+def lidar_clear_moves(
+    lidar: np.ndarray,
+    config: EnvConfig,
+    margin: float,
+    exclude: np.ndarray | None = None,
+) -> np.ndarray:
+    """Which moves keep clear of the points a robot's lidar hits (rule 1's geometry).
+
+    A move ``a`` sweeps the robot centre along ``[0, l_step·u_a]``; it is blocked when a
+    hit point ``p`` (ray ``k`` at angle ``2·pi·k/R``, range < ``lidar_range``) has
+    ``dist(p, segment) < min(robot_radius + margin, |p|)`` (a robot in contact may still
+    move away).
+
+    Args:
+        lidar: (R,) ranges in metres.
+        config: the env config (``l_step``, ``robot_radius``, ``lidar_range``).
+        margin: clearance in metres beyond ``robot_radius``.
+        exclude: optional (K, 2) offsets of discs (teammates) whose hits are ignored.
+
+    Returns:
+        (9,) bool, True where the move is clear; stop is always True.
+    """
+    ranges = np.asarray(lidar, dtype=np.float64)
+    reach = config.l_step + config.robot_radius + margin
+    hit = ranges < min(config.lidar_range * (1.0 - 1e-6), reach + _EPS)
+    ok = np.ones(N_ACTIONS, dtype=bool)
+    if not hit.any():
+        return ok
+    angles = np.flatnonzero(hit) * (2.0 * np.pi / len(ranges))
+    points = ranges[hit, None] * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    if exclude is not None and len(exclude):
+        gap = np.hypot(*(points[:, None, :] - exclude[None, :, :]).transpose(2, 0, 1))
+        points = points[~(gap < config.robot_radius + _TEAMMATE_HIT_SLACK).any(axis=1)]
+        if not len(points):
+            return ok
+    limit = np.minimum(config.robot_radius + margin, np.hypot(*points.T)) - _EPS
+    moves = ACTION_DIRECTIONS[:STOP_ACTION] * config.l_step
+    dist = _segment_distance(points, moves)  # (8, P)
+    ok[:STOP_ACTION] = ~(dist < limit[None, :]).any(axis=1)
+    return ok
+
+
 class SafeSequentialPolicy(Policy):
     """The paper's sequential action generation around ``policy`` (see the module docs).
 
@@ -220,26 +262,9 @@ class SafeSequentialPolicy(Policy):
     def static_safe(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         """Rule 1 for one robot: (9,) bool, True where the move keeps clear of the obstacle
         points of its lidar (stop always True)."""
-        cfg = self.config
-        ranges = np.asarray(obs["lidar"], dtype=np.float64)
-        reach = cfg.l_step + cfg.robot_radius + self.static_margin
-        hit = ranges < min(cfg.lidar_range * (1.0 - 1e-6), reach + _EPS)
-        ok = np.ones(N_ACTIONS, dtype=bool)
-        if not hit.any():
-            return ok
-        angles = np.flatnonzero(hit) * (2.0 * np.pi / len(ranges))
-        points = ranges[hit, None] * np.stack([np.cos(angles), np.sin(angles)], axis=1)
         mask = np.asarray(obs["neighbor_mask"]) > 0
-        if mask.any():
-            mates = np.asarray(obs["neighbor_offset"], dtype=np.float64)[mask]
-            gap = np.hypot(*(points[:, None, :] - mates[None, :, :]).transpose(2, 0, 1))
-            points = points[~(gap < cfg.robot_radius + _TEAMMATE_HIT_SLACK).any(axis=1)]
-            if not len(points):
-                return ok
-        limit = np.minimum(cfg.robot_radius + self.static_margin, np.hypot(*points.T)) - _EPS
-        dist = _segment_distance(points, self._moves[:STOP_ACTION])  # (8, P)
-        ok[:STOP_ACTION] = ~(dist < limit[None, :]).any(axis=1)
-        return ok
+        mates = np.asarray(obs["neighbor_offset"], dtype=np.float64)[mask]
+        return lidar_clear_moves(obs["lidar"], self.config, self.static_margin, exclude=mates)
 
     def dynamic_safe(self, obs: Mapping[str, np.ndarray], decided: Mapping[int, int]) -> np.ndarray:
         """Rule 2 for one robot: (9,) bool, True where the move keeps clear of every

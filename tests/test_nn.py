@@ -471,3 +471,85 @@ def test_geognn_ablations_run():
         layer = GeoGNNLayer(128, R_COM, edge_basis=basis, envelope_exponent=6)
         out = layer(h, ei, ea)
         assert out.shape == h.shape and torch.isfinite(out).all()
+
+
+# -- hearing the neighbours ------------------------------------------------------------------
+
+SIGNAL_VARIANTS = [
+    ("graphsage", {}),
+    ("magat", {}),
+    ("ggnn", {}),
+    ("geognn", {}),
+    ("geognn", {"angular_basis": "fourier"}),
+    ("geognn", {"edge_basis": "rbf"}),
+    ("geognn", {"edge_basis": "none"}),
+]
+
+
+@pytest.fixture(scope="module")
+def grid_teams():
+    from mrpp_agents.diagnostics import grid_snapshots
+
+    return grid_snapshots(2, seed=0)
+
+
+@pytest.mark.parametrize("hops", [1, 2, 3])
+@pytest.mark.parametrize(("name", "opts"), SIGNAL_VARIANTS)
+def test_every_gnn_hears_its_neighbours_at_init(grid_teams, name, opts, hops):
+    """Dropping every edge of a real 15-robot grid snapshot changes the interaction
+    layers' output by >= 10 % of its norm at initialisation (DESIGN.md §6), whether the
+    encoder's BatchNorm runs on running statistics (eval) or on the batch's (training)."""
+    from mrpp_agents.diagnostics import neighbour_signal
+
+    torch.manual_seed(0)
+    net = PolicyNet(name, hops=hops, **opts)
+    for batch_statistics in (False, True):
+        ratios = [neighbour_signal(net, t, batch_statistics) for t in grid_teams]
+        assert min(ratios) >= 0.1, (batch_statistics, ratios)
+
+
+def test_the_first_release_init_was_deaf(grid_teams):
+    """The measurement can fail: GeoGNN with torch's init and ``c = r_com`` (the first
+    release) starts ~100x below the other GNNs."""
+    from mrpp_agents.diagnostics import neighbour_signal
+
+    torch.manual_seed(0)
+    net = PolicyNet("geognn", hops=2, init="torch", cutoff_scale=1.0)
+    assert max(neighbour_signal(net, t) for t in grid_teams) < 0.05
+
+
+def test_scaled_init_has_no_constant_offset():
+    """With zero biases (and g-GNN's beta at 0) GraphSAGE and g-GNN are positively
+    homogeneous at init, so no constant offset swamps a small neighbour term; a GeoGNN
+    robot without neighbours keeps h' = h (ssp(0) = 0). (MAGAT's softmax is not
+    homogeneous in h by construction.)"""
+    rng = np.random.default_rng(2)
+    maps, ei, ea = make_batch([5, 4], 6.0, rng)
+    h = torch.randn(maps.shape[0], 128)
+    for name, opts in SIGNAL_VARIANTS:
+        torch.manual_seed(1)
+        net = PolicyNet(name, hops=2, **opts)
+        with torch.no_grad():
+            if name == "geognn":
+                torch.testing.assert_close(net.interact(h, *no_edges()), h, rtol=0, atol=0)
+            elif name != "magat":
+                scaled = net.interact(3 * h, ei, ea)
+                torch.testing.assert_close(scaled, 3 * net.interact(h, ei, ea))
+
+
+def test_residual_option_is_shared_and_legacy_configs_rebuild_the_old_layers():
+    from mrpp_agents.nn import LEGACY_LAYER_OPTIONS
+
+    for name in GNNS:
+        assert PolicyNet(name, hops=1).layers[0].residual is True
+        assert PolicyNet(name, hops=1, residual=False).layers[0].residual is False
+        old = PolicyNet(name, hops=1).config()
+        for key in ("residual", "init", "cutoff_scale"):
+            old.pop(key, None)
+        rebuilt = PolicyNet.from_config(old)
+        for key, value in LEGACY_LAYER_OPTIONS[name].items():
+            assert rebuilt.layer_options[key] == value
+    with pytest.raises(ValueError, match="init"):
+        PolicyNet("graphsage", init="xavier")
+    with pytest.raises(ValueError, match="cutoff_scale"):
+        PolicyNet("geognn", cutoff_scale=0.5)

@@ -37,6 +37,7 @@ from .ops import scatter_mean, scatter_sum, segment_softmax, ssp
 
 __all__ = [
     "EDGE_BASES",
+    "INITS",
     "GGNNLayer",
     "GeoGNNLayer",
     "InteractionLayer",
@@ -45,13 +46,40 @@ __all__ = [
 ]
 
 EDGE_BASES = ("none", "rbf", "bbf-sbf")
+INITS = ("scaled", "torch")
+"""Initialisations of every interaction layer: ``"scaled"`` (the default; see
+:class:`InteractionLayer`) or ``"torch"`` (``nn.Linear``'s own default, the first
+release's, with which GeoGNN started ~100x deaf)."""
+
+_SSP_SLOPE = 0.5  # ssp'(0): a shifted softplus halves a small signal
+_RELU_GAIN = math.sqrt(2.0)  # a ReLU halves the second moment of a symmetric signal
+
+
+def _scaled_init(lin: nn.Linear, gain: float = 1.0) -> None:
+    """Weights ~ N(0, (gain / sqrt(fan_in))^2) -- each output keeps ``gain`` times the
+    RMS of a unit-RMS input -- and a zero bias."""
+    nn.init.normal_(lin.weight, std=gain / math.sqrt(lin.in_features))
+    if lin.bias is not None:
+        nn.init.zeros_(lin.bias)
 
 
 class InteractionLayer(nn.Module):
     r"""Base class: ``forward = receive(h, send(h)[src], edge_attr, dst)``.
 
-    Subclasses implement :meth:`send` (default: identity, ``M = F``), :meth:`receive`
-    and :meth:`reset_parameters`, and set :attr:`message_channels`.
+    Subclasses implement :meth:`send` (default: identity, ``M = F``), :meth:`update`
+    and :meth:`init_gains`, and call :meth:`_configure` in their constructor.
+
+    **One residual convention for every layer.** :meth:`receive` returns
+
+    .. math::
+        \mathbf{h}'_i = \mathbf{h}_i + \mathbf{u}_i \quad (\texttt{residual=True},
+        \text{ the default of every layer}) \qquad\text{or}\qquad
+        \mathbf{h}'_i = \mathbf{u}_i \quad (\texttt{residual=False})
+
+    with :math:`\mathbf{u}_i` = :meth:`update`, the layer's own message function. The
+    same default for every GNN makes a comparison between layers a comparison between
+    message functions, not between skip connections (GeoGNN's update is the paper's
+    residual eq. (4); GraphSAGE, MAGAT and g-GNN gain the same skip).
 
     Shapes:
         - **inputs:** node features :math:`(n, F)`, edge indices :math:`(2, E)` int64,
@@ -61,13 +89,36 @@ class InteractionLayer(nn.Module):
 
     channels: int
     message_channels: int
+    residual: bool = True
+    init: str = "scaled"
+
+    def _configure(self, channels: int, message_channels: int, residual: bool, init: str) -> None:
+        """Shared constructor bookkeeping (call after ``nn.Module.__init__``)."""
+        if not isinstance(residual, bool):
+            raise ValueError(f"residual must be a bool, got {residual!r}")
+        if init not in INITS:
+            raise ValueError(f"init must be one of {INITS}, got {init!r}")
+        self.channels, self.message_channels = channels, message_channels
+        self.residual, self.init = residual, init
+
+    def init_gains(self) -> list[tuple[nn.Linear, float]]:
+        """Every ``nn.Linear`` of the layer with its ``"scaled"`` initialisation gain."""
+        raise NotImplementedError
+
+    def reset_parameters(self) -> None:
+        """Re-initialise every weight (``self.init``; seed with ``torch.manual_seed``)."""
+        for lin, gain in self.init_gains():
+            if self.init == "torch":
+                lin.reset_parameters()
+            else:
+                _scaled_init(lin, gain)
 
     def send(self, h: Tensor) -> Tensor:
         """Sender side: the message each robot broadcasts, (n, F) -> (n, M)."""
         return h
 
-    def receive(self, h: Tensor, msg: Tensor, edge_attr: Tensor, index: Tensor) -> Tensor:
-        """Receiver side.
+    def update(self, h: Tensor, msg: Tensor, edge_attr: Tensor, index: Tensor) -> Tensor:
+        r"""The layer's message function :math:`\mathbf{u}` (see the class docstring).
 
         Args:
             h: (k, F) the receivers' own features.
@@ -76,47 +127,61 @@ class InteractionLayer(nn.Module):
             index: (E,) int64 receiver of each edge, in ``[0, k)``.
 
         Returns:
-            (k, F) updated features.
+            (k, F) the update.
         """
         raise NotImplementedError
+
+    def receive(self, h: Tensor, msg: Tensor, edge_attr: Tensor, index: Tensor) -> Tensor:
+        """Receiver side: ``h + update(...)`` (or ``update(...)`` without the residual);
+        arguments as :meth:`update`. Returns (k, F) updated features."""
+        u = self.update(h, msg, edge_attr, index)
+        return h + u if self.residual else u
 
     def forward(self, h: Tensor, edge_index: Tensor, edge_attr: Tensor) -> Tensor:
         src, dst = edge_index[0], edge_index[1]
         return self.receive(h, self.send(h)[src], edge_attr, dst)
 
     def extra_repr(self) -> str:
-        return f"channels={self.channels}, message_channels={self.message_channels}"
+        return (
+            f"channels={self.channels}, message_channels={self.message_channels}, "
+            f"residual={self.residual}, init={self.init!r}"
+        )
 
 
 class SAGELayer(InteractionLayer):
     r"""GraphSAGE layer with mean aggregation (Hamilton et al. 2017):
 
     .. math::
-        \mathbf{h}'_i = \mathrm{ReLU}\Big(\mathbf{W}_1 \mathbf{h}_i + \mathbf{b} +
-        \mathbf{W}_2 \cdot \mathrm{mean}_{j \in \mathcal{N}(i)} \mathbf{h}_j\Big)
+        \mathbf{u}_i = \mathrm{ReLU}\Big(\mathbf{W}_1 \mathbf{h}_i + \mathbf{b} +
+        \mathbf{W}_2 \cdot \mathrm{mean}_{j \in \mathcal{N}(i)} \mathbf{h}_j\Big),
+        \qquad \mathbf{h}'_i = \mathbf{h}_i + \mathbf{u}_i
 
-    (the mean is 0 for a robot without neighbours). Ignores the edge geometry.
+    (the mean is 0 for a robot without neighbours; the skip is the shared residual
+    convention of :class:`InteractionLayer`). Ignores the edge geometry.
 
     Args:
         channels (int): feature size ``F``. (default: :obj:`128`)
+        residual (bool): the shared skip of :class:`InteractionLayer`; :obj:`False` is
+            the original layer. (default: :obj:`True`)
+        init (str): :data:`INITS` (see :class:`InteractionLayer`). (default: :obj:`"scaled"`)
 
     Shapes:
         - **inputs:** :math:`(n, F)`, :math:`(2, E)`, :math:`(E, 2)` (unused)
         - **output:** :math:`(n, F)`; message size ``M = F``
     """
 
-    def __init__(self, channels: int = 128) -> None:
+    def __init__(self, channels: int = 128, residual: bool = True, init: str = "scaled") -> None:
         super().__init__()
-        self.channels = self.message_channels = channels
+        self._configure(channels, channels, residual, init)
         self.lin_self = nn.Linear(channels, channels)
         self.lin_neigh = nn.Linear(channels, channels, bias=False)
         self.reset_parameters()
 
-    def reset_parameters(self) -> None:
-        self.lin_self.reset_parameters()
-        self.lin_neigh.reset_parameters()
+    def init_gains(self) -> list[tuple[nn.Linear, float]]:
+        # the sum of two unit-RMS terms has second moment 2; the ReLU halves it
+        return [(self.lin_self, 1.0), (self.lin_neigh, 1.0)]
 
-    def receive(self, h: Tensor, msg: Tensor, edge_attr: Tensor, index: Tensor) -> Tensor:
+    def update(self, h: Tensor, msg: Tensor, edge_attr: Tensor, index: Tensor) -> Tensor:
         agg = scatter_mean(msg, index, h.shape[0])
         return torch.relu(self.lin_self(h) + self.lin_neigh(agg))
 
@@ -130,9 +195,10 @@ class MAGATLayer(InteractionLayer):
         \alpha^{(k)}_{ij} = \mathrm{softmax}_{j \in \mathcal{N}(i)} e^{(k)}_{ij},
 
     .. math::
-        \mathbf{h}'_i = \mathrm{ReLU}\Big(\mathbf{W}_{self} \mathbf{h}_i + \mathbf{b} +
+        \mathbf{u}_i = \mathrm{ReLU}\Big(\mathbf{W}_{self} \mathbf{h}_i + \mathbf{b} +
         \big\Vert_{k=1}^{H} \sum_{j \in \mathcal{N}(i)} \alpha^{(k)}_{ij}
-        \mathbf{W}^{(k)}_v \mathbf{z}_j\Big)
+        \mathbf{W}^{(k)}_v \mathbf{z}_j\Big), \qquad
+        \mathbf{h}'_i = \mathbf{h}_i + \mathbf{u}_i
 
     with :math:`H` heads of width :math:`d = F / H` (concatenated) and the message
     :math:`\mathbf{z}_j = \mathbf{h}_j` or, with a ``bottleneck`` of size :math:`B`,
@@ -149,13 +215,23 @@ class MAGATLayer(InteractionLayer):
         heads (int): number of attention heads ``H``, dividing ``F``. (default: :obj:`1`)
         bottleneck (int, optional): message size ``B``; :obj:`None` sends ``h`` itself.
             (default: :obj:`None`)
+        residual (bool): the shared skip of :class:`InteractionLayer`; :obj:`False` is
+            the original layer. (default: :obj:`True`)
+        init (str): :data:`INITS` (see :class:`InteractionLayer`). (default: :obj:`"scaled"`)
 
     Shapes:
         - **inputs:** :math:`(n, F)`, :math:`(2, E)`, :math:`(E, 2)` (unused)
         - **output:** :math:`(n, F)`; message size ``M = B`` or ``F``
     """
 
-    def __init__(self, channels: int = 128, heads: int = 1, bottleneck: int | None = None) -> None:
+    def __init__(
+        self,
+        channels: int = 128,
+        heads: int = 1,
+        bottleneck: int | None = None,
+        residual: bool = True,
+        init: str = "scaled",
+    ) -> None:
         super().__init__()
         if heads < 1 or channels % heads:
             raise ValueError(
@@ -163,8 +239,8 @@ class MAGATLayer(InteractionLayer):
             )
         if bottleneck is not None and bottleneck < 1:
             raise ValueError(f"bottleneck must be None or >= 1, got {bottleneck}")
-        self.channels, self.heads, self.bottleneck = channels, heads, bottleneck
-        self.message_channels = channels if bottleneck is None else bottleneck
+        self._configure(channels, channels if bottleneck is None else bottleneck, residual, init)
+        self.heads, self.bottleneck = heads, bottleneck
         self.head_channels = channels // heads
         m = self.message_channels
         self.lin_bottleneck = None if bottleneck is None else nn.Linear(channels, m, bias=False)
@@ -174,16 +250,16 @@ class MAGATLayer(InteractionLayer):
         self.lin_self = nn.Linear(channels, channels)
         self.reset_parameters()
 
-    def reset_parameters(self) -> None:
-        for lin in (self.lin_bottleneck, self.lin_query, self.lin_key, self.lin_value):
-            if lin is not None:
-                lin.reset_parameters()
-        self.lin_self.reset_parameters()
+    def init_gains(self) -> list[tuple[nn.Linear, float]]:
+        lins = [self.lin_query, self.lin_key, self.lin_value, self.lin_self]
+        if self.lin_bottleneck is not None:
+            lins.append(self.lin_bottleneck)
+        return [(lin, 1.0) for lin in lins]
 
     def send(self, h: Tensor) -> Tensor:
         return h if self.lin_bottleneck is None else self.lin_bottleneck(h)
 
-    def receive(self, h: Tensor, msg: Tensor, edge_attr: Tensor, index: Tensor) -> Tensor:
+    def update(self, h: Tensor, msg: Tensor, edge_attr: Tensor, index: Tensor) -> Tensor:
         n, heads, d = h.shape[0], self.heads, self.head_channels
         query = self.lin_query(h).view(n, heads, d)[index]  # (E, H, d)
         key = self.lin_key(msg).view(-1, heads, d)
@@ -207,25 +283,40 @@ class GGNNLayer(InteractionLayer):
         \mathbf{m}_{ij} = \boldsymbol\gamma_{ij} \odot \mathbf{h}_j + \boldsymbol\beta_{ij},
 
     .. math::
-        \mathbf{h}'_i = \mathrm{ReLU}\Big(\mathbf{W} \big[\mathbf{h}_i \,\Vert\,
-        \mathrm{mean}_{j \in \mathcal{N}(i)} \mathbf{m}_{ij}\big] + \mathbf{b}\Big)
+        \mathbf{u}_i = \mathrm{ReLU}\Big(\mathbf{W} \big[\mathbf{h}_i \,\Vert\,
+        \mathrm{mean}_{j \in \mathcal{N}(i)} \mathbf{m}_{ij}\big] + \mathbf{b}\Big),
+        \qquad \mathbf{h}'_i = \mathbf{h}_i + \mathbf{u}_i
 
     with the MLP ``Linear(3, hidden) - ReLU - Linear(hidden, 2F)``. Uses the signed
-    bearing, so it distinguishes mirrored layouts.
+    bearing, so it distinguishes mirrored layouts. With ``init="scaled"`` the FiLM
+    starts as a random modulation around identity: :math:`\boldsymbol\gamma_{ij} = 1 +
+    \mathcal O(1)` noise (bias 1) and :math:`\boldsymbol\beta_{ij} = 0` (zero weights
+    and bias, which learn from the first step), so the message is the neighbour's
+    feature, not a geometry-only offset.
 
     Args:
         channels (int): feature size ``F``. (default: :obj:`128`)
         cutoff (float): distance scale ``c`` in metres (``r_com``). (default: :obj:`5.0`)
         edge_hidden (int): hidden width of the FiLM MLP. (default: :obj:`64`)
+        residual (bool): the shared skip of :class:`InteractionLayer`; :obj:`False` is
+            the original layer. (default: :obj:`True`)
+        init (str): :data:`INITS` (see :class:`InteractionLayer`). (default: :obj:`"scaled"`)
 
     Shapes:
         - **inputs:** :math:`(n, F)`, :math:`(2, E)`, :math:`(E, 2)`
         - **output:** :math:`(n, F)`; message size ``M = F``
     """
 
-    def __init__(self, channels: int = 128, cutoff: float = 5.0, edge_hidden: int = 64) -> None:
+    def __init__(
+        self,
+        channels: int = 128,
+        cutoff: float = 5.0,
+        edge_hidden: int = 64,
+        residual: bool = True,
+        init: str = "scaled",
+    ) -> None:
         super().__init__()
-        self.channels = self.message_channels = channels
+        self._configure(channels, channels, residual, init)
         self.cutoff, self.edge_hidden = float(cutoff), edge_hidden
         self.film = nn.Sequential(
             nn.Linear(3, edge_hidden), nn.ReLU(), nn.Linear(edge_hidden, 2 * channels)
@@ -233,12 +324,18 @@ class GGNNLayer(InteractionLayer):
         self.lin = nn.Linear(2 * channels, channels)
         self.reset_parameters()
 
-    def reset_parameters(self) -> None:
-        self.film[0].reset_parameters()
-        self.film[2].reset_parameters()
-        self.lin.reset_parameters()
+    def init_gains(self) -> list[tuple[nn.Linear, float]]:
+        return [(self.film[0], _RELU_GAIN), (self.film[2], 1.0), (self.lin, _RELU_GAIN)]
 
-    def receive(self, h: Tensor, msg: Tensor, edge_attr: Tensor, index: Tensor) -> Tensor:
+    def reset_parameters(self) -> None:
+        super().reset_parameters()
+        if self.init == "scaled":
+            with torch.no_grad():  # gamma = 1 + noise, beta = 0 (see the class docstring)
+                out = self.film[2]
+                out.bias[: self.channels] = 1.0
+                out.weight[self.channels :] = 0.0
+
+    def update(self, h: Tensor, msg: Tensor, edge_attr: Tensor, index: Tensor) -> Tensor:
         r, theta = edge_attr[:, 0], edge_attr[:, 1]
         geo = torch.stack([r / self.cutoff, torch.cos(theta), torch.sin(theta)], dim=-1)
         gamma, beta = self.film(geo).chunk(2, dim=-1)
@@ -283,10 +380,9 @@ class GeoGNNLayer(InteractionLayer):
     with :math:`\mathrm{ssp}(x) = \log(0.5 e^x + 0.5)` and :math:`\mathbf{W}_{bbf}`,
     :math:`\mathbf{W}_{sbf}` dense layers **without bias** mapping the bases to ``F``
     (:class:`~mrpp_agents.nn.basis.BesselBasis`,
-    :class:`~mrpp_agents.nn.basis.SphericalBasis`, cutoff ``c = r_com``). The residual
-    update is the paper's eq. (4). A robot sends :math:`\mathbf{x}_j` (it computes
-    :math:`\mathbf{W}_{in}` itself), a robot without neighbours gets a constant
-    :math:`\mathbf{v}_i`.
+    :class:`~mrpp_agents.nn.basis.SphericalBasis`). The residual update is the paper's
+    eq. (4) and the shared convention of :class:`InteractionLayer` (``residual``). A robot
+    sends :math:`\mathbf{x}_j` (it computes :math:`\mathbf{W}_{in}` itself).
 
     Ablations (paper Table III), ``edge_basis``:
 
@@ -296,21 +392,43 @@ class GeoGNNLayer(InteractionLayer):
       :class:`~mrpp_agents.nn.basis.GaussianBasis`);
     * ``"none"``: no geometry, :math:`\mathbf{m}_{ij} = \mathbf{x}_j`.
 
-    Scale: each basis enters its dense layer multiplied by a fixed gain that gives it
-    unit RMS over robots spread uniformly on the disc :math:`r \le c` (computed once,
-    deterministically, from the configuration: :attr:`basis_gains`). Raw BBF and SBF
-    values are ~0.24 and ~0.07 RMS for ``c = 5``, so without it the product filter
-    starts ~60x weaker than the neighbour features and each hop attenuates the
-    neighbours' signal by as much at initialisation. The gain is a constant factor that
-    the bias-free dense layer could absorb, so the function class is the paper's.
-
     ``angular_basis`` (``"legendre"``, the paper's :math:`Y_l^0(\theta)`, blind to the
     sign of :math:`\theta`; or ``"fourier"``, signed circular harmonics) only matters for
     ``"bbf-sbf"``; see :class:`~mrpp_agents.nn.basis.SphericalBasis`.
 
+    **Why it starts hearing its neighbours** (measured by
+    ``benchmarks/neighbour_signal.py``; ratio :math:`\lVert H(\mathcal G) -
+    H(\varnothing)\rVert / \lVert H(\varnothing)\rVert` over linked robots of real
+    15-robot grid snapshots, hops 2). With torch's default init (``init="torch"``) the
+    neighbour term starts ~100x weaker than the robot's own feature (ratio 0.005-0.01,
+    against 0.35-2 for the other GNNs): every ``nn.Linear`` shrinks a signal by
+    ~:math:`1/\sqrt3`, each ssp halves it, the product of two filter projections and the
+    mean over neighbours shrink it further, and the biases (~0.05) swamp what is left.
+    Three choices fix it without changing the paper's function class:
+
+    1. **Unit-RMS bases.** Each basis enters its dense layer multiplied by a fixed gain
+       that gives it unit RMS over robots spread uniformly on the disc :math:`r \le
+       r_{COM}` (:attr:`basis_gains`, computed once, deterministically). Raw BBF and SBF
+       values are ~0.24 and ~0.07 RMS for ``c = 5``. The bias-free dense layer could
+       absorb the constant, so the function class is unchanged.
+    2. **Variance-preserving init** (``init="scaled"``, the default; in the spirit of
+       DimeNet's scaled Glorot init): every weight :math:`\sim \mathcal N(0,
+       g^2/\mathrm{fan_{in}})`, with :math:`g = 2` in front of an ssp (whose slope at 0
+       is 1/2) and :math:`g = 1` elsewhere, and zero biases. Since ssp(0) = 0 a robot
+       without neighbours then starts with :math:`\mathbf{v}_i = 0` (it keeps its own
+       feature), and the neighbour term starts at the scale of the feature.
+    3. **Basis cutoff above** :math:`r_{COM}` (``cutoff_scale``, default 1.5): every BBF
+       and SBF function vanishes at its cutoff, so with ``c = r_COM`` (the paper) the
+       filter of a neighbour at 4.95 m is ~1000x weaker than at 0.5 m, although edges
+       longer than 4 m are a third to a half of all edges and their views add the most
+       new area. With ``c = 1.5 r_COM`` the filter at the edge of the radio range keeps
+       a useful fraction of its mean (measured in ``neighbour_signal.py --filter``).
+       ``cutoff_scale=1`` is the paper's setting.
+
     Args:
         channels (int): feature size ``F``. (default: :obj:`128`)
-        cutoff (float): basis cutoff ``c`` in metres (``r_com``). (default: :obj:`5.0`)
+        cutoff (float): the communication radius :math:`r_{COM}` in metres; the bases'
+            cutoff is ``c = cutoff_scale * cutoff``. (default: :obj:`5.0`)
         edge_basis (str): ``"none"``, ``"rbf"`` or ``"bbf-sbf"``. (default: :obj:`"bbf-sbf"`)
         angular_basis (str): ``"legendre"`` or ``"fourier"``. (default: :obj:`"legendre"`)
         num_radial (int): ``N`` of BBF and SBF. (default: :obj:`6`)
@@ -319,6 +437,10 @@ class GeoGNNLayer(InteractionLayer):
         envelope_exponent (int, optional): DimeNet's smooth cutoff on BBF and SBF
             (:class:`~mrpp_agents.nn.basis.Envelope`); :obj:`None` (the paper) for none.
             (default: :obj:`None`)
+        cutoff_scale (float): ``c / r_COM``, ``>= 1``. (default: :obj:`1.5`)
+        init (str): :data:`INITS` (see :class:`InteractionLayer`). (default: :obj:`"scaled"`)
+        residual (bool): the paper's residual :math:`\mathbf{h}_i + \mathbf{v}_i`.
+            (default: :obj:`True`)
 
     Shapes:
         - **inputs:** :math:`(n, F)`, :math:`(2, E)`, :math:`(E, 2)`
@@ -335,35 +457,49 @@ class GeoGNNLayer(InteractionLayer):
         num_spherical: int = 7,
         num_gaussians: int = 50,
         envelope_exponent: int | None = None,
+        cutoff_scale: float = 1.5,
+        init: str = "scaled",
+        residual: bool = True,
     ) -> None:
         super().__init__()
         if edge_basis not in EDGE_BASES:
             raise ValueError(f"edge_basis must be one of {EDGE_BASES}, got {edge_basis!r}")
         if angular_basis not in ANGULAR_BASES:
             raise ValueError(f"angular_basis must be one of {ANGULAR_BASES}, got {angular_basis!r}")
-        self.channels = self.message_channels = channels
+        if not (isinstance(cutoff_scale, (int, float)) and 1.0 <= cutoff_scale < math.inf):
+            raise ValueError(f"cutoff_scale must be a finite number >= 1, got {cutoff_scale!r}")
+        self._configure(channels, channels, residual, init)
         self.cutoff, self.edge_basis, self.angular_basis = float(cutoff), edge_basis, angular_basis
+        self.cutoff_scale = float(cutoff_scale)
+        c = self.cutoff * self.cutoff_scale
         self.lin_in = nn.Linear(channels, channels)
         self.lin_out1 = nn.Linear(channels, channels)
         self.lin_out2 = nn.Linear(channels, channels)
         self.bases = nn.ModuleList()
         self.lin_bases = nn.ModuleList()
         if edge_basis == "bbf-sbf":
-            self.bases.append(BesselBasis(num_radial, cutoff, envelope_exponent))
+            self.bases.append(BesselBasis(num_radial, c, envelope_exponent))
             self.bases.append(
-                SphericalBasis(num_spherical, num_radial, cutoff, angular_basis, envelope_exponent)
+                SphericalBasis(num_spherical, num_radial, c, angular_basis, envelope_exponent)
             )
             self.lin_bases.append(nn.Linear(num_radial, channels, bias=False))
             self.lin_bases.append(nn.Linear(num_spherical * num_radial, channels, bias=False))
         elif edge_basis == "rbf":
-            self.bases.append(GaussianBasis(num_gaussians, cutoff))
+            self.bases.append(GaussianBasis(num_gaussians, c))
             self.lin_bases.append(nn.Linear(num_gaussians, channels, bias=False))
+        # unit RMS over the disc where edges exist (r < r_COM), whatever the basis cutoff
         self.basis_gains = [_unit_rms_gain(b, self.cutoff) for b in self.bases]
         self.reset_parameters()
 
-    def reset_parameters(self) -> None:
-        for lin in (self.lin_in, self.lin_out1, self.lin_out2, *self.lin_bases):
-            lin.reset_parameters()
+    def init_gains(self) -> list[tuple[nn.Linear, float]]:
+        before_ssp = 1.0 / _SSP_SLOPE
+        bases = [(lin, 1.0) for lin in self.lin_bases]
+        return [
+            (self.lin_in, before_ssp),
+            (self.lin_out1, before_ssp),
+            (self.lin_out2, 1.0),
+            *bases,
+        ]
 
     def send(self, h: Tensor) -> Tensor:
         return ssp(self.lin_in(h))
@@ -378,14 +514,14 @@ class GeoGNNLayer(InteractionLayer):
             out = lin(b) if out is None else out * lin(b)
         return out
 
-    def receive(self, h: Tensor, msg: Tensor, edge_attr: Tensor, index: Tensor) -> Tensor:
+    def update(self, h: Tensor, msg: Tensor, edge_attr: Tensor, index: Tensor) -> Tensor:
         filt = self.edge_filter(edge_attr)
         m = msg if filt is None else msg * filt
         agg = scatter_mean(m, index, h.shape[0])
-        return h + self.lin_out2(ssp(self.lin_out1(agg)))
+        return self.lin_out2(ssp(self.lin_out1(agg)))
 
     def extra_repr(self) -> str:
         return (
             f"{super().extra_repr()}, cutoff={self.cutoff}, edge_basis={self.edge_basis!r}, "
-            f"angular_basis={self.angular_basis!r}"
+            f"angular_basis={self.angular_basis!r}, cutoff_scale={self.cutoff_scale}"
         )

@@ -4,14 +4,18 @@ r"""The policy network: encoder -> ``hops`` interaction layers -> action mapper.
 name        interaction layer                            options (``**layer_options``)
 ========== ============================================ =====================================
 cnn         none (encoder + mapper; ``hops`` ignored)    --
-graphsage   :class:`~.layers.SAGELayer`                  --
-magat       :class:`~.layers.MAGATLayer`                 ``heads=1``, ``bottleneck=None``
-ggnn        :class:`~.layers.GGNNLayer`                  ``edge_hidden=64``
+graphsage   :class:`~.layers.SAGELayer`                  ``residual=True``, ``init="scaled"``
+magat       :class:`~.layers.MAGATLayer`                 ``heads=1``, ``bottleneck=None``,
+                                                         ``residual``, ``init``
+ggnn        :class:`~.layers.GGNNLayer`                  ``edge_hidden=64``, ``residual``,
+                                                         ``init``
 geognn      :class:`~.layers.GeoGNNLayer`                ``edge_basis="bbf-sbf"``,
                                                          ``angular_basis="legendre"``,
                                                          ``num_radial=6``, ``num_spherical=7``,
                                                          ``num_gaussians=50``,
-                                                         ``envelope_exponent=None``
+                                                         ``envelope_exponent=None``,
+                                                         ``cutoff_scale=1.5``, ``residual``,
+                                                         ``init``
 ========== ============================================ =====================================
 
 Choices (the brief leaves them open):
@@ -22,7 +26,15 @@ Choices (the brief leaves them open):
 * Layer options are validated against the chosen layer (an unknown option is a
   ``ValueError``) and :meth:`PolicyNet.config` records every option with its resolved
   value, so a checkpoint rebuilds the same network even if a default changes later.
-* The layers' distance scale / basis cutoff is ``r_com`` (``c = r_COM`` in the paper).
+* The layers' distance scale is ``r_com``; GeoGNN's basis cutoff is ``cutoff_scale *
+  r_com`` (1.5 by default; the paper's ``c = r_COM`` is ``cutoff_scale=1``; see
+  :class:`~.layers.GeoGNNLayer` for why).
+* Every GNN uses the same residual convention and initialisation by default
+  (:class:`~.layers.InteractionLayer`), so comparisons are between message functions.
+* **Old checkpoints.** A config written before the ``residual`` / ``init`` /
+  ``cutoff_scale`` options existed is read with the values that version used
+  (:data:`LEGACY_LAYER_OPTIONS`: no residual for GraphSAGE, MAGAT and g-GNN, torch's
+  init, ``cutoff_scale=1``), so it rebuilds the network it was trained as.
 * Each hop uses its own weights (layers are not shared across hops).
 
 Decentralised execution: :meth:`PolicyNet.decentralised_forward` runs the same weights
@@ -43,7 +55,7 @@ from torch import Tensor, nn
 from .encoder import ActionMapper, MiniVGGEncoder
 from .layers import GeoGNNLayer, GGNNLayer, InteractionLayer, MAGATLayer, SAGELayer
 
-__all__ = ["NETWORKS", "PolicyNet"]
+__all__ = ["LEGACY_LAYER_OPTIONS", "NETWORKS", "PolicyNet"]
 
 NETWORKS = ("cnn", "graphsage", "magat", "ggnn", "geognn")
 
@@ -55,6 +67,14 @@ _LAYERS: dict[str, type[InteractionLayer] | None] = {
     "geognn": GeoGNNLayer,
 }
 _HOPS = (1, 2, 3)
+
+LEGACY_LAYER_OPTIONS: dict[str, dict[str, Any]] = {
+    "graphsage": {"residual": False, "init": "torch"},
+    "magat": {"residual": False, "init": "torch"},
+    "ggnn": {"residual": False, "init": "torch"},
+    "geognn": {"residual": True, "init": "torch", "cutoff_scale": 1.0},
+}
+"""Layer options of configs saved before those options existed (the first release)."""
 _WIRED = ("self", "channels", "cutoff")  # layer arguments that PolicyNet sets itself
 
 
@@ -146,8 +166,8 @@ class PolicyNet(nn.Module):
         return cls(**wired, **self.layer_options)
 
     def reset_parameters(self) -> None:
-        """Re-initialise every weight (torch's default init; seed with
-        ``torch.manual_seed``)."""
+        """Re-initialise every weight (each part's own init: torch's default for the
+        encoder and mapper, the layers' ``init``; seed with ``torch.manual_seed``)."""
         self.encoder.reset_parameters()
         for layer in self.layers:
             layer.reset_parameters()
@@ -239,8 +259,10 @@ class PolicyNet(nn.Module):
 
     @classmethod
     def from_config(cls, config: dict[str, Any]) -> PolicyNet:
-        """Inverse of :meth:`config` (weights not included: ``load_state_dict`` them)."""
-        return cls(**config)
+        """Inverse of :meth:`config` (weights not included: ``load_state_dict`` them).
+        Options missing from an old config take their :data:`LEGACY_LAYER_OPTIONS`."""
+        legacy = LEGACY_LAYER_OPTIONS.get(config.get("name"), {})
+        return cls(**{**legacy, **config})
 
     def extra_repr(self) -> str:
         return f"name={self.name!r}, hops={self.hops}"
