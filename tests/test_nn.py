@@ -553,3 +553,79 @@ def test_residual_option_is_shared_and_legacy_configs_rebuild_the_old_layers():
         PolicyNet("graphsage", init="xavier")
     with pytest.raises(ValueError, match="cutoff_scale"):
         PolicyNet("geognn", cutoff_scale=0.5)
+
+
+# -- using a neighbour's view ---------------------------------------------------------------
+
+TINY_MAP = 8
+
+
+def informant_task(teams: int, seed: int):
+    """Teams of 3: a receiver (node 3t), an informant (3t + 1) and a distractor (3t + 2),
+    the receiver linked both ways to the other two at random (r, theta) (area-uniform
+    r < 4.9 m). Every map holds sparse random obstacle cells (channel 0); only the
+    informant's map holds a 2x2 mark in the goal channel, in one of 4 quadrants q. The
+    receiver's label is action 2q (east, north, west, south): a function of a
+    neighbour's map only, so a network that ignores its messages is at chance (1/4).
+
+    Returns maps (3T, 3, 8, 8), edge_index, edge_attr, labels (3T,), receivers (T,)."""
+    rng = np.random.default_rng(seed)
+    n = 3 * teams
+    maps = (rng.random((n, 3, TINY_MAP, TINY_MAP)) < 0.05).astype(np.float32)
+    maps[:, 2] = 0.0
+    quadrant = rng.integers(0, 4, teams)
+    half = TINY_MAP // 2
+    src, dst, attr = [], [], []
+    for t in range(teams):
+        row = (quadrant[t] // 2) * half + rng.integers(0, half - 1)
+        col = (quadrant[t] % 2) * half + rng.integers(0, half - 1)
+        maps[3 * t + 1, 2, row : row + 2, col : col + 2] = 1.0
+        for other in (3 * t + 1, 3 * t + 2):
+            r = 4.9 * math.sqrt(rng.uniform(0.01, 1.0))
+            theta = rng.uniform(-math.pi, math.pi)
+            back = math.atan2(-math.sin(theta), -math.cos(theta))
+            src += [other, 3 * t]
+            dst += [3 * t, other]
+            attr += [(r, theta), (r, back)]
+    labels = np.full(n, 8)
+    labels[0::3] = 2 * quadrant
+    return (
+        torch.from_numpy(maps),
+        torch.tensor([src, dst]),
+        torch.tensor(attr, dtype=torch.float32),
+        torch.from_numpy(labels),
+        torch.arange(0, n, 3),
+    )
+
+
+FIRST_RELEASE_GEOGNN = {"init": "torch", "cutoff_scale": 1.0}
+
+
+@pytest.mark.parametrize(
+    ("name", "opts"), [("cnn", {}), *SIGNAL_VARIANTS, ("geognn", FIRST_RELEASE_GEOGNN)]
+)
+def test_learns_from_a_neighbours_view(name, opts):
+    """200 Adam steps on fresh batches of 32 teams: every GNN reads the informant's mark
+    (>= 95 % on held-out teams; measured 0.99-1.0 over 3 seeds); the CNN, which cannot
+    hear it, stays at chance. The first release's GeoGNN init does not make it at this
+    budget (0.66-0.91 over 3 seeds): the test tells a deaf start from a hearing one."""
+    torch.manual_seed(0)
+    net = PolicyNet(name, hops=1, map_size=TINY_MAP, r_com=R_COM, **opts)
+    optimizer = torch.optim.Adam(net.parameters(), lr=3e-3)
+    for step in range(200):
+        maps, ei, ea, labels, receivers = informant_task(32, seed=1000 + step)
+        net.train()
+        optimizer.zero_grad()
+        logits = net(maps, ei, ea)[receivers]
+        torch.nn.functional.cross_entropy(logits, labels[receivers]).backward()
+        optimizer.step()
+    maps, ei, ea, labels, receivers = informant_task(128, seed=1)
+    net.eval()
+    with torch.no_grad():
+        accuracy = (net(maps, ei, ea).argmax(1)[receivers] == labels[receivers]).float().mean()
+    if name == "cnn":
+        assert accuracy <= 0.4
+    elif opts is FIRST_RELEASE_GEOGNN:
+        assert accuracy < 0.95
+    else:
+        assert accuracy >= 0.95
