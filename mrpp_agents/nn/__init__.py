@@ -31,13 +31,23 @@ from .basis import (
     spherical_jn_zeros,
 )
 from .encoder import ActionMapper, MiniVGGEncoder
-from .layers import EDGE_BASES, GeoGNNLayer, GGNNLayer, InteractionLayer, MAGATLayer, SAGELayer
-from .network import NETWORKS, PolicyNet
+from .layers import (
+    EDGE_BASES,
+    INITS,
+    GeoGNNLayer,
+    GGNNLayer,
+    InteractionLayer,
+    MAGATLayer,
+    SAGELayer,
+)
+from .network import LEGACY_LAYER_OPTIONS, NETWORKS, PolicyNet
 from .ops import ShiftedSoftplus, scatter_mean, scatter_sum, segment_softmax, ssp
 
 __all__ = [
     "ANGULAR_BASES",
     "EDGE_BASES",
+    "INITS",
+    "LEGACY_LAYER_OPTIONS",
     "NETWORKS",
     "ActionMapper",
     "BesselBasis",
