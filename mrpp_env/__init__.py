@@ -4,6 +4,7 @@ Public API::
 
     EnvConfig, RewardConfig        # frozen, validated configuration
     WorldLayout, generate_world    # one world (obstacles, starts, goals) and its generator
+    validate_layout, LayoutError   # is a given layout physically possible (reset's check)
     parallel_env, env              # the ParallelEnv and its AEC form
     MRPPParallelEnv                # the env class
     CommGraph, communication_graph, graph_from_observations   # team graph, numpy only
@@ -24,9 +25,10 @@ from mrpp_env.config import STOP_ACTION, EnvConfig, RewardConfig
 from mrpp_env.env import MRPPParallelEnv, env, parallel_env
 from mrpp_env.episode import EpisodeMetrics, run_episode, save_episode_gif
 from mrpp_env.graph import CommGraph, communication_graph, graph_from_observations
+from mrpp_env.layout_check import validate_layout
 from mrpp_env.registration import ENV_ID, TEAM_ENV_ID, register_envs
 from mrpp_env.team_env import MRPPTeamEnv
-from mrpp_env.world import WorldGenerationError, WorldLayout, generate_world
+from mrpp_env.world import LayoutError, WorldGenerationError, WorldLayout, generate_world
 
 __version__ = "0.1.0"
 
@@ -39,6 +41,7 @@ __all__ = [
     "CommGraph",
     "EnvConfig",
     "EpisodeMetrics",
+    "LayoutError",
     "MRPPParallelEnv",
     "MRPPTeamEnv",
     "RewardConfig",
@@ -52,4 +55,5 @@ __all__ = [
     "register_envs",
     "run_episode",
     "save_episode_gif",
+    "validate_layout",
 ]

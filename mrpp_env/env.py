@@ -26,6 +26,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 from mrpp_env.config import STOP_ACTION, EnvConfig
 from mrpp_env.geometry import ACTION_DIRECTIONS, obstacle_segments, wall_segments
 from mrpp_env.graph import CommGraph, communication_graph
+from mrpp_env.layout_check import validate_layout
 from mrpp_env.observation import ObservationBuilder, TeamObservation, observation_space
 from mrpp_env.physics import PhysicsWorld
 from mrpp_env.planner import DistanceField, build_distance_field, expert_actions
@@ -35,6 +36,8 @@ from mrpp_env.world import WorldLayout, generate_world_with_field
 RENDER_MODES: tuple[str, ...] = ("human", "rgb_array")
 STATE_ROBOT_FIELDS: tuple[str, ...] = ("x", "y", "goal_x", "goal_y", "active")
 STATE_OBSTACLE_FIELDS: tuple[str, ...] = ("cx", "cy", "length", "width", "cos", "sin")
+RESET_OPTIONS: tuple[str, ...] = ("layout", "validate_layout")
+"""Keys that ``reset(options=...)`` understands (others are ignored with a warning)."""
 
 
 class MRPPParallelEnv(ParallelEnv):
@@ -47,7 +50,12 @@ class MRPPParallelEnv(ParallelEnv):
 
     **Actions** — ``Discrete(9)`` per robot: ``0..7`` move ``l_step`` metres along angle
     ``n·pi/4`` counter-clockwise from +x (world frame), ``8`` stop. Every live agent must
-    get an action every step (see *Bad input*).
+    get an action every step (see *Bad input*). An action addressed to an agent that
+    finished on an earlier step is *ignored, whatever its value*, with one
+    ``UserWarning`` per env: wrappers that keep a fixed set of agents (torchrl's
+    ``PettingZooWrapper(use_mask=True)``, SuperSuit's black death) send placeholders for
+    them, PettingZoo's own ``aec_to_parallel`` drops such actions, and
+    :class:`mrpp_env.MRPPTeamEnv` ignores finished robots' entries in the same way.
 
     **Observations** — the per-agent ``Dict`` of :mod:`mrpp_env.observation`
     (``local_map`` (3, d, d), ``lidar`` (R,), ``goal`` (2,), ``neighbor_mask`` (N,),
@@ -80,12 +88,26 @@ class MRPPParallelEnv(ParallelEnv):
     obstacles, robots, goals, communication edges, trajectories and the lidar of robot
     :attr:`lidar_robot`; ``"human"`` shows it in a matplotlib window.
 
-    **Bad input** — ``step`` raises ``ValueError`` naming the agent and the value for an
-    action that is not an integer (bools, floats, NaN included), out of ``0..8``, for an
-    unknown or finished agent, or missing for a live agent. Nothing is clipped.
+    **Bad input** — ``step`` raises ``ValueError`` naming the agent and the value for a
+    live agent's action that is not an integer (bools, floats, NaN included) or out of
+    ``0..8``, for an action for an unknown agent, and for a live agent without an action.
+    Nothing is clipped. Reading the state (:attr:`positions`, :meth:`state`, ...) before
+    the first ``reset()`` raises ``RuntimeError``.
 
-    **Seeding** — ``reset(seed=s)`` reseeds the env's generator; ``reset()`` continues
-    it. The same seed gives the same episode for the same actions.
+    **Layouts** — ``reset(options={"layout": layout})`` runs a given
+    :class:`mrpp_env.WorldLayout`, refused with :class:`mrpp_env.LayoutError` (a
+    ``ValueError`` naming the robot or obstacle) unless it is physically possible (see
+    :func:`mrpp_env.validate_layout`); ``options={"layout": layout, "validate_layout":
+    False}`` skips the placement checks for users who deliberately test such states
+    (obstacle sizes and arena bounds are always checked).
+
+    **Seeding** — :attr:`np_random` is the env's ``numpy.random.Generator``, the only
+    source of randomness of world generation: ``reset(seed=s)`` replaces it with
+    ``np.random.default_rng(s)``, ``reset()`` continues it (an unseeded env draws fresh
+    OS entropy the first time it is needed). The same seed gives the same episode for
+    the same actions. Wrappers may draw from it (SuperSuit's ``frame_skip_v0``, PettingZoo's
+    ``FrameSkipParallelV1`` read ``env.unwrapped.np_random``); that advances the world
+    sequence of later unseeded resets, as it does for Gymnasium envs.
     """
 
     metadata = {
@@ -118,9 +140,25 @@ class MRPPParallelEnv(ParallelEnv):
         self.state_space = _state_space(self.config)
         self.lidar_robot: int = 0
         """Index of the robot whose lidar :meth:`render` draws."""
-        self._rng: np.random.Generator | None = None
+        self._np_random: np.random.Generator | None = None
         self._viewer = None
+        self._warned_finished = False
         self.layout: WorldLayout | None = None
+        self.num_steps: int = 0
+
+    # ----------------------------------------------------------------- seeding
+    @property
+    def np_random(self) -> np.random.Generator:
+        """The env's generator (see *Seeding*); created from OS entropy on first use."""
+        if self._np_random is None:
+            self._np_random = np.random.default_rng()
+        return self._np_random
+
+    @np_random.setter
+    def np_random(self, value: np.random.Generator) -> None:
+        if not isinstance(value, np.random.Generator):
+            raise ValueError(f"np_random must be a numpy.random.Generator, got {value!r}")
+        self._np_random = value
 
     # ----------------------------------------------------------------- spaces
     def observation_space(self, agent: str) -> spaces.Dict:
@@ -136,24 +174,28 @@ class MRPPParallelEnv(ParallelEnv):
         """Start an episode on a new world (or ``options["layout"]``)."""
         cfg = self.config
         options = dict(options or {})
-        unknown = sorted(set(options) - {"layout"})
+        unknown = sorted(set(options) - set(RESET_OPTIONS))
         if unknown:  # a warning, not an error: PettingZoo's own checker passes extra keys
             warnings.warn(
-                f"reset options has unknown key(s) {unknown}, ignored; known: ['layout']",
+                f"reset options has unknown key(s) {unknown}, ignored; known: "
+                f"{list(RESET_OPTIONS)}",
                 stacklevel=2,
             )
         if seed is not None:
-            self._rng = np.random.default_rng(seed)
-        elif self._rng is None:
-            self._rng = np.random.default_rng()
+            self._np_random = np.random.default_rng(seed)
         layout = options.get("layout")
         if layout is None:
-            layout, field = generate_world_with_field(cfg, self._rng)
+            layout, field = generate_world_with_field(cfg, self.np_random)
         else:
             if not isinstance(layout, WorldLayout):
                 raise ValueError(f"options['layout'] must be a WorldLayout, got {layout!r}")
+            check = options.get("validate_layout", True)
+            if not isinstance(check, bool):
+                raise ValueError(f"options['validate_layout'] must be a bool, got {check!r}")
             layout.check_compatible(cfg)
             field = build_distance_field(cfg, layout.obstacles, layout.goals)
+            if check:
+                validate_layout(layout, cfg, field)
         self.layout = layout
         self._field: DistanceField = field
         self._physics = PhysicsWorld(
@@ -240,6 +282,7 @@ class MRPPParallelEnv(ParallelEnv):
             raise ValueError(f"actions must be a dict agent -> int, got {actions!r}")
         chosen = np.full(self.config.n_robots, STOP_ACTION, dtype=np.int64)
         n_actions = self.config.n_actions
+        finished = []
         for agent, value in actions.items():
             index = self._agent_index.get(agent)
             if index is None:
@@ -248,13 +291,21 @@ class MRPPParallelEnv(ParallelEnv):
                     f"agents are {self.possible_agents[0]}..{self.possible_agents[-1]}"
                 )
             if not self._active[index]:
-                raise ValueError(f"action for finished agent {agent!r} (value {value!r})")
+                finished.append(agent)  # ignored whatever its value (class docstring)
+                continue
             chosen[index] = _as_action(agent, value, n_actions)
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(
                 f"missing action for live agent {missing[0]!r} (value None); every live "
                 f"agent needs an action each step ({len(missing)} missing: {missing})"
+            )
+        if finished and not self._warned_finished:
+            self._warned_finished = True
+            warnings.warn(
+                f"ignoring actions for agents that finished on an earlier step {finished}; "
+                "later ones are ignored without this warning",
+                stacklevel=3,
             )
         return chosen
 
@@ -290,8 +341,13 @@ class MRPPParallelEnv(ParallelEnv):
         return infos
 
     # ------------------------------------------------------------ team views
+    def _require_reset(self, what: str) -> None:
+        if self.layout is None:
+            raise RuntimeError(f"{what} is only defined after reset(): call env.reset() first")
+
     def communication_graph(self) -> CommGraph:
         """The communication graph of the live robots (see :mod:`mrpp_env.graph`)."""
+        self._require_reset("communication_graph()")
         return communication_graph(
             self._positions, self._active, self.config.r_com, self.possible_agents
         )
@@ -299,25 +355,30 @@ class MRPPParallelEnv(ParallelEnv):
     @property
     def positions(self) -> np.ndarray:
         """(N, 2) float64 robot centres in metres (a copy)."""
+        self._require_reset("positions")
         return self._positions.copy()
 
     @property
     def goals(self) -> np.ndarray:
         """(N, 2) float64 goals in metres (a copy)."""
+        self._require_reset("goals")
         return self._goals.copy()
 
     @property
     def reached(self) -> np.ndarray:
         """(N,) bool robots that reached their goal (a copy)."""
+        self._require_reset("reached")
         return self._reached.copy()
 
     @property
     def distance_field(self) -> DistanceField:
         """The expert's distance-to-goal field of the current world."""
+        self._require_reset("distance_field")
         return self._field
 
     def state(self) -> np.ndarray:
         """Global state for centralised critics, float32 (see the class docstring)."""
+        self._require_reset("state()")
         robots = np.column_stack([self._positions, self._goals, self._active.astype(np.float64)])
         obs = self.layout.obstacles
         rows = np.column_stack([obs[:, :4], np.cos(obs[:, 4]), np.sin(obs[:, 4])])
@@ -343,8 +404,7 @@ class MRPPParallelEnv(ParallelEnv):
         """The :class:`mrpp_env.render.RenderScene` of the current state."""
         from mrpp_env.render import RenderScene
 
-        if self.layout is None:
-            raise RuntimeError("render_scene() needs reset() first")
+        self._require_reset("render_scene()")
         graph = self.communication_graph()
         lidar_robot = self.lidar_robot if self._active[self.lidar_robot] else None
         ranges = None

@@ -62,16 +62,11 @@ from gymnasium import spaces
 
 from mrpp_env.config import EnvConfig
 from mrpp_env.env import MRPPParallelEnv
-from mrpp_env.observation import observation_space
+from mrpp_env.observation import OBSERVATION_KEYS, observation_space
 
 TEAM_REWARDS: tuple[str, ...] = ("sum", "mean")
-PER_ROBOT_KEYS: tuple[str, ...] = (
-    "local_map",
-    "lidar",
-    "goal",
-    "neighbor_mask",
-    "neighbor_offset",
-)
+PER_ROBOT_KEYS: tuple[str, ...] = OBSERVATION_KEYS
+"""The per-robot keys of the team observation: exactly the env's observation keys."""
 
 
 def team_observation_space(config: EnvConfig) -> spaces.Dict:

@@ -47,12 +47,17 @@ class WorldGenerationError(ValueError):
     """The configuration cannot be satisfied within the allowed attempts."""
 
 
+class LayoutError(ValueError):
+    """A :class:`WorldLayout` that is malformed or physically impossible under a config
+    (see :mod:`mrpp_env.layout_check`); the message names the robot or obstacle."""
+
+
 def _readonly(array: np.ndarray, shape_tail: tuple[int, ...], name: str) -> np.ndarray:
     out = np.array(array, dtype=np.float64, copy=True)
     if out.ndim != 1 + len(shape_tail) or out.shape[1:] != shape_tail:
-        raise ValueError(f"WorldLayout.{name} must have shape (n, {shape_tail}), got {out.shape}")
+        raise LayoutError(f"WorldLayout.{name} must have shape (n, {shape_tail}), got {out.shape}")
     if not np.all(np.isfinite(out)):
-        raise ValueError(f"WorldLayout.{name} must be finite, got {out!r}")
+        raise LayoutError(f"WorldLayout.{name} must be finite, got {out!r}")
     out.flags.writeable = False
     return out
 
@@ -79,9 +84,17 @@ class WorldLayout:
         object.__setattr__(self, "starts", _readonly(self.starts, (2,), "starts"))
         object.__setattr__(self, "goals", _readonly(self.goals, (2,), "goals"))
         if len(self.starts) != len(self.goals):
-            raise ValueError(
+            raise LayoutError(
                 f"WorldLayout.goals must have one row per start ({len(self.starts)}), "
                 f"got {len(self.goals)}"
+            )
+        sizes = self.obstacles[:, 2:4]
+        bad = np.flatnonzero(~(sizes > 0).all(axis=1))
+        if len(bad):
+            k = int(bad[0])
+            raise LayoutError(
+                f"WorldLayout.obstacles[{k}] must have length > 0 and width > 0, got "
+                f"length {sizes[k, 0]!r}, width {sizes[k, 1]!r} ({len(bad)} obstacle(s) bad)"
             )
 
     def __eq__(self, other: object) -> bool:
@@ -95,13 +108,14 @@ class WorldLayout:
     __hash__ = None  # type: ignore[assignment]
 
     def check_compatible(self, config: EnvConfig) -> None:
-        """Raise ``ValueError`` if this layout cannot be run under ``config``."""
+        """Raise :class:`LayoutError` if this layout's counts do not match ``config`` or
+        a start or goal lies outside ``[robot_radius, W - robot_radius]²``."""
         if len(self.starts) != config.n_robots:
-            raise ValueError(
+            raise LayoutError(
                 f"layout has {len(self.starts)} robots but config.n_robots={config.n_robots}"
             )
         if len(self.obstacles) != config.n_obstacles:
-            raise ValueError(
+            raise LayoutError(
                 f"layout has {len(self.obstacles)} obstacles but "
                 f"config.n_obstacles={config.n_obstacles}"
             )
@@ -110,9 +124,9 @@ class WorldLayout:
             pts = getattr(self, name)
             inside = (pts >= config.robot_radius) & (pts <= w - config.robot_radius)
             if not inside.all():
-                bad = pts[~inside.all(axis=1)][0]
-                raise ValueError(
-                    f"layout.{name} has a point {bad.tolist()} outside the arena "
+                k = int(np.flatnonzero(~inside.all(axis=1))[0])
+                raise LayoutError(
+                    f"layout.{name}[{k}] = {pts[k].tolist()} (robot {k}) lies outside the arena "
                     f"[{config.robot_radius}, {w - config.robot_radius}]²"
                 )
 

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import hashlib
 import pickle
 import types
+import warnings
 
 import numpy as np
 import pettingzoo
@@ -183,7 +185,7 @@ def test_unobstructed_move_is_exact_and_goal_parks_robot() -> None:
     assert env.agents == ["robot_1"]
     parked = env.positions[0].copy()
     # robot_1 drives into the parked robot: it cannot push it
-    env.reset(options={"layout": _layout([[5, 5], [7.0, 5]], [[5.5, 5], [2, 5]])})
+    env.reset(options={"layout": _layout([[5, 5], [7.0, 5]], [[5.6, 5], [2, 5]])})
     env.step({"robot_0": 0, "robot_1": 8})
     parked = env.positions[0].copy()
     for _ in range(4):
@@ -231,12 +233,42 @@ def test_missing_unknown_and_finished_agents(live_env) -> None:
         live_env.step({"robot_0": 8, "robot_1": 8})
     with pytest.raises(ValueError, match="unknown agent 'robot_7'"):
         live_env.step({"robot_0": 8, "robot_1": 8, "robot_2": 8, "robot_7": 1})
+    with pytest.raises(ValueError, match="unknown agent 'robot_7'"):
+        live_env.step({"robot_7": 1})
+
+
+def _one_parked_env():
     env = mrpp_env.parallel_env(n_robots=2, n_obstacles=0)
     env.reset(options={"layout": _layout([[5, 5], [15, 15]], [[5.6, 5], [15, 10]])})
     env.step({"robot_0": 0, "robot_1": 8})
     assert env.agents == ["robot_1"]
-    with pytest.raises(ValueError, match="finished agent 'robot_0'"):
-        env.step({"robot_0": 1, "robot_1": 8})
+    return env
+
+
+def test_actions_for_finished_agents_are_ignored_with_one_warning() -> None:
+    """torchrl's masked mode and SuperSuit send actions for finished agents: ignored,
+    whatever the value (as MRPPTeamEnv does), with one warning per env."""
+    env = _one_parked_env()
+    parked = env.positions[0].copy()
+    with pytest.warns(UserWarning, match=r"finished on an earlier step \['robot_0'\]"):
+        env.step({"robot_0": 1, "robot_1": 2})
+    np.testing.assert_array_equal(env.positions[0], parked)
+    np.testing.assert_allclose(env.positions[1], [15, 15.5], atol=1e-9)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no second warning from the same env
+        for value in (3, 99, -1, 2.5, None):  # any value: the agent is gone
+            env.step({"robot_0": value, "robot_1": 8})
+    np.testing.assert_array_equal(env.positions[0], parked)
+    # The live agent's action is still checked, unknown agents still refused.
+    with pytest.raises(ValueError, match="robot_1.*out of range"):
+        env.step({"robot_0": 1, "robot_1": 9})
+    with pytest.raises(ValueError, match="missing action for live agent 'robot_1'"):
+        env.step({"robot_0": 1})
+    with pytest.raises(ValueError, match="unknown agent 'robot_2'"):
+        env.step({"robot_1": 8, "robot_2": 0})
+    # A fresh env warns again (once per env).
+    with pytest.warns(UserWarning, match="finished on an earlier step"):
+        _one_parked_env().step({"robot_0": 0, "robot_1": 8})
 
 
 def test_bad_config_and_options() -> None:
@@ -280,3 +312,72 @@ def test_grid_planner_option_drives_the_team() -> None:
         assert d_exact <= d_grid + 0.05 <= 1.1 * d_exact + 0.1
     metrics = mrpp_env.run_episode(grid, options={"layout": exact.layout})
     assert metrics.success_rate >= 0.8
+
+
+# ------------------------------------------------------------------ seeding, np_random
+# sha256 of the float64 bytes of (obstacles, starts, goals) of the worlds of
+# reset(seed=3); reset(); reset(), recorded from the code before ``np_random`` existed.
+WORLDS_OF_SEED_3 = {
+    (): "29708c35cf2027d17b555e0a65b84a5cd933f100098c5b250066682156ed0886",
+    (("n_robots", 4), ("n_obstacles", 8)): (
+        "b6ebca85b9692e16e44612c816383dc341cc0e75ef7ac90f80cb204d0ae31108"
+    ),
+}
+
+
+@pytest.mark.parametrize("overrides", sorted(WORLDS_OF_SEED_3), ids=str)
+def test_unseeded_resets_continue_the_same_world_sequence(overrides) -> None:
+    env = mrpp_env.parallel_env(expert_labels=False, **dict(overrides))
+    digest = hashlib.sha256()
+    env.reset(seed=3)
+    for k in range(3):
+        if k:
+            env.reset()
+        for array in (env.layout.obstacles, env.layout.starts, env.layout.goals):
+            digest.update(np.ascontiguousarray(array, dtype="<f8").tobytes())
+    assert digest.hexdigest() == WORLDS_OF_SEED_3[overrides]
+
+
+def test_np_random_is_the_seeded_generator() -> None:
+    env = mrpp_env.parallel_env(n_robots=3, n_obstacles=5, expert_labels=False)
+    env.reset(seed=5)
+    assert isinstance(env.unwrapped.np_random, np.random.Generator)
+    # reset(seed=s) gives np.random.default_rng(s) advanced by the world draw ...
+    replay = np.random.default_rng(5)
+    mrpp_env.generate_world(env.config, replay)
+    assert env.np_random.bit_generator.state == replay.bit_generator.state
+    # ... and the next unseeded world is drawn from it, so a wrapper's draws count.
+    env.np_random.integers(10)
+    replay.integers(10)
+    env.reset()
+    assert env.layout == mrpp_env.generate_world(env.config, replay)
+    # Before any reset it exists (fresh entropy), and it can be replaced.
+    fresh = mrpp_env.parallel_env(n_robots=3, n_obstacles=5)
+    assert isinstance(fresh.np_random, np.random.Generator)
+    fresh.np_random = np.random.default_rng(5)
+    fresh.reset()
+    other = mrpp_env.parallel_env(n_robots=3, n_obstacles=5)
+    other.reset(seed=5)
+    assert fresh.layout == other.layout
+    with pytest.raises(ValueError, match="np_random"):
+        fresh.np_random = 5
+
+
+@pytest.mark.parametrize(
+    "read",
+    [
+        lambda e: e.positions,
+        lambda e: e.goals,
+        lambda e: e.reached,
+        lambda e: e.distance_field,
+        lambda e: e.state(),
+        lambda e: e.communication_graph(),
+        lambda e: e.render_scene(),
+    ],
+    ids=["positions", "goals", "reached", "distance_field", "state", "graph", "scene"],
+)
+def test_state_before_reset_is_a_clear_runtime_error(read) -> None:
+    env = mrpp_env.parallel_env(n_robots=3, n_obstacles=5)
+    with pytest.raises(RuntimeError, match=r"call env.reset\(\) first"):
+        read(env)
+    assert env.num_steps == 0
