@@ -18,10 +18,11 @@ field names are rejected rather than ignored.
 from __future__ import annotations
 
 import dataclasses
-import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from mrpp_env.limits import check_memory
 from mrpp_env.validation import check_bool, check_choice, check_float, check_int, fail
 
 MapType = Literal["simple", "complex"]
@@ -55,6 +56,19 @@ class RewardConfig:
     def __post_init__(self) -> None:
         for name in ("progress", "goal", "collision", "time"):
             check_float("RewardConfig", name, getattr(self, name), 0.0, strict=False)
+
+    @classmethod
+    def from_dict(cls, data: Any, owner: str = "EnvConfig", name: str = "reward") -> RewardConfig:
+        """A RewardConfig from a dict of its fields; a non-dict or an unknown key raises
+        ``ValueError`` naming ``{owner}.{name}`` and the value (bad values of known keys
+        raise ``RewardConfig.<key> must be ...``)."""
+        known = tuple(f.name for f in dataclasses.fields(cls))
+        if not isinstance(data, Mapping) or not all(isinstance(k, str) for k in data):
+            fail(owner, name, f"a RewardConfig or a dict with keys from {known}", data)
+        unknown = sorted(set(data) - set(known))
+        if unknown:
+            fail(owner, name, f"a dict with keys from {known} (unknown: {unknown})", dict(data))
+        return cls(**data)
 
 
 @dataclass(frozen=True)
@@ -97,6 +111,20 @@ class EnvConfig:
         (``python benchmarks/expert_success.py`` reruns this). ``expert_labels``
         computes the expert action of every live robot each step into ``infos`` (9
         distance queries per robot).
+    Limits (:mod:`mrpp_env.limits`; a ``ValueError`` naming the field, at once)
+        *Memory*: a config whose estimated working set (observation spaces and
+        observations, lidar, N × N neighbour arrays, the planner, the grid-placement
+        lattice) exceeds ``mrpp_env.limits.MEMORY_LIMIT_BYTES`` (8 GiB) is refused here,
+        naming the largest term's field (``lidar_rays=10**8``, ``local_map_size=100000``,
+        ``n_robots=10**6``, ``arena_size=1e5`` with grid placement would otherwise die
+        of MemoryError after seconds). *Goal tolerance*: at most half the placement box,
+        ``(arena_size - 2·(robot_radius + placement_clearance)) / 2``, so every start
+        keeps at least 21 % of the box farther than ``goal_tolerance`` for its goal.
+        *Generation*: :func:`mrpp_env.generate_world` refuses, before its first attempt,
+        more obstacles than leave 30 % of the arena free (about 170 in the default
+        20 m arena: beyond, some goal is always walled off) and more robots than cover
+        30 % of the free area (about 590 here), see :mod:`mrpp_env.limits`. Big but
+        feasible worlds (e.g. 240 robots, 80 m, 480 obstacles) pass every limit.
     """
 
     arena_size: float = 20.0
@@ -132,15 +160,10 @@ class EnvConfig:
         check_float(o, "arena_size", self.arena_size, 0.0)
         check_int(o, "n_obstacles", self.n_obstacles, 0)
         lengths = self.obstacle_lengths
-        if (
-            not isinstance(lengths, tuple)
-            or not lengths
-            or not all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v < math.inf
-                for v in lengths
-            )
-        ):
+        if not isinstance(lengths, tuple) or not lengths:
             fail(o, "obstacle_lengths", "a non-empty tuple of positive numbers", lengths)
+        for k, length in enumerate(lengths):
+            check_float(o, f"obstacle_lengths[{k}]", length, 0.0)
         check_float(o, "obstacle_width", self.obstacle_width, 0.0)
         check_choice(o, "map_type", self.map_type, MAP_TYPES)
         check_choice(o, "placement", self.placement, PLACEMENTS)
@@ -149,7 +172,10 @@ class EnvConfig:
         check_float(o, "placement_clearance", self.placement_clearance, 0.0, strict=False)
         check_float(o, "grid_spacing", self.grid_spacing, 2 * self.robot_radius)
         check_float(o, "l_step", self.l_step, 0.0, high=self.arena_size / 2)
-        check_float(o, "goal_tolerance", self.goal_tolerance, 0.0)
+        lo = self.robot_radius + self.placement_clearance
+        check_float(
+            o, "goal_tolerance", self.goal_tolerance, 0.0, high=(self.arena_size - 2 * lo) / 2
+        )
         check_int(o, "max_cycles", self.max_cycles, 1)
         check_int(o, "lidar_rays", self.lidar_rays, 1)
         check_float(o, "lidar_range", self.lidar_range, 0.0)
@@ -166,6 +192,7 @@ class EnvConfig:
         check_int(o, "max_world_attempts", self.max_world_attempts, 1)
         if not isinstance(self.reward, RewardConfig):
             fail(o, "reward", "a RewardConfig", self.reward)
+        check_memory(self)
 
     @property
     def n_actions(self) -> int:
@@ -201,8 +228,8 @@ class EnvConfig:
         if unknown:
             raise ValueError(f"EnvConfig has no field(s) {unknown}; known fields: {sorted(known)}")
         reward = overrides.get("reward")
-        if isinstance(reward, dict):
-            overrides["reward"] = RewardConfig(**reward)
+        if reward is not None and not isinstance(reward, RewardConfig):
+            overrides["reward"] = RewardConfig.from_dict(reward)
         return dataclasses.replace(self, **overrides)
 
 

@@ -21,7 +21,8 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
-from pettingzoo.utils.conversions import parallel_to_aec
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
+from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from mrpp_env.config import STOP_ACTION, EnvConfig
 from mrpp_env.geometry import ACTION_DIRECTIONS, obstacle_segments, wall_segments
@@ -467,6 +468,36 @@ def parallel_env(
     return MRPPParallelEnv(config, render_mode=render_mode, **overrides)
 
 
-def env(config: EnvConfig | None = None, render_mode: str | None = None, **overrides: Any):
-    """The AEC form (PettingZoo's ``parallel_to_aec`` of :func:`parallel_env`)."""
-    return parallel_to_aec(parallel_env(config, render_mode=render_mode, **overrides))
+class MRPPAECEnv(parallel_to_aec_wrapper):
+    """The AEC form of :class:`MRPPParallelEnv`: PettingZoo's ``parallel_to_aec``
+    wrapper, except that each agent's action is validated at that agent's own ``step``.
+
+    The stock wrapper only collects actions and hands them to the parallel env when the
+    last agent of a cycle acts, so a bad action of ``robot_2`` would surface at
+    ``robot_4``'s turn, and, left in the collected actions, again at every later step
+    until ``reset``. Here a bad value raises ``ValueError`` naming the agent at once and
+    changes nothing (the agent may retry). A finished (dead) agent's only valid action is
+    ``None``; anything else raises ``ValueError`` too. Use :func:`env` to build it.
+    """
+
+    def step(self, action: Any) -> None:
+        agent = self.agent_selection
+        if self.terminations[agent] or self.truncations[agent]:
+            if action is not None:
+                raise ValueError(
+                    f"action for agent {agent!r} is {action!r}, but the agent has finished: "
+                    "its only valid action is None"
+                )
+        else:
+            _as_action(agent, action, self.env.config.n_actions)
+        super().step(action)
+
+
+def env(
+    config: EnvConfig | None = None, render_mode: str | None = None, **overrides: Any
+) -> OrderEnforcingWrapper:
+    """The AEC form: :class:`MRPPAECEnv` of :func:`parallel_env`, order-enforced as
+    PettingZoo's ``parallel_to_aec`` does."""
+    return OrderEnforcingWrapper(
+        MRPPAECEnv(parallel_env(config, render_mode=render_mode, **overrides))
+    )

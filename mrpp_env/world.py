@@ -22,7 +22,9 @@ Reachability
     Every goal must be reachable from its start on the static map: the expert's
     distance field (:mod:`mrpp_env.planner`) must be finite there. A world that fails
     any step is redrawn, at most ``max_world_attempts`` times; then
-    :class:`WorldGenerationError` says which step failed most often.
+    :class:`WorldGenerationError` says which step failed most often. Before the first
+    attempt, :func:`mrpp_env.limits.check_generation_feasible` refuses configs that no
+    attempt can satisfy (too many obstacles or robots for the arena), naming the field.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ import numpy as np
 
 from mrpp_env.config import EnvConfig
 from mrpp_env.geometry import clearance_to_static
+from mrpp_env.limits import check_generation_feasible
 from mrpp_env.planner import DistanceField, build_distance_field
 
 _SIMPLE_ANGLES = np.array([0.0, np.pi / 2, np.pi])
@@ -94,7 +97,7 @@ class WorldLayout:
             k = int(bad[0])
             raise LayoutError(
                 f"WorldLayout.obstacles[{k}] must have length > 0 and width > 0, got "
-                f"length {sizes[k, 0]!r}, width {sizes[k, 1]!r} ({len(bad)} obstacle(s) bad)"
+                f"length {float(sizes[k, 0])!r}, width {float(sizes[k, 1])!r} ({len(bad)} obstacle(s) bad)"
             )
 
     def __eq__(self, other: object) -> bool:
@@ -159,15 +162,18 @@ def _greedy_separated(
     """Take candidates in order, keeping those at least ``min_sep`` from all kept ones;
     with ``avoid``, slot ``i`` only takes a point farther than ``tolerance`` from
     ``avoid[i]``. Returns (<= n, 2)."""
-    kept: list[np.ndarray] = []
-    for c in candidates:
-        if avoid is not None and np.hypot(*(c - avoid[len(kept)])) <= tolerance:
+    kept = np.empty((n, 2), dtype=np.float64)
+    count = 0
+    for c in np.asarray(candidates, dtype=np.float64).reshape(-1, 2):
+        if avoid is not None and np.hypot(*(c - avoid[count])) <= tolerance:
             continue
-        if all(np.hypot(*(c - k)) >= min_sep for k in kept):
-            kept.append(c)
-            if len(kept) == n:
-                break
-    return np.array(kept, dtype=np.float64).reshape(-1, 2)
+        if count and np.hypot(c[0] - kept[:count, 0], c[1] - kept[:count, 1]).min() < min_sep:
+            continue
+        kept[count] = c
+        count += 1
+        if count == n:
+            break
+    return kept[:count].copy()
 
 
 def sample_free_positions(
@@ -282,6 +288,7 @@ def generate_world_with_field(
 ) -> tuple[WorldLayout, DistanceField]:
     """Like :func:`generate_world`, also returning the expert's distance field of the
     world (built anyway for the reachability check; the env reuses it at reset)."""
+    check_generation_feasible(config)
     failures: collections.Counter[str] = collections.Counter()
     for _ in range(config.max_world_attempts):
         placed = _try_placement(config, sample_obstacles(config, rng), rng, failures)
@@ -298,8 +305,9 @@ def generate_placement(
     Used to draw several team snapshots of one world. Raises
     :class:`WorldGenerationError` after ``config.max_world_attempts`` failed attempts.
     """
-    failures: collections.Counter[str] = collections.Counter()
     obstacles = np.asarray(obstacles, dtype=np.float64).reshape(-1, 5)
+    check_generation_feasible(config, obstacles)
+    failures: collections.Counter[str] = collections.Counter()
     for _ in range(config.max_world_attempts):
         placed = _try_placement(config, obstacles, rng, failures)
         if placed is not None:

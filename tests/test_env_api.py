@@ -381,3 +381,38 @@ def test_state_before_reset_is_a_clear_runtime_error(read) -> None:
     with pytest.raises(RuntimeError, match=r"call env.reset\(\) first"):
         read(env)
     assert env.num_steps == 0
+
+
+# ------------------------------------------------------------------ AEC form
+def test_aec_rejects_a_bad_action_at_the_turn_of_the_agent_that_acted() -> None:
+    aec = mrpp_env.env(n_robots=5, n_obstacles=5, expert_labels=False)
+    aec.reset(seed=0)
+    assert aec.agent_selection == "robot_0"
+    aec.step(8)
+    aec.step(8)
+    assert aec.agent_selection == "robot_2"
+    for bad, message in ((9, "out of range"), (None, "not an integer"), (1.0, "not an integer")):
+        with pytest.raises(ValueError, match=f"robot_2.*{message}"):
+            aec.step(bad)
+        assert aec.agent_selection == "robot_2"  # nothing changed: robot_2 may retry
+    aec.step(8)
+    aec.step(8)
+    aec.step(8)  # robot_4 completes the cycle: the env steps, no stale error
+    assert aec.unwrapped.num_steps == 1
+    for _ in range(5):
+        aec.step(8)
+    assert aec.unwrapped.num_steps == 2
+
+
+def test_aec_dead_agent_accepts_only_none() -> None:
+    aec = mrpp_env.env(n_robots=2, n_obstacles=0)
+    layout = _layout([[5, 5], [15, 15]], [[5.6, 5], [15, 10]])
+    aec.reset(options={"layout": layout})
+    aec.step(0)  # robot_0 reaches its goal at the end of this cycle
+    aec.step(8)
+    assert aec.terminations["robot_0"] and aec.agent_selection == "robot_0"
+    with pytest.raises(ValueError, match="robot_0.*finished.*None"):
+        aec.step(3)
+    aec.step(None)
+    assert aec.agent_selection == "robot_1"
+    aec.step(8)

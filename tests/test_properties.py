@@ -97,8 +97,9 @@ def test_observations_are_translation_invariant(seed, shift) -> None:
     moved = np.array([*shift, 0.0, 0.0, 0.0])
     base = mrpp_env.WorldLayout(obstacles, starts, goals)
     other = mrpp_env.WorldLayout(obstacles + moved, starts + shift, goals + shift)
-    a, _ = mrpp_env.parallel_env(cfg).reset(options={"layout": base})
-    b, _ = mrpp_env.parallel_env(cfg).reset(options={"layout": other})
+    # Random obstacles may overlap the fixed starts: sensing is tested on any state.
+    a, _ = mrpp_env.parallel_env(cfg).reset(options={"layout": base, "validate_layout": False})
+    b, _ = mrpp_env.parallel_env(cfg).reset(options={"layout": other, "validate_layout": False})
     for agent in a:
         np.testing.assert_allclose(a[agent]["lidar"], b[agent]["lidar"], atol=1e-4)
         np.testing.assert_allclose(a[agent]["goal"], b[agent]["goal"], atol=1e-4)
