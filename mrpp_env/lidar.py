@@ -24,8 +24,10 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
+
+from mrpp_env._jit import njit
+from mrpp_env._segments import intersection_params
 
 _TWO_PI = 2.0 * math.pi
 
@@ -36,22 +38,16 @@ def ray_directions(n_rays: int) -> tuple[np.ndarray, np.ndarray]:
     return np.cos(angles), np.sin(angles)
 
 
-@numba.njit(cache=True, inline="always")
+@njit
 def _segment_hit(ox, oy, dx, dy, x0, y0, ex, ey):
     """Distance along ray (o, d) to segment p + u·e, u ∈ [0, 1]; inf when missed."""
-    denom = dx * ey - dy * ex
-    if abs(denom) < 1e-15:
-        return np.inf
-    wx = x0 - ox
-    wy = y0 - oy
-    t = (wx * ey - wy * ex) / denom
-    u = (wx * dy - wy * dx) / denom
+    t, u = intersection_params(ox, oy, dx, dy, x0, y0, ex, ey)
     if t >= 0.0 and u >= 0.0 and u <= 1.0:
         return t
     return np.inf
 
 
-@numba.njit(cache=True, inline="always")
+@njit
 def _disc_hit(ox, oy, dx, dy, cx, cy, radius):
     """Distance along ray (o, d) to the near side of a disc; inf when missed."""
     wx = cx - ox
@@ -66,7 +62,7 @@ def _disc_hit(ox, oy, dx, dy, cx, cy, radius):
     return b - math.sqrt(r2 - perp2)
 
 
-@numba.njit(cache=True, inline="always")
+@njit
 def _point_segment_distance(px, py, x0, y0, x1, y1):
     ex = x1 - x0
     ey = y1 - y0
@@ -80,7 +76,7 @@ def _point_segment_distance(px, py, x0, y0, x1, y1):
     return math.sqrt(qx * qx + qy * qy)
 
 
-@numba.njit(cache=True)
+@njit
 def _scan_kernel(origin_ids, discs, disc_radius, segments, cos_t, sin_t, max_range, out):
     n_rays = cos_t.shape[0]
     step = _TWO_PI / n_rays
@@ -212,7 +208,7 @@ def lidar_scan_reference(
     return out
 
 
-@numba.njit(cache=True)
+@njit
 def _line_of_sight_kernel(points, pair_i, pair_j, segments, out):
     for p in range(pair_i.shape[0]):
         ax = points[pair_i[p], 0]
@@ -231,15 +227,7 @@ def _line_of_sight_kernel(points, pair_i, pair_j, segments, out):
                 continue
             if max(y0, y1) < min(ay, by) or min(y0, y1) > max(ay, by):
                 continue
-            ex = x1 - x0
-            ey = y1 - y0
-            denom = dx * ey - dy * ex
-            if abs(denom) < 1e-15:
-                continue
-            wx = x0 - ax
-            wy = y0 - ay
-            t = (wx * ey - wy * ex) / denom
-            u = (wx * dy - wy * dx) / denom
+            t, u = intersection_params(ax, ay, dx, dy, x0, y0, x1 - x0, y1 - y0)
             if t >= 0.0 and t <= 1.0 and u >= 0.0 and u <= 1.0:
                 clear = False
                 break

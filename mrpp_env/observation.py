@@ -34,10 +34,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 from gymnasium import spaces
 
+from mrpp_env._jit import njit
 from mrpp_env.config import EnvConfig
 from mrpp_env.lidar import lidar_scan, line_of_sight, ray_directions
 
@@ -93,7 +93,7 @@ class TeamObservation:
         return {key: getattr(self, key)[row] for key in OBSERVATION_KEYS}
 
 
-@numba.njit(cache=True, inline="always")
+@njit
 def _cell(v, half, cell, d):
     i = int(math.floor((v + half) / cell))
     if i == d and v <= half:  # exactly on the far border
@@ -101,7 +101,7 @@ def _cell(v, half, cell, d):
     return i
 
 
-@numba.njit(cache=True)
+@njit
 def _rasterise_kernel(
     ranges, cos_t, sin_t, lidar_range, fov_arc, visible_offsets, visible_mask, goal_cells, half, out
 ):

@@ -6,8 +6,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from mrpp_env._jit import njit
+from mrpp_env._segments import intersection_params
 from mrpp_env.geometry import inflated_polygons
 
 EPS_FREE: float = 1e-9
@@ -26,6 +27,23 @@ def _check_inputs(
     if not (math.isfinite(arena_size) and arena_size > 2 * inflation):
         raise ValueError(f"arena_size must be > 2 * inflation, got {arena_size!r}")
     return obstacles, goals
+
+
+def _check_query(
+    points: np.ndarray, goal_ids: np.ndarray, n_goals: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The arguments of a planner's ``distance``: (K, 2) float64 points and (K,) int64
+    goal ids in ``[0, n_goals)``, contiguous; ``ValueError`` otherwise."""
+    points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
+    goal_ids = np.ascontiguousarray(goal_ids, dtype=np.int64).reshape(-1)
+    if goal_ids.shape[0] != points.shape[0]:
+        raise ValueError(
+            f"points and goal_ids must have the same length, got {points.shape[0]} "
+            f"and {goal_ids.shape[0]}"
+        )
+    if goal_ids.size and (goal_ids.min() < 0 or goal_ids.max() >= n_goals):
+        raise ValueError(f"goal_ids must be in [0, {n_goals}), got {goal_ids}")
+    return points, goal_ids
 
 
 def _octagon_data(
@@ -58,7 +76,7 @@ def _octagon_data(
     )
 
 
-@njit(cache=True)
+@njit
 def _segment_blocked(ax, ay, bx, by, normals, offsets, bbox, eps):  # pragma: no cover
     """True if segment a-b crosses the interior of an octagon shrunk by ``eps``."""
     xmin = min(ax, bx)
@@ -107,7 +125,7 @@ def _segment_blocked(ax, ay, bx, by, normals, offsets, bbox, eps):  # pragma: no
     return False
 
 
-@njit(cache=True)
+@njit
 def _point_blocked(x, y, normals, offsets, bbox, eps):  # pragma: no cover
     """True if (x, y) is deeper than ``eps`` inside some octagon."""
     for m in range(normals.shape[0]):
@@ -123,10 +141,10 @@ def _point_blocked(x, y, normals, offsets, bbox, eps):  # pragma: no cover
     return False
 
 
-@njit(cache=True)
-def _points_blocked(points, lo, hi, normals, offsets, bbox, eps):  # pragma: no cover
-    """(K,) bool: outside the box [lo, hi]² (by more than eps) or strictly in an octagon."""
-    out = np.zeros(points.shape[0], dtype=np.bool_)
+@njit
+def _points_blocked(points, lo, hi, normals, offsets, bbox, eps, out):  # pragma: no cover
+    """Fill (K,) bool ``out``: outside the box [lo, hi]² (by more than eps) or strictly in
+    an octagon."""
     for k in range(points.shape[0]):
         x = points[k, 0]
         y = points[k, 1]
@@ -134,22 +152,14 @@ def _points_blocked(points, lo, hi, normals, offsets, bbox, eps):  # pragma: no 
             out[k] = True
         else:
             out[k] = _point_blocked(x, y, normals, offsets, bbox, eps)
-    return out
 
 
-@njit(cache=True)
-def _boundary_crossings(polys, bbox, lo, hi, normals, offsets, eps):  # pragma: no cover
-    """Free intersection points of octagon edges with each other and with the box sides.
-
-    These (with the octagon vertices) are the corners of the free space's boundary;
-    the projection of a blocked point onto free space may land on one of them.
-
-    Returns:
-        (P, 2) float64 points.
-    """
+@njit
+def _boundary_crossings_kernel(polys, bbox, lo, hi, normals, offsets, eps, out):  # pragma: no cover
+    """Free intersection points of octagon edges with each other and with the box sides,
+    written to ``out`` (P_cap, 2) as long as it has room; returns their number P."""
     m_count = polys.shape[0]
-    cap = 64
-    out = np.empty((cap, 2))
+    cap = out.shape[0]
     n = 0
     for a in range(m_count):
         for b in range(a, m_count + 1):
@@ -184,13 +194,7 @@ def _boundary_crossings(polys, bbox, lo, hi, normals, offsets, eps):  # pragma: 
                         ey = lo if j == 0 else (hi if (j == 1 or j == 2) else lo)
                         sx = ex - qx
                         sy = ey - qy
-                    den = rx * sy - ry * sx
-                    if abs(den) < 1e-15:
-                        continue
-                    wx = qx - px
-                    wy = qy - py
-                    t = (wx * sy - wy * sx) / den
-                    u = (wx * ry - wy * rx) / den
+                    t, u = intersection_params(px, py, rx, ry, qx, qy, sx, sy)
                     if t < 0.0 or t > 1.0 or u < 0.0 or u > 1.0:
                         continue
                     x = px + t * rx
@@ -199,18 +203,54 @@ def _boundary_crossings(polys, bbox, lo, hi, normals, offsets, eps):  # pragma: 
                         continue
                     if _point_blocked(x, y, normals, offsets, bbox, eps):
                         continue
-                    if n == cap:
-                        bigger = np.empty((2 * cap, 2))
-                        bigger[:n] = out[:n]
-                        out = bigger
-                        cap *= 2
-                    out[n, 0] = x
-                    out[n, 1] = y
+                    if n < cap:
+                        out[n, 0] = x
+                        out[n, 1] = y
                     n += 1
+    return n
+
+
+def _boundary_crossings(
+    polys: np.ndarray,
+    bbox: np.ndarray,
+    lo: float,
+    hi: float,
+    normals: np.ndarray,
+    offsets: np.ndarray,
+    eps: float,
+) -> np.ndarray:
+    """Free intersection points of octagon edges with each other and with the box sides.
+
+    These (with the octagon vertices) are the corners of the free space's boundary;
+    the projection of a blocked point onto free space may land on one of them.
+
+    Returns:
+        (P, 2) float64 points.
+    """
+    out = np.empty((max(64, 8 * len(polys)), 2))
+    n = _boundary_crossings_kernel(polys, bbox, lo, hi, normals, offsets, eps, out)
+    if n > len(out):  # rare: many overlaps; the second pass has room for all
+        out = np.empty((n, 2))
+        n = _boundary_crossings_kernel(polys, bbox, lo, hi, normals, offsets, eps, out)
     return out[:n].copy()
 
 
-@njit(cache=True)
+def _points_blocked_array(
+    points: np.ndarray,
+    lo: float,
+    hi: float,
+    normals: np.ndarray,
+    offsets: np.ndarray,
+    bbox: np.ndarray,
+    eps: float,
+) -> np.ndarray:
+    """(K,) bool of :func:`_points_blocked` for (K, 2) points."""
+    out = np.zeros(len(points), dtype=np.bool_)
+    _points_blocked(points, lo, hi, normals, offsets, bbox, eps, out)
+    return out
+
+
+@njit
 def _project_free(
     qx, qy, lo, hi, polys, normals, offsets, bbox, crossings, eps
 ):  # pragma: no cover
@@ -282,14 +322,12 @@ def _project_free(
     return bx, by, best
 
 
-@njit(cache=True)
-def _project_points(
-    points, lo, hi, polys, normals, offsets, bbox, crossings, eps
+@njit
+def _project_points_kernel(
+    points, lo, hi, polys, normals, offsets, bbox, crossings, eps, proj, dist
 ):  # pragma: no cover
-    """Vectorised :func:`_project_free`: (K, 2) points -> (K, 2) projections, (K,) distances."""
+    """Vectorised :func:`_project_free` into ``proj`` (K, 2) and ``dist`` (K,)."""
     k_count = points.shape[0]
-    proj = np.empty((k_count, 2))
-    dist = np.empty(k_count)
     for k in range(k_count):
         x, y, d = _project_free(
             points[k, 0], points[k, 1], lo, hi, polys, normals, offsets, bbox, crossings, eps
@@ -297,4 +335,23 @@ def _project_points(
         proj[k, 0] = x
         proj[k, 1] = y
         dist[k] = d
+
+
+def _project_points(
+    points: np.ndarray,
+    lo: float,
+    hi: float,
+    polys: np.ndarray,
+    normals: np.ndarray,
+    offsets: np.ndarray,
+    bbox: np.ndarray,
+    crossings: np.ndarray,
+    eps: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(K, 2) points -> (K, 2) nearest free points and (K,) projection distances."""
+    proj = np.empty((len(points), 2))
+    dist = np.empty(len(points))
+    _project_points_kernel(
+        points, lo, hi, polys, normals, offsets, bbox, crossings, eps, proj, dist
+    )
     return proj, dist

@@ -6,8 +6,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from mrpp_env._jit import njit
 from mrpp_env.config import STOP_ACTION, EnvConfig
 from mrpp_env.geometry import ACTION_DIRECTIONS
 from mrpp_env.planner.field import DistanceField
@@ -15,7 +15,7 @@ from mrpp_env.planner.field import DistanceField
 # --------------------------------------------------------------------------- the expert
 
 
-@njit(cache=True)
+@njit
 def _segment_box_distance(ax, ay, bx, by, hx, hy):  # pragma: no cover
     """Distance from segment a-b to the axis-aligned box [-hx, hx] × [-hy, hy] (0 if they meet)."""
     # Slab test for intersection.
@@ -58,23 +58,25 @@ def _segment_box_distance(ax, ay, bx, by, hx, hy):  # pragma: no cover
     return best
 
 
-@njit(cache=True)
-def _move_collides(
-    positions, obstacles, directions, arena_size, radius, l_step
+@njit
+def _move_collides_kernel(
+    positions, obstacles, directions, arena_size, radius, l_step, out, work, near
 ):  # pragma: no cover
+    """Fill ``out`` (N, A) bool, all False on entry; ``work`` (3, M) float64 and ``near``
+    (M,) int64 are work space."""
     n = positions.shape[0]
     a_count = directions.shape[0]
     m_count = obstacles.shape[0]
-    out = np.zeros((n, a_count), dtype=np.bool_)
-    cos_a = np.cos(obstacles[:, 4])
-    sin_a = np.sin(obstacles[:, 4])
-    reach = np.empty(m_count)
+    cos_a = work[0]
+    sin_a = work[1]
+    reach = work[2]
     for m in range(m_count):
+        cos_a[m] = math.cos(obstacles[m, 4])
+        sin_a[m] = math.sin(obstacles[m, 4])
         reach[m] = 0.5 * math.hypot(obstacles[m, 2], obstacles[m, 3]) + radius + l_step
     lo = radius
     hi = arena_size - radius
     tiny = 1e-12
-    near = np.empty(m_count, dtype=np.int64)
     for k in range(n):
         px = positions[k, 0]
         py = positions[k, 1]
@@ -118,6 +120,30 @@ def _move_collides(
                             hit = True
                             break
             out[k, a] = hit
+
+
+def _move_collides(
+    positions: np.ndarray,
+    obstacles: np.ndarray,
+    directions: np.ndarray,
+    arena_size: float,
+    radius: float,
+    l_step: float,
+) -> np.ndarray:
+    """(N, A) bool: :func:`move_collides` for contiguous float64 inputs."""
+    out = np.zeros((positions.shape[0], directions.shape[0]), dtype=np.bool_)
+    m_count = obstacles.shape[0]
+    _move_collides_kernel(
+        positions,
+        obstacles,
+        directions,
+        arena_size,
+        radius,
+        l_step,
+        out,
+        np.empty((3, m_count)),
+        np.empty(m_count, dtype=np.int64),
+    )
     return out
 
 
@@ -185,8 +211,11 @@ def expert_actions(
     positions = np.ascontiguousarray(positions, dtype=np.float64).reshape(-1, 2)
     goal_ids = np.ascontiguousarray(goal_ids, dtype=np.int64).reshape(-1)
     obstacles = np.ascontiguousarray(obstacles, dtype=np.float64).reshape(-1, 5)
-    candidates, candidate_goals = _expert_candidates(
-        positions, goal_ids, ACTION_DIRECTIONS, float(config.l_step)
+    n, a_count = len(positions), len(ACTION_DIRECTIONS)
+    candidates = np.empty((n * a_count, 2))
+    candidate_goals = np.empty(n * a_count, dtype=np.int64)
+    _expert_candidates(
+        positions, goal_ids, ACTION_DIRECTIONS, float(config.l_step), candidates, candidate_goals
     )
     cost = np.asarray(field.distance(candidates, candidate_goals), dtype=np.float64)
     collides = _move_collides(
@@ -198,35 +227,43 @@ def expert_actions(
         float(config.l_step),
     )
     goals = np.ascontiguousarray(field.goals, dtype=np.float64)
-    return _select_actions(
-        cost, collides, positions, goals, goal_ids, float(config.goal_tolerance), STOP_ACTION
+    actions = np.empty(n, dtype=np.int64)
+    distance = np.empty(n)
+    _select_actions(
+        cost,
+        collides,
+        positions,
+        goals,
+        goal_ids,
+        float(config.goal_tolerance),
+        STOP_ACTION,
+        actions,
+        distance,
     )
+    return actions, distance
 
 
-@njit(cache=True)
-def _expert_candidates(positions, goal_ids, directions, l_step):  # pragma: no cover
-    """(9N, 2) candidate positions ``p + l_step·dir_a`` (robot-major) and their (9N,) goals."""
+@njit
+def _expert_candidates(positions, goal_ids, directions, l_step, points, ids):  # pragma: no cover
+    """Fill ``points`` (9N, 2) with the candidates ``p + l_step·dir_a`` (robot-major) and
+    ``ids`` (9N,) with their goals."""
     n = positions.shape[0]
     a_count = directions.shape[0]
-    points = np.empty((n * a_count, 2))
-    ids = np.empty(n * a_count, dtype=np.int64)
     for k in range(n):
         for a in range(a_count):
             points[k * a_count + a, 0] = positions[k, 0] + l_step * directions[a, 0]
             points[k * a_count + a, 1] = positions[k, 1] + l_step * directions[a, 1]
             ids[k * a_count + a] = goal_ids[k]
-    return points, ids
 
 
-@njit(cache=True)
+@njit
 def _select_actions(
-    cost, collides, positions, goals, goal_ids, tolerance, stop
+    cost, collides, positions, goals, goal_ids, tolerance, stop, actions, distance
 ):  # pragma: no cover
-    """Argmin over non-colliding candidates (ties: lowest index) and the stop rules."""
+    """Argmin over non-colliding candidates (ties: lowest index) and the stop rules, into
+    ``actions`` (N,) int64 and ``distance`` (N,) float64."""
     n = positions.shape[0]
     a_count = collides.shape[1]
-    actions = np.empty(n, dtype=np.int64)
-    distance = np.empty(n)
     for k in range(n):
         distance[k] = cost[k * a_count + stop]
         best = np.inf
@@ -242,4 +279,3 @@ def _select_actions(
         if math.hypot(positions[k, 0] - goals[g, 0], positions[k, 1] - goals[g, 1]) <= tolerance:
             choice = stop
         actions[k] = choice
-    return actions, distance

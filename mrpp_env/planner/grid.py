@@ -6,71 +6,22 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from mrpp_env._jit import njit
 from mrpp_env.planner._free_space import (
     EPS_FREE,
     EPS_SEGMENT,
     _check_inputs,
+    _check_query,
     _octagon_data,
     _segment_blocked,
 )
+from mrpp_env.planner._heap import heap_pop, heap_update
 
 # -------------------------------------------------------------------------- grid search
 
 
-@njit(cache=True)
-def _heap_update(hkey, hnode, hpos, size, node, key):  # pragma: no cover
-    """Insert ``node`` with ``key`` or decrease its key; returns the new heap size."""
-    i = hpos[node]
-    if i < 0:
-        i = size
-        size += 1
-        hnode[i] = node
-        hpos[node] = i
-    hkey[i] = key
-    while i > 0:
-        p = (i - 1) // 2
-        if hkey[p] <= hkey[i]:
-            break
-        hkey[p], hkey[i] = hkey[i], hkey[p]
-        hnode[p], hnode[i] = hnode[i], hnode[p]
-        hpos[hnode[p]] = p
-        hpos[hnode[i]] = i
-        i = p
-    return size
-
-
-@njit(cache=True)
-def _heap_pop(hkey, hnode, hpos, size):  # pragma: no cover
-    """Pop the minimum: ``(node, key, new_size)``; the node's position becomes -2 (done)."""
-    node = hnode[0]
-    key = hkey[0]
-    hpos[node] = -2
-    size -= 1
-    if size > 0:
-        hkey[0] = hkey[size]
-        hnode[0] = hnode[size]
-        hpos[hnode[0]] = 0
-        i = 0
-        while True:
-            left = 2 * i + 1
-            if left >= size:
-                break
-            c = left
-            if left + 1 < size and hkey[left + 1] < hkey[left]:
-                c = left + 1
-            if hkey[i] <= hkey[c]:
-                break
-            hkey[c], hkey[i] = hkey[i], hkey[c]
-            hnode[c], hnode[i] = hnode[i], hnode[c]
-            hpos[hnode[c]] = c
-            hpos[hnode[i]] = i
-            i = c
-    return node, key, size
-
-
-@njit(cache=True)
+@njit
 def _blocked_grid(n, res, offset, lo, hi, normals, offsets, bbox, eps):  # pragma: no cover
     """(n, n) bool, index [i, j] for the node (offset + i·res, offset + j·res)."""
     blocked = np.zeros((n, n), dtype=np.bool_)
@@ -101,7 +52,7 @@ def _blocked_grid(n, res, offset, lo, hi, normals, offsets, bbox, eps):  # pragm
     return blocked
 
 
-@njit(cache=True)
+@njit
 def _grid_fields(blocked, res, goals):  # pragma: no cover
     """(G, n, n) 8-connected Dijkstra distance fields from each goal (cell-centre nodes)."""
     n = blocked.shape[0]
@@ -128,7 +79,7 @@ def _grid_fields(blocked, res, goals):  # pragma: no cover
                 if not blocked[i, j]:
                     d = math.hypot((i + 0.5) * res - goals[g, 0], (j + 0.5) * res - goals[g, 1])
                     dist[i, j] = d
-                    size = _heap_update(hkey, hnode, hpos, size, i * n + j, d)
+                    size = heap_update(hkey, hnode, hpos, size, i * n + j, d)
         if size == 0:  # goal cell fully blocked: seed the nearest free node
             best = np.inf
             bi = -1
@@ -143,9 +94,9 @@ def _grid_fields(blocked, res, goals):  # pragma: no cover
                             bj = j
             if bi >= 0:
                 dist[bi, bj] = best
-                size = _heap_update(hkey, hnode, hpos, size, bi * n + bj, best)
+                size = heap_update(hkey, hnode, hpos, size, bi * n + bj, best)
         while size > 0:
-            node, key, size = _heap_pop(hkey, hnode, hpos, size)
+            node, key, size = heap_pop(hkey, hnode, hpos, size)
             i = node // n
             j = node % n
             for e in range(8):
@@ -163,11 +114,11 @@ def _grid_fields(blocked, res, goals):  # pragma: no cover
                     nd = key + res
                 if nd < dist[a, b]:
                     dist[a, b] = nd
-                    size = _heap_update(hkey, hnode, hpos, size, a * n + b, nd)
+                    size = heap_update(hkey, hnode, hpos, size, a * n + b, nd)
     return out
 
 
-@njit(cache=True)
+@njit
 def _grid_query(points, goal_ids, fields, blocked, res):  # pragma: no cover
     """(K,) interpolated grid distances (see :class:`GridPlanner`)."""
     n = fields.shape[1]
@@ -294,22 +245,14 @@ class GridPlanner:
         Returns:
             (K,) float64 metres; ``inf`` where unreachable.
         """
-        points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
-        goal_ids = np.ascontiguousarray(goal_ids, dtype=np.int64).reshape(-1)
-        if goal_ids.shape[0] != points.shape[0]:
-            raise ValueError(
-                f"points and goal_ids must have the same length, got {points.shape[0]} "
-                f"and {goal_ids.shape[0]}"
-            )
-        if goal_ids.size and (goal_ids.min() < 0 or goal_ids.max() >= len(self.goals)):
-            raise ValueError(f"goal_ids must be in [0, {len(self.goals)}), got {goal_ids}")
+        points, goal_ids = _check_query(points, goal_ids, len(self.goals))
         return _grid_query(points, goal_ids, self.fields, self.blocked, self.resolution)
 
 
 # ----------------------------------------------------------------------- reference search
 
 
-@njit(cache=True)
+@njit
 def _reference_search(
     free, res, start, goal, moves, normals, offsets, bbox, eps
 ):  # pragma: no cover
@@ -322,9 +265,9 @@ def _reference_search(
     for e in range(moves.shape[0]):
         lengths[e] = res * math.hypot(moves[e, 0], moves[e, 1])
     dist[start] = 0.0
-    size = _heap_update(hkey, hnode, hpos, 0, start, 0.0)
+    size = heap_update(hkey, hnode, hpos, 0, start, 0.0)
     while size > 0:
-        node, key, size = _heap_pop(hkey, hnode, hpos, size)
+        node, key, size = heap_pop(hkey, hnode, hpos, size)
         if node == goal:
             return key
         i = node // n
@@ -345,7 +288,7 @@ def _reference_search(
             if _segment_blocked(ax, ay, a * res, b * res, normals, offsets, bbox, eps):
                 continue
             dist[t] = nd
-            size = _heap_update(hkey, hnode, hpos, size, t, nd)
+            size = heap_update(hkey, hnode, hpos, size, t, nd)
     return np.inf
 
 

@@ -5,28 +5,32 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from mrpp_env._jit import njit
 from mrpp_env.planner._free_space import (
     EPS_FREE,
     EPS_SEGMENT,
     _boundary_crossings,
     _check_inputs,
+    _check_query,
     _octagon_data,
-    _points_blocked,
+    _points_blocked_array,
     _project_free,
     _project_points,
     _segment_blocked,
 )
+from mrpp_env.planner._heap import sift_down
+
+_NO_POSITIONS = np.empty(0, dtype=np.int64)
 
 # ------------------------------------------------------------------- visibility graph
 
 
-@njit(cache=True)
-def _visibility_edges(verts, prev_v, next_v, normals, offsets, bbox, eps):  # pragma: no cover
-    """(V, V) float64 edge lengths (inf where no edge) of the tangent visibility graph."""
+@njit
+def _visibility_edges(verts, prev_v, next_v, normals, offsets, bbox, eps, w):  # pragma: no cover
+    """Fill ``w`` (V, V), all ``inf`` on entry, with the edge lengths of the tangent
+    visibility graph (inf where no edge)."""
     n = verts.shape[0]
-    w = np.full((n, n), np.inf)
     for u in range(n):
         w[u, u] = 0.0
     for u in range(n):
@@ -62,18 +66,16 @@ def _visibility_edges(verts, prev_v, next_v, normals, offsets, bbox, eps):  # pr
                 continue
             w[u, v] = length
             w[v, u] = length
-    return w
 
 
-@njit(cache=True)
+@njit
 def _goal_vertex_distances(
-    goals, goal_extra, verts, w, normals, offsets, bbox, eps
+    goals, goal_extra, verts, w, normals, offsets, bbox, eps, out, done
 ):  # pragma: no cover
-    """(G, V) geodesic distance from every (projected) goal to every vertex (dense Dijkstra)."""
+    """Fill ``out`` (G, V), all ``inf`` on entry, with the geodesic distance from every
+    (projected) goal to every vertex (dense Dijkstra); ``done`` is (V,) bool work space."""
     g_count = goals.shape[0]
     n = verts.shape[0]
-    out = np.full((g_count, n), np.inf)
-    done = np.zeros(n, dtype=np.bool_)
     for g in range(g_count):
         if not math.isfinite(goal_extra[g]):
             continue
@@ -99,27 +101,9 @@ def _goal_vertex_distances(
                     nd = best + w[u, v]
                     if nd < dist[v]:
                         dist[v] = nd
-    return out
 
 
-@njit(cache=True)
-def _sift_down(key, idx, i, size):  # pragma: no cover
-    """Restore the min-heap property below position ``i`` of (key, idx)[:size]."""
-    while True:
-        left = 2 * i + 1
-        if left >= size:
-            return
-        c = left
-        if left + 1 < size and key[left + 1] < key[left]:
-            c = left + 1
-        if key[i] <= key[c]:
-            return
-        key[i], key[c] = key[c], key[i]
-        idx[i], idx[c] = idx[c], idx[i]
-        i = c
-
-
-@njit(cache=True)
+@njit
 def _visibility_query(
     points,
     goal_ids,
@@ -136,8 +120,14 @@ def _visibility_query(
     crossings,
     eps_free,
     eps_seg,
+    out,
+    key,
+    idx,
+    no_pos,
 ):  # pragma: no cover
-    """(K,) geodesic distances of points (K, 2) to goals ``goal_ids`` (K,).
+    """Fill ``out`` (K,) with the geodesic distances of points (K, 2) to goals
+    ``goal_ids`` (K,); ``key`` (V,) float64 and ``idx`` (V,) int64 are the heap's work
+    space, ``no_pos`` an empty int64 array (the heap tracks no positions).
 
     ``goal_vertices[g, j]`` = ``[x, y, prev_x, prev_y, next_x, next_y, D_g]`` of the
     ``goal_vertex_count[g]`` vertices reachable from goal ``g``, sorted by ``D_g``.
@@ -150,10 +140,6 @@ def _visibility_query(
     heap is the same), only the time.
     """
     k_count = points.shape[0]
-    n = goal_vertices.shape[1]
-    out = np.empty(k_count)
-    key = np.empty(n)
-    idx = np.empty(n, dtype=np.int64)
     prev_g = -1
     prev_x = 0.0
     prev_y = 0.0
@@ -203,7 +189,7 @@ def _visibility_query(
                 idx[size] = j
                 size += 1
             for i in range(size // 2 - 1, -1, -1):
-                _sift_down(key, idx, i, size)
+                sift_down(key, idx, no_pos, i, size)
             inner = upper  # fallback, reached only through rounding
             while size > 0:
                 j = idx[0]
@@ -222,13 +208,12 @@ def _visibility_query(
                 size -= 1
                 key[0] = key[size]
                 idx[0] = idx[size]
-                _sift_down(key, idx, 0, size)
+                sift_down(key, idx, no_pos, 0, size)
         out[k] = inner + extra + goal_extra[g]
         prev_g = g
         prev_x = qx
         prev_y = qy
         prev_inner = inner
-    return out
 
 
 class VisibilityGraphPlanner:
@@ -307,24 +292,27 @@ class VisibilityGraphPlanner:
         flat = polys.reshape(-1, 2)
         prev_all = np.roll(polys, 1, axis=1).reshape(-1, 2)
         next_all = np.roll(polys, -1, axis=1).reshape(-1, 2)
-        keep = ~_points_blocked(flat, lo, hi, normals, offsets, bbox, EPS_FREE)
+        keep = ~_points_blocked_array(flat, lo, hi, normals, offsets, bbox, EPS_FREE)
         verts = np.ascontiguousarray(flat[keep])
         prev_v = np.ascontiguousarray(prev_all[keep])
         next_v = np.ascontiguousarray(next_all[keep])
-        edge_length = _visibility_edges(
+        edge_length = np.full((len(verts), len(verts)), np.inf)
+        _visibility_edges(verts, prev_v, next_v, normals, offsets, bbox, EPS_SEGMENT, edge_length)
+        proj_goals, goal_offset = _project_points(
+            goals, lo, hi, polys, normals, offsets, bbox, crossings, EPS_FREE
+        )
+        vertex_distance = np.full((len(goals), len(verts)), np.inf)
+        _goal_vertex_distances(
+            proj_goals,
+            goal_offset,
             verts,
-            prev_v,
-            next_v,
+            edge_length,
             normals,
             offsets,
             bbox,
             EPS_SEGMENT,
-        )
-        proj_goals, goal_offset = _project_points(
-            goals, lo, hi, polys, normals, offsets, bbox, crossings, EPS_FREE
-        )
-        vertex_distance = _goal_vertex_distances(
-            proj_goals, goal_offset, verts, edge_length, normals, offsets, bbox, EPS_SEGMENT
+            vertex_distance,
+            np.zeros(len(verts), dtype=np.bool_),
         )
         # Per goal, the reachable vertices sorted by distance, packed for the query kernel.
         order = np.argsort(vertex_distance, axis=1, kind="stable")
@@ -361,16 +349,10 @@ class VisibilityGraphPlanner:
         Returns:
             (K,) float64 metres; ``inf`` where the goal is unreachable.
         """
-        points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
-        goal_ids = np.ascontiguousarray(goal_ids, dtype=np.int64).reshape(-1)
-        if goal_ids.shape[0] != points.shape[0]:
-            raise ValueError(
-                f"points and goal_ids must have the same length, got {points.shape[0]} "
-                f"and {goal_ids.shape[0]}"
-            )
-        if goal_ids.size and (goal_ids.min() < 0 or goal_ids.max() >= len(self.goals)):
-            raise ValueError(f"goal_ids must be in [0, {len(self.goals)}), got {goal_ids}")
-        return _visibility_query(
+        points, goal_ids = _check_query(points, goal_ids, len(self.goals))
+        out = np.empty(len(points))
+        n_vertices = self._goal_vertices.shape[1]
+        _visibility_query(
             points,
             goal_ids,
             self._lo,
@@ -386,4 +368,9 @@ class VisibilityGraphPlanner:
             self._crossings,
             EPS_FREE,
             EPS_SEGMENT,
+            out,
+            np.empty(n_vertices),
+            np.empty(n_vertices, dtype=np.int64),
+            _NO_POSITIONS,
         )
+        return out
