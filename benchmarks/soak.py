@@ -6,8 +6,10 @@ obstacles, walls and each other, and reports
 
 * steps run and env-steps/s,
 * RSS growth: resident memory at the end minus after the first ``--warmup`` episodes
-  (Linux ``/proc/self/status``; the peak RSS from ``getrusage`` elsewhere), which
-  shows leaks (a pymunk space or an observation buffer kept per episode),
+  (Linux ``/proc/self/status``; the peak RSS from ``getrusage`` elsewhere), and over the
+  second half of the run alone, which tells a leak (a pymunk space or an observation
+  buffer kept per episode: it keeps growing) from one-off growth of the allocator's
+  arenas and numba's loaded kernels (it levels off),
 * worst penetration: the deepest overlap, over every step, of a robot disc into an
   obstacle rectangle, a wall or another robot (the physics promises < 1 cm),
 * collisions reported in ``infos`` and robots that reached their goal.
@@ -59,6 +61,15 @@ def penetration(positions: np.ndarray, obstacles: np.ndarray, config) -> float:
     return float(max(0.0, static.max(initial=0.0), (2 * r - gaps).max(initial=0.0)))
 
 
+def _second_half_growth(curve: list[tuple[int, float]]) -> float:
+    """RSS growth (MB) over the second half of the run: a leak keeps growing there, the
+    allocator's and the caches' one-off growth does not."""
+    if len(curve) < 2:
+        return float("nan")
+    half = curve[len(curve) // 2 - 1] if len(curve) > 2 else curve[0]
+    return curve[-1][1] - half[1]
+
+
 def soak(episodes: int, seed: int, warmup: int, overrides: dict) -> dict:
     envs = {
         s: mrpp_env.parallel_env(map_type=s[0], placement=s[1], expert_labels=False, **overrides)
@@ -69,6 +80,7 @@ def soak(episodes: int, seed: int, warmup: int, overrides: dict) -> dict:
     worst, worst_where = 0.0, None
     rss_start = rss_bytes()
     rss_after_warmup = rss_start
+    curve: list[tuple[int, float]] = []
     start = time.perf_counter()
     for episode in range(episodes):
         setting = SETTINGS[episode % len(SETTINGS)]
@@ -86,6 +98,8 @@ def soak(episodes: int, seed: int, warmup: int, overrides: dict) -> dict:
                 worst, worst_where = depth, {"episode": episode, "step": env.num_steps}
         if episode + 1 == warmup:
             rss_after_warmup = rss_bytes()
+        if (episode + 1) % max(1, episodes // 10) == 0:
+            curve.append((episode + 1, rss_bytes() / 2**20))
     seconds = time.perf_counter() - start
     rss_end = rss_bytes()
     return {
@@ -100,6 +114,8 @@ def soak(episodes: int, seed: int, warmup: int, overrides: dict) -> dict:
         "rss_after_warmup_mb": rss_after_warmup / 2**20,
         "rss_end_mb": rss_end / 2**20,
         "rss_growth_mb": (rss_end - rss_after_warmup) / 2**20,
+        "rss_growth_second_half_mb": _second_half_growth(curve),
+        "rss_curve_mb": curve,
         "worst_penetration_m": worst,
         "worst_penetration_at": worst_where,
         "penetration_within_promise": worst < PROMISE_M,
@@ -123,7 +139,8 @@ def main(argv: list[str] | None = None) -> int:
         f"{result['seconds']:.1f} s ({result['env_steps_per_s']:,.0f} env-steps/s), "
         f"{result['collisions']:,} robot collisions, {result['reached']:,} robots reached\n"
         f"RSS {result['rss_after_warmup_mb']:.1f} MB after {args.warmup} warm-up episodes -> "
-        f"{result['rss_end_mb']:.1f} MB at the end ({result['rss_growth_mb']:+.1f} MB)\n"
+        f"{result['rss_end_mb']:.1f} MB at the end ({result['rss_growth_mb']:+.1f} MB; "
+        f"{result['rss_growth_second_half_mb']:+.1f} MB over the second half)\n"
         f"worst penetration {100 * result['worst_penetration_m']:.2f} cm "
         f"(promise < {100 * PROMISE_M:.0f} cm: "
         f"{'met' if result['penetration_within_promise'] else 'not met'}) "

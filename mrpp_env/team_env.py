@@ -23,8 +23,8 @@ episode by truncation, the truncated robots keep ``active = 1`` (they did not re
 critic can bootstrap from them.
 
 **Action** — ``MultiDiscrete([9] * N)``; entry ``i`` is robot ``i``'s action. Entries of
-finished robots are ignored (the underlying env would reject them), so a policy may
-output anything there.
+finished robots are ignored, whatever their value (the underlying env treats actions for
+finished agents the same way), so a policy may output anything there.
 
 **Reward** — the team reward: the sum (``team_reward="sum"``, the default) or the mean
 over the robots that were live during the step of their per-robot rewards
