@@ -44,21 +44,18 @@ def test_every_kernel_uses_the_package_decorator() -> None:
             assert "numba.njit" not in text and "from numba import" not in text, path
 
 
-DEFAULT_PATH = {"lidar.py", "observation.py", "_free_space.py", "visibility.py", "expert.py"}
-
-
 def test_default_path_kernels_allocate_nothing() -> None:
-    """Outputs and work arrays come from the caller (see mrpp_env._jit)."""
+    """Outputs and work arrays come from the caller (see mrpp_env._jit). The grid
+    planner's kernels are exempt: they compile only when ``planner="grid"``."""
+    checked = 0
     for path, node in _kernels():
-        if (
-            path.name not in DEFAULT_PATH
-            and path.parent.name != "planner"
-            or path.name == "grid.py"
-        ):
+        if path.name == "grid.py":
             continue
+        checked += 1
         for call in ast.walk(node):
             if isinstance(call, ast.Call) and isinstance(call.func, ast.Attribute):
                 assert call.func.attr not in ALLOCATORS, (path.name, node.name, call.func.attr)
+    assert checked >= 20
 
 
 def test_no_writable_cache_falls_back_to_uncached(monkeypatch) -> None:
