@@ -23,8 +23,8 @@ episode by truncation, the truncated robots keep ``active = 1`` (they did not re
 critic can bootstrap from them.
 
 **Action** — ``MultiDiscrete([9] * N)``; entry ``i`` is robot ``i``'s action. Entries of
-finished robots are ignored (the underlying env would reject them), so a policy may
-output anything there.
+finished robots are ignored, whatever their value (the underlying env treats actions for
+finished agents the same way), so a policy may output anything there.
 
 **Reward** — the team reward: the sum (``team_reward="sum"``, the default) or the mean
 over the robots that were live during the step of their per-robot rewards
@@ -62,16 +62,11 @@ from gymnasium import spaces
 
 from mrpp_env.config import EnvConfig
 from mrpp_env.env import MRPPParallelEnv
-from mrpp_env.observation import observation_space
+from mrpp_env.observation import OBSERVATION_KEYS, observation_space
 
 TEAM_REWARDS: tuple[str, ...] = ("sum", "mean")
-PER_ROBOT_KEYS: tuple[str, ...] = (
-    "local_map",
-    "lidar",
-    "goal",
-    "neighbor_mask",
-    "neighbor_offset",
-)
+PER_ROBOT_KEYS: tuple[str, ...] = OBSERVATION_KEYS
+"""The per-robot keys of the team observation: exactly the env's observation keys."""
 
 
 def team_observation_space(config: EnvConfig) -> spaces.Dict:
