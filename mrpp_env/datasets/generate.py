@@ -35,14 +35,26 @@ Storage
     statistics. A run writes the manifest first (``"complete": false``) and rewrites it
     when done; rerunning the same command skips every shard that is already on disk and
     valid (resume), regenerates shards that are missing or damaged, and refuses a
-    folder that holds a data set generated with other parameters.
+    folder that holds a data set generated with other parameters, or shards without a
+    manifest (they belong to a data set whose manifest is gone; nothing is overwritten).
+Worker processes
+    ``workers > 1`` runs a ``multiprocessing`` pool (fork on POSIX). Each worker ends
+    itself when the process that started it dies, so a killed ``mrpp generate`` leaves
+    no worker running beside its rerun: on Linux through ``prctl(PR_SET_PDEATHSIG,
+    SIGKILL)`` (immediate, even inside a long compiled call), everywhere through a
+    daemon thread that polls ``os.getppid()`` every :data:`PARENT_POLL_SECONDS`. A
+    worker killed mid-shard leaves at most a temporary file, which the rerun deletes.
 """
 
 from __future__ import annotations
 
+import ctypes
 import json
 import multiprocessing as mp
 import os
+import signal
+import sys
+import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -76,6 +88,9 @@ SOURCES: tuple[str, ...] = ("snapshot", "rollout")
 SPLITS: tuple[str, ...] = ("train", "test", "val")
 SPLIT_CYCLE: tuple[str, ...] = ("train", "train", "train", "test", "val")
 MANIFEST = "manifest.json"
+PARENT_POLL_SECONDS = 0.5
+"""How often a pool worker checks that its parent is still alive (the portable path)."""
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 
 
 def dataset_config(name: str, base: EnvConfig | None = None) -> EnvConfig:
@@ -378,6 +393,42 @@ class GenerationSummary:
         ]
 
 
+def _end_with_parent(parent: int) -> None:
+    """Pool initializer: end this worker process when process ``parent`` dies.
+
+    Linux: ``PR_SET_PDEATHSIG`` makes the kernel send SIGKILL at the parent's death.
+    Everywhere: a daemon thread polls ``os.getppid()`` (a dead parent's children are
+    re-parented, so it changes) and calls ``os._exit``.
+    """
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):  # no libc prctl: the thread below suffices
+            pass
+    if os.getppid() != parent:  # the parent died before the signal was armed
+        os._exit(1)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(PARENT_POLL_SECONDS)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="mrpp-parent-watchdog", daemon=True).start()
+
+
+def _refuse_orphan_shards(out: Path) -> None:
+    """Refuse ``out`` when it holds shard files but no manifest (see the module docs)."""
+    orphans = sorted(p.name for p in out.glob("*.shard"))
+    if orphans:
+        raise ValueError(
+            f"{out} holds {len(orphans)} shard file(s) ({orphans[0]}, ...) but no {MANIFEST}: "
+            "they belong to a data set whose manifest is gone, and generating here would "
+            "overwrite them. Use a new --out folder, or delete those .shard files to "
+            "regenerate in this one"
+        )
+
+
 def generate_dataset(
     dataset: str,
     snapshots: int,
@@ -408,7 +459,8 @@ def generate_dataset(
         progress: show a tqdm bar.
 
     Raises:
-        ValueError: bad arguments, or ``out`` holds a data set with other parameters.
+        ValueError: bad arguments, or ``out`` holds a data set with other parameters,
+            or shards without a manifest.
     """
     from tqdm.auto import tqdm
 
@@ -424,7 +476,9 @@ def generate_dataset(
         dataset, source, seed, snapshots, snapshots_per_world, snapshots_per_shard, config
     )
     manifest_path = out / MANIFEST
-    if manifest_path.exists():
+    if not manifest_path.exists():
+        _refuse_orphan_shards(out)
+    else:
         try:
             previous = json.loads(manifest_path.read_text())
         except ValueError as error:
@@ -460,7 +514,8 @@ def generate_dataset(
         results: Iterator[dict[str, Any]] = map(build_shard, pending)
         pool = None
     else:
-        pool = mp.get_context("fork" if os.name == "posix" else "spawn").Pool(workers)
+        context = mp.get_context("fork" if os.name == "posix" else "spawn")
+        pool = context.Pool(workers, initializer=_end_with_parent, initargs=(os.getpid(),))
         results = pool.imap_unordered(build_shard, pending)
     try:
         for entry in results:
