@@ -54,7 +54,7 @@ def main() -> None:
 
     run_dir = args.out / "run"
     state = run_dir / PROGRESS_FILE
-    resume = state.is_file() and (run_dir / "ppo_last.zip").is_file()
+    resume = state.is_file() and (run_dir / "last.pt").is_file()
     t0 = time.perf_counter()
     if not (resume and json.loads(state.read_text()).get("finished")):
         config = FinetuneConfig(
@@ -65,13 +65,8 @@ def main() -> None:
             ent_coef=args.ent_coef,
             advantages=args.advantages,
         )
-        finetune(
-            args.init,
-            run_dir,
-            None if resume else config,
-            resume=resume,
-            timesteps=args.timesteps if resume else None,
-        )
+        # on resume the config is compared with the stored one: only --timesteps may change
+        finetune(args.init, run_dir, config, resume=resume)
     train_seconds = time.perf_counter() - t0
 
     results = {}

@@ -8,7 +8,8 @@ Command::
 For each name of :data:`mrpp_agents.pretrained.PRETRAINED` it copies ``config.json``,
 ``best.pt`` and ``test_metrics.json`` of the run ``<bench>/runs/<cell>`` to
 ``mrpp_agents/pretrained/<name>/`` (the data set path in ``config.json`` is replaced by
-the cell name, so no machine path ships), then checks that the copy loads.
+the cell name, so no machine path ships), records the copy's ``checksums.json``
+(:func:`mrpp_agents.checkpoint.record_checksums`), then checks that the copy loads.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import shutil
 from pathlib import Path
 
 from mrpp_agents import load_policy
+from mrpp_agents.checkpoint import record_checksums
 from mrpp_agents.pretrained import PRETRAINED, PRETRAINED_DIR
 
 
@@ -35,6 +37,8 @@ def main() -> None:
         config = json.loads((source / "config.json").read_text())
         config["data"]["root"] = f"mrpp bench --preset quick: {cell}"
         (target / "config.json").write_text(json.dumps(config, indent=1, sort_keys=True) + "\n")
+        (target / "checksums.json").unlink(missing_ok=True)  # the copy's own, not the run's
+        record_checksums(target, ["best.pt"])
         load_policy(target)
         accuracy = json.loads((target / "test_metrics.json").read_text())["test_accuracy"]
         print(f"{name}: {cell} -> {target} (test accuracy {accuracy:.3f})")

@@ -8,8 +8,8 @@ What it does:
    weights of ``geognn-pretrained`` and trains it on small teams (``--robots``) of
    :class:`mrpp_env.MRPPTeamEnv`. Along the way it validates the actor on
    ``--eval-maps`` worlds of validation seed 1 and keeps the best checkpoint. ``--out``
-   ends up as a run directory (``config.json``, ``best.pt``, ``ppo_last.zip``,
-   ``eval.csv``, ...) that ``mrpp evaluate --policy DIR`` can load.
+   ends up as a run directory (``config.json``, ``best.pt``, ``last.pt``,
+   ``checksums.json``, ``eval.csv``, ...) that ``mrpp evaluate --policy DIR`` can load.
 2. :func:`mrpp_agents.evaluate.evaluate` then runs the BC policy and the fine-tuned run
    directory on the same ``--eval-maps`` *test* worlds (seed 0, which neither training
    nor checkpoint selection ever saw), inside the safety layer. It prints success rate

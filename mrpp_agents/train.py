@@ -16,8 +16,19 @@ Epochs and data order
 Accuracy
     Correct predictions / all live robots of a split (DESIGN.md §7), network in eval
     mode.
+Resume
+    ``resume=True`` continues the run in ``out`` from its ``last.pt`` with the stored
+    settings (:mod:`mrpp_agents.rundir`). ``config`` is then ``None`` (keep them), a
+    mapping of the fields to change, or a whole :class:`TrainConfig` compared field by
+    field. A resume honours (:data:`RESUMABLE`) ``epochs`` (a new total, not below the
+    epochs done), ``num_workers`` (the data order does not depend on it) and ``device``
+    (recorded; a change of device is not bit-reproducible); it refuses every other
+    change (``lr``, ``batch_size``, ``iterations``, ``weight_decay``, ``seed``), a
+    different network (name, hops, options) and a different data set (name, or the
+    manifest's SHA-256 when recorded) with :class:`~mrpp_agents.rundir.ResumeError`.
+    A moved data set folder (same manifest) is fine and recorded.
 
-Run directory layout: :mod:`mrpp_agents.checkpoint`.
+Run directory layout: :mod:`mrpp_agents.checkpoint`; lifecycle: :mod:`mrpp_agents.rundir`.
 """
 
 from __future__ import annotations
@@ -25,28 +36,20 @@ from __future__ import annotations
 import csv
 import os
 import time
-from dataclasses import asdict, dataclass
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import torch
 import torch.nn.functional as F
 from tqdm.auto import tqdm
 
-from mrpp_agents.checkpoint import (
-    BEST_FILE,
-    CHECKPOINT_FORMAT,
-    CONFIG_FILE,
-    LAST_FILE,
-    CheckpointError,
-    load_safely,
-    load_state,
-    read_run_config,
-    save_atomic,
-    write_json_atomic,
-)
+from mrpp_agents.checkpoint import BEST_FILE, LAST_FILE, load_state, sha256_file, write_json_atomic
 from mrpp_agents.data import TeamBatch, TeamSnapshotDataset, make_loader
 from mrpp_agents.nn import PolicyNet
+from mrpp_agents.rundir import ResumeError, RunDir, deterministic, resume_settings
+from mrpp_env.config import EnvConfig
 from mrpp_env.validation import check_float, check_int
 
 METRIC_FIELDS = (
@@ -59,7 +62,8 @@ METRIC_FIELDS = (
     "val_accuracy",
     "seconds",
 )
-
+METRICS_FILE = "metrics.csv"
+TEST_FILE = "test_metrics.json"
 
 _OWNER = "TrainConfig"
 
@@ -86,6 +90,47 @@ class TrainConfig:
         check_int(_OWNER, "num_workers", self.num_workers, 0)
         if self.device.startswith("cuda") and not torch.cuda.is_available():
             raise ValueError(f"TrainConfig.device={self.device!r} but CUDA is not available")
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> TrainConfig:
+        """From ``config.json``'s ``"training"`` (unknown keys are an error)."""
+        unknown = sorted(set(data) - {f.name for f in fields(cls)})
+        if unknown:
+            raise ValueError(f"TrainConfig has no field(s) {unknown}")
+        return cls(**data)
+
+
+RESUMABLE: dict[str, str] = {
+    "epochs": "a new total number of epochs; training continues up to it",
+    "num_workers": "loader processes; the data order does not depend on them",
+    "device": "where the resumed run computes (recorded; not bit-reproducible across devices)",
+}
+"""The :class:`TrainConfig` fields a resume may change, and what that means."""
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """Which network a run trains: ``name`` (:data:`mrpp_agents.nn.NETWORKS`), ``hops``
+    and extra :class:`PolicyNet` ``options`` (a mapping, stored as sorted pairs)."""
+
+    name: str
+    hops: int = 2
+    options: tuple[tuple[str, Any], ...] = ()
+
+    def __post_init__(self) -> None:
+        options = self.options.items() if isinstance(self.options, Mapping) else self.options
+        object.__setattr__(self, "options", tuple(sorted((str(k), v) for k, v in options)))
+
+    def build(self, env: EnvConfig) -> PolicyNet:
+        """The network for observations of ``env`` (map size, actions, r_com)."""
+        return PolicyNet(
+            self.name,
+            hops=self.hops,
+            map_size=env.local_map_size,
+            n_actions=env.n_actions,
+            r_com=env.r_com,
+            **dict(self.options),
+        )
 
 
 def _forward(net: PolicyNet, batch: TeamBatch) -> torch.Tensor:
@@ -126,12 +171,19 @@ def _epoch_batches(dataset: TeamSnapshotDataset, cfg: TrainConfig, epoch: int):
                 return
 
 
+class _Resume(NamedTuple):
+    """The stored run config and the settings a resume changed."""
+
+    stored: dict[str, Any]
+    changed: dict[str, list[Any]]
+
+
 def train(
     model: str,
     data: str | os.PathLike,
     out: str | os.PathLike,
     hops: int = 2,
-    config: TrainConfig | None = None,
+    config: TrainConfig | Mapping[str, Any] | None = None,
     model_options: dict[str, Any] | None = None,
     resume: bool = False,
     progress: bool = True,
@@ -141,83 +193,98 @@ def train(
     Args:
         model: network name (:data:`mrpp_agents.nn.NETWORKS`).
         data: data set folder (:func:`mrpp_env.datasets.generate_dataset`).
-        out: run directory (created).
+        out: run directory (created; must not hold a run unless ``resume``).
         hops: interaction layers.
-        config: optimisation settings (paper defaults).
+        config: optimisation settings. New run: a :class:`TrainConfig`, a mapping of
+            its fields, or ``None`` (paper defaults). Resume: ``None`` keeps the stored
+            settings, a mapping changes only the fields it names, a
+            :class:`TrainConfig` is compared field by field (module docstring).
         model_options: extra :class:`PolicyNet` options (e.g. ``edge_basis``).
         resume: continue the run in ``out`` from its ``last.pt``.
         progress: show a tqdm bar.
 
     Returns:
         The test metrics of the best checkpoint (also in ``test_metrics.json``).
+
+    Raises:
+        CheckpointError: ``out`` holds a run and ``resume`` is false, or it has
+            nothing to resume; ResumeError (a subclass) for a change a resume cannot
+            honour.
     """
-    cfg = config or TrainConfig()
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    device = torch.device(cfg.device)
-    previous = torch.are_deterministic_algorithms_enabled()
-    torch.use_deterministic_algorithms(device.type == "cpu" or previous)
-    try:
-        return _train(model, data, out, hops, cfg, device, model_options, resume, progress)
-    finally:
-        torch.use_deterministic_algorithms(previous)
+    spec = ModelSpec(model, hops, model_options or {})
+    run = RunDir(out)
+    if resume:
+        run.check_resumable()
+        stored = run.read_config()
+        cfg, changed = resume_settings(
+            TrainConfig.from_json(stored["training"]), config, RESUMABLE, run.config_path
+        )
+        resumed: _Resume | None = _Resume(stored, changed)
+    else:
+        run.check_new()
+        cfg = TrainConfig(**config) if isinstance(config, Mapping) else config or TrainConfig()
+        resumed = None
+    with deterministic(cfg.device):
+        return _train(spec, Path(data), run, cfg, resumed, progress)
 
 
 def _train(
-    model: str,
-    data: str | os.PathLike,
-    out: Path,
-    hops: int,
+    spec: ModelSpec,
+    data: Path,
+    run: RunDir,
     cfg: TrainConfig,
-    device: torch.device,
-    model_options: dict[str, Any] | None,
-    resume: bool,
+    resumed: _Resume | None,
     progress: bool,
 ) -> dict[str, Any]:
+    # ---------------------------------------------------------------- 1. data, network
+    device = torch.device(cfg.device)
     train_set = TeamSnapshotDataset(data, "train")
-    env_cfg = train_set.config
     torch.manual_seed(cfg.seed)
-    net = PolicyNet(
-        model,
-        hops=hops,
-        map_size=env_cfg.local_map_size,
-        n_actions=env_cfg.n_actions,
-        r_com=env_cfg.r_com,
-        **(model_options or {}),
-    ).to(device)
-    run_config = {
-        "format": CHECKPOINT_FORMAT,
-        "model": net.config(),
-        "training": asdict(cfg),
-        "data": {"root": str(Path(data).resolve()), "dataset": _dataset_name(train_set)},
-    }
+    net = spec.build(train_set.config).to(device)
+    run_config = {"model": net.config(), "training": asdict(cfg), "data": _data_record(data)}
+
+    # ---------------------------------------------------------------- 2. optimiser state
     optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(optimizer)
-    start_epoch, best_accuracy = 0, -1.0
-    if resume and (out / LAST_FILE).exists():
-        if read_run_config(out)["model"] != run_config["model"]:
-            raise CheckpointError(f"{out / CONFIG_FILE}: the run was started with another model")
-        state = load_safely(out / LAST_FILE, device)
-        load_state(net, state["model"], out / LAST_FILE)
-        optimizer.load_state_dict(state["optimizer"])
-        scheduler.load_state_dict(state["scheduler"])
-        start_epoch = int(state["epoch"])
-        best_accuracy = float(state["best_val_accuracy"])
-        torch.set_rng_state(state["torch_rng"])
-    elif resume:
-        raise CheckpointError(f"{out / LAST_FILE}: nothing to resume")
-    write_json_atomic(run_config, out / CONFIG_FILE)
-    val_loader = make_loader(data, "val", batch_size=64, shuffle=False)
-    writer = _tensorboard(out)
-    metrics_path = out / "metrics.csv"
-    if start_epoch == 0:
-        with open(metrics_path, "w", newline="") as f:
-            csv.writer(f).writerow(METRIC_FIELDS)
 
+    def state(epoch: int, best: float) -> dict[str, Any]:
+        """``last.pt``: everything a resume needs (tensors and plain values only)."""
+        return {
+            "model": net.state_dict(),
+            "optimizer": optimizer.state_dict(),
+            "scheduler": scheduler.state_dict(),
+            "epoch": epoch,
+            "best_val_accuracy": best,
+            "torch_rng": torch.get_rng_state(),
+        }
+
+    if resumed is None:
+        start_epoch, best_accuracy = 0, -1.0
+        run.start(run_config, state(0, best_accuracy))
+    else:
+        changed = {**resumed.changed, **_same_run(resumed.stored, run_config, run)}
+        last = run.load(LAST_FILE, device)
+        load_state(net, last["model"], run.file(LAST_FILE))
+        optimizer.load_state_dict(last["optimizer"])
+        scheduler.load_state_dict(last["scheduler"])
+        start_epoch = int(last["epoch"])
+        best_accuracy = float(last["best_val_accuracy"])
+        torch.set_rng_state(last["torch_rng"])
+        if cfg.epochs < start_epoch:
+            raise ResumeError(
+                f"{run.config_path}: epochs={cfg.epochs}, but {start_epoch} epochs are already "
+                "done; give a total of at least that many"
+            )
+        run.record_resume({**resumed.stored, **run_config}, {"epoch": start_epoch}, changed)
+    val_loader = make_loader(data, "val", batch_size=64, shuffle=False)
+    writer = _tensorboard(run)
+    metrics = _MetricsCsv(run.file(METRICS_FILE), start_epoch)
+
+    # ---------------------------------------------------------------- 3. the epochs
     bar = tqdm(
         total=cfg.epochs * cfg.iterations,
         initial=start_epoch * cfg.iterations,
-        desc=f"train {model} h{hops}",
+        desc=f"train {spec.name} h{spec.hops}",
         unit="it",
         disable=not progress,
     )
@@ -250,54 +317,91 @@ def _train(
             "seconds": time.perf_counter() - started,
         }
         bar.set_postfix(val_acc=f"{val['accuracy']:.3f}", loss=f"{row['train_loss']:.3f}")
-        with open(metrics_path, "a", newline="") as f:
-            csv.writer(f).writerow([row[k] for k in METRIC_FIELDS])
+        metrics.append(row)
         if writer is not None:
             for key in ("lr", "train_loss", "train_accuracy", "val_loss", "val_accuracy"):
                 writer.add_scalar(key, row[key], row["step"])
             writer.flush()
         if val["accuracy"] > best_accuracy:
             best_accuracy = val["accuracy"]
-            save_atomic(net.state_dict(), out / BEST_FILE)
-        save_atomic(
-            {
-                "model": net.state_dict(),
-                "optimizer": optimizer.state_dict(),
-                "scheduler": scheduler.state_dict(),
-                "epoch": epoch + 1,
-                "best_val_accuracy": best_accuracy,
-                "torch_rng": torch.get_rng_state(),
-            },
-            out / LAST_FILE,
-        )
+            run.save(BEST_FILE, net.state_dict())
+        run.save(LAST_FILE, state(epoch + 1, best_accuracy))
     bar.close()
     if writer is not None:
         writer.close()
-    load_state(net, load_safely(out / BEST_FILE, device), out / BEST_FILE)
+
+    # ---------------------------------------------------------------- 4. test the best
+    load_state(net, run.load(BEST_FILE, device), run.file(BEST_FILE))
     test = evaluate(net, make_loader(data, "test", batch_size=64, shuffle=False), device)
     result = {
         "test_accuracy": test["accuracy"],
         "test_loss": test["loss"],
         "test_robots": test["robots"],
         "best_val_accuracy": best_accuracy,
-        "model": model,
-        "hops": hops,
+        "model": spec.name,
+        "hops": spec.hops,
         "parameters": net.num_parameters(),
         "seed": cfg.seed,
     }
-    write_json_atomic(result, out / "test_metrics.json")
+    write_json_atomic(result, run.file(TEST_FILE))
     return result
 
 
-def _dataset_name(dataset: TeamSnapshotDataset) -> str:
+def _data_record(data: Path) -> dict[str, Any]:
+    """``config.json``'s ``"data"``: the folder, the data set's name, its manifest's hash."""
     from mrpp_env.datasets import DatasetReader
+    from mrpp_env.datasets.generate import MANIFEST
 
-    return str(DatasetReader(dataset.root).manifest["dataset"])
+    return {
+        "root": str(data.resolve()),
+        "dataset": str(DatasetReader(data).manifest["dataset"]),
+        "manifest_sha256": sha256_file(data / MANIFEST),
+    }
 
 
-def _tensorboard(out: Path):
-    try:
-        from torch.utils.tensorboard import SummaryWriter
-    except ImportError:  # tensorboard is optional: metrics.csv has the same numbers
+def _same_run(stored: dict[str, Any], now: dict[str, Any], run: RunDir) -> dict[str, list[Any]]:
+    """Refuse a resume with another network or data set; return the honoured changes
+    (a moved data set folder)."""
+    if stored["model"] != now["model"]:
+        keys = sorted(set(stored["model"]) | set(now["model"]))
+        diff = {k: (stored["model"].get(k), now["model"].get(k)) for k in keys}
+        diff = {k: v for k, v in diff.items() if v[0] != v[1]}
+        raise ResumeError(
+            f"{run.config_path}: the run was started with another network "
+            f"({', '.join(f'{k}: stored {a!r}, given {b!r}' for k, (a, b) in diff.items())})"
+        )
+    old, new = stored.get("data", {}), now["data"]
+    for key in ("dataset", "manifest_sha256"):
+        if key in old and old[key] != new[key]:
+            raise ResumeError(
+                f"{run.config_path}: the run was trained on another data set ({key} stored "
+                f"{old[key]!r}, the data at {new['root']} has {new[key]!r}); pass its --data"
+            )
+    return {"data.root": [old.get("root"), new["root"]]} if old.get("root") != new["root"] else {}
+
+
+class _MetricsCsv:
+    """``metrics.csv``: a header for a new run; on resume, rows beyond the resumed
+    epoch (written by an epoch whose ``last.pt`` was never saved) are dropped."""
+
+    def __init__(self, path: Path, start_epoch: int) -> None:
+        self.path = path
+        rows: list[list[str]] = []
+        if start_epoch and path.is_file():
+            with path.open(newline="") as f:
+                rows = [r for r in list(csv.reader(f))[1:] if r and int(r[0]) <= start_epoch]
+        with path.open("w", newline="") as f:
+            csv.writer(f).writerows([METRIC_FIELDS, *rows])
+
+    def append(self, row: dict[str, Any]) -> None:
+        with self.path.open("a", newline="") as f:
+            csv.writer(f).writerow([row[k] for k in METRIC_FIELDS])
+
+
+def _tensorboard(run: RunDir):
+    folder = run.tensorboard_dir()
+    if folder is None:  # tensorboard is optional: metrics.csv has the same numbers
         return None
-    return SummaryWriter(str(out / "tensorboard"))
+    from torch.utils.tensorboard import SummaryWriter
+
+    return SummaryWriter(str(folder))

@@ -7,13 +7,19 @@ module fixtures shared by the tests that only read them.
 
 from __future__ import annotations
 
+import base64
 import csv
 import functools
 import importlib
+import io
 import json
+import os
+import pickle
 import runpy
 import shutil
 import sys
+import time
+import zipfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -24,9 +30,9 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import mrpp_env
-from mrpp_agents.checkpoint import load_network
+from mrpp_agents.checkpoint import CheckpointError, load_network, record_checksums
 from mrpp_agents.evaluate import evaluation_layouts, run_on_layouts
-from mrpp_agents.policy import TorchPolicy
+from mrpp_agents.policy import ExpertPolicy, TorchPolicy
 from mrpp_agents.pretrained import pretrained_path
 from mrpp_agents.registry import load_policy
 from mrpp_agents.rl import (
@@ -37,6 +43,7 @@ from mrpp_agents.rl import (
     load_bc_weights,
     team_graph,
 )
+from mrpp_agents.rundir import ResumeError
 from mrpp_agents.safety import SafeSequentialPolicy
 from mrpp_env import STOP_ACTION, MRPPTeamEnv
 from mrpp_env.cli import main
@@ -82,13 +89,18 @@ def _states_equal(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor], prefix
     return all(torch.equal(a[k], b[k]) for k in keys)
 
 
+def _last(out: Path) -> dict:
+    """The resume state ``last.pt`` (tensors only)."""
+    return torch.load(out / "last.pt", weights_only=True)
+
+
 def _final_net_state(out: Path) -> dict[str, torch.Tensor]:
-    """The actor of ``ppo_last.zip`` as a PolicyNet state dict."""
-    return export_policy_net(PPO.load(out / "ppo_last.zip").policy).state_dict()
+    """The actor of ``last.pt`` as a PolicyNet state dict."""
+    return _last(out)["model"]
 
 
 def _final_policy_state(out: Path) -> dict[str, torch.Tensor]:
-    return PPO.load(out / "ppo_last.zip").policy.state_dict()
+    return _last(out)["policy"]
 
 
 def _make_policy(env: MRPPTeamEnv, net_config: dict, **kwargs) -> TeamGNNPolicy:
@@ -479,6 +491,25 @@ def test_finetune_config_json_round_trip() -> None:
     assert env.n_robots == 3 and env.map_type == "complex" and env.expert_labels is False
 
 
+def test_env_overrides_are_immutable_and_round_trip() -> None:
+    config = _tiny(env_overrides={"n_robots": 3, "obstacle_lengths": [1.0, 2.0]})
+    assert config.env_overrides == (("n_robots", 3), ("obstacle_lengths", (1.0, 2.0)))
+    assert config == _tiny(env_overrides=(("obstacle_lengths", (1.0, 2.0)), ("n_robots", 3)))
+    assert hash(config) == hash(
+        _tiny(env_overrides={"obstacle_lengths": (1.0, 2.0), "n_robots": 3})
+    )
+    stored = json.loads(json.dumps(config.to_json()))
+    assert stored["env_overrides"] == {"n_robots": 3, "obstacle_lengths": [1.0, 2.0]}
+    assert FinetuneConfig.from_json(stored) == config
+    assert config.env_config().obstacle_lengths == (1.0, 2.0)
+    with pytest.raises(TypeError):
+        config.env_overrides["n_robots"] = 5  # a tuple: nothing to mutate in place
+    with pytest.raises(ValueError, match="env_overrides"):
+        FinetuneConfig(env_overrides=[("n_robots",)])
+    with pytest.raises(ValueError, match="distinct"):
+        FinetuneConfig(env_overrides=[("n_robots", 3), ("n_robots", 4)])
+
+
 # --------------------------------------------------------------------------- finetune()
 E2E = dict(
     timesteps=128,
@@ -512,7 +543,14 @@ def test_finetune_writes_a_run_directory(e2e_run, bc_net) -> None:
     for row in rows:
         assert 0.0 <= row["success_rate_ci_low"] <= row["success_rate"] <= 1.0
         assert row["success_rate"] <= row["success_rate_ci_high"] <= 1.0
-    for name in ("config.json", "best.pt", "ppo_last.zip", "eval.csv", "progress.json"):
+    for name in (
+        "config.json",
+        "best.pt",
+        "last.pt",
+        "checksums.json",
+        "eval.csv",
+        "progress.json",
+    ):
         assert (out / name).is_file(), name
 
     stored = json.loads((out / "config.json").read_text())
@@ -529,7 +567,7 @@ def test_finetune_writes_a_run_directory(e2e_run, bc_net) -> None:
     assert [int(r["timesteps"]) for r in table] == [0, 64, 128]
     assert [float(r["success_rate"]) for r in table] == [r["success_rate"] for r in rows]
 
-    assert PPO.load(out / "ppo_last.zip").num_timesteps == 128
+    assert _last(out)["num_timesteps"] == 128 and not (out / "ppo_last.zip").exists()
     policy = load_policy(out)
     assert isinstance(policy, TorchPolicy)
     best = torch.load(out / "best.pt", weights_only=True)
@@ -681,7 +719,7 @@ def test_resume_continues_the_run(warmup_run, tmp_path, bc_state, capsys) -> Non
     progress = json.loads((out / "progress.json").read_text())
     assert progress["timesteps"] == 96 and progress["finished"] is True
     assert [r["timesteps"] for r in progress["evaluations"]] == [0, 32, 64, 96]
-    assert PPO.load(out / "ppo_last.zip").num_timesteps == 96
+    assert _last(out)["num_timesteps"] == 96
 
 
 def test_resume_is_reproducible(warmup_run, tmp_path) -> None:
@@ -722,10 +760,128 @@ def test_finetune_refuses_to_overwrite_or_resume_nothing(e2e_run, tmp_path, caps
 
 
 def test_resume_with_a_different_config_is_refused(e2e_run, tmp_path) -> None:
+    """A resume refuses what it cannot honour, naming the setting and both values, and
+    leaves config.json as it was (the reporter's ``--resume --lr 0.5``)."""
     out = tmp_path / "ft"
     shutil.copytree(e2e_run[0], out)
-    with pytest.raises(ValueError, match="different config"):
-        finetune(INIT, out, _tiny(**{**E2E, "learning_rate": 1e-3}), resume=True, progress=False)
+    before = (out / "config.json").read_text()
+    message = r"cannot change learning_rate \(stored 0.0002, given 0.5\)"
+    with pytest.raises(ResumeError, match=message):
+        finetune(INIT, out, _tiny(**{**E2E, "learning_rate": 0.5}), resume=True, progress=False)
+    with pytest.raises(ResumeError, match=message):
+        finetune(INIT, out, {"learning_rate": 0.5}, resume=True, timesteps=192, progress=False)
+    with pytest.raises(ResumeError, match="no field"):
+        finetune(INIT, out, {"lr": 0.5}, resume=True, progress=False)
+    with pytest.raises(ResumeError, match="another network"):
+        finetune("cnn-pretrained", out, resume=True, progress=False)
+    assert (out / "config.json").read_text() == before
+
+
+def test_resume_records_what_it_changed(e2e_run, tmp_path) -> None:
+    """The honoured change (a new timesteps total, as a mapping: what a CLI passes for
+    the flags given) is applied and recorded in config.json's "resumes"."""
+    out = tmp_path / "ft"
+    shutil.copytree(e2e_run[0], out)
+    result = finetune(INIT, out, {"timesteps": 192}, resume=True, progress=False)
+    assert result["timesteps"] == 192
+    stored = json.loads((out / "config.json").read_text())
+    assert stored["training"]["finetune"]["timesteps"] == 192
+    assert stored["training"]["finetune"]["learning_rate"] == E2E.get("learning_rate", 2e-4)
+    assert stored["resumes"] == [{"at": {"timesteps": 128}, "changed": {"timesteps": [128, 192]}}]
+    finetune(INIT, out, None, resume=True, progress=False)  # nothing to do, nothing changed
+    stored = json.loads((out / "config.json").read_text())
+    assert stored["resumes"][-1] == {"at": {"timesteps": 192}, "changed": {}}
+
+
+# --------------------------------------------------------------------------- loading runs no code
+class _Payload:
+    """Unpickling this creates the directory ``marker`` (proof that code ran)."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (os.mkdir, (self.marker,))
+
+
+def _sb3_archive(path: Path, marker: Path) -> None:
+    """A stable-baselines3-style archive whose ``data`` holds a serialized object, as
+    ``PPO.load`` deserialises (it ran code with the old resume path)."""
+    blob = base64.b64encode(pickle.dumps(_Payload(marker))).decode()
+    data = {"policy_class": {":type:": "<class 'type'>", ":serialized:": blob}}
+    with zipfile.ZipFile(path, "w") as archive:
+        archive.writestr("data", json.dumps(data))
+        archive.writestr("_stable_baselines3_version", "2.9.2")
+
+
+def test_resume_refuses_a_malicious_archive_and_runs_nothing(e2e_run, tmp_path, capsys) -> None:
+    out, marker = tmp_path / "ft", tmp_path / "code-ran"
+    shutil.copytree(e2e_run[0], out)
+    (out / "last.pt").unlink()
+    _sb3_archive(out / "ppo_last.zip", marker)
+    with pytest.raises(CheckpointError, match=r"ppo_last.zip: refused .*pickled objects"):
+        finetune(INIT, out, resume=True, progress=False)
+    capsys.readouterr()
+    assert main(["finetune", "--init", INIT, "--out", str(out), "--resume"]) == 2
+    assert "ppo_last.zip: refused" in capsys.readouterr().err
+    assert not marker.exists()
+
+
+def test_resume_refuses_a_malicious_last_pt_and_runs_nothing(e2e_run, tmp_path) -> None:
+    out, marker = tmp_path / "ft", tmp_path / "code-ran"
+    shutil.copytree(e2e_run[0], out)
+    torch.save({"policy": _Payload(marker)}, out / "last.pt")
+    with pytest.raises(CheckpointError, match=r"last.pt: checksum mismatch"):
+        finetune(INIT, out, resume=True, progress=False)
+    record_checksums(out, ["last.pt"])  # an attacker who also rewrites checksums.json
+    with pytest.raises(CheckpointError, match=r"last.pt: refused — the file holds pickled"):
+        finetune(INIT, out, resume=True, progress=False)
+    assert not marker.exists()
+
+
+# --------------------------------------------------------------------------- progress
+def test_the_training_bar_leaves_validation_out_of_its_rate() -> None:
+    bar = finetune_module._TrainingBar(1000, 0, True, file=io.StringIO(), mininterval=0)
+    bar.update(10)
+    with bar.paused():
+        time.sleep(1.0)  # a validation
+    bar.update(10)
+    stats = bar.bar.format_dict
+    bar.close()
+    assert stats["elapsed"] < 0.5
+    assert stats["rate"] > 100  # 20 steps in well under a second, not 20 per second
+
+
+def test_validation_progress_moves_every_team_step() -> None:
+    class Bar:
+        def __init__(self) -> None:
+            self.updates: list[int] = []
+            self.postfix = ""
+
+        def update(self, n: int) -> None:
+            self.updates.append(n)
+
+        def set_postfix_str(self, text: str, refresh: bool = True) -> None:
+            self.postfix = text
+
+    config = mrpp_env.EnvConfig(**TINY_ENV)
+    layouts = evaluation_layouts(config, 2, seed=1)
+    bar = Bar()
+    ticking = finetune_module._Ticking(ExpertPolicy(), bar, config.max_cycles, len(layouts))
+    records = run_on_layouts(ticking, config, layouts)
+    ticking.close()
+    plain = run_on_layouts(ExpertPolicy(), config, layouts)
+    assert [r.steps for r in records] == [r.steps for r in plain]
+    assert [r.path_length.tolist() for r in records] == [r.path_length.tolist() for r in plain]
+    assert bar.updates.count(1) >= sum(r.steps for r in records)
+    assert sum(bar.updates) == len(layouts) * config.max_cycles
+    assert bar.postfix == "map 2/2"
+
+
+def test_finetune_shows_validation_progress(tmp_path, capsys) -> None:
+    finetune(INIT, tmp_path / "ft", _tiny(), progress=True)
+    err = capsys.readouterr().err
+    assert "validate @ 0" in err and "map 1/1" in err and "finetune" in err
 
 
 # --------------------------------------------------------------------------- the example
@@ -737,7 +893,7 @@ def test_finetune_example_runs(tmp_path, monkeypatch, capsys) -> None:
     runpy.run_path(str(ROOT / "examples" / "finetune_ppo.py"), run_name="__main__")
     text = capsys.readouterr().out
     assert "BC" in text and "fine-tuned" in text and "success" in text
-    assert (out / "best.pt").is_file() and (out / "ppo_last.zip").is_file()
+    assert (out / "best.pt").is_file() and (out / "last.pt").is_file()
 
 
 # --------------------------------------------------------------------------- known bugs
@@ -753,7 +909,7 @@ def test_a_start_interrupted_in_its_first_validation_can_be_resumed(tmp_path, mo
         patch.setattr(finetune_module._Run, "validate", crash)
         with pytest.raises(KeyboardInterrupt):
             finetune(INIT, out, _tiny(), progress=False)
-    assert (out / "ppo_last.zip").is_file()
+    assert (out / "last.pt").is_file()
     with pytest.raises(ValueError, match="already holds a run"):
         finetune(INIT, out, _tiny(), progress=False)
     result = finetune(INIT, out, resume=True, progress=False)

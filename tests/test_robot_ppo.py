@@ -174,8 +174,10 @@ def test_finetune_with_robot_and_team_advantages(tmp_path) -> None:
             "geognn-pretrained", tmp_path / advantages, config, progress=False
         )
         assert results[advantages]["timesteps"] == 32
-    robot = RobotPPO.load(tmp_path / "robot" / "ppo_last.zip")
-    assert isinstance(robot.policy, RobotGNNPolicy)
+    last = torch.load(tmp_path / "robot" / "last.pt", weights_only=True)
+    assert last["algorithm"] == "RobotPPO"
+    assert any(k.startswith("robot_critic.") for k in last["policy"])
+    assert not any(k.startswith(("value_net.", "mlp_extractor.critic.")) for k in last["policy"])
     resumed = finetune("geognn-pretrained", tmp_path / "robot", resume=True, timesteps=48)
     assert resumed["timesteps"] == 48
     with pytest.raises(ValueError, match="advantages"):

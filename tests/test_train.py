@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import pickle
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -13,7 +14,8 @@ torch = pytest.importorskip("torch")
 
 import mrpp_env  # noqa: E402
 from mrpp_agents import load_policy, make_policy  # noqa: E402
-from mrpp_agents.checkpoint import CheckpointError, load_network  # noqa: E402
+from mrpp_agents.checkpoint import CheckpointError, load_network, record_checksums  # noqa: E402
+from mrpp_agents.rundir import ResumeError  # noqa: E402
 from mrpp_agents.train import TrainConfig, train  # noqa: E402
 from mrpp_env.datasets import generate_dataset  # noqa: E402
 
@@ -97,21 +99,80 @@ def test_unsafe_corrupted_and_mismatched_checkpoints_are_refused(data, tmp_path)
 
     with open(run / "best.pt", "wb") as f:
         pickle.dump({"weight": Boom()}, f)
-    with pytest.raises(CheckpointError, match="best.pt"):
+    with pytest.raises(CheckpointError, match="best.pt: checksum mismatch"):
+        load_policy(run)
+    record_checksums(run, ["best.pt"])  # past the checksum: the loader still refuses
+    with pytest.raises(CheckpointError, match="best.pt: refused .* pickled"):
         load_policy(run)
     torch.save({"weight": Boom()}, run / "best.pt")
+    record_checksums(run, ["best.pt"])
     with pytest.raises(CheckpointError, match="refused"):
         load_policy(run)
     (run / "best.pt").write_bytes(b"\x00garbage")
+    record_checksums(run, ["best.pt"])
     with pytest.raises(CheckpointError, match="not a readable torch checkpoint"):
         load_policy(run)
     other = tmp_path / "other"
     train("geognn", data, other, hops=1, config=TINY, progress=False)
     (run / "best.pt").write_bytes((other / "best.pt").read_bytes())
+    record_checksums(run, ["best.pt"])
     with pytest.raises(CheckpointError, match="do not match the architecture"):
         load_policy(run)
     with pytest.raises(CheckpointError, match="no run config"):
         load_policy(tmp_path)
+
+
+def test_resume_refuses_what_it_cannot_honour(data, tmp_path, capsys) -> None:
+    """``mrpp train --resume --lr 0.5`` was accepted, config.json said 0.5 and training
+    kept 1e-3. Now: refused, naming the setting, config.json unchanged."""
+    run = tmp_path / "run"
+    short = TrainConfig(epochs=1, iterations=3, batch_size=4, seed=0)
+    train("cnn", data, run, hops=2, config=short, progress=False)
+    before = (run / "config.json").read_text()
+    message = r"cannot change lr \(stored 0.001, given 0.5\)"
+    with pytest.raises(ResumeError, match=message):
+        train("cnn", data, run, hops=2, config={"lr": 0.5}, resume=True, progress=False)
+    with pytest.raises(ResumeError, match=message):
+        train("cnn", data, run, config=replace(short, lr=0.5), resume=True, progress=False)
+    with pytest.raises(ResumeError, match="another network"):
+        train("cnn", data, run, model_options={"features": 64}, resume=True, progress=False)
+    assert (run / "config.json").read_text() == before
+    train("cnn", data, run, config={"epochs": 2}, resume=True, progress=False)  # honoured
+    with pytest.raises(ResumeError, match="2 epochs are already done"):
+        train("cnn", data, run, config={"epochs": 1}, resume=True, progress=False)
+    with pytest.raises(CheckpointError, match="already holds a run"):
+        train("cnn", data, run, hops=2, config=short, progress=False)
+    from mrpp_env.cli import main
+
+    capsys.readouterr()
+    args = ["train", "--model", "cnn", "--data", str(data), "--out", str(run), "--resume"]
+    args += ["--epochs", "2", "--iterations", "3", "--batch-size", "4", "--lr", "0.5"]
+    assert main(args) == 2
+    assert "cannot change lr" in capsys.readouterr().err
+    stored = json.loads((run / "config.json").read_text())
+    assert stored["training"]["lr"] == 1e-3 and stored["training"]["epochs"] == 2
+    assert json.loads(before)["training"]["epochs"] == 1
+
+
+def test_resume_without_settings_uses_the_stored_ones(data, tmp_path) -> None:
+    """``config=None`` on resume = the stored settings; an honoured change (more
+    epochs, as a mapping) is applied and recorded; the result equals one long run."""
+    cfg = TrainConfig(epochs=2, iterations=3, batch_size=4, seed=2)
+    train("graphsage", data, tmp_path / "long", hops=1, config=cfg, progress=False)
+    run = tmp_path / "run"
+    train("graphsage", data, run, hops=1, config=replace(cfg, epochs=1), progress=False)
+    train("graphsage", data, run, hops=1, config=None, resume=True, progress=False)  # no-op
+    train("graphsage", data, run, hops=1, config={"epochs": 2}, resume=True, progress=False)
+    stored = json.loads((run / "config.json").read_text())
+    assert TrainConfig.from_json(stored["training"]) == cfg
+    assert stored["resumes"] == [
+        {"at": {"epoch": 1}, "changed": {}},
+        {"at": {"epoch": 1}, "changed": {"epochs": [1, 2]}},
+    ]
+    for k, v in _weights(tmp_path / "long").items():
+        assert torch.equal(v, _weights(run)[k]), k
+    rows = (run / "metrics.csv").read_text().splitlines()
+    assert [r.split(",")[0] for r in rows] == ["epoch", "1", "2"]
 
 
 def test_bad_training_config_names_the_field() -> None:

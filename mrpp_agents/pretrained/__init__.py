@@ -14,7 +14,8 @@ They are produced (and can be reproduced) with::
     python benchmarks/ship_pretrained.py bench/quick
 
 which copies the harness's seed-0 runs ``table1/simple-random/{cnn,geognn}/h2/s0``
-here. Each folder's ``test_metrics.json`` holds the test accuracy they reached.
+here and records each copy's ``checksums.json`` (SHA-256 of ``best.pt``, verified on
+every load). Each folder's ``test_metrics.json`` holds the test accuracy they reached.
 """
 
 from __future__ import annotations

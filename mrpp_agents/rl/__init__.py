@@ -3,7 +3,8 @@
 * :mod:`mrpp_agents.rl.policy` — :class:`TeamGNNPolicy`, an SB3 ``ActorCriticPolicy``
   over :class:`mrpp_env.MRPPTeamEnv` whose actor is the BC :class:`PolicyNet`
   (encoder + interaction layers in :class:`TeamGraphExtractor`, the action mapper in
-  :class:`TeamHeads`), with :func:`load_bc_weights` / :func:`export_policy_net`.
+  :class:`TeamHeads`), with :func:`load_bc_weights` / :func:`export_policy_net` /
+  :func:`actor_state_dict`.
 * :mod:`mrpp_agents.rl.robot_ppo` — :class:`RobotPPO` / :class:`RobotGNNPolicy`: PPO with
   per-robot rewards, critic and GAE inside the team sample (the default of
   :func:`finetune`, ``advantages="robot"``).
@@ -19,6 +20,7 @@ from mrpp_agents.rl.policy import (
     TeamGNNPolicy,
     TeamGraphExtractor,
     TeamHeads,
+    actor_state_dict,
     export_policy_net,
     load_bc_weights,
     team_graph,
@@ -34,6 +36,7 @@ __all__ = [
     "TeamGNNPolicy",
     "TeamGraphExtractor",
     "TeamHeads",
+    "actor_state_dict",
     "export_policy_net",
     "finetune",
     "load_bc_weights",

@@ -8,16 +8,31 @@ pretrained name), trains on :class:`mrpp_env.MRPPTeamEnv` (``n_envs`` teams in a
 
 =================  ===================================================================
 ``config.json``    format ``mrpp-geognn-run-v1``: ``model`` (the BC network's config),
-                   ``training`` (``{"finetune": FinetuneConfig, "init": ...}``),
-                   ``data`` (the init run's)
+                   ``training`` (``{"finetune": FinetuneConfig.to_json(), "init":
+                   ...}``), ``data`` (the init run's), ``resumes`` (every resume and
+                   what it changed)
 ``best.pt``        :class:`PolicyNet` state dict with the best validation result
                    (success rate, then lower flowtime increase); step 0 is the BC
                    policy, so ``best.pt`` is never worse than BC on validation
-``ppo_last.zip``   the whole SB3 model (actor, critic, Adam state) for ``resume=True``
+``last.pt``        the resume state, tensors and plain values only (read with
+                   ``weights_only=True``): ``model`` (the actor as a
+                   :class:`PolicyNet` state dict), ``policy`` (the whole SB3 policy:
+                   actor and critic), ``optimizer`` (Adam), ``num_timesteps``,
+                   ``n_updates``, ``episode_num``, the episode statistics SB3 logs
+                   and the RNG states (torch, numpy, random); saved at the start and
+                   with every validation
+``checksums.json`` SHA-256 of ``best.pt`` and ``last.pt``, checked before each load
 ``eval.csv``       one row per validation: timesteps, metrics with 95 % intervals
 ``progress.json``  timesteps done, best validation row, the finished flag
 ``tensorboard/``   SB3's curves (``rollout/ep_rew_mean``, ``train/*``) and ``eval/*``
 =================  ===================================================================
+
+The PPO model is never saved as a stable-baselines3 ``.zip`` nor loaded with
+``PPO.load`` (which unpickles the objects such an archive holds): a resume rebuilds
+the model from the stored :class:`FinetuneConfig` and the run's network config, then
+loads the states of ``last.pt``. A run directory of an older version that has only
+``ppo_last.zip`` cannot be resumed (the archive is refused, never read); its
+``best.pt`` still loads.
 
 Choices (the issue leaves them open):
 
@@ -43,24 +58,37 @@ Choices (the issue leaves them open):
   BC was small and only borderline significant at 12k team steps.
 * **Timesteps are team steps** (one env step of the whole team); SB3 rounds the budget
   up to whole rollouts of ``n_envs · n_steps``.
+* **Progress.** The ``finetune`` bar counts training steps only: its rate and ETA
+  exclude validation, which shows its own bar (``validate``, moving with every team
+  step of every validation world, ``map k/M`` beside it).
+* **Resume** (``resume=True``): the stored settings are the run's
+  (:mod:`mrpp_agents.rundir`). A resume honours (:data:`RESUMABLE`) a new
+  ``timesteps`` total (extends or shortens the budget; recorded) and ``device``, and
+  refuses any other change with :class:`~mrpp_agents.rundir.ResumeError` naming the
+  setting. ``config.json``'s ``"training"`` always holds the settings the run
+  continues with, and ``"resumes"`` lists every resume and what it changed.
 * **Determinism.** The same ``seed`` gives the same run on CPU (SB3 seeds torch, numpy
   and the envs; ``torch.use_deterministic_algorithms`` is on for CPU runs). A resumed
-  run continues from the last saved model and optimizer, with the team envs reseeded
-  from ``seed`` and the timestep count, so it is reproducible but not bit-identical
-  to an uninterrupted run.
+  run continues from the saved model, optimizer and RNG states, with the team envs
+  reseeded from ``seed`` and the timestep count (an episode in progress is not
+  saved), so it is reproducible but not bit-identical to an uninterrupted run.
 """
 
 from __future__ import annotations
 
 import csv
-import json
 import math
 import os
+import random
 import time
-from dataclasses import asdict, dataclass, field, replace
+from collections import deque
+from collections.abc import Mapping
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
@@ -68,20 +96,18 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 from tqdm.auto import tqdm
 
 import mrpp_env
-from mrpp_agents.checkpoint import (
-    BEST_FILE,
-    CHECKPOINT_FORMAT,
-    CONFIG_FILE,
-    load_safely,
-    read_run_config,
-    save_atomic,
-    write_json_atomic,
-)
+from mrpp_agents.checkpoint import BEST_FILE, LAST_FILE, CheckpointError, read_run_config
 from mrpp_agents.evaluate import evaluation_layouts, run_on_layouts
-from mrpp_agents.policy import TorchPolicy
+from mrpp_agents.policy import Policy, TorchPolicy
 from mrpp_agents.pretrained import PRETRAINED, pretrained_path
-from mrpp_agents.rl.policy import TeamGNNPolicy, export_policy_net, load_bc_weights
+from mrpp_agents.rl.policy import (
+    TeamGNNPolicy,
+    actor_state_dict,
+    export_policy_net,
+    load_bc_weights,
+)
 from mrpp_agents.rl.robot_ppo import RobotGNNPolicy, RobotPPO
+from mrpp_agents.rundir import ResumeError, RunDir, deterministic, resume_settings
 from mrpp_agents.safety import SafeSequentialPolicy
 from mrpp_env.metrics import summarize
 from mrpp_env.team_env import TEAM_REWARDS, MRPPTeamEnv
@@ -91,7 +117,6 @@ ADVANTAGES: tuple[str, ...] = ("robot", "team")
 """``"robot"``: :class:`~mrpp_agents.rl.robot_ppo.RobotPPO` (each robot's own reward,
 per-robot critic and GAE); ``"team"``: SB3's PPO on the team reward."""
 
-PPO_FILE = "ppo_last.zip"
 EVAL_FILE = "eval.csv"
 PROGRESS_FILE = "progress.json"
 EVAL_METRICS: tuple[str, ...] = (
@@ -115,9 +140,12 @@ class FinetuneConfig:
     minibatches of ``batch_size`` team steps, ``learning_rate``, ``gamma``,
     ``gae_lambda``, ``clip_range``, ``ent_coef``, ``vf_coef``, ``max_grad_norm``,
     ``target_kl`` (``None``: no early stop), ``advantages`` (:data:`ADVANTAGES`).
-    Policy: ``freeze_encoder``, ``value_hidden``, ``critic_warmup`` (rollouts). Env: ``map_type``, ``team_reward``,
-    ``env_overrides`` (:class:`mrpp_env.EnvConfig` fields). Validation: every
-    ``eval_every`` team steps on ``eval_maps`` worlds of ``eval_seed``, with ``safety``.
+    Policy: ``freeze_encoder``, ``value_hidden``, ``critic_warmup`` (rollouts). Env:
+    ``map_type``, ``team_reward``, ``env_overrides`` (:class:`mrpp_env.EnvConfig`
+    fields; given as a mapping or ``(key, value)`` pairs, stored immutably as pairs
+    sorted by key, list values turned into tuples). Validation: every ``eval_every``
+    team steps on ``eval_maps`` worlds of ``eval_seed``, with ``safety``.
+    ``config.json`` stores :meth:`to_json` (``env_overrides`` as a JSON object).
     """
 
     timesteps: int = 20_000
@@ -139,7 +167,7 @@ class FinetuneConfig:
     advantages: str = "robot"
     map_type: str = "complex"
     team_reward: str = "sum"
-    env_overrides: dict[str, Any] = field(default_factory=dict)
+    env_overrides: tuple[tuple[str, Any], ...] = ()
     eval_every: int = 2048
     eval_maps: int = 20
     eval_seed: int = 1
@@ -174,52 +202,148 @@ class FinetuneConfig:
         check_choice(_OWNER, "team_reward", self.team_reward, TEAM_REWARDS)
         if self.device.startswith("cuda") and not torch.cuda.is_available():
             raise ValueError(f"FinetuneConfig.device={self.device!r} but CUDA is not available")
-        if not isinstance(self.env_overrides, dict):
-            raise ValueError(
-                f"FinetuneConfig.env_overrides must be a dict of EnvConfig fields, "
-                f"got {self.env_overrides!r}"
-            )
-        # JSON (config.json) turns tuples into lists; EnvConfig's tuple fields want tuples
-        overrides = {
-            k: tuple(v) if isinstance(v, list) else v for k, v in self.env_overrides.items()
-        }
-        object.__setattr__(self, "env_overrides", overrides)
+        object.__setattr__(self, "env_overrides", _override_pairs(self.env_overrides))
         self.env_config()  # validates map_type and env_overrides (EnvConfig's errors)
 
     def env_config(self) -> mrpp_env.EnvConfig:
         """The training env's config (no expert labels: RL does not need them)."""
         return mrpp_env.EnvConfig().replace(
-            **{**self.env_overrides, "map_type": self.map_type, "expert_labels": False}
+            **{**dict(self.env_overrides), "map_type": self.map_type, "expert_labels": False}
         )
 
+    def to_json(self) -> dict[str, Any]:
+        """JSON-able fields (``env_overrides`` as an object), inverse of :meth:`from_json`."""
+        return {**asdict(self), "env_overrides": dict(self.env_overrides)}
+
     @classmethod
-    def from_json(cls, data: dict[str, Any]) -> FinetuneConfig:
+    def from_json(cls, data: Mapping[str, Any]) -> FinetuneConfig:
+        """From ``config.json``'s ``"finetune"`` (unknown keys are an error)."""
+        unknown = sorted(set(data) - {f.name for f in fields(cls)})
+        if unknown:
+            raise ValueError(f"FinetuneConfig has no field(s) {unknown}")
         return cls(**data)
+
+
+def _frozen(value: Any) -> Any:
+    """JSON lists back to tuples (EnvConfig's tuple fields want tuples; hashable)."""
+    return tuple(_frozen(v) for v in value) if isinstance(value, list | tuple) else value
+
+
+def _override_pairs(overrides: Any) -> tuple[tuple[str, Any], ...]:
+    """``env_overrides`` as sorted ``(key, value)`` pairs, from a mapping or pairs."""
+    if isinstance(overrides, Mapping):
+        items = list(overrides.items())
+    else:
+        try:
+            items = [tuple(pair) for pair in overrides]
+        except TypeError:
+            items = None
+        if items is None or any(len(pair) != 2 for pair in items):
+            raise ValueError(
+                "FinetuneConfig.env_overrides must be a mapping (or (key, value) pairs) of "
+                f"EnvConfig fields, got {overrides!r}"
+            )
+    keys = [k for k, _ in items]
+    bad = [k for k in keys if not isinstance(k, str)]
+    if bad or len(set(keys)) != len(keys):
+        raise ValueError(
+            "FinetuneConfig.env_overrides needs distinct EnvConfig field names as keys, "
+            f"got {keys!r}"
+        )
+    return tuple(sorted((k, _frozen(v)) for k, v in items))
+
+
+RESUMABLE: dict[str, str] = {
+    "timesteps": "a new total budget of team steps (extends or shortens the run)",
+    "device": "where the resumed run computes (recorded; not bit-reproducible across devices)",
+}
+"""The :class:`FinetuneConfig` fields a resume may change, and what that means."""
+
+
+# --------------------------------------------------------------------------- progress
+class _TrainingBar:
+    """The ``finetune`` bar over training team steps. :meth:`paused` keeps a validation
+    out of its elapsed time, rate and ETA (tqdm's ``unpause`` restarts its clock)."""
+
+    def __init__(self, total: int, initial: int, enabled: bool, **kwargs: Any) -> None:
+        self.bar = tqdm(
+            total=total,
+            initial=min(initial, total),
+            desc="finetune",
+            unit="step",
+            disable=not enabled,
+            **kwargs,
+        )
+
+    def update(self, steps: int) -> None:
+        self.bar.update(steps)
+
+    @contextmanager
+    def paused(self, what: str = "validating"):
+        self.bar.set_postfix_str(what)
+        try:
+            yield
+        finally:
+            self.bar.set_postfix_str("", refresh=False)
+            self.bar.unpause()
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+class _Ticking(Policy):
+    """``policy`` unchanged, moving ``bar`` one step per team decision.
+
+    The bar counts ``maps × max_cycles`` steps (an upper bound: an episode that ends
+    early jumps to its map's end), with ``map k/M`` beside it.
+    """
+
+    def __init__(self, policy: Policy, bar: tqdm, max_cycles: int, maps: int) -> None:
+        self.policy, self.bar, self.max_cycles, self.maps = policy, bar, max_cycles, maps
+        self.map, self.steps = 0, 0
+
+    def _finish_map(self) -> None:
+        if self.map:
+            self.bar.update(max(0, self.max_cycles - self.steps))
+        self.steps = 0
+
+    def reset(self) -> None:
+        self._finish_map()
+        self.map += 1
+        self.bar.set_postfix_str(f"map {self.map}/{self.maps}", refresh=False)
+        self.policy.reset()
+
+    def close(self) -> None:
+        self._finish_map()
+
+    def scores(self, observations, graph, infos):
+        return self.policy.scores(observations, graph, infos)
+
+    def __call__(self, observations, infos):
+        actions = self.policy(observations, infos)
+        self.steps += 1
+        self.bar.update(1)
+        return actions
 
 
 # --------------------------------------------------------------------------- callbacks
 class _Progress(BaseCallback):
-    """A tqdm bar over team steps."""
+    """The training bar (:class:`_TrainingBar`), shared with the run's validations."""
 
-    def __init__(self, total: int, enabled: bool) -> None:
+    def __init__(self, run: _Run, total: int) -> None:
         super().__init__()
-        self.total, self.enabled, self.bar = total, enabled, None
+        self.run, self.total = run, total
 
     def _on_training_start(self) -> None:
-        self.bar = tqdm(
-            total=self.total,
-            initial=min(self.num_timesteps, self.total),
-            desc="finetune",
-            unit="step",
-            disable=not self.enabled,
-        )
+        self.run.training_bar = _TrainingBar(self.total, self.num_timesteps, self.run.progress)
 
     def _on_step(self) -> bool:
-        self.bar.update(self.training_env.num_envs)
+        self.run.training_bar.update(self.training_env.num_envs)
         return True
 
     def _on_training_end(self) -> None:
-        self.bar.close()
+        self.run.training_bar.close()
+        self.run.training_bar = None
 
 
 class _CriticWarmup(BaseCallback):
@@ -263,27 +387,129 @@ class _Validation(BaseCallback):
         return True
 
 
+# --------------------------------------------------------------------------- resume state
+def _rng_state() -> dict[str, Any]:
+    """The global RNG states SB3 draws from (torch, numpy, random), as tensors."""
+    _, keys, pos, has_gauss, cached = np.random.get_state()  # noqa: NPY002 - SB3's generator
+    version, words, gauss_next = random.getstate()
+    return {
+        "torch": torch.get_rng_state(),
+        "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_initialized() else [],
+        "numpy": {
+            "keys": torch.from_numpy(keys.astype(np.int64)),
+            "pos": int(pos),
+            "has_gauss": int(has_gauss),
+            "cached_gaussian": float(cached),
+        },
+        "random": {
+            "version": int(version),
+            "words": torch.tensor(words, dtype=torch.int64),
+            "gauss_next": gauss_next,
+        },
+    }
+
+
+def _set_rng_state(state: Mapping[str, Any]) -> None:
+    torch.set_rng_state(state["torch"])
+    if state["cuda"] and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+    n = state["numpy"]
+    np.random.set_state(  # noqa: NPY002 - SB3's generator
+        (
+            "MT19937",
+            n["keys"].numpy().astype(np.uint32),
+            n["pos"],
+            n["has_gauss"],
+            n["cached_gaussian"],
+        )
+    )
+    r = state["random"]
+    random.setstate((r["version"], tuple(int(w) for w in r["words"].tolist()), r["gauss_next"]))
+
+
+def _resume_state(model: PPO) -> dict[str, Any]:
+    """``last.pt`` (module table): tensors and plain values only."""
+    return {
+        "algorithm": type(model).__name__,
+        "model": actor_state_dict(model.policy),
+        "policy": model.policy.state_dict(),
+        "optimizer": model.policy.optimizer.state_dict(),
+        "num_timesteps": int(model.num_timesteps),
+        "n_updates": int(model._n_updates),
+        "episode_num": int(model._episode_num),
+        "ep_info_buffer": [
+            {str(k): float(v) for k, v in info.items()} for info in (model.ep_info_buffer or [])
+        ],
+        "ep_success_buffer": [bool(v) for v in (model.ep_success_buffer or [])],
+        "rng": _rng_state(),
+    }
+
+
+def _restore(model: PPO, state: Any, path: Path, venv: VecMonitor, seed: int) -> None:
+    """Load a :func:`_resume_state` into a model rebuilt from the run's config."""
+    try:
+        if state["algorithm"] != type(model).__name__:
+            raise ValueError(
+                f"it holds a {state['algorithm']} state, the config builds {type(model).__name__}"
+            )
+        model.policy.load_state_dict(state["policy"])
+        model.policy.optimizer.load_state_dict(state["optimizer"])
+        model.num_timesteps = int(state["num_timesteps"])
+        model._n_updates = int(state["n_updates"])
+        model._episode_num = int(state["episode_num"])
+        window = model._stats_window_size
+        model.ep_info_buffer = deque(state["ep_info_buffer"], maxlen=window)
+        model.ep_success_buffer = deque(state["ep_success_buffer"], maxlen=window)
+        _set_rng_state(state["rng"])
+    except (KeyError, TypeError, ValueError, RuntimeError) as error:
+        raise CheckpointError(
+            f"{path}: not a resume state of this run ({str(error).splitlines()[0]})"
+        ) from error
+    venv.seed(seed + model.num_timesteps)
+    model._last_obs = None  # force a reset with the new seeds (an episode is not saved)
+
+
 # --------------------------------------------------------------------------- the run
 class _Run:
-    """Bookkeeping of one fine-tuning run directory."""
+    """Validation and bookkeeping of one fine-tuning run directory."""
 
-    def __init__(self, out: Path, config: FinetuneConfig, progress: bool) -> None:
-        self.out, self.config, self.progress = out, config, progress
+    def __init__(self, run: RunDir, config: FinetuneConfig, progress: bool, resumed: bool) -> None:
+        self.run, self.config, self.progress = run, config, progress
         self.eval_config = config.env_config()
         self.layouts = evaluation_layouts(self.eval_config, config.eval_maps, config.eval_seed)
-        state = _read_progress(out)
+        state = run.read_json(PROGRESS_FILE, default={})
         self.best: dict[str, Any] | None = state.get("best")
         self.rows: list[dict[str, Any]] = state.get("evaluations", [])
         self.next_eval: int = state.get("next_eval", 0)
+        self.training_bar: _TrainingBar | None = None
+        if resumed:  # drop an eval.csv row whose progress.json was never written
+            _write_csv(run.file(EVAL_FILE), self.rows)
 
     def validate(self, model: PPO) -> dict[str, Any]:
+        if self.training_bar is None:
+            return self._validate(model)
+        with self.training_bar.paused():
+            return self._validate(model)
+
+    def _validate(self, model: PPO) -> dict[str, Any]:
         cfg = self.config
         net = export_policy_net(model.policy)
         policy = TorchPolicy(net)
         if cfg.safety:
             policy = SafeSequentialPolicy(policy, self.eval_config)
         t0 = time.perf_counter()
-        records = run_on_layouts(policy, self.eval_config, self.layouts)
+        steps = self.eval_config.max_cycles
+        bar = tqdm(
+            total=len(self.layouts) * steps,
+            desc=f"validate @ {int(model.num_timesteps)}",
+            unit="step",
+            leave=False,
+            disable=not self.progress,
+        )
+        ticking = _Ticking(policy, bar, steps, len(self.layouts))
+        records = run_on_layouts(ticking, self.eval_config, self.layouts)
+        ticking.close()
+        bar.close()
         summary = summarize(records, seed=cfg.eval_seed)
         row: dict[str, Any] = {"timesteps": int(model.num_timesteps)}
         logger = getattr(model, "_logger", None)
@@ -292,28 +518,30 @@ class _Run:
             row.update(
                 {name: m["value"], f"{name}_ci_low": m["ci_low"], f"{name}_ci_high": m["ci_high"]}
             )
-            if logger is not None:  # a loaded model has none until it learns
+            if logger is not None:  # a model has none until it learns
                 logger.record(f"eval/{name}", m["value"])
         row["seconds"] = round(time.perf_counter() - t0, 2)
         row["best"] = self.best is None or _score(row) > _score(self.best)
         if row["best"]:
             self.best = row
-            save_atomic(net.state_dict(), self.out / BEST_FILE)
+            self.run.save(BEST_FILE, net.state_dict())
         self.rows.append(row)
-        _append_csv(self.out / EVAL_FILE, row)
+        _append_csv(self.run.file(EVAL_FILE), row)
         self.next_eval = int(model.num_timesteps) + cfg.eval_every
-        model.save(self.out / PPO_FILE)
+        self.run.save(LAST_FILE, _resume_state(model))
         self.write_progress(model, finished=False)
         if self.progress:
             tqdm.write(
                 f"validation @ {row['timesteps']} steps: SR {row['success_rate']:.3f}, "
                 f"FT {100 * row['flowtime_increase_success']:.1f} %"
                 + (" (best)" if row["best"] else "")
+                + f" [{row['seconds']:.0f} s]"
             )
         return row
 
     def write_progress(self, model: PPO, finished: bool) -> None:
-        write_json_atomic(
+        self.run.write_json(
+            PROGRESS_FILE,
             {
                 "timesteps": int(model.num_timesteps),
                 "next_eval": self.next_eval,
@@ -321,7 +549,6 @@ class _Run:
                 "evaluations": self.rows,
                 "finished": finished,
             },
-            self.out / PROGRESS_FILE,
         )
 
 
@@ -330,18 +557,29 @@ def _score(row: dict[str, Any]) -> tuple[float, float]:
     return (row["success_rate"], -ft if math.isfinite(ft) else -math.inf)
 
 
-def _read_progress(out: Path) -> dict[str, Any]:
-    path = out / PROGRESS_FILE
-    return json.loads(path.read_text()) if path.is_file() else {}
+EVAL_COLUMNS: tuple[str, ...] = (
+    "timesteps",
+    *(f"{name}{end}" for name in EVAL_METRICS for end in ("", "_ci_low", "_ci_high")),
+    "seconds",
+    "best",
+)
+"""The columns of ``eval.csv``."""
 
 
 def _append_csv(path: Path, row: dict[str, Any]) -> None:
     new = not path.is_file()
     with path.open("a", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(row))
+        writer = csv.DictWriter(f, fieldnames=EVAL_COLUMNS)
         if new:
             writer.writeheader()
         writer.writerow(row)
+
+
+def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+    if path.is_file():
+        path.unlink()
+    for row in rows:
+        _append_csv(path, row)
 
 
 def resolve_init(init: str | os.PathLike) -> tuple[Path, dict[str, Any]]:
@@ -363,18 +601,61 @@ def _make_venv(config: FinetuneConfig) -> VecMonitor:
     return VecMonitor(DummyVecEnv([make] * config.n_envs), info_keywords=("success_rate",))
 
 
-def _tensorboard_dir(out: Path) -> str | None:
-    try:
-        import tensorboard  # noqa: F401
-    except ImportError:
-        return None
-    return str(out / "tensorboard")
+def _build_model(
+    config: FinetuneConfig, net_config: dict[str, Any], venv: VecMonitor, run: RunDir
+) -> PPO:
+    """A fresh (Robot)PPO of ``config`` over ``venv`` (random critic, the given actor
+    architecture; weights come from the BC run or from ``last.pt``)."""
+    algorithm, policy_class = (
+        (RobotPPO, RobotGNNPolicy) if config.advantages == "robot" else (PPO, TeamGNNPolicy)
+    )
+    tensorboard = run.tensorboard_dir()
+    return algorithm(
+        policy_class,
+        venv,
+        learning_rate=config.learning_rate,
+        n_steps=config.n_steps,
+        batch_size=config.batch_size,
+        n_epochs=config.n_epochs,
+        gamma=config.gamma,
+        gae_lambda=config.gae_lambda,
+        clip_range=config.clip_range,
+        ent_coef=config.ent_coef,
+        vf_coef=config.vf_coef,
+        max_grad_norm=config.max_grad_norm,
+        target_kl=config.target_kl,
+        policy_kwargs={
+            "net_config": net_config,
+            "freeze_encoder": config.freeze_encoder,
+            "value_hidden": config.value_hidden,
+        },
+        tensorboard_log=None if tensorboard is None else str(tensorboard),
+        seed=config.seed,
+        device=config.device,
+    )
+
+
+def _given(
+    config: FinetuneConfig | Mapping[str, Any] | None, timesteps: int | None
+) -> FinetuneConfig | Mapping[str, Any] | None:
+    """``config`` with the ``timesteps`` argument folded in."""
+    if timesteps is None:
+        return config
+    if config is None:
+        return {"timesteps": timesteps}
+    if isinstance(config, Mapping):
+        if config.get("timesteps", timesteps) != timesteps:
+            raise ValueError(
+                f"timesteps={timesteps} but config says timesteps={config['timesteps']}"
+            )
+        return {**config, "timesteps": timesteps}
+    return replace(config, timesteps=timesteps)
 
 
 def finetune(
     init: str | os.PathLike,
     out: str | os.PathLike,
-    config: FinetuneConfig | None = None,
+    config: FinetuneConfig | Mapping[str, Any] | None = None,
     resume: bool = False,
     progress: bool = True,
     timesteps: int | None = None,
@@ -384,129 +665,131 @@ def finetune(
     Args:
         init: a BC run directory (:func:`mrpp_agents.train.train`) or a pretrained name.
         out: output run directory (module table). Must not hold a run unless ``resume``.
-        config: the settings (default :class:`FinetuneConfig`); on resume the stored
-            ones are used and ``config`` must be ``None`` or equal to them.
-        resume: continue the run in ``out`` from its ``ppo_last.zip``.
-        progress: show a tqdm bar and one line per validation.
-        timesteps: on resume, a new total budget (team steps; extends or shortens the
-            stored ``config.timesteps``, and is stored); ignored otherwise.
+        config: the settings. New run: a :class:`FinetuneConfig`, a mapping of its
+            fields, or ``None`` (defaults). Resume: ``None`` keeps the stored settings,
+            a mapping changes only the fields it names, a :class:`FinetuneConfig` is
+            compared field by field; only :data:`RESUMABLE` fields may change.
+        resume: continue the run in ``out`` from its ``last.pt``.
+        progress: show the training and validation bars and one line per validation.
+        timesteps: the total budget in team steps (on resume: a new total, which
+            extends or shortens the stored one, and is recorded); overrides
+            ``config.timesteps``.
 
     Returns:
         ``{"out", "timesteps", "baseline", "best", "final", "evaluations"}``: the
         validation rows (dicts of :data:`EVAL_METRICS` with intervals) of the BC policy
         (step 0), of the best checkpoint and of the last one.
+
+    Raises:
+        CheckpointError: ``out`` holds a run and ``resume`` is false, has nothing to
+            resume, or a file fails its checksum / the tensors-only loader;
+            ResumeError (a subclass) for a change a resume cannot honour.
     """
-    out = Path(out)
+    run = RunDir(out)
     init_dir, init_config = resolve_init(init)
-    config_path = out / CONFIG_FILE
+    given = _given(config, timesteps)
     if resume:
-        if not (out / PPO_FILE).is_file():
-            raise ValueError(f"{out}: nothing to resume (no {PPO_FILE})")
-        run_config = read_run_config(out)
-        stored = FinetuneConfig.from_json(run_config["training"]["finetune"])
-        if config is not None and config != stored:
-            raise ValueError(f"{out}: resume with a different config than the stored one")
-        config = stored
-        if timesteps is not None and timesteps != config.timesteps:
-            config = replace(config, timesteps=timesteps)
-            run_config["training"]["finetune"] = asdict(config)
-            write_json_atomic(run_config, config_path)
-    else:
-        if config_path.exists():
-            raise ValueError(
-                f"{out}: already holds a run; resume it (--resume, resume=True) or pick a new directory"
-            )
-        config = config or FinetuneConfig()
-    device = torch.device(config.device)
-    previous = torch.are_deterministic_algorithms_enabled()
-    torch.use_deterministic_algorithms(device.type == "cpu" or previous)
-    try:
-        return _learn(str(init), init_dir, init_config, out, config, resume, progress)
-    finally:
-        torch.use_deterministic_algorithms(previous)
-
-
-def _learn(init, init_dir, init_config, out: Path, config: FinetuneConfig, resume, progress):
-    venv = _make_venv(config)
-    tensorboard = _tensorboard_dir(out)
-    algorithm, policy_class = (
-        (RobotPPO, RobotGNNPolicy) if config.advantages == "robot" else (PPO, TeamGNNPolicy)
-    )
-    if resume:
-        model = algorithm.load(out / PPO_FILE, env=venv, device=config.device)
-        model.tensorboard_log = tensorboard
-        venv.seed(config.seed + model.num_timesteps)
-        model._last_obs = None  # force a reset with the new seeds
-    else:
-        model = algorithm(
-            policy_class,
-            venv,
-            learning_rate=config.learning_rate,
-            n_steps=config.n_steps,
-            batch_size=config.batch_size,
-            n_epochs=config.n_epochs,
-            gamma=config.gamma,
-            gae_lambda=config.gae_lambda,
-            clip_range=config.clip_range,
-            ent_coef=config.ent_coef,
-            vf_coef=config.vf_coef,
-            max_grad_norm=config.max_grad_norm,
-            target_kl=config.target_kl,
-            policy_kwargs={
-                "net_config": init_config["model"],
-                "freeze_encoder": config.freeze_encoder,
-                "value_hidden": config.value_hidden,
-            },
-            tensorboard_log=tensorboard,
-            seed=config.seed,
-            device=config.device,
+        run.check_resumable()
+        stored = run.read_config()
+        settings, changed = resume_settings(
+            FinetuneConfig.from_json(stored["training"]["finetune"]),
+            given,
+            RESUMABLE,
+            run.config_path,
         )
-        load_bc_weights(model.policy, load_safely(init_dir / BEST_FILE, "cpu"))
-        # Only now, with a model that builds, does ``out`` become a (resumable) run.
-        out.mkdir(parents=True, exist_ok=True)
-        write_json_atomic(
+        if init_config["model"] != stored["model"]:
+            raise ResumeError(
+                f"{run.config_path}: init {str(init)!r} is another network than the run's "
+                f"({init_config['model'].get('name')!r} vs {stored['model'].get('name')!r})"
+            )
+        resumed: _Resume | None = _Resume(stored, changed)
+    else:
+        run.check_new()
+        settings = FinetuneConfig(**given) if isinstance(given, Mapping) else given
+        settings = settings or FinetuneConfig()
+        resumed = None
+    with deterministic(settings.device):
+        return _learn(str(init), init_dir, init_config, run, settings, resumed, progress)
+
+
+@dataclass(frozen=True)
+class _Resume:
+    """The stored run config and the settings a resume changed."""
+
+    stored: dict[str, Any]
+    changed: dict[str, list[Any]]
+
+
+def _learn(
+    init: str,
+    init_dir: Path,
+    init_config: dict[str, Any],
+    run: RunDir,
+    config: FinetuneConfig,
+    resumed: _Resume | None,
+    progress: bool,
+) -> dict[str, Any]:
+    # ---------------------------------------------------------------- 1. envs, model
+    venv = _make_venv(config)
+    model = _build_model(config, init_config["model"], venv, run)
+    if resumed is None:
+        load_bc_weights(model.policy, RunDir(init_dir).load(BEST_FILE, "cpu"))
+        # Only now, with a model that builds, does ``run`` become a (resumable) run.
+        run.start(
             {
-                "format": CHECKPOINT_FORMAT,
                 "model": init_config["model"],
-                "training": {"finetune": asdict(config), "init": init},
+                "training": {"finetune": config.to_json(), "init": init},
                 "data": init_config.get("data", {}),
             },
-            out / CONFIG_FILE,
+            _resume_state(model),
         )
-        model.save(out / PPO_FILE)
-    run = _Run(out, config, progress)
+    else:
+        _restore(model, run.load(LAST_FILE, config.device), run.file(LAST_FILE), venv, config.seed)
+        stored = resumed.stored
+        run.record_resume(
+            {**stored, "training": {**stored["training"], "finetune": config.to_json()}},
+            {"timesteps": int(model.num_timesteps)},
+            resumed.changed,
+        )
+
+    # ---------------------------------------------------------------- 2. callbacks
+    state = _Run(run, config, progress, resumed=resumed is not None)
     rollout = config.n_envs * config.n_steps
     remaining = max(0, config.timesteps - model.num_timesteps)
     callbacks = CallbackList(
         [
-            _Progress(config.timesteps, progress),
+            _Progress(state, config.timesteps),
             _CriticWarmup(config.critic_warmup, rollout),
-            _Validation(run),
+            _Validation(state),
         ]
     )
+
+    # ---------------------------------------------------------------- 3. PPO
     if remaining:
         model.learn(
             remaining,
             callback=callbacks,
-            reset_num_timesteps=not resume,
+            reset_num_timesteps=resumed is None,
             tb_log_name="ppo",
             progress_bar=False,
         )
-    last = run.rows[-1]["timesteps"] if run.rows else -1
-    final = run.validate(model) if last < model.num_timesteps else None
+
+    # ---------------------------------------------------------------- 4. last validation
+    last = state.rows[-1]["timesteps"] if state.rows else -1
+    final = state.validate(model) if last < model.num_timesteps else None
     if remaining:
         model.logger.dump(model.num_timesteps)
-    run.write_progress(model, finished=True)
-    rows = run.rows
+    state.write_progress(model, finished=True)
+    rows = state.rows
     venv.close()
     return {
-        "out": str(out),
+        "out": str(run.path),
         "timesteps": int(model.num_timesteps),
         "baseline": rows[0] if rows else None,
-        "best": run.best,
+        "best": state.best,
         "final": final or (rows[-1] if rows else None),
         "evaluations": rows,
     }
 
 
-__all__ = ["EVAL_METRICS", "FinetuneConfig", "finetune", "resolve_init"]
+__all__ = ["EVAL_METRICS", "RESUMABLE", "FinetuneConfig", "finetune", "resolve_init"]

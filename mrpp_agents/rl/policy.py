@@ -333,13 +333,22 @@ def load_bc_weights(policy: TeamGNNPolicy, state_dict: dict[str, Tensor]) -> Non
         module.load_state_dict(subs[prefix], strict=True)
 
 
-def export_policy_net(policy: TeamGNNPolicy) -> PolicyNet:
-    """The actor as a plain :class:`PolicyNet` on the CPU, in ``eval()`` mode."""
-    net = PolicyNet.from_config(policy.net_config)
+def actor_state_dict(policy: TeamGNNPolicy) -> dict[str, Tensor]:
+    """The actor's weights as a :class:`PolicyNet` state dict (CPU copies).
+
+    Builds no network, so unlike :func:`export_policy_net` it draws nothing from
+    torch's random generator (saving a checkpoint must not change a seeded run).
+    """
     state = {
         **{f"encoder.{k}": v for k, v in policy.features_extractor.encoder.state_dict().items()},
         **{f"layers.{k}": v for k, v in policy.features_extractor.layers.state_dict().items()},
         **{f"mapper.{k}": v for k, v in policy.mlp_extractor.mapper.state_dict().items()},
     }
-    net.load_state_dict({k: v.detach().cpu().clone() for k, v in state.items()})
+    return {k: v.detach().cpu().clone() for k, v in state.items()}
+
+
+def export_policy_net(policy: TeamGNNPolicy) -> PolicyNet:
+    """The actor as a plain :class:`PolicyNet` on the CPU, in ``eval()`` mode."""
+    net = PolicyNet.from_config(policy.net_config)
+    net.load_state_dict(actor_state_dict(policy))
     return net.eval()

@@ -44,8 +44,12 @@ class RobotGNNPolicy(TeamGNNPolicy):
     """:class:`TeamGNNPolicy` plus a per-robot critic and per-robot likelihoods.
 
     The per-robot critic (``robot_critic``) replaces the pooled team critic of the
-    parent class, which :class:`RobotPPO` never calls (it is built by SB3 and stays at
-    its initial weights).
+    parent class (``mlp_extractor.critic`` and SB3's ``value_net``). Those two are
+    still *built* and then dropped, because building them draws from torch's random
+    generator: skipping them would change ``robot_critic``'s initial weights and so
+    every seeded run made before they were dropped. They are no parameters, no
+    optimizer state and no checkpoint entries; SB3's single-value methods
+    (``forward``, ``evaluate_actions``, ``predict_values``) raise instead of using them.
 
     Shapes (batch ``B`` of team observations, ``N`` robots):
         - :meth:`robot_forward`: actions (B, N) int64, values (B, N), log_probs (B, N)
@@ -55,10 +59,20 @@ class RobotGNNPolicy(TeamGNNPolicy):
 
     def _build(self, lr_schedule) -> None:
         super()._build(lr_schedule)
+        self.mlp_extractor.critic = None  # the unused team critic (class docstring)
+        self.value_net = None
         trunk = tanh_mlp(3 * self.features_extractor.features + 1, self.value_hidden)
         self.robot_critic = nn.Sequential(*trunk, nn.Linear(self.value_hidden[-1], 1))
         trainable = [p for p in self.parameters() if p.requires_grad]
         self.optimizer = self.optimizer_class(trainable, lr=lr_schedule(1), **self.optimizer_kwargs)
+
+    def _team_value(self, *args: Any, **kwargs: Any) -> Any:
+        raise NotImplementedError(
+            "RobotGNNPolicy has per-robot values only: use robot_forward, robot_evaluate "
+            "or robot_values (RobotPPO does)"
+        )
+
+    forward = evaluate_actions = predict_values = _team_value
 
     def _heads(self, obs: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
         """Per-robot logits (B, N, A) and values (B, N)."""
