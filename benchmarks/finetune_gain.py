@@ -28,6 +28,7 @@ from pathlib import Path
 
 import torch
 
+from mrpp_agents.checkpoint import LAST_FILE
 from mrpp_agents.evaluate import evaluate
 from mrpp_agents.rl.finetune import PROGRESS_FILE, FinetuneConfig, finetune
 from mrpp_env.metrics import METRICS, paired_bootstrap_ci
@@ -54,7 +55,7 @@ def main() -> None:
 
     run_dir = args.out / "run"
     state = run_dir / PROGRESS_FILE
-    resume = state.is_file() and (run_dir / "last.pt").is_file()
+    resume = state.is_file() and (run_dir / LAST_FILE).is_file()
     t0 = time.perf_counter()
     if not (resume and json.loads(state.read_text()).get("finished")):
         config = FinetuneConfig(

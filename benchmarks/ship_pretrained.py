@@ -20,7 +20,7 @@ import shutil
 from pathlib import Path
 
 from mrpp_agents import load_policy
-from mrpp_agents.checkpoint import record_checksums
+from mrpp_agents.checkpoint import BEST_FILE, CHECKSUM_FILE, record_checksums
 from mrpp_agents.pretrained import PRETRAINED, PRETRAINED_DIR
 
 
@@ -37,8 +37,8 @@ def main() -> None:
         config = json.loads((source / "config.json").read_text())
         config["data"]["root"] = f"mrpp bench --preset quick: {cell}"
         (target / "config.json").write_text(json.dumps(config, indent=1, sort_keys=True) + "\n")
-        (target / "checksums.json").unlink(missing_ok=True)  # the copy's own, not the run's
-        record_checksums(target, ["best.pt"])
+        (target / CHECKSUM_FILE).unlink(missing_ok=True)  # the copy's own, not the run's
+        record_checksums(target, [BEST_FILE])
         load_policy(target)
         accuracy = json.loads((target / "test_metrics.json").read_text())["test_accuracy"]
         print(f"{name}: {cell} -> {target} (test accuracy {accuracy:.3f})")

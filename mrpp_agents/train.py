@@ -108,6 +108,10 @@ RESUMABLE: dict[str, str] = {
 """The :class:`TrainConfig` fields a resume may change, and what that means."""
 
 
+_ENV_DERIVED = ("name", "hops", "map_size", "n_actions", "r_com")
+"""Keys of :meth:`PolicyNet.config` that are not options (set from the data set)."""
+
+
 @dataclass(frozen=True)
 class ModelSpec:
     """Which network a run trains: ``name`` (:data:`mrpp_agents.nn.NETWORKS`), ``hops``
@@ -120,6 +124,21 @@ class ModelSpec:
     def __post_init__(self) -> None:
         options = self.options.items() if isinstance(self.options, Mapping) else self.options
         object.__setattr__(self, "options", tuple(sorted((str(k), v) for k, v in options)))
+
+    @classmethod
+    def resumed(
+        cls,
+        name: str,
+        hops: int | None,
+        options: Mapping[str, Any] | None,
+        stored: Mapping[str, Any],
+    ) -> ModelSpec:
+        """The spec of a resume: ``hops`` / ``options`` given as ``None`` are the stored
+        network's (``stored`` = ``config.json``'s ``"model"``); given ones are kept
+        (and compared with the stored network by :func:`train`)."""
+        if options is None:
+            options = {k: v for k, v in stored.items() if k not in _ENV_DERIVED}
+        return cls(name, stored.get("hops", 2) if hops is None else hops, options)
 
     def build(self, env: EnvConfig) -> PolicyNet:
         """The network for observations of ``env`` (map size, actions, r_com)."""
@@ -182,7 +201,7 @@ def train(
     model: str,
     data: str | os.PathLike,
     out: str | os.PathLike,
-    hops: int = 2,
+    hops: int | None = 2,
     config: TrainConfig | Mapping[str, Any] | None = None,
     model_options: dict[str, Any] | None = None,
     resume: bool = False,
@@ -194,12 +213,13 @@ def train(
         model: network name (:data:`mrpp_agents.nn.NETWORKS`).
         data: data set folder (:func:`mrpp_env.datasets.generate_dataset`).
         out: run directory (created; must not hold a run unless ``resume``).
-        hops: interaction layers.
+        hops: interaction layers (``None``: 2 for a new run, the stored value on resume).
         config: optimisation settings. New run: a :class:`TrainConfig`, a mapping of
             its fields, or ``None`` (paper defaults). Resume: ``None`` keeps the stored
             settings, a mapping changes only the fields it names, a
             :class:`TrainConfig` is compared field by field (module docstring).
-        model_options: extra :class:`PolicyNet` options (e.g. ``edge_basis``).
+        model_options: extra :class:`PolicyNet` options (e.g. ``edge_basis``); on
+            resume ``None`` means the stored ones.
         resume: continue the run in ``out`` from its ``last.pt``.
         progress: show a tqdm bar.
 
@@ -211,17 +231,18 @@ def train(
             nothing to resume; ResumeError (a subclass) for a change a resume cannot
             honour.
     """
-    spec = ModelSpec(model, hops, model_options or {})
     run = RunDir(out)
     if resume:
         run.check_resumable()
         stored = run.read_config()
+        spec = ModelSpec.resumed(model, hops, model_options, stored["model"])
         cfg, changed = resume_settings(
             TrainConfig.from_json(stored["training"]), config, RESUMABLE, run.config_path
         )
         resumed: _Resume | None = _Resume(stored, changed)
     else:
         run.check_new()
+        spec = ModelSpec(model, 2 if hops is None else hops, model_options or {})
         cfg = TrainConfig(**config) if isinstance(config, Mapping) else config or TrainConfig()
         resumed = None
     with deterministic(cfg.device):
@@ -290,28 +311,15 @@ def _train(
     )
     for epoch in range(start_epoch, cfg.epochs):
         started = time.perf_counter()
-        net.train()
-        loss_sum, correct, total = 0.0, 0, 0
-        for batch in _epoch_batches(train_set, cfg, epoch):
-            batch = batch.to(device)
-            logits = _forward(net, batch)
-            loss = F.cross_entropy(logits, batch.labels)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            n = int(batch.labels.numel())
-            loss_sum += loss.item() * n
-            correct += int((logits.detach().argmax(dim=1) == batch.labels).sum())
-            total += n
-            bar.update(1)
+        fit = _fit_epoch(net, optimizer, _epoch_batches(train_set, cfg, epoch), device, bar)
         val = evaluate(net, val_loader, device)
         scheduler.step(val["loss"])
         row = {
             "epoch": epoch + 1,
             "step": (epoch + 1) * cfg.iterations,
             "lr": optimizer.param_groups[0]["lr"],
-            "train_loss": loss_sum / max(1, total),
-            "train_accuracy": correct / max(1, total),
+            "train_loss": fit["loss"],
+            "train_accuracy": fit["accuracy"],
             "val_loss": val["loss"],
             "val_accuracy": val["accuracy"],
             "seconds": time.perf_counter() - started,
@@ -345,6 +353,25 @@ def _train(
     }
     write_json_atomic(result, run.file(TEST_FILE))
     return result
+
+
+def _fit_epoch(net: PolicyNet, optimizer, batches, device: torch.device, bar) -> dict[str, float]:
+    """One epoch of cross-entropy steps; mean loss and accuracy over its live robots."""
+    net.train()
+    loss_sum, correct, total = 0.0, 0, 0
+    for batch in batches:
+        batch = batch.to(device)
+        logits = _forward(net, batch)
+        loss = F.cross_entropy(logits, batch.labels)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        n = int(batch.labels.numel())
+        loss_sum += loss.item() * n
+        correct += int((logits.detach().argmax(dim=1) == batch.labels).sum())
+        total += n
+        bar.update(1)
+    return {"loss": loss_sum / max(1, total), "accuracy": correct / max(1, total)}
 
 
 def _data_record(data: Path) -> dict[str, Any]:

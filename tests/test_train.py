@@ -161,7 +161,8 @@ def test_resume_without_settings_uses_the_stored_ones(data, tmp_path) -> None:
     train("graphsage", data, tmp_path / "long", hops=1, config=cfg, progress=False)
     run = tmp_path / "run"
     train("graphsage", data, run, hops=1, config=replace(cfg, epochs=1), progress=False)
-    train("graphsage", data, run, hops=1, config=None, resume=True, progress=False)  # no-op
+    # nothing given: the stored settings, and the stored network (hops=1, not 2)
+    train("graphsage", data, run, hops=None, config=None, resume=True, progress=False)
     train("graphsage", data, run, hops=1, config={"epochs": 2}, resume=True, progress=False)
     stored = json.loads((run / "config.json").read_text())
     assert TrainConfig.from_json(stored["training"]) == cfg
