@@ -26,8 +26,17 @@ Implementations here:
 * :class:`ExpertPolicy` — one-hot scores on ``infos[agent]["expert_action"]``.
 * :class:`FunctionPolicy` — a per-robot function ``obs -> (9,) scores`` (robots
   independent; the quickest way to plug in an idea).
+* :class:`TeamFunctionPolicy` — a team function ``fn(observations, infos) -> {agent:
+  action or (9,) scores}`` (the env's team-policy form, e.g.
+  :func:`mrpp_env.episode.expert_policy`), so any such function can be evaluated and
+  wrapped by the safety layer.
 * :class:`TorchPolicy` — a torch module ``net(local_map, edge_index, edge_attr) ->
   logits`` over the team graph (torch imported lazily).
+
+``Policy.uses_expert_labels`` tells an evaluation whether the env must compute the
+expert's labels into ``infos`` (they cost about a third of an env step): True for
+:class:`ExpertPolicy`, inherited by wrappers that keep the wrapped policy in
+``.policy`` (such as :class:`~mrpp_agents.safety.SafeSequentialPolicy`), False otherwise.
 
 Agent names are ``robot_0 … robot_{N-1}`` (the env's ``possible_agents``); ``N`` is read
 from the length of an observation's ``neighbor_mask``.
@@ -96,6 +105,13 @@ class Policy(abc.ABC):
     def reset(self) -> None:  # noqa: B027 - an optional hook, deliberately a no-op
         """Start a new episode (default: nothing to reset)."""
 
+    @property
+    def uses_expert_labels(self) -> bool:
+        """Whether :meth:`scores` reads ``infos[agent]["expert_action"]`` (default: that
+        of the wrapped ``self.policy`` if there is one, else False)."""
+        inner = getattr(self, "policy", None)
+        return isinstance(inner, Policy) and inner.uses_expert_labels
+
     @abc.abstractmethod
     def scores(
         self,
@@ -150,6 +166,8 @@ class ExpertPolicy(Policy):
     plans on the global map); use it as the reference row, or as a teacher.
     """
 
+    uses_expert_labels = True  # type: ignore[assignment]  # a constant, not a property
+
     def scores(self, observations, graph, infos) -> dict[str, np.ndarray]:
         out = {}
         for agent in observations:
@@ -195,6 +213,69 @@ class FunctionPolicy(Policy):
         return {a: check_scores(a, self.fn(obs)) for a, obs in observations.items()}
 
 
+class TeamFunctionPolicy(Policy):
+    """Wrap a team function ``fn(observations, infos) -> {agent: action or scores}``.
+
+    The env's team-policy form (:data:`mrpp_env.episode.TeamPolicy`): ``fn`` gets the live
+    agents' observations and infos and returns, per live agent, either an action (an
+    integer 0..8) or ``(9,)`` scores. An action ``a`` becomes one-hot scores on ``a``, so
+    under :class:`~mrpp_agents.safety.SafeSequentialPolicy` a replaced action falls back
+    in action-index order, as for the expert; return graded scores if the fallback
+    matters.
+
+    Args:
+        fn: the team function. If it has a ``reset()`` method it is called by
+            :meth:`reset`; a truthy ``fn.uses_expert_labels`` attribute (or ``fn`` being
+            :func:`mrpp_env.episode.expert_policy`) makes :attr:`uses_expert_labels` True.
+        name: shown in ``repr`` (default: the function's name).
+    """
+
+    def __init__(self, fn: Callable[[Mapping[str, Any], Mapping[str, Any]], Any], name=None):
+        if not callable(fn):
+            raise ValueError(f"TeamFunctionPolicy needs a callable, got {fn!r}")
+        self.fn = fn
+        self.name = name or getattr(fn, "__name__", type(fn).__name__)
+
+    def __repr__(self) -> str:
+        return f"TeamFunctionPolicy({self.name})"
+
+    @property
+    def uses_expert_labels(self) -> bool:  # type: ignore[override]
+        from mrpp_env.episode import expert_policy
+
+        return self.fn is expert_policy or bool(getattr(self.fn, "uses_expert_labels", False))
+
+    def reset(self) -> None:
+        hook = getattr(self.fn, "reset", None)
+        if callable(hook):
+            hook()
+
+    def scores(self, observations, graph, infos) -> dict[str, np.ndarray]:
+        out = self.fn(observations, infos)
+        if not isinstance(out, Mapping):
+            raise ValueError(
+                f"team policy {self.name} must return a dict agent -> action or scores, "
+                f"got {type(out).__name__}"
+            )
+        scores = {}
+        for agent in observations:
+            if agent not in out:
+                raise ValueError(f"team policy {self.name} returned nothing for {agent!r}")
+            value = out[agent]
+            if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+                if not 0 <= int(value) < N_ACTIONS:
+                    raise ValueError(
+                        f"team policy {self.name} chose action {value!r} for {agent!r}, "
+                        f"outside 0..{N_ACTIONS - 1}"
+                    )
+                one_hot = np.zeros(N_ACTIONS, dtype=np.float64)
+                one_hot[int(value)] = 1.0
+                scores[agent] = one_hot
+            else:
+                scores[agent] = check_scores(agent, value)
+        return scores
+
+
 class TorchPolicy(Policy):
     """Wrap a torch module over the team graph.
 
@@ -206,8 +287,11 @@ class TorchPolicy(Policy):
     * ``edge_attr``: (E, 2) float32, ``graph.edge_attr`` = ``(r_ij [m], theta_ij [rad])``;
     * ``logits``: (n, 9), any float dtype.
 
-    The module runs in eval mode under ``torch.no_grad()`` on ``device``; its previous
-    train/eval mode is restored afterwards. Scores are the logits as float64 numpy.
+    The module runs in eval mode under ``torch.no_grad()`` on ``device``; a module
+    found in train mode is switched to eval for the call and back afterwards (a module
+    already in eval mode, the usual case, is left alone: toggling the mode of every
+    submodule each step cost ~2 ms per team step). Scores are the logits as float64
+    numpy.
 
     Args:
         net: the ``torch.nn.Module``.
@@ -233,12 +317,14 @@ class TorchPolicy(Policy):
         edge_index = torch.as_tensor(graph.edge_index, dtype=torch.int64, device=self.device)
         edge_attr = torch.as_tensor(graph.edge_attr, dtype=torch.float32, device=self.device)
         was_training = self.net.training
-        self.net.eval()
+        if was_training:
+            self.net.eval()
         try:
             with torch.no_grad():
                 out = self.net(local_map, edge_index, edge_attr)
         finally:
-            self.net.train(was_training)
+            if was_training:
+                self.net.train(True)
         out = out.detach().to("cpu", torch.float64).numpy()
         if out.shape != (n, N_ACTIONS):
             raise ValueError(

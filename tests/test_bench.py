@@ -81,7 +81,7 @@ def test_smoke_end_to_end_resume_and_failures(tmp_path, monkeypatch) -> None:
 
 
 def test_cli_bench_exit_code(tmp_path, capsys) -> None:
-    from mrpp_env.cli import main
+    from mrpp_agents.cli import main
 
     assert main(["bench", "--preset", "smoke", "--only", "table1", "--out", str(tmp_path)]) == 0
     assert "0 failed" in capsys.readouterr().out

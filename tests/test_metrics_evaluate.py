@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 
 import numpy as np
@@ -115,10 +116,12 @@ def test_expert_evaluation_and_paired_worlds(tmp_path) -> None:
 
 def test_evaluate_cli_rejects_unknown_policy(capsys) -> None:
     pytest.importorskip("torch")
-    from mrpp_env.cli import main
+    from mrpp_agents.cli import main
 
     assert main(["evaluate", "--policy", "no-such-run", "--maps", "1"]) == 2
-    assert "must be 'expert', a run directory" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "argument --policy: policy must be expert, cnn-pretrained" in err
+    assert "a run directory, FILE.py:ATTR or MODULE:ATTR; got 'no-such-run'" in err
 
 
 def test_unknown_pretrained_name_is_a_clear_error() -> None:
@@ -143,3 +146,213 @@ def test_shipped_pretrained_policies_load_and_act(name) -> None:
     obs, infos = env.reset(seed=0)
     actions = policy(obs, infos)
     assert set(actions) == set(env.agents) and all(0 <= a <= 8 for a in actions.values())
+
+
+# ------------------------------------------------------------- custom policies
+
+
+SMALL = {"n_robots": 3, "n_obstacles": 5}
+
+
+class TowardGoal:
+    """Team-function policy (module level: picklable, importable by worker processes)."""
+
+    def __call__(self, observations, infos):
+        from mrpp_env.geometry import ACTION_DIRECTIONS
+
+        return {
+            a: ACTION_DIRECTIONS @ np.asarray(o["goal"], float) for a, o in observations.items()
+        }
+
+
+def _scores_policy():
+    from mrpp_agents.policy import Policy
+
+    class GoalScores(Policy):
+        name = "goal-scores"
+
+        def __init__(self):
+            self.threads = []
+
+        def scores(self, observations, graph, infos):
+            import torch
+
+            self.threads.append(torch.get_num_threads())
+            return TowardGoal()(observations, infos)
+
+    return GoalScores()
+
+
+def _small(**kwargs):
+    import mrpp_env
+
+    base = dict(maps=2, seed=1, base_config=mrpp_env.EnvConfig(**SMALL), progress=False)
+    return {**base, **kwargs}
+
+
+def test_evaluate_takes_a_policy_object_and_a_team_function() -> None:
+    torch = pytest.importorskip("torch")
+    from mrpp_agents.evaluate import evaluate
+    from mrpp_agents.policy import FunctionPolicy
+
+    before = torch.get_num_threads()
+    policy = _scores_policy()
+    result = evaluate(policy, threads=1, **_small())
+    assert result.policy == "goal-scores" and result.safety is True and result.notes == ()
+    assert policy.threads and set(policy.threads) == {1}  # one torch thread while it ran
+    assert torch.get_num_threads() == before  # restored
+    s = result.summary["success_rate"]
+    assert 0.0 <= s["ci_low"] <= s["value"] <= s["ci_high"] <= 1.0
+    # the same scores as a team function, and per robot: the same episodes
+    same = evaluate(TowardGoal(), **_small())
+    per_robot = FunctionPolicy(lambda obs: TowardGoal()({"r": obs}, {})["r"])
+    again = evaluate(per_robot, **_small())
+    for other in (same, again):
+        assert [r.path_length.tolist() for r in other.records] == [
+            r.path_length.tolist() for r in result.records
+        ]
+    # raw, without the safety layer, it drives into things at least as often
+    raw = evaluate(TowardGoal(), safety=False, **_small())
+    assert raw.safety is False and not raw.notes
+    assert (
+        raw.summary["collisions_per_robot"]["value"]
+        >= result.summary["collisions_per_robot"]["value"]
+    )
+
+
+def test_expert_is_never_wrapped_and_says_so(tmp_path) -> None:
+    pytest.importorskip("torch")
+    from mrpp_agents.evaluate import evaluate
+
+    result = evaluate("expert", out=tmp_path, **_small())
+    assert result.safety is False and result.safety_requested is True
+    assert result.expert_labels is True
+    assert "never wrapped" in result.notes[0] and "never wrapped" in result.table()
+    data = json.loads((tmp_path / "evaluation.json").read_text())
+    assert data["safety"] is False and data["safety_requested"] is True
+    assert "never wrapped" in data["notes"][0]
+    assert evaluate("expert", safety=False, **_small()).notes == ()
+
+
+def test_workers_get_picklable_policy_objects_with_identical_results() -> None:
+    pytest.importorskip("torch")
+    from mrpp_agents.evaluate import evaluate
+
+    one = evaluate(TowardGoal(), **_small(maps=3))
+    two = evaluate(TowardGoal(), workers=2, **_small(maps=3))
+    assert two.workers == 2 and not two.notes
+    assert [r.path_length.tolist() for r in two.records] == [
+        r.path_length.tolist() for r in one.records
+    ]
+
+
+class _ParentOnly(TowardGoal):
+    """Pickles, but refuses to be unpickled in another process."""
+
+    def __init__(self):
+        import os
+
+        self.pid = os.getpid()
+
+    def __setstate__(self, state):
+        import os
+
+        if state["pid"] != os.getpid():
+            raise RuntimeError("only in the parent")
+        self.__dict__.update(state)
+
+
+def test_unpicklable_policy_falls_back_to_one_process() -> None:
+    pytest.importorskip("torch")
+    from mrpp_agents.evaluate import evaluate
+    from mrpp_agents.policy import FunctionPolicy
+
+    reference = evaluate(TowardGoal(), **_small())
+    lam = FunctionPolicy(lambda obs: TowardGoal()({"r": obs}, {})["r"])
+    with pytest.warns(RuntimeWarning, match="could not be sent to worker processes"):
+        result = evaluate(lam, workers=2, **_small())
+    assert result.workers == 1 and "this one process" in result.notes[0]
+    with pytest.warns(RuntimeWarning, match="could not unpickle"):
+        late = evaluate(_ParentOnly(), workers=2, **_small())
+    assert late.workers == 1
+    for other in (result, late):
+        assert [r.path_length.tolist() for r in other.records] == [
+            r.path_length.tolist() for r in reference.records
+        ]
+
+
+def test_bad_evaluate_arguments_name_the_argument() -> None:
+    pytest.importorskip("torch")
+    from mrpp_agents.evaluate import evaluate
+
+    for kwargs, needle in (
+        ({"seed": -1}, "evaluate.seed must be an integer >= 0, got -1"),
+        ({"maps": 0}, "evaluate.maps must be an integer >= 1, got 0"),
+        ({"workers": True}, "evaluate.workers"),
+        ({"map_type": "hard"}, "evaluate.map_type must be one of"),
+        ({"threads": 0}, "evaluate.threads"),
+        ({"gif": 1}, "evaluate.gif=1 needs an output folder"),
+    ):
+        with pytest.raises(ValueError, match=needle):
+            evaluate("expert", **{"maps": 1, **kwargs})
+
+
+def test_cli_evaluates_a_policy_file_and_a_module_attribute(tmp_path, capsys) -> None:
+    pytest.importorskip("torch")
+    from mrpp_agents.cli import main
+
+    source = tmp_path / "my_policy.py"
+    source.write_text(
+        "import numpy as np\n"
+        "from mrpp_agents.policy import Policy\n"
+        "from mrpp_env.geometry import ACTION_DIRECTIONS\n"
+        "class Toward(Policy):\n"
+        "    name = 'toward'\n"
+        "    def __init__(self, config):\n"
+        "        self.config = config\n"
+        "    def scores(self, observations, graph, infos):\n"
+        "        return {a: ACTION_DIRECTIONS @ np.asarray(o['goal'], float)\n"
+        "                for a, o in observations.items()}\n"
+        "def make(config):\n"
+        "    return Toward(config)\n"
+    )
+    env = ["--env", "n_robots=3", "--env", "n_obstacles=5", "--maps", "2"]
+    out = tmp_path / "ev"
+    assert main(["evaluate", "--policy", f"{source}:make", *env, "--out", str(out)]) == 0
+    data = json.loads((out / "evaluation.json").read_text())
+    assert data["policy"] == f"{source}:make" and data["safety"] is True
+    assert len(data["per_map"]) == 2 and len(data["per_map"][0]["reached"]) == 3
+    assert "success_rate" in capsys.readouterr().out
+    # a factory spec reaches worker processes too (each rebuilds it)
+    assert main(["evaluate", "--policy", f"{source}:make", *env, "--workers", "2"]) == 0
+    assert main(["evaluate", "--policy", "mrpp_agents.policy:ExpertPolicy", *env]) == 0
+    assert "never wrapped" in capsys.readouterr().out
+    assert main(["evaluate", "--policy", f"{source}:nope", *env]) == 2
+    assert "argument --policy" in capsys.readouterr().err
+
+
+def test_progress_advances_every_team_step() -> None:
+    pytest.importorskip("torch")
+    import mrpp_env
+    from mrpp_agents.evaluate import _Progress, evaluation_layouts, run_on_layouts
+    from mrpp_agents.policy import ExpertPolicy
+
+    config = mrpp_env.EnvConfig(**SMALL)
+    steps, episodes = [], []
+    records = run_on_layouts(
+        ExpertPolicy(),
+        config,
+        evaluation_layouts(config, 2, seed=1),
+        on_step=lambda: steps.append(1),
+        on_episode=episodes.append,
+    )
+    assert len(steps) == sum(r.steps for r in records) and episodes == records
+    text = io.StringIO()
+    bar = _Progress(maps=2, max_cycles=config.max_cycles, label="x", enabled=True, file=text)
+    for _ in range(records[0].steps):
+        bar.step()
+    assert bar.bar.n == pytest.approx(records[0].steps / config.max_cycles)
+    bar.episode(records[0])  # an early finish counts the rest of the map
+    assert bar.bar.n == pytest.approx(1.0)
+    bar.bar.refresh()
+    assert "1.0/2 maps" in text.getvalue() and "done=1 sr=" in text.getvalue()

@@ -328,6 +328,40 @@ def test_loop_memory_resets_between_episodes():
     assert policy.stats["loops"] == 0
 
 
+def test_torch_policy_leaves_an_eval_mode_module_alone():
+    """No per-step mode toggling of an eval-mode network (it cost ~2 ms per team step);
+    a module in train mode runs in eval mode and is switched back."""
+    torch = pytest.importorskip("torch")
+
+    class Counting(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.head = torch.nn.Linear(3, 9)
+            self.toggles = 0
+            self.modes = []
+
+        def train(self, mode=True):
+            self.toggles += 1
+            return super().train(mode)
+
+        def forward(self, local_map, edge_index, edge_attr):
+            self.modes.append(self.training)
+            return self.head(local_map.mean(dim=(2, 3)))
+
+    env = mrpp_env.parallel_env(n_robots=3, n_obstacles=5, expert_labels=False)
+    observations, infos = env.reset(seed=0)
+    net = Counting().eval()
+    policy = TorchPolicy(net)
+    net.toggles = 0
+    for _ in range(3):
+        policy(observations, infos)
+    assert net.toggles == 0 and net.modes == [False] * 3
+    net.train()
+    net.toggles = 0
+    policy(observations, infos)
+    assert net.modes[-1] is False and net.training is True and net.toggles == 2
+
+
 def test_wrapper_rejects_plain_functions():
     with pytest.raises(ValueError, match="FunctionPolicy"):
         SafeSequentialPolicy(lambda o, i: {})

@@ -25,6 +25,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 import mrpp_env
 from mrpp_agents.checkpoint import load_network
+from mrpp_agents.cli import main
 from mrpp_agents.evaluate import evaluation_layouts, run_on_layouts
 from mrpp_agents.policy import TorchPolicy
 from mrpp_agents.pretrained import pretrained_path
@@ -39,7 +40,6 @@ from mrpp_agents.rl import (
 )
 from mrpp_agents.safety import SafeSequentialPolicy
 from mrpp_env import STOP_ACTION, MRPPTeamEnv
-from mrpp_env.cli import main
 from mrpp_env.graph import graph_from_observations
 from mrpp_env.metrics import summarize
 

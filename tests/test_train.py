@@ -122,7 +122,7 @@ def test_bad_training_config_names_the_field() -> None:
 
 
 def test_train_cli(data, tmp_path, capsys) -> None:
-    from mrpp_env.cli import main
+    from mrpp_agents.cli import main
 
     args = ["train", "--model", "geognn", "--hops", "1", "--data", str(data)]
     args += ["--out", str(tmp_path / "run"), "--epochs", "1", "--iterations", "2"]
