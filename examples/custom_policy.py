@@ -1,12 +1,16 @@
-"""Plug in your own team policy and compare it with the expert on the same worlds.
+"""Plug in your own team function and compare it with the expert on the same worlds.
 
     python examples/custom_policy.py [--maps 5] [--gif out/custom.gif]
+    mrpp evaluate --policy examples/custom_policy.py:goal_seeking_policy --safety off --maps 5
 
 A team policy is any callable ``policy(observations, infos) -> {agent: action}`` over the
-live agents. The one below uses only what a robot observes: it heads along its
-``goal`` vector, picks the 8-direction move closest to it whose lidar ray is clear for
-one step, and stops when nothing is clear. Both policies run on the same seeded worlds
-(``reset(options={"layout": ...})``), so the printed rows are paired comparisons.
+live agents (the form :func:`mrpp_env.run_episode` takes). The one below uses only what a
+robot observes: it heads along its ``goal`` vector, picks the 8-direction move closest
+to it whose lidar ray is clear for one step, and stops when nothing is clear.
+:func:`mrpp_agents.evaluate.evaluate` takes such a function as it is; both policies run
+on the evaluation's seeded worlds, so the printed rows are paired comparisons, each with
+a 95 % bootstrap interval over the worlds. The function does its own obstacle check, so
+it runs without the safety layer here (``safety=False``).
 """
 
 from __future__ import annotations
@@ -16,7 +20,7 @@ import argparse
 import numpy as np
 
 import mrpp_env
-from mrpp_env.episode import expert_policy
+from mrpp_agents.evaluate import evaluate, evaluation_layouts
 
 CLEARANCE = 0.5 + 0.2 + 0.1  # one step + robot radius + margin, metres
 
@@ -37,20 +41,22 @@ def main() -> None:
     parser.add_argument("--maps", type=int, default=5)
     parser.add_argument("--gif", default=None, help="also write the first custom episode")
     args = parser.parse_args()
-    config = mrpp_env.EnvConfig(map_type="complex")
-    rng = np.random.default_rng(123)
-    layouts = [mrpp_env.generate_world(config, rng) for _ in range(args.maps)]
-    for name, policy in (("expert", expert_policy), ("goal-seeking", goal_seeking_policy)):
-        env = mrpp_env.parallel_env(config)
-        rows = [mrpp_env.run_episode(env, policy, options={"layout": w}) for w in layouts]
-        sr = np.mean([m.success_rate for m in rows])
-        ft = np.nanmean([m.flowtime_increase_success for m in rows])
-        col = np.mean([m.collisions_per_robot for m in rows])
-        print(f"{name:>12}: success {sr:.2f}  flowtime +{ft:.1%}  collisions/robot {col:.2f}")
+    for name, policy in (("expert", "expert"), ("goal-seeking", goal_seeking_policy)):
+        result = evaluate(policy, map_type="complex", maps=args.maps, safety=False, progress=False)
+        sr, ft, col = (
+            result.summary[k]
+            for k in ("success_rate", "flowtime_increase_success", "collisions_per_robot")
+        )
+        print(
+            f"{name:>12}: success {sr['value']:.2f} [{sr['ci_low']:.2f}, {sr['ci_high']:.2f}]  "
+            f"flowtime {ft['value']:+.1%}  collisions/robot {col['value']:.2f}"
+        )
     if args.gif:
+        config = mrpp_env.EnvConfig(map_type="complex", expert_labels=False)
         env = mrpp_env.parallel_env(config, render_mode="rgb_array")
+        layout = evaluation_layouts(config, 1)[0]
         _, path = mrpp_env.save_episode_gif(
-            env, args.gif, goal_seeking_policy, options={"layout": layouts[0]}
+            env, args.gif, goal_seeking_policy, options={"layout": layout}
         )
         print(f"wrote {path}")
 

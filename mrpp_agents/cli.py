@@ -106,6 +106,7 @@ def _build_train(parser: argparse.ArgumentParser, options: Options) -> Handler:
         "hops": Flag(help="interaction layers"),
         "model_options": Flag(
             names=("--option",),
+            pairs=True,
             help="model option KEY=VALUE, e.g. edge_basis=rbf (repeatable)",
             shown_default="none",
         ),
@@ -203,6 +204,7 @@ FINETUNE_FLAGS: dict[str, Flag] = {
     "team_reward": Flag(help="how robot rewards make the team reward"),
     "env_overrides": Flag(
         names=("--env",),
+        pairs=True,
         help="EnvConfig override KEY=VALUE, e.g. n_robots=8 (repeatable)",
         shown_default="none",
     ),

@@ -33,8 +33,9 @@ Metrics
 Threads (why one by default)
     A team step runs the policy on ~15 robots: small convolutions that two torch threads
     barely speed up on an idle machine, while on a loaded one the threads wait on each
-    other at every operator (measured: 436 ms against 31 ms per GeoGNN forward with the
-    two cores busy; ``benchmarks/eval_speed.py``). So torch runs with ``threads`` = 1
+    other at every operator (measured on the shared 2-core machine with GeoGNN: 449
+    against 25 ms per team step, and 1526 against 182 ms with both cores busy;
+    ``benchmarks/eval_speed.py``). So torch runs with ``threads`` = 1
     per process by default, in this process for the duration of the call (restored
     afterwards) and in every worker. Use ``workers`` to use more cores.
 Parallelism

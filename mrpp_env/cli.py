@@ -124,6 +124,8 @@ class Flag:
         metavar: placeholder in the usage line.
         shown_default: the default shown in ``--help`` when it is not the parameter's.
         skip: leave the parameter out of the command line.
+        pairs: always parse repeatable ``KEY=VALUE`` into a dict, whatever the type
+            annotation says (for fields that store their mapping in another form).
     """
 
     names: tuple[str, ...] = ()
@@ -135,6 +137,15 @@ class Flag:
     metavar: str | None = None
     shown_default: Any = MISSING
     skip: bool = False
+    pairs: bool = False
+
+
+def _pairs(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """Repeated ``KEY=VALUE`` → dict (JSON lists become tuples: configs want tuples)."""
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in pairs}
+
+
+_PAIRS = {"type": None, "action": "append", "metavar": "KEY=VALUE"}
 
 
 def dataclass_params(cls: type) -> list[Param]:
@@ -209,7 +220,7 @@ def _word(value: Any) -> str:
     if isinstance(value, dict):
         return ",".join(f"{k}={v}" for k, v in value.items()) if value else "none"
     if dataclasses.is_dataclass(value):
-        return "its defaults"
+        return ",".join(f"{f.name}={getattr(value, f.name)}" for f in dataclasses.fields(value))
     return str(value)
 
 
@@ -283,6 +294,8 @@ class _Spec:
 def _spec(param: Param, flag: Flag) -> _Spec:
     if flag.switch is not None:
         return _Spec({"action": "store_const", "const": flag.switch})
+    if flag.pairs:
+        return _Spec({**_PAIRS, "type": key_value}, _pairs)
     annotation, optional = _strip_optional(param.annotation)
     if annotation is Any and param.default not in (MISSING, None):
         annotation = type(param.default)  # unannotated: the default's type
@@ -311,7 +324,7 @@ def _spec(param: Param, flag: Flag) -> _Spec:
         nested = annotation if dataclasses.is_dataclass(annotation) else None
 
         def finish(pairs: list[tuple[str, Any]]) -> Any:
-            values = {k: tuple(v) if isinstance(v, list) else v for k, v in pairs}
+            values = _pairs(pairs)
             if nested is None:
                 return values
             known = {f.name for f in dataclasses.fields(nested)}
@@ -325,7 +338,7 @@ def _spec(param: Param, flag: Flag) -> _Spec:
                 return base.replace(**values)
             return dataclasses.replace(base, **values)
 
-        return _Spec({"type": key_value, "action": "append", "metavar": "KEY=VALUE"}, finish)
+        return _Spec({**_PAIRS, "type": key_value}, finish)
     if origin in (tuple, list, collections.abc.Iterable, collections.abc.Sequence):
         item = args[0] if args else str
         convert = {int: _int, float: _float}.get(item, str)
@@ -407,7 +420,7 @@ class Options:
                 **kwargs,
             )
         self._fields.setdefault(param.owner, []).append((param.name, dest, spec))
-        shown_name = dest if flag.positional else names[0]
+        shown_name = (flag.metavar or param.name.upper()) if flag.positional else names[0]
         self._flags[param.key] = shown_name
         self._bare.setdefault(param.name, shown_name)
         if kwargs.get("metavar") == "KEY=VALUE" and dataclasses.is_dataclass(
@@ -590,13 +603,33 @@ DEMO_DEFAULTS: dict[str, Any] = {"map_type": "complex"}
 """EnvConfig values of ``demo`` that differ from :class:`mrpp_env.EnvConfig`'s defaults."""
 
 ENV_FLAGS: dict[str, Flag] = {
-    "n_robots": Flag(names=("--robots", "--n-robots"), help="robots in the team"),
+    "arena_size": Flag(help="side of the square arena, m"),
     "n_obstacles": Flag(names=("--obstacles", "--n-obstacles"), help="rectangular obstacles"),
+    "obstacle_lengths": Flag(help="obstacle lengths drawn uniformly from, m"),
+    "obstacle_width": Flag(help="obstacle width, m"),
     "map_type": Flag(help="obstacle angles: simple (0, pi/2, pi) or complex (uniform)"),
     "placement": Flag(help="starts: random in free space, or a compact grid"),
+    "n_robots": Flag(names=("--robots", "--n-robots"), help="robots in the team"),
+    "robot_radius": Flag(help="robot disc radius, m"),
+    "placement_clearance": Flag(help="free space around starts and goals beyond the radius, m"),
+    "grid_spacing": Flag(help="lattice spacing of grid placement, m"),
+    "l_step": Flag(help="length of one move, m"),
+    "goal_tolerance": Flag(help="distance to the goal that counts as reached, m"),
     "max_cycles": Flag(help="lifetime in steps"),
+    "lidar_rays": Flag(help="lidar rays over 360 degrees"),
+    "lidar_range": Flag(help="lidar range, m"),
+    "r_fov": Flag(help="field-of-view radius of the local map, m"),
+    "r_com": Flag(help="communication radius, m"),
+    "local_map_size": Flag(help="local map cells per side"),
+    "map_fov_arc": Flag(help="also draw the max-range FOV arc into map channel 0"),
+    "planner": Flag(help="expert planner: exact visibility graph, or the paper's grid"),
+    "planner_margin": Flag(help="expert's clearance beyond the robot radius, m"),
+    "grid_resolution": Flag(help="cell size of the grid planner, m"),
     "expert_labels": Flag(help="compute the expert action of every robot each step"),
-    "reward": Flag(help="RewardConfig weights, e.g. goal=5 (repeatable)"),
+    "physics_substeps": Flag(help="pymunk substeps per step"),
+    "settle_substeps": Flag(help="zero-velocity substeps that resolve contacts"),
+    "max_world_attempts": Flag(help="tries to draw a world with a valid placement"),
+    "reward": Flag(help="RewardConfig weight KEY=VALUE, e.g. goal=5 (repeatable)"),
 }
 """Spellings and help of :class:`mrpp_env.EnvConfig` options (the rest are derived)."""
 

@@ -162,6 +162,17 @@ def test_options_are_derived_from_dataclass_fields() -> None:
         parser.parse_args(["--kind", "c"])
 
 
+def test_pairs_flag_reads_key_values_whatever_the_annotation() -> None:
+    parser = argparse.ArgumentParser()
+    options = Options()
+    param = Param("Cfg", "overrides", tuple[tuple[str, int], ...], ())
+    options.add(parser, [param], {"overrides": Flag(names=("--env",), pairs=True)})
+    args = parser.parse_args(["--env", "n_robots=3", "--env", "lengths=[1, 2]"])
+    assert options.given(args, "Cfg") == {"overrides": {"n_robots": 3, "lengths": (1, 2)}}
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--env", "no-equals-sign"])
+
+
 def test_a_new_config_field_and_a_changed_default_appear_by_themselves(monkeypatch) -> None:
     cli = _agents_cli()
     from mrpp_agents import train as train_module

@@ -41,3 +41,23 @@ def test_custom_policy_example_runs(tmp_path) -> None:
         timeout=300,
     )
     assert "goal-seeking: success" in result.stdout
+
+
+def test_examples_policies_evaluate_from_the_command_line(tmp_path, capsys) -> None:
+    """``mrpp evaluate --policy examples/FILE.py:ATTR`` — a Policy class and a team function."""
+    import pytest
+
+    pytest.importorskip("torch")
+    from mrpp_agents.cli import main as mrpp
+
+    small = ["--maps", "1", "--env", "n_robots=3", "--env", "n_obstacles=5"]
+    for spec, safety in (
+        ("plug_in_policy.py:TowardGoal", "on"),
+        ("custom_policy.py:goal_seeking_policy", "off"),
+    ):
+        out = tmp_path / spec.split(".")[0]
+        argv = ["evaluate", "--policy", str(ROOT / "examples" / spec), "--safety", safety]
+        assert mrpp([*argv, *small, "--out", str(out)]) == 0
+        data = json.loads((out / "evaluation.json").read_text())
+        assert data["safety"] is (safety == "on") and len(data["per_map"][0]["reached"]) == 3
+        assert "success_rate" in capsys.readouterr().out
