@@ -441,8 +441,10 @@ class Options:
                 out[name] = spec.finish(values[dest])
         return out
 
-    def flag_for(self, message: str) -> str | None:
-        """The option a validation message is about, if it names one of ours."""
+    def flag_for(self, message: str, args: argparse.Namespace | None = None) -> str | None:
+        """The option a validation message is about: one whose ``Owner.field`` (or the
+        config it takes ``KEY=VALUE`` of, or a bare parameter name at the start) the
+        message names, else one whose given path or text value it quotes."""
         found = [(message.find(key), flag) for key, flag in self._flags.items() if key in message]
         if found:
             return min(found)[1]
@@ -452,7 +454,14 @@ class Options:
         match = re.match(r"(\w+)[\s=:]", message)  # "snapshots must be ...", "policy file ..."
         if match and match.group(1) in self._bare:
             return self._bare[match.group(1)]
-        return None
+        quoted = []  # e.g. "/data/x/manifest.json: no manifest" quotes --data's value
+        values = vars(args) if args is not None else {}
+        for owner, fields in self._fields.items():
+            for name, dest, _ in fields:
+                value = values.get(dest)
+                if isinstance(value, (str, Path)) and len(str(value)) > 1 and str(value) in message:
+                    quoted.append((len(str(value)), self._flags[f"{owner}.{name}"]))
+        return max(quoted)[1] if quoted else None
 
 
 # ---------------------------------------------------------------------------- commands
@@ -563,6 +572,7 @@ def run_cli(
     argv = list(sys.argv[1:] if argv is None else argv)
     chosen = _selected(argv, [c.name for c in commands])
     options = Options()
+    args = None
     try:
         parser, handler = build_parser(prog, commands, chosen, options, description)
         try:
@@ -582,7 +592,7 @@ def run_cli(
         return 1
     except ValueError as error:  # bad configuration: one clear line, no traceback
         text = " ".join(str(error).split())
-        flag = options.flag_for(text)
+        flag = options.flag_for(text, args)
         prefix = f"argument {flag}: " if flag and not text.startswith(flag) else ""
         print(f"{prog}: error: {prefix}{text}", file=sys.stderr)
         return 2

@@ -267,6 +267,15 @@ def test_bad_input_is_one_line_naming_the_option(argv, needle, capsys) -> None:
     assert needle in err[0]
 
 
+def test_an_error_quoting_a_given_path_names_its_option(tmp_path, capsys) -> None:
+    cli = _agents_cli()
+    missing = tmp_path / "no-data-here"
+    argv = ["train", "--model", "cnn", "--data", str(missing), "--out", str(tmp_path / "run")]
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"mrpp: error: argument --data: {missing}")
+
+
 def test_cuda_on_a_cpu_build_says_so(capsys) -> None:
     cli = _agents_cli()
     import torch
