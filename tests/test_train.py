@@ -142,7 +142,7 @@ def test_resume_refuses_what_it_cannot_honour(data, tmp_path, capsys) -> None:
         train("cnn", data, run, config={"epochs": 1}, resume=True, progress=False)
     with pytest.raises(CheckpointError, match="already holds a run"):
         train("cnn", data, run, hops=2, config=short, progress=False)
-    from mrpp_env.cli import main
+    from mrpp_agents.cli import main
 
     capsys.readouterr()
     args = ["train", "--model", "cnn", "--data", str(data), "--out", str(run), "--resume"]
@@ -184,7 +184,7 @@ def test_bad_training_config_names_the_field() -> None:
 
 
 def test_train_cli(data, tmp_path, capsys) -> None:
-    from mrpp_env.cli import main
+    from mrpp_agents.cli import main
 
     args = ["train", "--model", "geognn", "--hops", "1", "--data", str(data)]
     args += ["--out", str(tmp_path / "run"), "--epochs", "1", "--iterations", "2"]
