@@ -120,7 +120,7 @@ def test_evaluate_cli_rejects_unknown_policy(capsys) -> None:
 
     assert main(["evaluate", "--policy", "no-such-run", "--maps", "1"]) == 2
     err = capsys.readouterr().err
-    assert "argument --policy: policy must be expert, cnn-pretrained" in err
+    assert "argument --policy: policy must be expert, greedy, greedy-safe, cnn-pretrained" in err
     assert "a run directory, FILE.py:ATTR or MODULE:ATTR; got 'no-such-run'" in err
 
 

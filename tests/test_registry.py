@@ -93,7 +93,10 @@ def test_every_form_resolves(user_file) -> None:
 @pytest.mark.parametrize(
     "spec, needle",
     [
-        ("nope", "policy must be expert, cnn-pretrained, geognn-pretrained, a run directory"),
+        (
+            "nope",
+            "policy must be expert, greedy, greedy-safe, cnn-pretrained, geognn-pretrained, a run",
+        ),
         ("missing.py:x", "policy file 'missing.py' of 'missing.py:x' does not exist"),
         ("no_such_module_xyz:x", "policy module 'no_such_module_xyz' of"),
         ("mrpp_agents.policy:Nope", "has no attribute 'Nope'"),
