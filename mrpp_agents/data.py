@@ -106,6 +106,7 @@ NODE_FIELDS: tuple[str, ...] = (
     "neighbor_offset",
     "labels",
     "distance",
+    "costs",
 )
 
 
@@ -122,6 +123,8 @@ class TeamSample:
         neighbor_offset: (K, N, 2) float32 (dx, dy) to those teammates in metres.
         labels: (K,) int64 expert actions (0-7 directions, 8 stop).
         distance: (K,) float32 geodesic distance to goal in metres.
+        costs: (K, 9) float32 geodesic cost of each action in metres (``inf`` for a
+            colliding move; :func:`mrpp_env.planner.expert_decisions`).
         edge_index: (2, E) int64 node-local (0..K-1); row 0 source j, row 1 target i.
         edge_attr: (E, 2) float32 (r_ij metres, theta_ij radians in (-pi, pi]).
         world: global world id; step: env step of the state; index: index in the split.
@@ -135,6 +138,7 @@ class TeamSample:
     neighbor_offset: torch.Tensor
     labels: torch.Tensor
     distance: torch.Tensor
+    costs: torch.Tensor
     edge_index: torch.Tensor
     edge_attr: torch.Tensor
     world: int
@@ -164,6 +168,7 @@ class TeamSample:
             neighbor_offset=torch.from_numpy(obs.neighbor_offset),
             labels=torch.from_numpy(snapshot.labels[ids].astype(np.int64)),
             distance=torch.from_numpy(snapshot.distance[ids].astype(np.float32)),
+            costs=torch.from_numpy(np.ascontiguousarray(snapshot.costs[ids], dtype=np.float32)),
             edge_index=torch.from_numpy(np.ascontiguousarray(graph.edge_index, dtype=np.int64)),
             edge_attr=torch.from_numpy(np.ascontiguousarray(graph.edge_attr, dtype=np.float32)),
             world=int(snapshot.world),
@@ -178,7 +183,8 @@ class TeamBatch:
 
     Attributes:
         robot_ids, local_map, lidar, goal, neighbor_mask, neighbor_offset, labels,
-            distance: the :class:`TeamSample` node tensors concatenated, (sum K, ...).
+            distance, costs: the :class:`TeamSample` node tensors concatenated,
+            (sum K, ...).
         edge_index: (2, sum E) int64 batch-global node indices (source row 0, target
             row 1); edges never join two teams.
         edge_attr: (sum E, 2) float32 (r_ij metres, theta_ij radians).
@@ -196,6 +202,7 @@ class TeamBatch:
     neighbor_offset: torch.Tensor
     labels: torch.Tensor
     distance: torch.Tensor
+    costs: torch.Tensor
     edge_index: torch.Tensor
     edge_attr: torch.Tensor
     batch: torch.Tensor

@@ -156,6 +156,7 @@ def test_collate_synthetic_edge_free_and_empty_team():
             neighbor_offset=torch.zeros(k, 3, 2),
             labels=torch.randint(0, 9, (k,)),
             distance=torch.rand(k),
+            costs=torch.rand(k, 9),
             edge_index=torch.stack([src, (src + 1) % max(k, 1)]).long().reshape(2, e),
             edge_attr=torch.rand(e, 2),
             world=0,

@@ -19,6 +19,8 @@ from mrpp_env.datasets import DatasetReader, ShardError, generate_dataset
 from mrpp_env.datasets import generate as gen
 from mrpp_env.datasets.shards import read_shard, write_shard
 from mrpp_env.datasets.stats import dataset_stats, write_report
+from mrpp_env.geometry import ACTION_DIRECTIONS
+from mrpp_env.planner import move_collides
 
 SMALL = mrpp_env.EnvConfig(n_robots=6, n_obstacles=12)
 
@@ -191,7 +193,7 @@ def test_reader_detects_tampered_shard_and_manifest_version(tmp_path) -> None:
     manifest = json.loads((tmp_path / "manifest.json").read_text())
     manifest["format_version"] = 0
     (tmp_path / "manifest.json").write_text(json.dumps(manifest))
-    with pytest.raises(ShardError, match="format version 0"):
+    with pytest.raises(ShardError, match="format version 0.*mrpp generate.*9 action costs"):
         DatasetReader(tmp_path)
 
 
@@ -230,7 +232,30 @@ def test_stored_labels_and_observations_equal_the_envs(tmp_path, source) -> None
             checked += 1
         graph = snap.graph()
         assert graph.num_nodes == len(team.robot_ids)
+        _check_costs(env, snap)
     assert checked >= 6
+
+
+def _check_costs(env, snap) -> None:
+    """Stored action costs = l_step + the env's geodesic distance after each move (inf
+    for a colliding move), and the label is their argmin over the moves."""
+    cfg = env.config
+    for robot in np.flatnonzero(snap.active):
+        costs = snap.costs[robot].astype(np.float64)
+        moves = snap.positions[robot] + cfg.l_step * ACTION_DIRECTIONS
+        expected = cfg.l_step + env.distance_field.distance(moves, np.full(9, robot))
+        blocked = move_collides(
+            snap.positions[robot : robot + 1],
+            snap.obstacles,
+            cfg.arena_size,
+            cfg.robot_radius,
+            cfg.l_step,
+        )[0]
+        expected[blocked] = np.inf
+        np.testing.assert_allclose(costs, expected, rtol=1e-6)
+        assert np.isfinite(costs[:8]).any()
+        assert snap.labels[robot] == int(np.argmin(costs[:8]))
+    assert np.isnan(snap.costs[~snap.active]).all()
 
 
 def test_rollout_snapshots_replay_from_their_world(tmp_path) -> None:

@@ -23,7 +23,10 @@ Splits
 Sample
     One snapshot = the world's obstacles and, per robot, its episode start (equal to
     its position for "snapshot" data sets), position, goal, whether it is live, its float32 lidar ranges, which teammates it sees (line of sight), its
-    expert label and its geodesic distance to goal. Observations (local maps included)
+    expert label, its geodesic distance to goal and the geodesic cost of each of its 9
+    actions (:func:`mrpp_env.planner.expert_decisions`: ``l_step + d`` after the move,
+    ``inf`` for a colliding move; the tie-aware accuracy and the regret of a prediction
+    are read from them). Observations (local maps included)
     and the communication graph are re-assembled from these at load time, bit-exactly
     (:func:`mrpp_env.observation.assemble_observations`): storing the 3×40×40 maps would
     cost 19 KB per robot, the lidar costs ~0.7 KB per robot after shuffle + zlib.
@@ -74,7 +77,7 @@ from mrpp_env.datasets.shards import (
 from mrpp_env.env import MRPPParallelEnv
 from mrpp_env.geometry import obstacle_segments, wall_segments
 from mrpp_env.observation import ObservationBuilder
-from mrpp_env.planner import expert_actions
+from mrpp_env.planner import expert_decisions
 from mrpp_env.world import generate_placement, generate_world_with_field
 
 DATASETS: dict[str, tuple[str, str]] = {
@@ -157,6 +160,7 @@ def _team_record(
     active: np.ndarray,
     labels: np.ndarray,
     distance: np.ndarray,
+    costs: np.ndarray,
     step: int,
 ) -> dict[str, np.ndarray]:
     """Arrays of one snapshot; rows of inactive robots hold zeros / -1 / nan."""
@@ -174,6 +178,7 @@ def _team_record(
         "visible": visible,
         "labels": np.where(active, labels, -1).astype(np.int8),
         "distance": np.where(active, distance, np.nan).astype(np.float32),
+        "costs": np.where(active[:, None], costs, np.nan).astype(np.float32),
         "step": np.int32(step),
     }
 
@@ -194,7 +199,7 @@ def world_snapshots(
         for k in range(count):
             if k:
                 layout, field = generate_placement(config, layout.obstacles, rng)
-            labels, distance = expert_actions(
+            labels, distance, costs = expert_decisions(
                 field, layout.starts, np.arange(n), layout.obstacles, config
             )
             records.append(
@@ -207,6 +212,7 @@ def world_snapshots(
                     everyone,
                     labels,
                     distance,
+                    costs,
                     0,
                 )
             )
@@ -217,9 +223,19 @@ def world_snapshots(
     picks = np.sort(rng.choice(len(states), size=count, replace=len(states) < count))
     for t in picks:
         positions, active, labels, distance = states[t]
+        _, _, costs = expert_decisions(field, positions, np.arange(n), layout.obstacles, config)
         records.append(
             _team_record(
-                config, builder, layout.starts, positions, layout.goals, active, labels, distance, t
+                config,
+                builder,
+                layout.starts,
+                positions,
+                layout.goals,
+                active,
+                labels,
+                distance,
+                costs,
+                t,
             )
         )
     return layout.obstacles, records

@@ -18,7 +18,13 @@ import numpy as np
 
 from mrpp_env.config import EnvConfig
 from mrpp_env.datasets.generate import MANIFEST, SPLITS
-from mrpp_env.datasets.shards import FORMAT_VERSION, ShardError, file_sha256, read_shard
+from mrpp_env.datasets.shards import (
+    FORMAT_VERSION,
+    REGENERATE_HINT,
+    ShardError,
+    file_sha256,
+    read_shard,
+)
 from mrpp_env.graph import CommGraph, communication_graph
 from mrpp_env.observation import TeamObservation, assemble_observations
 
@@ -39,6 +45,9 @@ class Snapshot:
         visible: (N, N) bool teammates in line of sight within r_fov.
         labels: (N,) int8 expert actions, -1 for inactive robots.
         distance: (N,) float32 geodesic distance to goal (nan for inactive robots).
+        costs: (N, 9) float32 geodesic cost of each action in metres
+            (:func:`mrpp_env.planner.expert_decisions`; ``inf`` for a colliding move,
+            nan rows for inactive robots).
         step: env step of the state (0 for "snapshot" data sets).
     """
 
@@ -53,6 +62,7 @@ class Snapshot:
     visible: np.ndarray
     labels: np.ndarray
     distance: np.ndarray
+    costs: np.ndarray
     step: int
 
     @property
@@ -103,7 +113,7 @@ class DatasetReader:
         if manifest.get("format_version") != FORMAT_VERSION:
             raise ShardError(
                 f"{path}: format version {manifest.get('format_version')!r}, this package "
-                f"reads {FORMAT_VERSION}; regenerate the data set"
+                f"reads {FORMAT_VERSION}; {REGENERATE_HINT}"
             )
         if not manifest.get("complete"):
             raise ShardError(f"{path}: generation did not finish; rerun it to resume")
@@ -179,5 +189,6 @@ def snapshot_from_arrays(config: EnvConfig, arrays: dict[str, np.ndarray], row: 
         visible=arrays["visible"][row],
         labels=arrays["labels"][row],
         distance=arrays["distance"][row],
+        costs=arrays["costs"][row],
         step=int(arrays["step"][row]),
     )

@@ -33,7 +33,13 @@ from typing import Any
 import numpy as np
 
 MAGIC = b"MRPPSHRD"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""Version 2 (this release) adds each robot's 9 action costs (``costs``) to every
+snapshot; version 1 shards lack them and are refused with the fix (regenerate)."""
+REGENERATE_HINT = (
+    "regenerate the data set into a new folder with `mrpp generate` (format 2 stores each "
+    "robot's 9 action costs, for tie-aware accuracy and regret)"
+)
 _PREFIX = struct.Struct("<8sIQ")
 
 
@@ -141,7 +147,7 @@ def _read(path: Path, payload: bool) -> tuple[dict[str, Any], bytes]:
             if version != FORMAT_VERSION:
                 raise ShardError(
                     f"{path}: shard format version {version}, this package reads version "
-                    f"{FORMAT_VERSION}; regenerate the data set"
+                    f"{FORMAT_VERSION}; {REGENERATE_HINT}"
                 )
             raw_header = f.read(hlen)
             if len(raw_header) < hlen:

@@ -80,7 +80,7 @@ still make moves that do not increase the penetration; in free space the rule is
 exactly the swept-disc test.
 """
 
-from mrpp_env.planner.expert import expert_actions, move_collides
+from mrpp_env.planner.expert import expert_actions, expert_decisions, move_collides
 from mrpp_env.planner.field import DistanceField, build_distance_field
 from mrpp_env.planner.grid import GridPlanner, fine_grid_reference_distance
 from mrpp_env.planner.visibility import VisibilityGraphPlanner
@@ -91,6 +91,7 @@ __all__ = [
     "VisibilityGraphPlanner",
     "build_distance_field",
     "expert_actions",
+    "expert_decisions",
     "fine_grid_reference_distance",
     "move_collides",
 ]

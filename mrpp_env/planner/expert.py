@@ -208,6 +208,30 @@ def expert_actions(
         actions (N,) int64 in ``0..8`` and distance_to_goal (N,) float64, the field's
         distance at the current positions (metres, inf if unreachable).
     """
+    actions, distance, _ = expert_decisions(field, positions, goal_ids, obstacles, config)
+    return actions, distance
+
+
+def expert_decisions(
+    field: DistanceField,
+    positions: np.ndarray,
+    goal_ids: np.ndarray,
+    obstacles: np.ndarray,
+    config: EnvConfig,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`expert_actions` plus the cost of every candidate action.
+
+    The cost of an action is the geodesic length of the path it starts, in metres:
+    ``l_step + d(p + l_step·dir_a, G)`` for a move, ``inf`` for a colliding move,
+    ``l_step + d(p, G)`` for stop (a step spent without progress), and 0 for stop
+    within ``goal_tolerance`` of the goal. The label is the argmin over the non-colliding
+    moves (stop only as :func:`expert_actions` says), so ``costs[label]`` is the least
+    cost whenever the label is a move. These costs give tie-aware accuracy (a predicted
+    move whose cost is within 2 cm of the least) and regret in metres.
+
+    Returns:
+        actions (N,) int64, distance_to_goal (N,) float64 and costs (N, 9) float64.
+    """
     positions = np.ascontiguousarray(positions, dtype=np.float64).reshape(-1, 2)
     goal_ids = np.ascontiguousarray(goal_ids, dtype=np.int64).reshape(-1)
     obstacles = np.ascontiguousarray(obstacles, dtype=np.float64).reshape(-1, 5)
@@ -240,7 +264,11 @@ def expert_actions(
         actions,
         distance,
     )
-    return actions, distance
+    costs = cost.reshape(n, a_count) + float(config.l_step)
+    costs[collides] = np.inf
+    at_goal = np.hypot(*(positions - goals[goal_ids]).T) <= config.goal_tolerance
+    costs[at_goal, STOP_ACTION] = 0.0
+    return actions, distance, costs
 
 
 @njit
