@@ -49,6 +49,7 @@ from mrpp_agents.checkpoint import BEST_FILE, LAST_FILE, load_state, sha256_file
 from mrpp_agents.data import TeamBatch, TeamSnapshotDataset, make_loader
 from mrpp_agents.nn import PolicyNet
 from mrpp_agents.rundir import ResumeError, RunDir, deterministic, resume_settings
+from mrpp_env.action_metrics import METRICS, Predictions
 from mrpp_env.config import EnvConfig
 from mrpp_env.validation import check_float, check_int
 
@@ -158,18 +159,27 @@ def _forward(net: PolicyNet, batch: TeamBatch) -> torch.Tensor:
 
 @torch.no_grad()
 def evaluate(net: PolicyNet, loader, device: str | torch.device) -> dict[str, float]:
-    """Mean cross-entropy and accuracy over every live robot of ``loader``'s split."""
+    """Mean cross-entropy, accuracy, tie-aware accuracy (within 2 cm) and regret (metres)
+    over every live robot of ``loader``'s split (:mod:`mrpp_env.action_metrics`)."""
     net.eval()
-    loss_sum, correct, total = 0.0, 0, 0
+    loss_sum, total = 0.0, 0
+    sums = dict.fromkeys(METRICS, 0.0)
     for batch in loader:
         batch = batch.to(device)
         logits = _forward(net, batch)
         loss_sum += float(F.cross_entropy(logits, batch.labels, reduction="sum"))
-        correct += int((logits.argmax(dim=1) == batch.labels).sum())
+        scored = Predictions(
+            actions=logits.argmax(dim=1).cpu().numpy(),
+            labels=batch.labels.cpu().numpy(),
+            costs=batch.costs.cpu().numpy(),
+            worlds=batch.worlds[batch.batch].cpu().numpy(),
+        )
+        for name, values in scored.per_robot().items():
+            sums[name] += float(values.sum())
         total += int(batch.labels.numel())
     if total == 0:
-        return {"loss": float("nan"), "accuracy": float("nan"), "robots": 0}
-    return {"loss": loss_sum / total, "accuracy": correct / total, "robots": total}
+        return {"loss": float("nan"), **dict.fromkeys(METRICS, float("nan")), "robots": 0}
+    return {"loss": loss_sum / total, **{k: v / total for k, v in sums.items()}, "robots": total}
 
 
 def _epoch_batches(dataset: TeamSnapshotDataset, cfg: TrainConfig, epoch: int):
@@ -343,6 +353,8 @@ def _train(
     test = evaluate(net, make_loader(data, "test", batch_size=64, shuffle=False), device)
     result = {
         "test_accuracy": test["accuracy"],
+        "test_accuracy_2cm": test["accuracy_2cm"],
+        "test_regret_m": test["regret_m"],
         "test_loss": test["loss"],
         "test_robots": test["robots"],
         "best_val_accuracy": best_accuracy,
