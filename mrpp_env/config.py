@@ -28,10 +28,12 @@ from mrpp_env.validation import check_bool, check_choice, check_float, check_int
 MapType = Literal["simple", "complex"]
 Placement = Literal["random", "grid"]
 Planner = Literal["visibility", "grid"]
+GoalObservation = Literal["clipped", "exact"]
 
 MAP_TYPES: tuple[str, ...] = ("simple", "complex")
 PLACEMENTS: tuple[str, ...] = ("random", "grid")
 PLANNERS: tuple[str, ...] = ("visibility", "grid")
+GOAL_OBSERVATIONS: tuple[str, ...] = ("clipped", "exact")
 
 
 @dataclass(frozen=True)
@@ -100,6 +102,12 @@ class EnvConfig:
         distance < r_com). ``map_fov_arc`` also draws the max-range FOV arc of rays
         that hit nothing into map channel 0 (the paper's "boundaries of the field of
         view" read literally); by default channel 0 holds only lidar hits.
+        ``goal_observation`` "clipped" (the paper's, the default): a goal beyond
+        ``r_fov`` is seen as its direction only (the ``goal`` vector shortened to
+        ``r_fov``, the goal channel's border cell along the bearing at 1.0); "exact": a
+        robot tracking a goal knows where it is — the ``goal`` vector is the true offset
+        and the border cell holds ``r_fov / distance`` (in (0, 1)), so the map encodes
+        the distance too (:func:`mrpp_env.observation.decode_goal_channel`).
     Expert
         ``planner`` "visibility" (exact geodesic over obstacles inflated by
         ``robot_radius + planner_margin``) or "grid" (the paper's planner on a
@@ -146,6 +154,7 @@ class EnvConfig:
     r_com: float = 5.0
     local_map_size: int = 40
     map_fov_arc: bool = False
+    goal_observation: GoalObservation = "clipped"
     planner: Planner = "visibility"
     planner_margin: float = 0.1
     grid_resolution: float = 0.05
@@ -183,6 +192,7 @@ class EnvConfig:
         check_float(o, "r_com", self.r_com, 0.0)
         check_int(o, "local_map_size", self.local_map_size, 1)
         check_bool(o, "map_fov_arc", self.map_fov_arc)
+        check_choice(o, "goal_observation", self.goal_observation, GOAL_OBSERVATIONS)
         check_choice(o, "planner", self.planner, PLANNERS)
         check_float(o, "planner_margin", self.planner_margin, 0.0, strict=False)
         check_float(o, "grid_resolution", self.grid_resolution, 0.0, high=self.arena_size / 4)

@@ -13,10 +13,12 @@ key                shape         meaning
                                  within ``r_fov`` in line of sight (obstacles occlude,
                                  teammates do not), the cell of their centre; ch 2 the goal
                                  cell when ``|goal| <= r_fov``, else the outermost cell of
-                                 the map along the goal bearing.
+                                 the map along the goal bearing (value 1, or with
+                                 ``goal_observation="exact"`` ``r_fov / |goal|``).
 ``lidar``          (R,)          ranges in metres, ``lidar_range`` where nothing is hit.
 ``goal``           (2,)          (dx, dy) to the goal in metres, shortened to length
-                                 ``r_fov`` when farther (direction only outside the FOV).
+                                 ``r_fov`` when farther (direction only outside the FOV;
+                                 ``goal_observation="exact"``: never shortened).
 ``neighbor_mask``  (N,)          1 for live teammates closer than ``r_com`` (indexed as
                                  ``possible_agents``; 0 for self and finished robots).
 ``neighbor_offset``(N, 2)        (dx, dy) to those teammates in metres, 0 elsewhere.
@@ -55,13 +57,14 @@ def observation_space(config: EnvConfig) -> spaces.Dict:
     d = config.local_map_size
     n = config.n_robots
     reach = max(config.r_com, config.r_fov)
+    goal_reach = config.r_fov if config.goal_observation == "clipped" else config.arena_size
     return spaces.Dict(
         {
             "local_map": spaces.Box(0.0, 1.0, shape=(3, d, d), dtype=np.float32),
             "lidar": spaces.Box(
                 0.0, config.lidar_range, shape=(config.lidar_rays,), dtype=np.float32
             ),
-            "goal": spaces.Box(-config.r_fov, config.r_fov, shape=(2,), dtype=np.float32),
+            "goal": spaces.Box(-goal_reach, goal_reach, shape=(2,), dtype=np.float32),
             "neighbor_mask": spaces.Box(0.0, 1.0, shape=(n,), dtype=np.float32),
             "neighbor_offset": spaces.Box(-reach, reach, shape=(n, 2), dtype=np.float32),
         }
@@ -103,7 +106,17 @@ def _cell(v, half, cell, d):
 
 @njit
 def _rasterise_kernel(
-    ranges, cos_t, sin_t, lidar_range, fov_arc, visible_offsets, visible_mask, goal_cells, half, out
+    ranges,
+    cos_t,
+    sin_t,
+    lidar_range,
+    fov_arc,
+    visible_offsets,
+    visible_mask,
+    goal_cells,
+    goal_values,
+    half,
+    out,
 ):
     k_rows, n_rays = ranges.shape
     d = out.shape[2]
@@ -125,7 +138,7 @@ def _rasterise_kernel(
                 cy = _cell(visible_offsets[row, j, 1], half, cell, d)
                 if 0 <= cx < d and 0 <= cy < d:
                     out[row, 1, cy, cx] = 1.0
-        out[row, 2, goal_cells[row, 1], goal_cells[row, 0]] = 1.0
+        out[row, 2, goal_cells[row, 1], goal_cells[row, 0]] = goal_values[row]
 
 
 def goal_cells(goal_offsets: np.ndarray, r_fov: float, d: int) -> np.ndarray:
@@ -142,6 +155,42 @@ def goal_cells(goal_offsets: np.ndarray, r_fov: float, d: int) -> np.ndarray:
     cell = 2.0 * r_fov / d
     idx = np.floor((g + r_fov) / cell).astype(np.int64)
     return np.clip(idx, 0, d - 1)
+
+
+def goal_channel_values(goal_offsets: np.ndarray, config: EnvConfig) -> np.ndarray:
+    """(K,) float64 value of each robot's goal cell: 1, or ``r_fov / |goal|`` beyond the
+    FOV when ``config.goal_observation == "exact"``."""
+    g = np.asarray(goal_offsets, dtype=np.float64).reshape(-1, 2)
+    dist = np.hypot(g[:, 0], g[:, 1])
+    if config.goal_observation == "clipped":
+        return np.ones(len(g))
+    return np.where(dist > config.r_fov, config.r_fov / np.maximum(dist, 1e-12), 1.0)
+
+
+def decode_goal_channel(goal_channel: np.ndarray, config: EnvConfig) -> np.ndarray:
+    """The goal offset (dx, dy) in metres that a local map's goal channel encodes: the
+    centre of its marked cell, pushed out to ``r_fov / value`` along that cell's bearing
+    when the value is below 1 (``goal_observation="exact"``). This is what a policy that
+    reads only the local map can know about its goal (the information ceiling of
+    :mod:`mrpp_env.datasets.ceiling` plans with it).
+
+    Args:
+        goal_channel: (d, d) channel 2 of one local map.
+        config: the env config (``r_fov``).
+
+    Returns:
+        (2,) float64 metres.
+    """
+    channel = np.asarray(goal_channel)
+    row, col = np.unravel_index(int(np.argmax(channel)), channel.shape)
+    value = float(channel[row, col])
+    if value <= 0.0:
+        raise ValueError("decode_goal_channel: the goal channel has no marked cell")
+    cell = 2.0 * config.r_fov / channel.shape[0]
+    centre = np.array([(col + 0.5) * cell - config.r_fov, (row + 0.5) * cell - config.r_fov])
+    if value < 1.0:
+        centre = centre / max(float(np.hypot(*centre)), 1e-12) * (config.r_fov / value)
+    return centre
 
 
 class ObservationBuilder:
@@ -266,16 +315,22 @@ def assemble_observations(
         offsets,
         np.ascontiguousarray(visible, dtype=np.bool_),
         goal_cells(goal, cfg.r_fov, cfg.local_map_size),
+        goal_channel_values(goal, cfg),
         float(cfg.r_fov),
         maps,
     )
     goal_len = np.hypot(goal[:, 0], goal[:, 1])
     scale = np.minimum(1.0, cfg.r_fov / np.maximum(goal_len, 1e-12))
+    if cfg.goal_observation == "exact":
+        scale = np.ones_like(scale)
+        bound = cfg.arena_size
+    else:
+        bound = cfg.r_fov
     return TeamObservation(
         robot_ids=ids,
         local_map=maps,
         lidar=np.asarray(lidar, dtype=np.float32),
-        goal=np.clip(goal * scale[:, None], -cfg.r_fov, cfg.r_fov).astype(np.float32),
+        goal=np.clip(goal * scale[:, None], -bound, bound).astype(np.float32),
         neighbor_mask=neighbor.astype(np.float32),
         neighbor_offset=np.where(neighbor[..., None], offsets, 0.0).astype(np.float32),
     )
