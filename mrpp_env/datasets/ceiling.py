@@ -149,7 +149,8 @@ class CeilingReport:
         worlds: distinct worlds they come from.
         agreement: ``{"own/exact": {"accuracy": {"value", "ci_low", "ci_high"},
             "accuracy_2cm": {...}, "regret_m": {...}}, ...}`` for every knowledge of
-            :data:`KNOWLEDGE` and goal of :data:`GOALS`.
+            :data:`KNOWLEDGE` and goal of :data:`GOALS` (empty when the split has no
+            live robot).
     """
 
     labels: int
@@ -209,6 +210,8 @@ def information_ceiling(
             worlds.append(snap.world)
             bar.update(1)
     bar.close()
+    if not truth:
+        return CeilingReport(0, 0, {})
     truth_a, costs_a, worlds_a = np.array(truth), np.array(costs), np.array(worlds)
     agreement = {
         c: bootstrap(Predictions(np.array(actions[c]), truth_a, costs_a, worlds_a), seed=seed)

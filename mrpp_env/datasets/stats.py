@@ -144,7 +144,7 @@ def _markdown(stats: dict[str, Any]) -> str:
             f"{s['median_degree']:g} / {s['mean_degree']:.2f} | "
             f"{tie['0.02']:.1%} / {tie['0.05']:.1%} | {shares} |"
         )
-    if "ceiling" in stats:
+    if stats.get("ceiling", {}).get("labels"):
         lines += ["", *ceiling_markdown(stats["ceiling"])]
     return "\n".join(lines) + "\n"
 
