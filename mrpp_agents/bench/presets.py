@@ -24,7 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from mrpp_agents.nn import NETWORKS
-from mrpp_env.datasets import DATASETS
+from mrpp_env.datasets import DATASETS, PAPER_DATASETS
 
 ABLATION_VARIANTS: dict[str, dict[str, str]] = {
     "none": {"edge_basis": "none"},
@@ -104,7 +104,7 @@ PRESETS: dict[str, Preset] = {
     ),
     "quick": Preset(
         name="quick",
-        datasets=tuple(sorted(DATASETS)),
+        datasets=tuple(sorted(PAPER_DATASETS)),
         snapshots=1000,
         models=NETWORKS,
         hops=(2,),
@@ -122,7 +122,7 @@ PRESETS: dict[str, Preset] = {
     ),
     "paper": Preset(
         name="paper",
-        datasets=tuple(sorted(DATASETS)),
+        datasets=tuple(sorted(PAPER_DATASETS)),
         snapshots=10_000,
         models=NETWORKS,
         hops=(1, 2, 3),

@@ -1,24 +1,28 @@
-"""Expert data sets: generation (:mod:`.generate`), storage (:mod:`.shards`), reading
-(:mod:`.reader`) and statistics (:mod:`.stats`). Numpy only; the torch ``Dataset`` is
+"""Expert data sets: the registry (:mod:`.families`), generation (:mod:`.generate`),
+storage (:mod:`.shards`), reading (:mod:`.reader`), statistics (:mod:`.stats`) and the
+information ceiling (:mod:`.ceiling`). Numpy only; the torch ``Dataset`` is
 :mod:`mrpp_agents.data`."""
 
-from mrpp_env.datasets.generate import (
+from mrpp_env.datasets.families import (
     DATASETS,
-    SOURCES,
-    SPLITS,
-    GenerationSummary,
+    FAMILY_DATASETS,
+    PAPER_DATASETS,
+    DatasetSpec,
     dataset_config,
-    generate_dataset,
 )
+from mrpp_env.datasets.generate import SOURCES, SPLITS, GenerationSummary, generate_dataset
 from mrpp_env.datasets.reader import DatasetReader, Snapshot
 from mrpp_env.datasets.shards import FORMAT_VERSION, ShardError
 
 __all__ = [
     "DATASETS",
+    "FAMILY_DATASETS",
     "FORMAT_VERSION",
+    "PAPER_DATASETS",
     "SOURCES",
     "SPLITS",
     "DatasetReader",
+    "DatasetSpec",
     "GenerationSummary",
     "ShardError",
     "Snapshot",

@@ -1,12 +1,13 @@
 """Generate the paper's expert data sets: sharded, deterministic, resumable.
 
 Data sets
-    ``simple-grid``, ``simple-random``, ``complex-grid``, ``complex-random``: map type ×
-    placement of :class:`mrpp_env.EnvConfig` (every other parameter from the base
-    config, by default the env defaults).
+    :mod:`mrpp_env.datasets.families`: the paper's ``simple-grid``, ``simple-random``,
+    ``complex-grid``, ``complex-random`` (map type × placement) and our ``walls-grid``
+    / ``walls-random`` (long walls, exact goals: communication matters); every other
+    parameter from the base config, by default the env defaults.
 Worlds and snapshots
     World ``w`` (0, 1, …) draws everything from ``np.random.default_rng([seed,
-    dataset_id, w])``, so its content does not depend on the number of workers or on
+    stream, w])`` (``stream`` fixed per data set name), so its content does not depend on the number of workers or on
     which other worlds exist. Each world gives ``snapshots_per_world`` team snapshots
     (default 4; the last world may give fewer so that the total is exactly the number
     asked for):
@@ -67,6 +68,7 @@ from typing import Any
 import numpy as np
 
 from mrpp_env.config import EnvConfig
+from mrpp_env.datasets.families import DATASETS, dataset_config
 from mrpp_env.datasets.shards import (
     FORMAT_VERSION,
     ShardError,
@@ -78,15 +80,8 @@ from mrpp_env.env import MRPPParallelEnv
 from mrpp_env.geometry import obstacle_segments, wall_segments
 from mrpp_env.observation import ObservationBuilder
 from mrpp_env.planner import expert_decisions
-from mrpp_env.world import generate_placement, generate_world_with_field
+from mrpp_env.world import WorldGenerationError, generate_placement, generate_world_with_field
 
-DATASETS: dict[str, tuple[str, str]] = {
-    "simple-grid": ("simple", "grid"),
-    "simple-random": ("simple", "random"),
-    "complex-grid": ("complex", "grid"),
-    "complex-random": ("complex", "random"),
-}
-"""Data set name → (map_type, placement)."""
 SOURCES: tuple[str, ...] = ("snapshot", "rollout")
 SPLITS: tuple[str, ...] = ("train", "test", "val")
 SPLIT_CYCLE: tuple[str, ...] = ("train", "train", "train", "test", "val")
@@ -94,14 +89,6 @@ MANIFEST = "manifest.json"
 PARENT_POLL_SECONDS = 0.5
 """How often a pool worker checks that its parent is still alive (the portable path)."""
 _PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
-
-
-def dataset_config(name: str, base: EnvConfig | None = None) -> EnvConfig:
-    """The env config of data set ``name`` (``base`` with its map type and placement)."""
-    if name not in DATASETS:
-        raise ValueError(f"dataset must be one of {sorted(DATASETS)}, got {name!r}")
-    map_type, placement = DATASETS[name]
-    return (base or EnvConfig()).replace(map_type=map_type, placement=placement)
 
 
 @dataclass(frozen=True)
@@ -148,7 +135,7 @@ def plan_shards(
 
 def world_rng(seed: int, dataset: str, world: int) -> np.random.Generator:
     """The generator of world ``world`` of ``dataset`` for ``seed``."""
-    return np.random.default_rng([seed, sorted(DATASETS).index(dataset), world])
+    return np.random.default_rng([seed, DATASETS[dataset].stream, world])
 
 
 def _team_record(
@@ -186,8 +173,24 @@ def _team_record(
 def world_snapshots(
     config: EnvConfig, source: str, count: int, rng: np.random.Generator
 ) -> tuple[np.ndarray, list[dict[str, np.ndarray]]]:
-    """The obstacles of one world and ``count`` snapshot records drawn from ``rng``."""
-    layout, field = generate_world_with_field(config, rng)
+    """The obstacles of one world and ``count`` snapshot records drawn from ``rng``.
+
+    A world on which a later snapshot's placement cannot be made (every goal reachable
+    from its start, :func:`mrpp_env.world.generate_placement`) is dropped and a new
+    world is drawn from the same ``rng`` (deterministic; walled-in regions make this
+    happen in cluttered families such as ``walls-*``), at most ``max_world_attempts``
+    times."""
+    for attempt in range(config.max_world_attempts):
+        layout, field = generate_world_with_field(config, rng)
+        try:
+            return _world_records(config, source, count, rng, layout, field)
+        except WorldGenerationError:
+            if attempt + 1 == config.max_world_attempts:
+                raise
+    raise AssertionError("unreachable")
+
+
+def _world_records(config, source, count, rng, layout, field):
     edges = obstacle_segments(layout.obstacles)
     builder = ObservationBuilder(
         config, np.concatenate([edges, wall_segments(config.arena_size)]), edges
