@@ -44,10 +44,10 @@ def test_streams_are_unique_and_below_the_evaluation_stream():
 def test_walls_family_config_and_generation():
     cfg = dataset_config("walls-grid", EnvConfig(n_robots=15))
     assert (cfg.map_type, cfg.placement, cfg.goal_observation) == ("complex", "grid", "exact")
-    assert cfg.n_obstacles == 40 and cfg.obstacle_lengths == (3.0, 4.0, 5.0)
+    assert cfg.n_obstacles == 45 and cfg.obstacle_lengths == (3.0, 4.0, 5.0)
     assert cfg.grid_spacing == 2.0
     assert dataset_config("walls-random").placement == "random"
     layout = generate_world(cfg, world_rng(0, "walls-grid", 0))
-    assert len(layout.obstacles) == 40
+    assert len(layout.obstacles) == 45
     with pytest.raises(ValueError, match="walls-grid"):
         dataset_config("walls")

@@ -46,7 +46,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mrpp_env.action_metrics import Predictions, bootstrap
+from mrpp_env.action_metrics import Predictions, bootstrap, paired_difference
 from mrpp_env.config import EnvConfig
 from mrpp_env.datasets.reader import DatasetReader, Snapshot
 from mrpp_env.geometry import clearance_to_static, point_rectangle_distance
@@ -156,14 +156,18 @@ class CeilingReport:
     labels: int
     worlds: int
     agreement: dict[str, dict[str, dict[str, float]]]
-
-    def headroom(self, goal: str = "observed") -> float:
-        """1-hop minus own accuracy: what one hop of communication can add at most."""
-        one = self.agreement[f"1-hop/{goal}"]["accuracy"]["value"]
-        return one - self.agreement[f"own/{goal}"]["accuracy"]["value"]
+    headroom: dict[str, dict[str, float]]
+    """``{"1-hop/observed": {"value", "ci_low", "ci_high"}, ...}``: accuracy with ``h``
+    hops minus the own-view accuracy (paired over the same robots, 95 % interval over
+    worlds), for 1-hop and 2-hop and each goal: the most that communication can add."""
 
     def to_json(self) -> dict:
-        return {"labels": self.labels, "worlds": self.worlds, "agreement": self.agreement}
+        return {
+            "labels": self.labels,
+            "worlds": self.worlds,
+            "agreement": self.agreement,
+            "headroom": self.headroom,
+        }
 
 
 def information_ceiling(
@@ -211,10 +215,13 @@ def information_ceiling(
             bar.update(1)
     bar.close()
     if not truth:
-        return CeilingReport(0, 0, {})
+        return CeilingReport(0, 0, {}, {})
     truth_a, costs_a, worlds_a = np.array(truth), np.array(costs), np.array(worlds)
-    agreement = {
-        c: bootstrap(Predictions(np.array(actions[c]), truth_a, costs_a, worlds_a), seed=seed)
-        for c in conditions
+    scored = {c: Predictions(np.array(actions[c]), truth_a, costs_a, worlds_a) for c in conditions}
+    agreement = {c: bootstrap(p, seed=seed) for c, p in scored.items()}
+    headroom = {
+        f"{k}/{g}": paired_difference(scored[f"own/{g}"], scored[f"{k}/{g}"], seed=seed)["accuracy"]
+        for k in ("1-hop", "2-hop")
+        for g in GOALS
     }
-    return CeilingReport(len(truth), len(set(worlds)), agreement)
+    return CeilingReport(len(truth), len(set(worlds)), agreement, headroom)

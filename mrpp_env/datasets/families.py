@@ -7,7 +7,7 @@ name                stream  world
 ``complex-random``  1       the paper: complex map, random placement
 ``simple-grid``     2       the paper: simple map (0, pi/2, pi), grid placement
 ``simple-random``   3       the paper: simple map, random placement
-``walls-grid``      4       ours: 40 long walls (3/4/5 m) at complex angles, a compact team
+``walls-grid``      4       ours: 45 long walls (3/4/5 m) at complex angles, a compact team
                             on a 2 m lattice, robots that know their goal
                             (``goal_observation="exact"``)
 ``walls-random``    5       the same walls and goals, random placement (the contrast: a
@@ -27,28 +27,42 @@ planner, knowing only the obstacles the robot's own lidar hits, already recovers
 of the expert's labels, and adding the 1-hop neighbours' views gives 97-99 % with the
 exact goal; with the goal as the paper's local map gives it (direction only beyond
 ``r_fov``) even the full map recovers only ~93 %. So no GNN can show the paper's +5 points
-there. ``walls-grid`` was chosen by measuring the ceiling (1200 test labels per candidate,
-20 worlds, 95 % intervals about +-2.5 points; goal as the policy receives it):
+there. The family was chosen by measuring the ceiling with the goal as the policy
+receives it ("observed"). Screening (1200 test labels, 20 worlds each, intervals about
++-2.5 points; complex angles, exact goals, 15 robots):
 
 =====================================  ======  =======  =======
-candidate (complex, exact goal)        own     +1-hop   +2-hop
+candidate                              own     +1-hop   +2-hop
 =====================================  ======  =======  =======
 40 x 3-5 m, grid 3 m                   0.821   0.897    0.929
 40 x 3-5 m, grid 2.5 m                 0.827   0.898    0.925
-**40 x 3-5 m, grid 2 m (walls-grid)**  0.820   0.918    0.936
+40 x 3-5 m, grid 2 m                   0.820   0.918    0.936
 40 x 3-5 m, grid 4 m                   0.810   0.853    0.882
-35 x 3-5 m, grid 3 m                   0.823   0.893    0.921
 30 x 4-6 m, grid 3 m                   0.864   0.919    0.949
-40 x 3-5 m, random (walls-random)      0.830   0.859    0.881
+40 x 3-5 m, random                     0.830   0.859    0.881
 =====================================  ======  =======  =======
 
-Long walls occlude the robot's own view (own-view ceiling ~0.82, against 0.94-0.96), and a
-compact team sees around them (+10 points with one hop). Random placement leaves ~2
-neighbours per robot, and the headroom falls to ~3 points. 50 walls of 3-5 m, or 40 of
-4-6 m, already wall in goals and fail generation. The goal is exact because the clipped
-goal of the paper caps every ceiling, full map included (measured 0.88 there), whatever
-the team shares. ``mrpp dataset-stats`` prints the ceiling of any generated data set
-(``walls-grid``'s at >= 1000 labels is in the README).
+and, at 3000 labels (50 worlds), 40 walls on the 2 m grid gave own 0.846 / 1-hop 0.918
+(+7.2 only), 45 walls 0.822 / 0.914 (+9.2), a 1.5 m grid +8.8, 20 robots +9.2, a 4 m
+lidar +11.3 (not kept: it changes the paper's sensor). The registered data sets, measured
+with ``python -c "from mrpp_env.datasets.ceiling import information_ceiling; ..."`` on
+1000 generated snapshots (seed 0), test split, 3000 labels from 50 worlds, observed goal,
+95 % intervals over worlds; headroom paired over the same robots:
+
+================  ====================  ====================  ===========================
+data set          own view              +1-hop                headroom 1-hop (2-hop)
+================  ====================  ====================  ===========================
+``walls-grid``    0.820 [0.799, 0.841]  0.906 [0.887, 0.926]  +8.6 [+7.3, +10.0] (+10.0)
+``walls-random``  0.847 [0.829, 0.863]  0.889 [0.873, 0.902]  +4.2 [+3.3, +5.2] (+5.3)
+================  ====================  ====================  ===========================
+
+Long walls occlude the robot's own view, and a compact team sees around them. Random
+placement leaves ~2 neighbours per robot, so the headroom halves. 50 walls on a 3 m
+grid, or 40 of 4-6 m, wall in goals and fail generation. The goal is exact because the
+paper's clipped goal caps every ceiling, full map included: with the clipped goal these
+walls give own 0.797 / 1-hop 0.827 / full map 0.822 — the team's views cannot help a
+robot that does not know where its goal is. ``mrpp dataset-stats`` prints the ceiling of
+any generated data set.
 """
 
 from __future__ import annotations
@@ -62,7 +76,7 @@ __all__ = ["DATASETS", "FAMILY_DATASETS", "PAPER_DATASETS", "DatasetSpec", "data
 
 _WALLS: tuple[tuple[str, Any], ...] = (
     ("map_type", "complex"),
-    ("n_obstacles", 40),
+    ("n_obstacles", 45),
     ("obstacle_lengths", (3.0, 4.0, 5.0)),
     ("goal_observation", "exact"),
 )

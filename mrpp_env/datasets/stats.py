@@ -167,4 +167,10 @@ def ceiling_markdown(ceiling: dict[str, Any]) -> list[str]:
     ]
     for goal in GOALS:
         lines.append(f"| {goal} | " + " | ".join(cell(f"{k}/{goal}") for k in KNOWLEDGE) + " |")
+    lines += ["", "Headroom of communication (h hops − own view, paired):", ""]
+    for key, m in ceiling.get("headroom", {}).items():
+        lines.append(
+            f"- {key}: {100 * m['value']:+.1f} points [{100 * m['ci_low']:+.1f}, "
+            f"{100 * m['ci_high']:+.1f}]"
+        )
     return lines
