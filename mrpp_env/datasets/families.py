@@ -45,9 +45,9 @@ candidate                              own     +1-hop   +2-hop
 and, at 3000 labels (50 worlds), 40 walls on the 2 m grid gave own 0.846 / 1-hop 0.918
 (+7.2 only), 45 walls 0.822 / 0.914 (+9.2), a 1.5 m grid +8.8, 20 robots +9.2, a 4 m
 lidar +11.3 (not kept: it changes the paper's sensor). The registered data sets, measured
-with ``python -c "from mrpp_env.datasets.ceiling import information_ceiling; ..."`` on
-1000 generated snapshots (seed 0), test split, 3000 labels from 50 worlds, observed goal,
-95 % intervals over worlds; headroom paired over the same robots:
+with ``python benchmarks/dataset_ceiling.py walls-grid --snapshots 1000 --labels 3000``
+(the candidates: ``complex-grid --set ...``; seed 0, test split, 3000 labels from 50
+worlds, observed goal, 95 % intervals over worlds; headroom paired over the same robots):
 
 ================  ====================  ====================  ===========================
 data set          own view              +1-hop                headroom 1-hop (2-hop)
