@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import pytest
 
@@ -13,6 +14,13 @@ from mrpp_agents.bench import (  # noqa: E402
     harness,  # noqa: E402
     plan,
     run_bench,
+)
+from mrpp_agents.bench.records import (  # noqa: E402
+    Estimate,
+    RolloutRecord,
+    SpeedRecord,
+    Summary,
+    TrainRecord,
 )
 
 TABLES = ("table1", "table2", "table3")
@@ -47,9 +55,11 @@ def test_smoke_end_to_end_resume_and_failures(tmp_path, monkeypatch) -> None:
     assert fourier["run_dir"] == "runs/table3/simple-random/geognn-fourier/h1/s0"
     assert 0 <= fourier["summary"]["success_rate"]["value"] <= 1
     table3 = (out / "tables.md").read_text().split("## Table III")[1]
+    table3_before = table3.split("## Speed")[0]
     row = next(line for line in table3.splitlines() if line.startswith("| w. Fourier"))
     simple_sr = row.split("|")[4].strip()  # | variant | Acc | FT% | SR | ...
     assert simple_sr.split(" ")[0] == f"{fourier['summary']['success_rate']['value']:.3f}"
+    assert "**A plumbing check, not results.**" in (out / "tables.md").read_text()
     assert (out / "results.json").is_file() and (out / "tables.md").is_file()
     stamps = {p: p.stat().st_mtime_ns for p in (out / "cells").rglob("*.json")}
 
@@ -66,18 +76,26 @@ def test_smoke_end_to_end_resume_and_failures(tmp_path, monkeypatch) -> None:
     assert stamps == {p: p.stat().st_mtime_ns for p in (out / "cells").rglob("*.json")}
     monkeypatch.undo()
 
-    # a crashing cell is recorded as failed and the others still run
-    def crash(cell, preset, root):
+    # a crashing cell is recorded as failed, with its traceback's tail, and the others run
+    def crash(self, ctx):
         raise RuntimeError("simulated crash")
 
     (out / "cells" / "table2" / "simple" / "cnn" / "h1.json").unlink()
     (out / "cells" / "table2" / "simple" / "expert.json").unlink()
-    monkeypatch.setitem(harness._RUNNERS, "table2", crash)
+    monkeypatch.setattr(RolloutRecord, "run", crash)
     partial = run_bench("smoke", only=("table2",), out=out, progress=False)
     failed = [c for c in partial["cells"] if c["status"] == "failed"]
     assert {c["key"] for c in failed} == {"table2/simple/cnn/h1", "table2/simple/expert"}
-    assert "simulated crash" in failed[0]["error"]
-    assert "failed" in (out / "tables.md").read_text()
+    assert failed[0]["error"] == "RuntimeError: simulated crash"
+    assert failed[0]["log_tail"][0].startswith("Traceback")
+    assert failed[0]["log_tail"][-1] == "RuntimeError: simulated crash"
+    md = (out / "tables.md").read_text()
+    assert "  RuntimeError: simulated crash\n  ```" in md.split("## Failed cells")[1]
+    # the subset run kept every other finished cell: Table III is still in the report
+    assert partial["run"]["only"] == ["table2"]
+    assert {c["key"] for c in partial["cells"]} == {c["key"] for c in results["cells"]}
+    assert md.split("## Table III")[1].split("## Speed")[0] == table3_before
+    assert "ours at hop = 1" in table3_before
 
 
 def test_cli_bench_exit_code(tmp_path, capsys) -> None:
@@ -95,6 +113,88 @@ def test_ray_backend_on_a_local_instance(tmp_path) -> None:
         results = run_bench("smoke", only=("table3",), backend="ray", out=tmp_path, progress=False)
     finally:
         ray.shutdown()
-    # two training cells and the two variants in closed loop, each a Ray task
-    assert [c["status"] for c in results["cells"]] == ["ok"] * 4
-    assert sum("summary" in c for c in results["cells"]) == 2
+    # the data set, two training cells and the two variants in closed loop, each a Ray task
+    assert [c["status"] for c in results["cells"]] == ["ok"] * 5
+    assert sum(c["kind"] == "rollout" for c in results["cells"]) == 2
+
+
+def _fake_finished(cell, preset_name, out):
+    """A stand-in for ``harness.run_cell``: every cell finishes at once with made-up values."""
+    if isinstance(cell, TrainRecord):
+        return cell.finished(test_accuracy=0.5, val_accuracy=0.5, parameters=1,
+                             run_dir=f"runs/{cell.key}")  # fmt: skip
+    return cell.finished()
+
+
+def test_subset_run_reports_every_finished_cell(tmp_path, monkeypatch) -> None:
+    """``--only table1`` into a folder with Table II cells keeps them in results.json and
+    tables.md, and removes a plot that no longer has data."""
+    summary = Summary((("success_rate", Estimate(0.611, 0.6, 0.62)),))
+    table2 = RolloutRecord(table="table2", map_type="simple", model="geognn", hops=1,
+                           dataset="simple-random").finished(summary=summary, maps=2)  # fmt: skip
+    harness._save_record(tmp_path, table2)
+    (tmp_path / "table3_ablation.png").write_bytes(b"stale")
+    monkeypatch.setattr(harness, "run_cell", _fake_finished)
+    results = run_bench("smoke", only=["table1"], out=tmp_path, progress=False)
+    keys = [c["key"] for c in results["cells"]]
+    assert keys == ["data/simple-random", "table1/simple-random/cnn/h1/s0",
+                    "table1/simple-random/geognn/h1/s0", "table2/simple/geognn/h1"]  # fmt: skip
+    assert results["run"]["keys"] == keys[:3]
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert [c["key"] for c in saved["cells"]] == keys
+    md = (tmp_path / "tables.md").read_text()
+    geo = next(ln for ln in md.split("## Table II")[1].splitlines() if ln.startswith("| GeoGNN"))
+    assert "0.611 (0.700)" in geo
+    assert not (tmp_path / "table3_ablation.png").exists()
+    assert (tmp_path / "table2_sr_ft.png").is_file()
+
+
+def test_another_presets_folder_is_refused(tmp_path) -> None:
+    (tmp_path / "results.json").write_text(json.dumps({"preset": "quick", "cells": []}))
+    with pytest.raises(ValueError, match="holds a bench run of preset 'quick', not 'smoke'"):
+        run_bench("smoke", only=["table1"], out=tmp_path, progress=False)
+
+
+FAKE_FAILING = """
+import sys
+print("measuring ...")
+for i in range(300):
+    print(f"line {i}")
+raise ValueError("broken sensor")
+"""
+
+FAKE_SLOW_MACHINE = """
+import sys
+from mrpp_env.speed import Figure, SpeedReport, Target
+path = sys.argv[sys.argv.index("--json") + 1]
+print("generation: 45 snapshots/s", "args:", *sys.argv[1:-2])
+figure = Figure("generation simple-grid", "snapshots/s", 45.0, Target(">=", 100.0))
+SpeedReport("data", (figure,), '{"n": 1}').write_json(path)
+"""
+
+
+def _fake_benchmark(tmp_path, monkeypatch, source: str) -> None:
+    from mrpp_agents.bench.speed import BENCHMARKS, SpeedBenchmark
+
+    (tmp_path / "fake_speed.py").write_text(source)
+    monkeypatch.setenv("PYTHONPATH", f"{tmp_path}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+    monkeypatch.setitem(BENCHMARKS, "data", SpeedBenchmark("data", "fake_speed", "fake"))
+
+
+def test_failed_speed_cell_keeps_the_command_output(tmp_path, monkeypatch) -> None:
+    _fake_benchmark(tmp_path, monkeypatch, FAKE_FAILING)
+    record = harness.run_cell(SpeedRecord(name="data"), "smoke", str(tmp_path))
+    assert record.failed
+    assert record.error.startswith("CellError: `python -m fake_speed --snapshots 100` exited")
+    assert record.log_tail[-1] == "ValueError: broken sensor"
+    assert "line 299" in record.log_tail and "Traceback (most recent call last):" in record.log_tail
+    assert len(record.log_tail) <= 200
+
+
+def test_missed_speed_target_is_ok_with_target_met_false(tmp_path, monkeypatch) -> None:
+    _fake_benchmark(tmp_path, monkeypatch, FAKE_SLOW_MACHINE)
+    record = harness.run_cell(SpeedRecord(name="data"), "smoke", str(tmp_path))
+    assert record.ok and record.target_met is False
+    assert record.to_json()["target_met"] is False
+    assert record.log_tail == ("generation: 45 snapshots/s args: --snapshots 100",)
+    assert record.figures[0].met is False and json.loads(record.details) == {"n": 1}

@@ -3,145 +3,100 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 from PIL import Image
 
-from mrpp_agents.bench import paper_numbers as paper
-from mrpp_agents.bench.report import main, render_markdown, seed_stats, write_report
+pytest.importorskip("torch")
+
+from mrpp_agents.bench import PRESETS, BenchResults  # noqa: E402
+from mrpp_agents.bench import paper_numbers as paper  # noqa: E402
+from mrpp_agents.bench.records import (  # noqa: E402
+    DataRecord,
+    Estimate,
+    RolloutRecord,
+    SpeedRecord,
+    Summary,
+    TrainRecord,
+)
+from mrpp_agents.bench.report import main, render_markdown, seed_stats, write_report  # noqa: E402
+from mrpp_env.speed import Figure, Target  # noqa: E402
+
+QUICK = Path(__file__).resolve().parents[1] / "results" / "quick"
+ENV = (("python", "3.11.7"), ("torch", "2.13.0"), ("numpy", "1.26.4"),
+       ("platform", "Linux-x86_64"), ("cpu", "x86_64"), ("device", "cpu"))  # fmt: skip
 
 
-def _m(value, lo=None, hi=None):
-    lo = value - 0.02 if lo is None else lo
-    hi = value + 0.02 if hi is None else hi
-    return {"value": value, "ci_low": lo, "ci_high": hi}
+def _summary(sr, ft) -> Summary:
+    def m(v, lo=None, hi=None):
+        return Estimate(v, v - 0.02 if lo is None else lo, v + 0.02 if hi is None else hi)
+
+    return Summary(
+        (
+            ("success_rate", m(sr)),
+            ("flowtime_increase_success", m(ft)),
+            ("flowtime_increase_all", m(ft + 0.05)),
+            ("all_success_rate", m(sr / 2)),
+            ("collisions_per_robot", m(0.0, 0.0, 0.0)),
+            ("makespan", m(120.0, 110.0, 130.0)),
+            ("decision_latency_ms_step", m(3.0, 2.5, 3.5)),
+            ("decision_latency_ms_robot", m(0.2, 0.15, 0.25)),
+        )
+    )
 
 
-def _summary(sr, ft):
-    return {
-        "success_rate": _m(sr),
-        "flowtime_increase_success": _m(ft),
-        "flowtime_increase_all": _m(ft + 0.05),
-        "all_success_rate": _m(sr / 2),
-        "collisions_per_robot": _m(0.0, 0.0, 0.0),
-        "makespan": _m(120.0, 110.0, 130.0),
-        "decision_latency_ms_step": _m(3.0, 2.5, 3.5),
-        "decision_latency_ms_robot": _m(0.2, 0.15, 0.25),
-    }
+def _t1(ds, model, hops, seed, acc=None, error=None, table="table1", variant=None):
+    cell = TrainRecord(table=table, dataset=ds, model=model, hops=hops, seed=seed,
+                       variant=variant)  # fmt: skip
+    if error is not None:
+        return cell.failure(error, ("Traceback (most recent call last):", "  File x", error))
+    return cell.finished(test_accuracy=acc, val_accuracy=acc, parameters=1, run_dir="runs/x")
 
 
-def _t1(ds, model, hops, seed, acc, status="ok", error=None):
-    return {
-        "key": f"table1/{ds}/{model}/h{hops}/s{seed}",
-        "table": "table1",
-        "dataset": ds,
-        "model": model,
-        "hops": hops,
-        "seed": seed,
-        "variant": None,
-        "status": status,
-        "error": error,
-        "test_accuracy": acc if status == "ok" else None,
-        "val_accuracy": acc if status == "ok" else None,
-        "seconds": 1.0,
-        "run_dir": "runs/x",
-    }
+def _roll(map_type, model, hops=None, sr=0.5, ft=0.2, error=None, **kw):
+    cell = RolloutRecord(table=kw.pop("table", "table2"), map_type=map_type, model=model,
+                         hops=hops, dataset=None if model == "expert" else f"{map_type}-random",
+                         **kw)  # fmt: skip
+    if error is not None:
+        return cell.failure(error)
+    return cell.finished(summary=_summary(sr, ft), maps=20, run_dir="runs/y")
 
 
-def _results():
-    cells = [
+def _speed(name, figures, error=None):
+    cell = SpeedRecord(name=name)
+    if error is not None:
+        return cell.failure(error, ("step 1", "step 2", "Traceback", "OSError: disk full"))
+    return cell.finished(figures=tuple(figures), details="{}", log_tail=("ok",))
+
+
+def _results(records, preset="smoke") -> BenchResults:
+    return BenchResults(preset=PRESETS[preset], environment=ENV, records=tuple(records))
+
+
+def _records():
+    return [
+        DataRecord(dataset="simple-random").finished(snapshots=40, bytes_per_snapshot=8000.0),
         # GeoGNN simple-random h2: three seeds, best 0.812 (mean 0.8).
         _t1("simple-random", "geognn", 2, 0, 0.791),
         _t1("simple-random", "geognn", 2, 1, 0.812),
         _t1("simple-random", "geognn", 2, 2, 0.797),
         # The harness records the preset's hops for CNN (hops 2 here): it still goes in 1hop.
         _t1("simple-random", "cnn", 2, 0, 0.654),
-        _t1("simple-random", "magat", 2, 0, None, status="failed", error="Traceback\nBoom: OOM"),
+        _t1("simple-random", "magat", 2, 0, error="Boom: OOM"),
         # g-GNN: one seed failed, one ok.
         _t1("simple-random", "ggnn", 2, 0, 0.701),
-        _t1("simple-random", "ggnn", 2, 1, None, status="failed", error="ValueError: nan loss"),
-        {
-            "key": "table2/simple/expert",
-            "table": "table2",
-            "map_type": "simple",
-            "model": "expert",
-            "status": "ok",
-            "error": None,
-            "maps": 20,
-            "run_dir": "expert",
-            "summary": _summary(0.98, 0.0),
-        },
-        {
-            "key": "table2/simple/geognn/h2",
-            "table": "table2",
-            "map_type": "simple",
-            "model": "geognn",
-            "hops": 2,
-            "dataset": "simple-random",
-            "status": "ok",
-            "error": None,
-            "maps": 20,
-            "run_dir": "runs/y",
-            "summary": _summary(0.611, 0.251),
-        },
-        {
-            "key": "table2/simple/cnn/h1",
-            "table": "table2",
-            "map_type": "simple",
-            "model": "cnn",
-            "hops": 1,
-            "status": "failed",
-            "error": "RuntimeError: no finished table1 run for simple-random/cnn/h1",
-        },
-        {
-            "key": "table3/simple-random/geognn-none/h2/s0",
-            "table": "table3",
-            "dataset": "simple-random",
-            "model": "geognn",
-            "variant": "none",
-            "hops": 2,
-            "seed": 0,
-            "status": "ok",
-            "error": None,
-            "test_accuracy": 0.733,
-        },
-        {
-            "key": "table3/simple-random/geognn-fourier/h2/s0",
-            "table": "table3",
-            "dataset": "simple-random",
-            "model": "geognn",
-            "variant": "fourier",
-            "hops": 2,
-            "seed": 0,
-            "status": "ok",
-            "error": None,
-            "test_accuracy": 0.744,
-        },
-        {
-            "key": "speed/env",
-            "table": "speed",
-            "name": "env",
-            "status": "ok",
-            "figures": {"env_steps_per_s_labels_off": 1400.0},
-        },
-        # Malformed entries must not crash the report.
-        {"key": "table1/broken", "table": "table1"},
-        "not a dict",
+        _t1("simple-random", "ggnn", 2, 1, error="ValueError: nan loss"),
+        _roll("simple", "expert", sr=0.98, ft=0.0),
+        _roll("simple", "geognn", 2, sr=0.611, ft=0.251),
+        _roll("simple", "cnn", 1, error="RuntimeError: no finished training run for x"),
+        _t1("simple-random", "geognn", 2, 0, 0.733, table="table3", variant="none"),
+        _t1("simple-random", "geognn", 2, 0, 0.744, table="table3", variant="fourier"),
+        _speed(
+            "env",
+            [Figure("env, labels off, 30 obstacles", "env-steps/s", 1400.0, Target(">=", 1000.0))],
+        ),  # fmt: skip
     ]
-    return {
-        "preset": "smoke",
-        "environment": {
-            "python": "3.11.7",
-            "torch": "2.13.0",
-            "numpy": "1.26.4",
-            "platform": "Linux-x86_64",
-            "cpu": "x86_64",
-            "device": "cpu",
-        },
-        "config": {},
-        "seeds": [0, 1, 2],
-        "cells": cells,
-    }
 
 
 def _row(md: str, table_title: str, label: str) -> list[str]:
@@ -189,7 +144,7 @@ def test_seed_stats_best_of_seeds():
 
 
 def test_tables_md_layout(tmp_path):
-    written = write_report(_results(), tmp_path)
+    written = write_report(_results(_records(), "quick"), tmp_path)
     names = [p.name for p in written]
     assert names[0] == "tables.md"
     assert {"table1_accuracy.png", "table2_sr_ft.png", "table3_ablation.png"} <= set(names)
@@ -200,10 +155,9 @@ def test_tables_md_layout(tmp_path):
             assert im.format == "PNG" and im.size[0] > 100
 
     md = (tmp_path / "tables.md").read_text()
-    # Header.
-    assert "preset `smoke`" in md
-    assert "Seeds: 0, 1, 2" in md
+    assert "preset `quick`" in md and "Seeds: 0" in md
     assert "torch 2.13.0" in md and "python 3.11.7" in md and "device `cpu`" in md
+    assert "- Cells: 14 (11 ok, 3 failed)" in md
 
     t1 = "## Table I"
     head = _header_row(md, t1)
@@ -220,7 +174,6 @@ def test_tables_md_layout(tmp_path):
     assert magat[col_h2].startswith("failed [F") and magat[col_h2].endswith("(0.804)")
     ggnn = _row(md, t1, "g-GNN")
     assert ggnn[col_h2].startswith("0.701 [F") and ggnn[col_h2].endswith("(0.813)")
-    # Mean ± std over seeds in the detail table.
     assert "0.800 ± 0.009" in md and "[0.791–0.812]" in md
 
     t2 = "## Table II"
@@ -245,54 +198,91 @@ def test_tables_md_layout(tmp_path):
     assert _row(md, t3, "w. BBF-SBF")[head3.index("simple SR")] == "0.611‡ (0.705)"
     assert _row(md, t3, "w. Fourier (ours only)")[acc] == "0.744 (—)"
 
-    assert "- env: env_steps_per_s_labels_off = 1400" in md
-    # Footnotes carry the errors (last traceback line).
-    assert "`table1/simple-random/magat/h2/s0`: Boom: OOM" in md
-    assert "`table1/simple-random/ggnn/h2/s1`: ValueError: nan loss" in md
-    assert "no finished table1 run" in md
+    speed = md.split("## Speed", 1)[1]
+    assert "| env, labels off, 30 obstacles | env-steps/s | 1,400 | ≥ 1,000: met |" in speed
+    assert "- Speed targets: all 1 met" in md
+    # Footnotes carry the errors and the last lines of the traceback.
+    failures = md.split("## Failed cells", 1)[1]
+    assert "`table1/simple-random/magat/h2/s0`: Boom: OOM" in failures
+    assert "`table1/simple-random/ggnn/h2/s1`: ValueError: nan loss" in failures
+    assert "no finished training run" in failures
+    assert "  Traceback (most recent call last):" in failures
 
 
-def test_speed_only_and_empty(tmp_path):
-    res = {
-        "preset": "smoke",
-        "environment": {"device": "cpu"},
-        "seeds": [0],
-        "cells": [
-            {"key": "speed/env", "table": "speed", "name": "env", "status": "ok",
-             "figures": {"a": 1.5, "b": 2}},
-            {"key": "speed/data", "table": "speed", "name": "data", "status": "failed",
-             "error": "FileNotFoundError: benchmarks/data_speed.py"},
-            {"key": "speed/policy", "table": "speed", "name": "policy", "status": "ok",
-             "figures": {
-                 "rows": [{"model": "geognn", "hops": 2, "parameters": 826217,
-                           "config": {"arena_size": 20.0}}],
-                 "checks": [{"name": "env labels on", "value": 948.5, "target": ">= 400",
-                             "pass": True},
-                            {"check": "size", "pass": False}],
-             }},
-        ],
-    }  # fmt: skip
-    written = write_report(res, tmp_path / "speed")
-    assert [p.name for p in written] == ["tables.md"]
+def test_budget_and_plumbing_note():
+    smoke = render_markdown(_results([], "smoke"))
+    head = smoke.split("## Table I", 1)[0]
+    assert "**A plumbing check, not results.**" in head
+    assert "2 optimizer steps" in head and "40 snapshots" in head and "on 2 maps" in head
+    budget = next(ln for ln in head.splitlines() if ln.startswith("- Budget:"))
+    assert "1 data set × 40 snapshots (5-robot teams, 10 obstacles)" in budget
+    assert "1 epoch × 2 iterations × 4 snapshots = 2 optimizer steps per run" in budget
+    assert "(the paper: 100,000)" in budget and "seeds 0" in budget
+    assert "closed loop on 2 maps per map type (the paper: 500)" in budget
+    quick = render_markdown(_results([], "quick"))
+    assert "plumbing check" not in quick
+    assert "= 150 optimizer steps per run" in quick
+
+
+def test_speed_section_names_missed_targets_and_failed_output(tmp_path):
+    records = [
+        _speed("env", [Figure("env, labels on, 30 obstacles", "env-steps/s", 250.5,
+                              Target(">=", 400.0)),
+                       Figure("expert build, 30 obstacles", "ms", 3.0, Target("<=", 50.0))]),
+        _speed("data", [], error="CellError: `python -m x` exited with status 1"),
+        _speed("policy", [Figure(m, q, v) for m in ("cnn", "geognn, 2 hops")
+                          for q, v in (("parameters", 714857.0), ("team inference ms", 7.5))]),
+    ]  # fmt: skip
+    written = write_report(_results(records), tmp_path)
+    assert [p.name for p in written] == ["tables.md"]  # no plot without data
     md = written[0].read_text()
-    assert "- env: a = 1.5" in md and "- env: b = 2" in md
-    assert "- data: failed [F1]" in md and "FileNotFoundError" in md
-    # Nested figures are flattened; checks become one pass/FAIL line; config is left out.
-    assert "- policy: rows[geognn/h2].parameters = 826217" in md
-    assert "- policy: checks[env labels on] = 948.5 (>= 400) pass" in md
-    assert "- policy: checks[size] = FAIL" in md
-    assert "arena_size" not in md
+    assert (
+        "- Speed targets: 1 of 2 not met (env: env, labels on, 30 obstacles 250.5 "
+        "env-steps/s (target ≥ 400))" in md
+    )
+    speed = md.split("## Speed", 1)[1].split("## Failed cells")[0]
+    assert "| env, labels on, 30 obstacles | env-steps/s | 250.5 | ≥ 400: **not met** |" in speed
+    assert "| expert build, 30 obstacles | ms | 3 | ≤ 50: met |" in speed
+    assert "### `data` — data sets and loading: failed [F1]" in speed
+    # a full grid without targets becomes one row per network
+    assert "| measured | parameters | team inference ms |" in speed
+    assert "| geognn, 2 hops | 714,857 | 7.5 |" in speed
+    assert len(speed.splitlines()) < 40
+    failures = md.split("## Failed cells", 1)[1]
+    assert "- [F1] `speed/data`: CellError: `python -m x` exited with status 1" in failures
+    assert "  step 2\n  Traceback\n  OSError: disk full\n  ```" in failures
     # Tables are still laid out, every cell empty on our side.
     assert "— (0.850)" in md
-    # Entirely empty / malformed inputs.
+
+
+def test_stale_plot_is_removed(tmp_path):
+    write_report(_results(_records()), tmp_path)
+    assert (tmp_path / "table2_sr_ft.png").is_file()
+    write_report(_results([r for r in _records() if r.table != "table2"]), tmp_path)
+    assert not (tmp_path / "table2_sr_ft.png").exists()
+    assert (tmp_path / "table1_accuracy.png").is_file()
+
+
+def test_unreadable_records_are_listed_not_fatal():
+    results = BenchResults.from_json(
+        {"preset": "smoke", "environment": {}, "cells": [{"key": "t", "table": "table9"}, 3]}
+    )
+    md = render_markdown(results)
+    assert "preset `smoke`" in md and "Unreadable records (skipped):" in md
+    assert "unknown table 'table9'" in md
     assert "preset `?`" in render_markdown({})
-    assert write_report({"cells": None}, tmp_path / "empty")[0].exists()
-    assert write_report([], tmp_path / "weird")[0].exists()  # type: ignore[arg-type]
+
+
+def test_checked_in_quick_report_is_current(tmp_path):
+    """results/quick/tables.md is what the current report renders from its results.json
+    (an old-format file): re-rendering changes nothing."""
+    main([str(QUICK / "results.json"), str(tmp_path)])
+    assert (tmp_path / "tables.md").read_text() == (QUICK / "tables.md").read_text()
 
 
 def test_main_cli(tmp_path, capsys):
     path = tmp_path / "results.json"
-    path.write_text(json.dumps(_results()))
+    path.write_text(json.dumps(_results(_records()).to_json()))
     assert main([str(path)]) == 0
     assert (tmp_path / "tables.md").exists()
     assert "tables.md" in capsys.readouterr().out

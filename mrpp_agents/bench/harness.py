@@ -5,16 +5,22 @@ Layout of ``--out`` (default ``bench/<preset>``)::
 
     data/<dataset>/          generated data sets (resumable themselves)
     runs/<cell key>/         one behaviour-cloning run directory per training cell
-    cells/<cell key>.json    the finished cell's record (status "ok" or "failed")
-    results.json             every cell, the preset, environment and versions
+    cells/<cell key>.json    the cell's typed record (:mod:`mrpp_agents.bench.records`)
+    results.json             every record in the folder, the preset, environment, versions
     tables.md, *.png         :mod:`mrpp_agents.bench.report`
 
 A cell whose record says "ok" is skipped on the next run (resume); a failed cell (its
-exception is recorded with the traceback's last line) is retried on the next run and
-never stops the others. Stages run in order because they depend on each other (Table II
-evaluates Table I's runs, Table III's closed-loop cells its own ablation runs); the cells within a stage run in parallel: ``backend="local"``
-uses ``workers`` spawned processes, ``backend="ray"`` submits each cell as a Ray task
+error, and the last lines of its traceback or command output, are recorded) is retried
+on the next run and never stops the others. Stages run in order because they depend on
+each other (Table II evaluates Table I's runs, Table III's closed-loop cells its own
+ablation runs); the cells within a stage run in parallel: ``backend="local"`` uses
+``workers`` spawned processes, ``backend="ray"`` submits each cell as a Ray task
 (``ray.init(address=...)``; a local instance when no address is given).
+
+``results.json`` and the report are built from **every** record in ``cells/``, not only
+from the cells of this run: ``--only table1`` into a folder that already holds Table II
+cells keeps them. A folder belongs to one preset: running another preset into it raises
+``ValueError`` (its finished cells would be reused with the wrong budget).
 """
 
 from __future__ import annotations
@@ -22,271 +28,69 @@ from __future__ import annotations
 import json
 import os
 import platform
-import subprocess
-import sys
-import tempfile
 import time
-import traceback
-from collections.abc import Callable, Iterable
-from dataclasses import asdict, dataclass, field
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
-from mrpp_agents.bench.presets import ABLATION_VARIANTS, PRESETS, Preset
+from mrpp_agents.bench.presets import PRESETS, Preset
+from mrpp_agents.bench.records import (
+    RECORD_KINDS,
+    CellRecord,
+    RecordError,
+    RunContext,
+    read_record,
+)
+from mrpp_agents.bench.records.base import error_line, tail_lines, traceback_tail
+from mrpp_agents.bench.results import BenchResults, folder_records
 
 TABLES: tuple[str, ...] = ("table1", "table2", "table3", "speed")
-SPEED_SCRIPTS: dict[str, str] = {
-    "env": "env_speed.py",
-    "data": "data_speed.py",
-    "policy": "policy_speed.py",
-}
+"""What ``only`` / ``--only`` may name."""
 
 
-@dataclass(frozen=True)
-class Cell:
-    """One unit of work; ``key`` names its record file and run directory."""
-
-    key: str
-    table: str
-    params: dict[str, Any] = field(default_factory=dict)
-
-
-def plan(preset: Preset, only: Iterable[str] = TABLES) -> list[list[Cell]]:
-    """The stages of cells of ``preset`` restricted to the tables in ``only``."""
-    only = set(only)
+def plan(preset: Preset, only: Iterable[str] = TABLES) -> list[list[CellRecord]]:
+    """The stages of pending cells of ``preset`` restricted to the tables in ``only``:
+    every registered record kind's :meth:`~CellRecord.plan`, grouped by its ``stage``."""
+    only = frozenset(only)
     unknown = sorted(only - set(TABLES))
     if unknown:
         raise ValueError(f"--only must name tables among {TABLES}, got {unknown}")
-    need_data = set()
-    train_cells: list[Cell] = []
-    if "table1" in only or "table2" in only:
-        for ds in preset.datasets:
-            for model in preset.models:
-                for hops in preset.hops if model != "cnn" else preset.hops[:1]:
-                    for seed in preset.seeds:
-                        train_cells.append(_train_cell("table1", ds, model, hops, seed, None))
-                        need_data.add(ds)
-    if "table3" in only:
-        for variant in preset.ablation_variants:
-            for seed in preset.seeds:
-                train_cells.append(
-                    _train_cell(
-                        "table3",
-                        preset.ablation_dataset,
-                        "geognn",
-                        preset.ablation_hops,
-                        seed,
-                        variant,
-                    )
-                )
-                need_data.add(preset.ablation_dataset)
-    stages = [
-        [Cell(f"data/{ds}", "data", {"dataset": ds}) for ds in sorted(need_data)],
-        train_cells,
-    ]
-    evals: list[Cell] = []
-    if "table2" in only:
-        evals += [
-            Cell(f"table2/{m}/expert", "table2", {"map_type": m, "model": "expert"})
-            for m in preset.eval_map_types
-        ]
-        for map_type in preset.eval_map_types:
-            for model in preset.models:
-                hops = preset.table2_hops if model != "cnn" else preset.hops[0]
-                evals.append(
-                    Cell(
-                        f"table2/{map_type}/{model}/h{hops}",
-                        "table2",
-                        {
-                            "map_type": map_type,
-                            "model": model,
-                            "hops": hops,
-                            "dataset": f"{map_type}-random",
-                        },
-                    )
-                )
-    if "table3" in only:
-        # Table III's FT/SR: each variant in closed loop on the map type of its data set
-        map_type = preset.ablation_dataset.split("-", 1)[0]
-        for variant in preset.ablation_variants:
-            evals.append(
-                Cell(
-                    f"table3/{map_type}/geognn-{variant}/h{preset.ablation_hops}",
-                    "table3",
-                    {
-                        "map_type": map_type,
-                        "model": "geognn",
-                        "hops": preset.ablation_hops,
-                        "dataset": preset.ablation_dataset,
-                        "variant": variant,
-                    },
-                )
-            )
-    stages.append(evals)
-    if "speed" in only:
-        stages.append([Cell(f"speed/{name}", "speed", {"name": name}) for name in SPEED_SCRIPTS])
-    return [s for s in stages if s]
+    stages: dict[int, list[CellRecord]] = {}
+    for kind in sorted(RECORD_KINDS.values(), key=lambda k: k.stage):
+        cells = kind.plan(preset, only)
+        if cells:
+            stages.setdefault(kind.stage, []).extend(cells)
+    return [stages[s] for s in sorted(stages)]
 
 
-def _train_cell(table, dataset, model, hops, seed, variant) -> Cell:
-    name = model if variant is None else f"{model}-{variant}"
-    return Cell(
-        f"{table}/{dataset}/{name}/h{hops}/s{seed}",
-        table,
-        {"dataset": dataset, "model": model, "hops": hops, "seed": seed, "variant": variant},
-    )
-
-
-def _env_config(preset: Preset):
-    import mrpp_env
-
-    return mrpp_env.EnvConfig(n_robots=preset.n_robots, n_obstacles=preset.n_obstacles)
-
-
-def run_cell(cell: Cell, preset_name: str, out: str) -> dict[str, Any]:
+def run_cell(cell: CellRecord, preset_name: str, out: str) -> CellRecord:
     """Run one cell in this process and return its record (never raises)."""
-    preset = PRESETS[preset_name]
-    root = Path(out)
+    ctx = RunContext(PRESETS[preset_name], Path(out))
     started = time.perf_counter()
-    record: dict[str, Any] = {"key": cell.key, "table": cell.table, **cell.params}
     try:
-        record.update(_RUNNERS[cell.table](cell, preset, root))
-        record["status"], record["error"] = "ok", None
+        record = cell.run(ctx)
     except Exception as error:  # a failed cell is recorded, the sweep goes on
-        record["status"] = "failed"
-        record["error"] = f"{type(error).__name__}: {error}"
-        record["traceback"] = traceback.format_exc(limit=5)
-    record["seconds"] = time.perf_counter() - started
-    return record
+        tail = getattr(error, "log_tail", None) or traceback_tail(error)
+        record = cell.failure(error_line(error), tail)
+    return record.finished_in(time.perf_counter() - started)
 
 
-def _run_data(cell: Cell, preset: Preset, root: Path) -> dict[str, Any]:
-    from mrpp_env.datasets import generate_dataset
-
-    summary = generate_dataset(
-        cell.params["dataset"],
-        preset.snapshots,
-        root / "data" / cell.params["dataset"],
-        seed=0,
-        base_config=_env_config(preset),
-        progress=False,
-    )
-    return {"snapshots": summary.snapshots, "bytes_per_snapshot": summary.bytes_per_snapshot}
-
-
-def _run_train(cell: Cell, preset: Preset, root: Path) -> dict[str, Any]:
-    from mrpp_agents.train import TrainConfig, train
-
-    p = cell.params
-    run_dir = root / "runs" / cell.key
-    options = dict(ABLATION_VARIANTS[p["variant"]]) if p["variant"] else {}
-    config = TrainConfig(
-        epochs=preset.epochs,
-        iterations=preset.iterations,
-        batch_size=preset.batch_size,
-        seed=p["seed"],
-    )
-    result = train(
-        p["model"],
-        root / "data" / p["dataset"],
-        run_dir,
-        hops=p["hops"],
-        config=config,
-        model_options=options,
-        resume=(run_dir / "last.pt").exists(),
-        progress=False,
-    )
-    return {
-        "test_accuracy": result["test_accuracy"],
-        "val_accuracy": result["best_val_accuracy"],
-        "parameters": result["parameters"],
-        "run_dir": str(run_dir.relative_to(root)),  # relative: the folder can move
-    }
-
-
-def _best_run(
-    root: Path, preset: Preset, dataset: str, model: str, hops: int, variant: str | None = None
-) -> Path:
-    """The training run of (dataset, model, hops) with the best validation accuracy: of
-    Table I, or of Table III's ``variant``."""
-    best, best_acc = None, -1.0
-    table, name = ("table1", model) if variant is None else ("table3", f"{model}-{variant}")
-    for seed in preset.seeds:
-        path = root / "cells" / f"{table}/{dataset}/{name}/h{hops}/s{seed}.json"
-        if path.exists():
-            rec = json.loads(path.read_text())
-            if rec["status"] == "ok" and rec["val_accuracy"] > best_acc:
-                best, best_acc = root / rec["run_dir"], rec["val_accuracy"]
-    if best is None:
-        raise RuntimeError(f"no finished {table} run for {dataset}/{name}/h{hops}")
-    return best
-
-
-def _run_evaluate(cell: Cell, preset: Preset, root: Path) -> dict[str, Any]:
-    from mrpp_agents.evaluate import evaluate
-
-    p = cell.params
-    policy = "expert"
-    if p["model"] != "expert":
-        policy = str(_best_run(root, preset, p["dataset"], p["model"], p["hops"], p.get("variant")))
-    result = evaluate(
-        policy,
-        map_type=p["map_type"],
-        maps=preset.eval_maps,
-        seed=0,
-        safety=True,
-        base_config=_env_config(preset),
-        progress=False,
-    )
-    run_dir = policy if policy == "expert" else str(Path(policy).relative_to(root))
-    return {"summary": result.summary, "maps": preset.eval_maps, "run_dir": run_dir}
-
-
-def _run_speed(cell: Cell, preset: Preset, root: Path) -> dict[str, Any]:
-    script = Path(__file__).resolve().parents[2] / "benchmarks" / SPEED_SCRIPTS[cell.params["name"]]
-    if not script.exists():
-        raise FileNotFoundError(f"{script} (speed cells need a source checkout)")
-    with tempfile.TemporaryDirectory() as tmp:
-        target = Path(tmp) / "speed.json"
-        args = list(preset.speed_args.get(cell.params["name"], ()))
-        subprocess.run(
-            [sys.executable, str(script), *args, "--json", str(target)],
-            check=True,
-            capture_output=True,
-            text=True,
-            timeout=3600,
-        )
-        return {"figures": json.loads(target.read_text())}
-
-
-def _run_table3(cell: Cell, preset: Preset, root: Path) -> dict[str, Any]:
-    """Table III has training cells (per data set) and closed-loop cells (per map type)."""
-    runner = _run_evaluate if "map_type" in cell.params else _run_train
-    return runner(cell, preset, root)
-
-
-_RUNNERS: dict[str, Callable[[Cell, Preset, Path], dict[str, Any]]] = {
-    "data": _run_data,
-    "table1": _run_train,
-    "table3": _run_table3,
-    "table2": _run_evaluate,
-    "speed": _run_speed,
-}
-
-
-def _record_path(root: Path, key: str) -> Path:
-    return root / "cells" / f"{key}.json"
-
-
-def _save_record(root: Path, record: dict[str, Any]) -> None:
-    path = _record_path(root, record["key"])
+def _save_record(root: Path, record: CellRecord) -> None:
+    path = root / "cells" / f"{record.key}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(record, indent=1, default=str) + "\n")
+    tmp.write_text(json.dumps(record.to_json(), indent=1) + "\n")
     os.replace(tmp, path)
 
 
-def _execute(cells: list[Cell], preset: str, root: Path, backend: str, workers: int, ray_address):
+def _execute(
+    cells: list[CellRecord],
+    preset: str,
+    root: Path,
+    backend: str,
+    workers: int,
+    ray_address: str | None,
+) -> Iterator[CellRecord]:
     """Yield the records of ``cells`` as they finish."""
     if backend == "ray":
         import ray
@@ -301,16 +105,8 @@ def _execute(cells: list[Cell], preset: str, root: Path, backend: str, workers: 
             try:
                 yield ray.get(done[0])
             except Exception as error:  # the worker itself died
-                yield {
-                    "key": cell.key,
-                    "table": cell.table,
-                    **cell.params,
-                    "status": "failed",
-                    "error": f"ray task failed: {error}",
-                }
+                yield cell.failure(f"ray task failed: {error_line(error)}", tail_lines(str(error)))
         return
-    if backend != "local":
-        raise ValueError(f"backend must be 'local' or 'ray', got {backend!r}")
     if workers <= 1 or len(cells) <= 1:
         for cell in cells:
             yield run_cell(cell, preset, str(root))
@@ -333,11 +129,12 @@ def _limit_threads(threads: int) -> None:
     torch.set_num_threads(threads)
 
 
-def _run_cell_star(args) -> dict[str, Any]:
+def _run_cell_star(args: tuple[CellRecord, str, str]) -> CellRecord:
     return run_cell(*args)
 
 
 def environment(device: str = "cpu") -> dict[str, str]:
+    """Versions and hardware of this process (``results.json``'s ``environment``)."""
     import numpy
     import torch
 
@@ -355,6 +152,22 @@ def environment(device: str = "cpu") -> dict[str, str]:
     }
 
 
+def _check_folder(root: Path, preset: str) -> None:
+    """``ValueError`` if ``root`` holds the results of another preset."""
+    path = root / "results.json"
+    if not path.is_file():
+        return
+    try:
+        previous = json.loads(path.read_text(encoding="utf-8")).get("preset")
+    except (OSError, ValueError, AttributeError):
+        return  # an unreadable results.json is rewritten below
+    if previous is not None and previous != preset:
+        raise ValueError(
+            f"--out {root} holds a bench run of preset {previous!r}, not {preset!r}: "
+            "its finished cells would be reused with another budget; choose another --out"
+        )
+
+
 def run_bench(
     preset: str = "smoke",
     only: Iterable[str] = TABLES,
@@ -364,43 +177,58 @@ def run_bench(
     workers: int = 1,
     progress: bool = True,
 ) -> dict[str, Any]:
-    """Run (or resume) a preset; returns the ``results.json`` content."""
+    """Run (or resume) a preset; returns the ``results.json`` content.
+
+    The returned dict (and ``results.json``) holds every record found in ``out/cells``
+    (``"cells"``: each a record's JSON with ``"key"`` and ``"status"``), not only this
+    run's; ``"run"`` lists this run's ``only`` and planned ``keys``. A cell's status is
+    ``"failed"`` only when it could not run: a missed speed target is ``"ok"`` with
+    ``"target_met": false``.
+    """
     from tqdm.auto import tqdm
 
     from mrpp_agents.bench.report import write_report
 
     if preset not in PRESETS:
         raise ValueError(f"preset must be one of {sorted(PRESETS)}, got {preset!r}")
-    root = Path(out or Path("bench") / preset)
-    root.mkdir(parents=True, exist_ok=True)
+    if backend not in ("local", "ray"):
+        raise ValueError(f"backend must be 'local' or 'ray', got {backend!r}")
+    only = tuple(only)
     stages = plan(PRESETS[preset], only)
+    root = Path(out or Path("bench") / preset)
+    _check_folder(root, preset)
+    root.mkdir(parents=True, exist_ok=True)
     total = sum(len(s) for s in stages)
     bar = tqdm(total=total, desc=f"bench {preset}", unit="cell", disable=not progress)
-    records: dict[str, dict[str, Any]] = {}
     for stage in stages:
         todo = []
         for cell in stage:
-            path = _record_path(root, cell.key)
-            if path.exists() and json.loads(path.read_text()).get("status") == "ok":
-                records[cell.key] = json.loads(path.read_text())
+            path = root / "cells" / f"{cell.key}.json"
+            try:
+                done = path.is_file() and read_record(path).ok
+            except RecordError as error:
+                bar.write(f"cell {cell.key}: rerun, {error}")
+                done = False
+            if done:
                 bar.update(1)
             else:
                 todo.append(cell)
         for record in _execute(todo, preset, root, backend, workers, ray_address):
             _save_record(root, record)
-            records[record["key"]] = record
             bar.update(1)
-            if record["status"] != "ok":
-                bar.write(f"cell {record['key']} failed: {record['error']}")
+            if record.failed:
+                bar.write(f"cell {record.key} failed: {record.error}")
     bar.close()
-    results = {
-        "preset": preset,
-        "preset_config": asdict(PRESETS[preset]),
-        "seeds": list(PRESETS[preset].seeds),
-        "environment": environment(),
-        "cells": [records[c.key] for stage in stages for c in stage if c.table != "data"],
-        "data": [records[c.key] for stage in stages for c in stage if c.table == "data"],
-    }
-    (root / "results.json").write_text(json.dumps(results, indent=1, default=str) + "\n")
+    records, unreadable = folder_records(root)
+    results = BenchResults(
+        preset=PRESETS[preset],
+        environment=tuple(environment().items()),
+        records=records,
+        unreadable=unreadable,
+        only=only,
+        planned=tuple(c.key for s in stages for c in s),
+    )
+    payload = results.to_json()
+    (root / "results.json").write_text(json.dumps(payload, indent=1) + "\n")
     write_report(results, root)
-    return results
+    return payload

@@ -3,8 +3,10 @@
 =========  ==================================================================================
 preset     what it runs
 =========  ==================================================================================
-``smoke``  seconds-to-minutes sanity run (CI): one data set of 40 snapshots with 5-robot
-           teams, cnn + geognn at 1 hop, 2 training iterations, 2 evaluation maps
+``smoke``  a plumbing check in about a minute (CI, the README's first command): one data
+           set of 40 snapshots with 5-robot teams, cnn + geognn at 1 hop, 2 optimizer
+           steps, 2 evaluation maps, short speed runs. Its numbers are near chance and
+           are not results; the report says so.
 ``quick``  a meaningful subset in about an hour on a 2-core CPU: the 4 data sets (1000
            snapshots each), all 5 models at 2 hops, 3 × 50 iterations, Table II on 50
            maps per map type, the Table III ablation on ``simple-random``
@@ -17,27 +19,71 @@ best seed by validation accuracy), inside the paper's safe sequential execution,
 the expert. Table III trains GeoGNN at ``ablation_hops`` with each ``edge_basis`` (and our
 ``angular_basis="fourier"``) on ``ablation_dataset``, and evaluates each variant (best
 seed) the same way on ``eval_maps`` maps of that data set's map type (its FT/SR columns).
+
+A preset holds the :class:`~mrpp_env.EnvConfig` of its data sets and evaluation maps
+(``env``) and the :class:`~mrpp_agents.train.TrainConfig` of its training runs
+(``train``; each cell replaces its ``seed``), so no field of either is repeated here.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any
 
 from mrpp_agents.nn import NETWORKS
+from mrpp_agents.train import TrainConfig
+from mrpp_env.config import EnvConfig
 from mrpp_env.datasets import DATASETS
+from mrpp_env.validation import (
+    check_bool,
+    check_choice,
+    check_int,
+    check_int_tuple,
+    fail,
+)
 
-ABLATION_VARIANTS: dict[str, dict[str, str]] = {
-    "none": {"edge_basis": "none"},
-    "rbf": {"edge_basis": "rbf"},
-    "bbf-sbf": {"edge_basis": "bbf-sbf"},
-    "fourier": {"edge_basis": "bbf-sbf", "angular_basis": "fourier"},
-}
-"""Table III variants → GeoGNN options ("fourier" is ours, not in the paper)."""
+ABLATION_VARIANTS: MappingProxyType[str, MappingProxyType[str, str]] = MappingProxyType(
+    {
+        "none": MappingProxyType({"edge_basis": "none"}),
+        "rbf": MappingProxyType({"edge_basis": "rbf"}),
+        "bbf-sbf": MappingProxyType({"edge_basis": "bbf-sbf"}),
+        "fourier": MappingProxyType({"edge_basis": "bbf-sbf", "angular_basis": "fourier"}),
+    }
+)
+"""Table III variants → GeoGNN options ("fourier" is ours, not in the paper); read-only."""
+
+MAP_TYPES: tuple[str, ...] = ("simple", "complex")
+PAPER_STEPS = 100 * 1000
+"""The paper's optimizer steps per training run (100 epochs × 1000 iterations)."""
+PAPER_MAPS = 500
+"""The paper's evaluation maps per map type."""
+
+_OWNER = "Preset"
 
 
 @dataclass(frozen=True)
 class Preset:
-    """Everything a harness run does (see the module table)."""
+    """Everything a harness run does (see the module table).
+
+    Attributes:
+        name: the preset's name (``--preset``).
+        datasets: Table I data sets; ``snapshots`` team snapshots each.
+        models, hops, seeds: Table I's networks, interaction layers and seeds (CNN is
+            trained once, at ``hops[0]``).
+        eval_maps, eval_map_types: closed-loop maps per map type, and the map types.
+        table2_hops: the hops of the Table II models.
+        ablation_dataset, ablation_hops, ablation_variants: Table III.
+        env: the env of the data sets and evaluation maps (map type and placement set
+            per data set / map type).
+        train: the behaviour-cloning run configuration (its ``seed`` is replaced by each
+            cell's seed).
+        speed_args: ``(benchmark name, extra command-line arguments)`` pairs of the speed
+            cells (benchmarks not listed run with their defaults).
+        plumbing_check: the budget is too small for the numbers to mean anything; the
+            report says so at the top.
+    """
 
     name: str
     datasets: tuple[str, ...]
@@ -45,28 +91,100 @@ class Preset:
     models: tuple[str, ...]
     hops: tuple[int, ...]
     seeds: tuple[int, ...]
-    epochs: int
-    iterations: int
-    batch_size: int
     eval_maps: int
     eval_map_types: tuple[str, ...]
     table2_hops: int
     ablation_dataset: str
     ablation_hops: int
     ablation_variants: tuple[str, ...]
-    n_robots: int = 15
-    n_obstacles: int = 30
-    speed_args: dict[str, tuple[str, ...]] = field(default_factory=dict)
-    """Extra command-line arguments of each speed benchmark script (by cell name)."""
+    env: EnvConfig = field(default_factory=EnvConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    speed_args: tuple[tuple[str, tuple[str, ...]], ...] = ()
+    plumbing_check: bool = False
 
     def __post_init__(self) -> None:
-        unknown = sorted(set(self.datasets) - set(DATASETS))
-        if unknown or self.ablation_dataset not in self.datasets:
-            raise ValueError(
-                f"Preset {self.name}: unknown data sets {unknown or self.ablation_dataset}"
-            )
-        if sorted(set(self.models) - set(NETWORKS)):
-            raise ValueError(f"Preset {self.name}: unknown models {self.models}")
+        from mrpp_agents.bench.speed import BENCHMARKS
+
+        for name, choices in (
+            ("datasets", DATASETS),
+            ("models", NETWORKS),
+            ("eval_map_types", MAP_TYPES),
+            ("ablation_variants", ABLATION_VARIANTS),
+        ):
+            values = getattr(self, name)
+            if isinstance(values, str) or not values:
+                fail(_OWNER, name, f"a non-empty tuple of {sorted(choices)}", values)
+            for v in values:
+                check_choice(_OWNER, name, v, sorted(choices))
+            object.__setattr__(self, name, tuple(values))
+        check_choice(_OWNER, "ablation_dataset", self.ablation_dataset, self.datasets)
+        for name in ("snapshots", "eval_maps"):
+            check_int(_OWNER, name, getattr(self, name), 1)
+        for name in ("table2_hops", "ablation_hops"):
+            check_int(_OWNER, name, getattr(self, name), 1, 3)
+        object.__setattr__(self, "hops", check_int_tuple(_OWNER, "hops", self.hops, 1))
+        object.__setattr__(self, "seeds", check_int_tuple(_OWNER, "seeds", self.seeds, 0))
+        if not isinstance(self.env, EnvConfig):
+            fail(_OWNER, "env", "an EnvConfig", self.env)
+        if not isinstance(self.train, TrainConfig):
+            fail(_OWNER, "train", "a TrainConfig", self.train)
+        check_bool(_OWNER, "plumbing_check", self.plumbing_check)
+        pairs = []
+        for pair in self.speed_args:
+            ok = isinstance(pair, tuple) and len(pair) == 2 and not isinstance(pair[1], str)
+            if not ok or not all(isinstance(a, str) for a in pair[1]):
+                fail(_OWNER, "speed_args", "(name, tuple of str) pairs", pair)
+            check_choice(_OWNER, "speed_args", pair[0], tuple(BENCHMARKS))
+            pairs.append((pair[0], tuple(pair[1])))
+        object.__setattr__(self, "speed_args", tuple(pairs))
+
+    def speed_args_of(self, benchmark: str) -> tuple[str, ...]:
+        """The extra command-line arguments of speed benchmark ``benchmark``."""
+        return next((args for name, args in self.speed_args if name == benchmark), ())
+
+    @property
+    def optimizer_steps(self) -> int:
+        """Optimizer steps of one training run (epochs × iterations)."""
+        return self.train.epochs * self.train.iterations
+
+    # ------------------------------------------------------------------ JSON
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-ready dict (``env`` and ``train`` nested, ``speed_args`` as an object)."""
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            out[f.name] = list(value) if isinstance(value, tuple) else value
+        out["env"] = self.env.to_dict()
+        out["train"] = dataclasses.asdict(self.train)
+        out["speed_args"] = {name: list(args) for name, args in self.speed_args}
+        return out
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> Preset:
+        """Inverse of :meth:`to_json`; also reads the flat format of results written
+        before presets held configs (``n_robots``, ``n_obstacles``, ``epochs``,
+        ``iterations``, ``batch_size`` as top-level keys)."""
+        d = dict(data)
+        env = d.pop("env", None)
+        legacy_env = {k: d.pop(k) for k in ("n_robots", "n_obstacles") if k in d}
+        env_config = EnvConfig.from_dict(env) if env is not None else EnvConfig(**legacy_env)
+        train = d.pop("train", None)
+        legacy_train = {k: d.pop(k) for k in ("epochs", "iterations", "batch_size") if k in d}
+        train_config = TrainConfig(**(train if train is not None else legacy_train))
+        speed = d.pop("speed_args", {}) or {}
+        if "plumbing_check" not in d:
+            known = PRESETS.get(d.get("name"))
+            d["plumbing_check"] = known.plumbing_check if known else False
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise ValueError(f"Preset JSON has unknown field(s) {unknown}")
+        for k, v in d.items():
+            if isinstance(v, list):
+                d[k] = tuple(v)
+        speed_args = tuple((str(n), tuple(a)) for n, a in speed.items())
+        return cls(**d, env=env_config, train=train_config, speed_args=speed_args)
 
 
 PRESETS: dict[str, Preset] = {
@@ -77,30 +195,23 @@ PRESETS: dict[str, Preset] = {
         models=("cnn", "geognn"),
         hops=(1,),
         seeds=(0,),
-        epochs=1,
-        iterations=2,
-        batch_size=4,
         eval_maps=2,
         eval_map_types=("simple",),
         table2_hops=1,
         ablation_dataset="simple-random",
         ablation_hops=1,
         ablation_variants=("none", "fourier"),
-        n_robots=5,
-        n_obstacles=10,
-        speed_args={
-            "env": (
-                "--steps",
-                "100",
-                "--skip-vmas",
-                "--lidar-calls",
-                "100",
-                "--expert-worlds",
-                "2",
+        env=EnvConfig(n_robots=5, n_obstacles=10),
+        train=TrainConfig(epochs=1, iterations=2, batch_size=4),
+        speed_args=(
+            (
+                "env",
+                ("--steps", "100", "--skip-vmas", "--lidar-calls", "100", "--expert-worlds", "2"),
             ),
-            "data": ("--snapshots", "100"),
-            "policy": ("--steps", "1"),
-        },
+            ("data", ("--snapshots", "100")),
+            ("policy", ("--steps", "1")),
+        ),
+        plumbing_check=True,
     ),
     "quick": Preset(
         name="quick",
@@ -109,16 +220,15 @@ PRESETS: dict[str, Preset] = {
         models=NETWORKS,
         hops=(2,),
         seeds=(0,),
-        epochs=3,
-        iterations=50,
-        batch_size=16,
         eval_maps=50,
-        eval_map_types=("simple", "complex"),
+        eval_map_types=MAP_TYPES,
         table2_hops=2,
         ablation_dataset="simple-random",
         ablation_hops=2,
         ablation_variants=tuple(ABLATION_VARIANTS),
-        speed_args={"env": ("--steps", "1000")},
+        env=EnvConfig(n_robots=15, n_obstacles=30),
+        train=TrainConfig(epochs=3, iterations=50, batch_size=16),
+        speed_args=(("env", ("--steps", "1000")),),
     ),
     "paper": Preset(
         name="paper",
@@ -127,14 +237,14 @@ PRESETS: dict[str, Preset] = {
         models=NETWORKS,
         hops=(1, 2, 3),
         seeds=(0, 1, 2, 3, 4),
-        epochs=100,
-        iterations=1000,
-        batch_size=16,
-        eval_maps=500,
-        eval_map_types=("simple", "complex"),
+        eval_maps=PAPER_MAPS,
+        eval_map_types=MAP_TYPES,
         table2_hops=2,
         ablation_dataset="simple-random",
         ablation_hops=2,
         ablation_variants=tuple(ABLATION_VARIANTS),
+        env=EnvConfig(n_robots=15, n_obstacles=30),
+        train=TrainConfig(epochs=100, iterations=1000, batch_size=16),
     ),
 }
+"""The presets by name."""

@@ -21,12 +21,18 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from mrpp_agents.bench.records.train import TrainRecord
+
 PRETRAINED_DIR = Path(__file__).resolve().parent
-PRETRAINED: dict[str, str] = {
-    "cnn-pretrained": "table1/simple-random/cnn/h2/s0",
-    "geognn-pretrained": "table1/simple-random/geognn/h2/s0",
+PRETRAINED_CELLS: dict[str, TrainRecord] = {
+    f"{model}-pretrained": TrainRecord(
+        table="table1", dataset="simple-random", model=model, hops=2, seed=0
+    )
+    for model in ("cnn", "geognn")
 }
-"""Shipped name → the harness cell that trained it."""
+"""Shipped name → the ``quick`` preset's harness cell that trained it."""
+PRETRAINED: dict[str, str] = {name: cell.key for name, cell in PRETRAINED_CELLS.items()}
+"""Shipped name → the key (``runs/<key>``) of the harness cell that trained it."""
 
 
 def pretrained_path(name: str) -> Path:

@@ -1,0 +1,120 @@
+"""Training cells: one behaviour-cloning run of Table I (a model on a data set) or of
+the Table III ablation (GeoGNN with one edge-basis variant)."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, ClassVar
+
+from mrpp_agents.bench.records.base import CellRecord, RunContext
+from mrpp_env.validation import check_choice
+
+if TYPE_CHECKING:
+    from mrpp_agents.bench.presets import Preset
+
+TRAIN_TABLES: tuple[str, ...] = ("table1", "table3")
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrainRecord(CellRecord):
+    """Train ``model`` at ``hops`` with ``seed`` on ``data/<dataset>`` into ``runs/<key>``
+    with the preset's ``TrainConfig`` (its seed replaced by ``seed``); ``variant`` names a
+    Table III option set of :data:`mrpp_agents.bench.presets.ABLATION_VARIANTS`.
+
+    Key: ``{table}/{dataset}/{model}[-{variant}]/h{hops}/s{seed}``. Results:
+    ``test_accuracy``, ``val_accuracy`` (best over training), ``parameters`` and
+    ``run_dir`` (relative to the bench folder, so the folder can move). A resumed cell
+    continues from the run's ``last.pt``.
+
+    In the report: the ``accuracy`` sections, row :attr:`row`, hops column :attr:`column`.
+    """
+
+    kind: ClassVar[str] = "train"
+    stage: ClassVar[int] = 1
+    report_as: ClassVar[str] = "accuracy"
+
+    dataset: str
+    model: str
+    hops: int
+    seed: int
+    variant: str | None = None
+    test_accuracy: float | None = None
+    val_accuracy: float | None = None
+    parameters: int | None = None
+    run_dir: str | None = None
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_choice("TrainRecord", "table", self.table, TRAIN_TABLES)
+
+    @property
+    def name(self) -> str:
+        """``model`` or ``model-variant``."""
+        return self.model if self.variant is None else f"{self.model}-{self.variant}"
+
+    @property
+    def key(self) -> str:
+        return f"{self.table}/{self.dataset}/{self.name}/h{self.hops}/s{self.seed}"
+
+    @property
+    def row(self) -> str:
+        """The report row: the model (Table I) or the variant (Table III)."""
+        return self.model if self.table == "table1" else (self.variant or "bbf-sbf")
+
+    @property
+    def column(self) -> int:
+        """The report's hops column: CNN has no interaction layer (its ``hops`` is
+        ignored and it is trained once), so it sits in the 1-hop column, as in the paper."""
+        return 1 if self.model == "cnn" else self.hops
+
+    @classmethod
+    def plan(cls, preset: Preset, only: frozenset[str]) -> list[TrainRecord]:
+        """Table I cells (datasets × models × hops × seeds; CNN at the first hops only)
+        when Table I or II is asked for; Table III cells (variants × seeds on
+        ``ablation_dataset`` at ``ablation_hops``) when Table III is."""
+        cells = []
+        if only & {"table1", "table2"}:
+            for ds in preset.datasets:
+                for model in preset.models:
+                    for hops in preset.hops if model != "cnn" else preset.hops[:1]:
+                        cells += [
+                            cls(table="table1", dataset=ds, model=model, hops=hops, seed=s)
+                            for s in preset.seeds
+                        ]
+        if "table3" in only:
+            for variant in preset.ablation_variants:
+                cells += [
+                    cls(
+                        table="table3",
+                        dataset=preset.ablation_dataset,
+                        model="geognn",
+                        hops=preset.ablation_hops,
+                        seed=s,
+                        variant=variant,
+                    )
+                    for s in preset.seeds
+                ]
+        return cells
+
+    def run(self, ctx: RunContext) -> TrainRecord:
+        from mrpp_agents.bench.presets import ABLATION_VARIANTS
+        from mrpp_agents.train import train
+
+        run_dir = ctx.root / "runs" / self.key
+        result = train(
+            self.model,
+            ctx.root / "data" / self.dataset,
+            run_dir,
+            hops=self.hops,
+            config=dataclasses.replace(ctx.preset.train, seed=self.seed),
+            model_options=dict(ABLATION_VARIANTS[self.variant]) if self.variant else {},
+            resume=(run_dir / "last.pt").exists(),
+            progress=False,
+        )
+        return self.finished(
+            test_accuracy=float(result["test_accuracy"]),
+            val_accuracy=float(result["best_val_accuracy"]),
+            parameters=int(result["parameters"]),
+            run_dir=str(run_dir.relative_to(ctx.root)),
+        )

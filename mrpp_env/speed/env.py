@@ -1,0 +1,460 @@
+"""The env's own speed benchmark (no torch): single-core speed of
+:func:`mrpp_env.parallel_env`, its lidar and its expert on the paper's scene
+(:func:`measure_env` → details, :func:`env_figures` → headline figures).
+
+What the env figures mean
+-------------------------
+``env, labels on|off, N obstacles``
+    ``parallel_env`` with full observations and ``expert_labels`` True / False; every
+    live agent samples its own (seeded) action space each step. Only ``env.step`` is
+    timed: action sampling and the reset that starts a new episode (after
+    ``max_cycles`` = 100 steps, or when every robot reached its goal) are not.
+    ``env-steps/s`` = steps / total step time; ``agent-steps/s`` = live agents summed
+    over the timed steps / total step time. ``details`` also hold the mean, median, p99
+    and max step time (to spot outliers from other processes) and ``reset ms`` (world
+    generation, expert distance field, physics and first observation).
+``lidar, N obstacles``
+    :func:`mrpp_env.lidar.lidar_scan` of all robots of a generated world (one call =
+    robots × rays against the obstacle edges, the walls and the other robots), cycling
+    over 5 worlds: ms per call.
+``expert build, N obstacles``
+    :func:`mrpp_env.planner.build_distance_field` (the per-reset expert preprocessing),
+    mean ms over ``expert_worlds`` worlds from :func:`mrpp_env.generate_world`.
+``VMAS …`` / ``mrpp ÷ VMAS``
+    Only when the caller adds a ``"vmas"`` block to the details (the VMAS scene needs
+    torch, so it lives in ``mrpp_agents.bench.speed.vmas``; ``benchmarks/env_speed.py``
+    runs both). The ratio is mrpp env-steps/s (most obstacles, labels off) over VMAS
+    single-env env-steps/s.
+
+Targets (of the speed issue): ≥ 1000 env-steps/s with labels off, ≥ 400 with labels on,
+expert build ≤ 50 ms (each at every obstacle count), ≥ 20× VMAS single env.
+
+Single core: :func:`main` pins the process to one CPU (:func:`pin_to_one_core`); the
+library functions do not touch the caller's process. ``NUMBA_NUM_THREADS``,
+``OMP_NUM_THREADS`` and ``MKL_NUM_THREADS`` only take effect when set before numba / numpy
+load, so the command-line wrappers (``benchmarks/env_speed.py``, the bench harness) set
+them to 1 first; the values found are recorded in ``details["meta"]["threads"]``.
+
+Run ``python -m mrpp_env.speed [--steps 2000] [--json OUT]`` (env only, no torch), or
+``python benchmarks/env_speed.py`` for the same plus the VMAS comparison.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mrpp_env.config import EnvConfig
+from mrpp_env.speed.report import Figure, SpeedReport, Target, dumps_details
+from mrpp_env.validation import check_int, check_int_tuple
+
+THREAD_VARIABLES: tuple[str, ...] = ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+"""Environment variables a single-core measurement sets to 1 before numba / numpy load."""
+
+TARGET_LABELS_OFF = 1000.0  # env-steps/s
+TARGET_LABELS_ON = 400.0  # env-steps/s
+TARGET_EXPERT_MS = 50.0  # ms per build
+TARGET_VMAS_RATIO = 20.0  # × VMAS single env
+
+
+@dataclass(frozen=True)
+class EnvSpeedSettings:
+    """What :func:`measure_env` runs (defaults: the paper's scene, the published run).
+
+    ``steps`` env steps per case (each obstacle count × labels on / off); ``lidar_calls``
+    lidar calls per obstacle count; ``expert_worlds`` worlds timed for the expert build;
+    ``n_robots`` robots of ``lidar_rays`` rays, local maps of ``local_map_size`` cells;
+    ``seed`` seeds worlds and action sampling.
+    """
+
+    steps: int = 2000
+    seed: int = 0
+    lidar_calls: int = 2000
+    expert_worlds: int = 10
+    obstacle_counts: tuple[int, ...] = (30, 40)
+    n_robots: int = 15
+    lidar_rays: int = 360
+    local_map_size: int = 40
+
+    def __post_init__(self) -> None:
+        owner = "EnvSpeedSettings"
+        for name in ("steps", "lidar_calls", "expert_worlds", "n_robots", "lidar_rays"):
+            check_int(owner, name, getattr(self, name), 1)
+        check_int(owner, "seed", self.seed, 0)
+        check_int(owner, "local_map_size", self.local_map_size, 2)
+        counts = check_int_tuple(owner, "obstacle_counts", self.obstacle_counts, 0)
+        object.__setattr__(self, "obstacle_counts", counts)
+
+    def config(self, n_obstacles: int, expert_labels: bool) -> EnvConfig:
+        """The :class:`EnvConfig` of one case."""
+        return EnvConfig(
+            n_obstacles=n_obstacles,
+            expert_labels=expert_labels,
+            n_robots=self.n_robots,
+            lidar_rays=self.lidar_rays,
+            local_map_size=self.local_map_size,
+        )
+
+
+def pin_to_one_core() -> int | None:
+    """Pin this process to one CPU (the lowest it may use); its id, ``None`` if unsupported."""
+    if not hasattr(os, "sched_setaffinity"):
+        return None
+    cpu = min(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {cpu})
+    return cpu
+
+
+def time_env(config: EnvConfig, steps: int, seed: int) -> dict[str, Any]:
+    """Time ``steps`` ``env.step`` calls with random actions (module docstring)."""
+    from mrpp_env.env import parallel_env
+
+    env = parallel_env(config=config)
+    env.reset(seed=seed)
+    for i, agent in enumerate(env.possible_agents):
+        env.action_space(agent).seed(seed + i)
+    env.step({a: env.action_space(a).sample() for a in env.agents})  # numba warm-up
+    step_times: list[float] = []
+    reset_times: list[float] = []
+    agent_steps = episodes = 0
+    clock = time.perf_counter
+    for _ in range(steps):
+        if not env.agents:
+            episodes += 1
+            t0 = clock()
+            env.reset()
+            reset_times.append(clock() - t0)
+        actions = {a: env.action_space(a).sample() for a in env.agents}
+        agent_steps += len(actions)
+        t0 = clock()
+        env.step(actions)
+        step_times.append(clock() - t0)
+    if not reset_times:  # a short run: measure a few resets anyway
+        for _ in range(3):
+            t0 = clock()
+            env.reset()
+            reset_times.append(clock() - t0)
+    env.close()
+    total = float(np.sum(step_times))
+    return {
+        "steps": steps,
+        "episodes_finished": episodes,
+        "step_time_s": total,
+        "env_steps_per_s": steps / total,
+        "agent_steps_per_s": agent_steps / total,
+        "ms_per_step": total / steps * 1e3,
+        "ms_per_step_median": float(np.median(step_times)) * 1e3,
+        "ms_per_step_p99": float(np.percentile(step_times, 99)) * 1e3,
+        "ms_per_step_max": float(np.max(step_times)) * 1e3,
+        "mean_live_agents": agent_steps / steps,
+        "reset_ms_mean": float(np.mean(reset_times)) * 1e3,
+        "resets_timed": len(reset_times),
+        "config": config.to_dict(),
+    }
+
+
+def time_lidar(config: EnvConfig, seed: int, calls: int, n_worlds: int = 5) -> dict[str, Any]:
+    """Time ``lidar_scan`` of all robots at the starts of ``n_worlds`` generated worlds."""
+    from mrpp_env.geometry import obstacle_segments, wall_segments
+    from mrpp_env.lidar import lidar_scan
+    from mrpp_env.world import generate_world
+
+    rng = np.random.default_rng(seed)
+    scenes = []
+    for _ in range(n_worlds):
+        layout = generate_world(config, rng)
+        segments = np.concatenate(
+            [obstacle_segments(layout.obstacles), wall_segments(config.arena_size)]
+        )
+        scenes.append((np.asarray(layout.starts, dtype=np.float64), segments))
+    ids = np.arange(config.n_robots)
+    args = (config.robot_radius,)
+    lidar_scan(ids, scenes[0][0], *args, scenes[0][1], config.lidar_rays, config.lidar_range)
+    t0 = time.perf_counter()
+    for k in range(calls):
+        discs, segs = scenes[k % n_worlds]
+        lidar_scan(ids, discs, *args, segs, config.lidar_rays, config.lidar_range)
+    elapsed = time.perf_counter() - t0
+    return {
+        "calls": calls,
+        "worlds": n_worlds,
+        "robots_per_call": int(len(ids)),
+        "calls_per_s": calls / elapsed,
+        "ms_per_call": elapsed / calls * 1e3,
+    }
+
+
+def time_expert(config: EnvConfig, seed: int, n_worlds: int) -> dict[str, Any]:
+    """Time ``build_distance_field`` on ``n_worlds`` worlds (and ``generate_world``)."""
+    from mrpp_env.planner import build_distance_field
+    from mrpp_env.world import generate_world
+
+    rng = np.random.default_rng(seed)
+    gen_times, layouts = [], []
+    for _ in range(n_worlds):
+        t0 = time.perf_counter()
+        layouts.append(generate_world(config, rng))
+        gen_times.append(time.perf_counter() - t0)
+    build_distance_field(config, layouts[0].obstacles, layouts[0].goals)  # warm-up
+    times = []
+    for layout in layouts:
+        t0 = time.perf_counter()
+        build_distance_field(config, layout.obstacles, layout.goals)
+        times.append(time.perf_counter() - t0)
+    ms = np.array(times) * 1e3
+    return {
+        "worlds": n_worlds,
+        "planner": config.planner,
+        "build_ms_mean": float(ms.mean()),
+        "build_ms_min": float(ms.min()),
+        "build_ms_max": float(ms.max()),
+        "world_gen_ms_mean": float(np.mean(gen_times) * 1e3),
+    }
+
+
+def machine_meta() -> dict[str, Any]:
+    """Versions and machine of this process (for a benchmark's details)."""
+    import numba
+    import pymunk
+
+    import mrpp_env
+
+    meta = {
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+        "pymunk": pymunk.version,
+        "mrpp_env": mrpp_env.__version__,
+        "processor": platform.processor() or platform.machine(),
+        "platform": platform.platform(),
+        "cpus": os.cpu_count(),
+        "timestamp": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "threads": {v: os.environ.get(v) for v in THREAD_VARIABLES},
+    }
+    try:
+        with open("/proc/cpuinfo") as f:
+            model = next((ln.split(":", 1)[1].strip() for ln in f if "model name" in ln), None)
+        if model:
+            meta["processor"] = model
+    except OSError:
+        pass
+    return meta
+
+
+def measure_env(
+    settings: EnvSpeedSettings = EnvSpeedSettings(),
+    log: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Run the env benchmark; returns its details (``meta`` and ``mrpp[str(N obstacles)]``
+    with ``labels_on``, ``labels_off``, ``lidar`` and ``expert_build`` blocks).
+
+    Args:
+        settings: what to run.
+        log: called with a progress line before each case (``None``: silent).
+    """
+    details: dict[str, Any] = {
+        "meta": {
+            **machine_meta(),
+            "seed": settings.seed,
+            "steps": settings.steps,
+            "lidar_calls": settings.lidar_calls,
+            "expert_worlds": settings.expert_worlds,
+            "n_robots": settings.n_robots,
+        },
+        "mrpp": {},
+    }
+    start = time.perf_counter()
+    for n_obs in settings.obstacle_counts:
+        block: dict[str, Any] = {}
+        for key, labels in (("labels_on", True), ("labels_off", False)):
+            if log:
+                log(
+                    f"[{time.perf_counter() - start:6.1f}s] env {n_obs} obstacles, "
+                    f"expert_labels={labels} ..."
+                )
+            block[key] = time_env(settings.config(n_obs, labels), settings.steps, settings.seed)
+        cfg = settings.config(n_obs, False)
+        if log:
+            log(f"[{time.perf_counter() - start:6.1f}s] lidar + expert, {n_obs} obstacles ...")
+        block["lidar"] = time_lidar(cfg, settings.seed, settings.lidar_calls)
+        block["expert_build"] = time_expert(cfg, settings.seed, settings.expert_worlds)
+        details["mrpp"][str(n_obs)] = block
+    details["meta"]["total_s"] = time.perf_counter() - start
+    return details
+
+
+def env_figures(details: dict[str, Any]) -> tuple[Figure, ...]:
+    """The headline figures of env benchmark ``details`` (also of the raw JSON that
+    ``benchmarks/env_speed.py`` wrote before figures existed: same layout)."""
+    figures: list[Figure] = []
+    blocks = details.get("mrpp", {})
+    counts = sorted(blocks, key=int)
+    for n in counts:
+        b = blocks[n]
+        for key, label, target in (
+            ("labels_off", "labels off", TARGET_LABELS_OFF),
+            ("labels_on", "labels on", TARGET_LABELS_ON),
+        ):
+            subject = f"env, {label}, {n} obstacles"
+            figures.append(
+                Figure(subject, "env-steps/s", b[key]["env_steps_per_s"], Target(">=", target))
+            )
+            figures.append(Figure(subject, "agent-steps/s", b[key]["agent_steps_per_s"]))
+        figures.append(Figure(f"env reset, {n} obstacles", "ms", b["labels_on"]["reset_ms_mean"]))
+        figures.append(Figure(f"lidar, {n} obstacles", "ms/call", b["lidar"]["ms_per_call"]))
+        figures.append(
+            Figure(
+                f"expert build, {n} obstacles",
+                "ms",
+                b["expert_build"]["build_ms_mean"],
+                Target("<=", TARGET_EXPERT_MS),
+            )
+        )
+    vmas = details.get("vmas")
+    if vmas and counts:
+        n = str(vmas.get("mrpp_obstacles", max(counts, key=int)))
+        for key in ("single", "batched"):
+            r = vmas[key]
+            figures.append(
+                Figure(
+                    f"VMAS, {n} obstacles, num_envs={r['num_envs']}",
+                    "env-steps/s",
+                    r["env_steps_per_s"],
+                )
+            )
+        ratio = blocks[n]["labels_off"]["env_steps_per_s"] / vmas["single"]["env_steps_per_s"]
+        figures.append(
+            Figure(
+                f"mrpp ÷ VMAS single env, {n} obstacles, labels off",
+                "×",
+                ratio,
+                Target(">=", TARGET_VMAS_RATIO),
+            )
+        )
+    return tuple(figures)
+
+
+def env_report(details: dict[str, Any]) -> SpeedReport:
+    """:class:`SpeedReport` of env benchmark ``details``."""
+    notes = []
+    skipped = details.get("meta", {}).get("vmas_skipped")
+    if skipped:
+        notes.append(f"VMAS comparison skipped: {skipped}")
+    return SpeedReport("env", env_figures(details), dumps_details(details), tuple(notes))
+
+
+def profile_env(config: EnvConfig, steps: int, seed: int, top: int = 20) -> None:
+    """cProfile ``steps`` random-action env steps (resets included) and print the top
+    functions by own time: which part of a step dominates."""
+    import cProfile
+    import pstats
+
+    from mrpp_env.env import parallel_env
+
+    env = parallel_env(config=config)
+    env.reset(seed=seed)
+    for i, agent in enumerate(env.possible_agents):
+        env.action_space(agent).seed(seed + i)
+
+    def run() -> None:
+        for _ in range(steps):
+            if not env.agents:
+                env.reset()
+            env.step({a: env.action_space(a).sample() for a in env.agents})
+
+    profiler = cProfile.Profile()
+    profiler.runcall(run)
+    print(
+        f"\ncProfile: {steps} steps, {config.n_obstacles} obstacles, "
+        f"expert_labels={config.expert_labels} (profiling inflates Python-heavy parts)"
+    )
+    pstats.Stats(profiler, stream=sys.stdout).sort_stats("tottime").print_stats(top)
+
+
+# ----------------------------------------------------------------------------- command line
+
+
+def env_parser(description: str | None = None) -> argparse.ArgumentParser:
+    """The env benchmark's arguments (callers may add their own)."""
+    d = EnvSpeedSettings()
+    parser = argparse.ArgumentParser(description=description or __doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=d.steps, help="env steps per case")
+    parser.add_argument("--seed", type=int, default=d.seed)
+    parser.add_argument("--lidar-calls", type=int, default=d.lidar_calls)
+    parser.add_argument("--expert-worlds", type=int, default=d.expert_worlds)
+    parser.add_argument("--json", type=Path, default=None, help="write the report here")
+    parser.add_argument(
+        "--profile",
+        type=int,
+        default=0,
+        metavar="STEPS",
+        help="also cProfile this many steps (most obstacles, labels on)",
+    )
+    return parser
+
+
+def settings_from_args(args: argparse.Namespace) -> EnvSpeedSettings:
+    """:class:`EnvSpeedSettings` of parsed :func:`env_parser` arguments (``ValueError``
+    naming the setting on a bad value)."""
+    return EnvSpeedSettings(
+        steps=args.steps,
+        seed=args.seed,
+        lidar_calls=args.lidar_calls,
+        expert_worlds=args.expert_worlds,
+    )
+
+
+def run_env_cli(
+    settings: EnvSpeedSettings,
+    json_path: Path | None = None,
+    profile: int = 0,
+    extend: Callable[[dict[str, Any]], None] | None = None,
+) -> SpeedReport:
+    """Run the env benchmark in this process pinned to one core: measure, let
+    ``extend(details)`` add to the details (the VMAS half), print the figures, write the
+    report to ``json_path``, and cProfile ``profile`` steps."""
+    pinned = pin_to_one_core()
+    details = measure_env(settings, log=lambda s: print(s, flush=True))
+    details["meta"]["pinned_cpu"] = pinned
+    if extend is not None:
+        extend(details)
+    report = env_report(details)
+    print("\n" + report.format_text())
+    if json_path is not None:
+        report.write_json(json_path)
+        print(f"wrote {json_path}")
+    if profile > 0:
+        profile_env(settings.config(max(settings.obstacle_counts), True), profile, settings.seed)
+    return report
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m mrpp_env.speed``: the env benchmark without VMAS (no torch needed).
+    Exit 0 whether or not the targets are met; 2 on bad arguments."""
+    parser = env_parser()
+    args = parser.parse_args(argv)
+    try:
+        settings = settings_from_args(args)
+    except ValueError as error:
+        parser.error(str(error))
+
+    def no_vmas(details: dict[str, Any]) -> None:
+        details["meta"]["vmas_skipped"] = (
+            "python -m mrpp_env.speed (benchmarks/env_speed.py runs it)"
+        )
+
+    run_env_cli(settings, args.json, args.profile, no_vmas)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,158 @@
+"""The speed measurements as library code: figures, targets, reports, the env benchmark
+(no torch), and the data / policy benchmarks' figures and exit status."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import pytest
+
+from mrpp_env.speed import (
+    EnvSpeedSettings,
+    Figure,
+    SpeedReport,
+    Target,
+    env_figures,
+    format_value,
+    measure_env,
+)
+
+
+def test_targets_and_figures() -> None:
+    assert Target(">=", 100.0).met(100.0) and not Target(">=", 100.0).met(99.9)
+    assert Target("<", 5.0).met(4.0) and not Target("<", 5.0).met(5.0)
+    assert not Target("<=", 5.0).met(float("nan"))
+    with pytest.raises(ValueError, match=r"Target\.op must be one of"):
+        Target("=>", 1.0)
+    with pytest.raises(ValueError, match=r"Target\.bound must be a number, got '1'"):
+        Target(">=", "1")  # type: ignore[arg-type]
+    f = Figure("gen", "snapshots/s", 50.0, Target(">=", 100.0))
+    assert f.met is False and Figure("x", "ms", 1.0).met is None
+    assert Figure.from_json(json.loads(json.dumps(f.to_json()))) == f
+    assert "NOT MET" in f.describe()
+    assert [format_value(v) for v in (1709.8, 714857.0, 0.097983, 48.9799, float("nan"))] == [
+        "1,710", "714,857", "0.09798", "48.98", "—",
+    ]  # fmt: skip
+
+
+def test_report_targets_met_and_round_trip() -> None:
+    figures = (
+        Figure("a", "x/s", 10.0, Target(">=", 5.0)),
+        Figure("b", "ms", 9.0, Target("<=", 5.0)),
+        Figure("c", "ms", 1.0),
+    )
+    report = SpeedReport("demo", figures, json.dumps({"k": [1]}), ("note",))
+    assert report.targets_met is False and report.missed == (figures[1],)
+    assert SpeedReport("demo", figures[:1]).targets_met is True
+    assert SpeedReport("demo", figures[2:]).targets_met is None
+    data = json.loads(json.dumps(report.to_json()))
+    assert data["targets_met"] is False and data["details"] == {"k": [1]}
+    assert SpeedReport.from_json(data) == SpeedReport(
+        "demo", figures, json.dumps({"k": [1]}, sort_keys=True), ("note",)
+    )
+    text = report.format_text()
+    assert "targets not met: 1 of 2" in text and "note: note" in text
+
+
+def test_env_measurement_is_torch_free_library_code() -> None:
+    code = (
+        "import sys, mrpp_env.speed; "
+        "assert 'torch' not in sys.modules, 'torch imported'; "
+        "assert not [m for m in sys.modules if m.startswith('mrpp_agents')]"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_measure_env_tiny_scene() -> None:
+    settings = EnvSpeedSettings(steps=3, lidar_calls=2, expert_worlds=1, obstacle_counts=(4,),
+                                n_robots=3, lidar_rays=16, local_map_size=8)  # fmt: skip
+    details = measure_env(settings)
+    block = details["mrpp"]["4"]
+    assert block["labels_on"]["steps"] == 3 and block["labels_on"]["config"]["n_robots"] == 3
+    assert details["meta"]["seed"] == 0 and "threads" in details["meta"]
+    figures = env_figures(details)
+    names = [(f.subject, f.quantity) for f in figures]
+    assert ("env, labels off, 4 obstacles", "env-steps/s") in names
+    assert ("expert build, 4 obstacles", "ms") in names
+    assert sum(f.target is not None for f in figures) == 3
+    assert all(f.value > 0 for f in figures)
+    # with a VMAS block the ratio figure appears, computed from the two rates
+    rate = block["labels_off"]["env_steps_per_s"]
+    details["vmas"] = {"single": {"num_envs": 1, "env_steps_per_s": rate / 50},
+                       "batched": {"num_envs": 32, "env_steps_per_s": rate / 25}}  # fmt: skip
+    ratio = env_figures(details)[-1]
+    assert ratio.quantity == "×" and ratio.value == pytest.approx(50.0) and ratio.met
+
+
+def test_env_settings_and_cli_errors_name_the_value(capsys) -> None:
+    with pytest.raises(ValueError, match=r"EnvSpeedSettings\.steps must be an integer >= 1, got 0"):
+        EnvSpeedSettings(steps=0)
+    from mrpp_env.speed.env import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--lidar-calls", "-5"])
+    assert exit_info.value.code == 2
+    assert "EnvSpeedSettings.lidar_calls must be an integer >= 1, got -5" in capsys.readouterr().err
+
+
+def _data_details(rate: float) -> dict:
+    gen = [
+        {
+            "dataset": d,
+            "snapshots": 100,
+            "seconds": 1.0,
+            "snapshots_per_s": rate,
+            "bytes_per_snapshot": 8000.0,
+            "shards": 1,
+        }
+        for d in ("simple-grid", "complex-grid")
+    ]
+    return {"snapshots": 100, "workers": 2, "generation": gen,
+            "loader": [{"num_workers": 0, "batches": 5, "first_epoch_s": 0.1, "seconds": 0.05,
+                        "batches_per_s": 100.0, "snapshots_per_s": 1600.0}],
+            "train_step": {"model": "cnn", "robots": 240, "teams": 16, "parameters": 1,
+                           "torch_threads": 2, "step_s": 0.4, "steps": 1}}  # fmt: skip
+
+
+def test_data_benchmark_exits_0_when_a_target_is_missed(monkeypatch, tmp_path, capsys) -> None:
+    """A busy machine generates 32–79 snapshots/s against the target of 100: the command
+    reports it as not met and exits 0 (it used to exit 1)."""
+    pytest.importorskip("torch")
+    from mrpp_agents.bench.speed import data
+
+    monkeypatch.setattr(data, "measure", lambda settings, out=None: _data_details(45.0))
+    out = tmp_path / "data.json"
+    assert data.main(["--snapshots", "100", "--json", str(out)]) == 0
+    report = json.loads(out.read_text())
+    assert report["targets_met"] is False
+    missed = [f["subject"] for f in report["figures"] if f.get("met") is False]
+    assert missed == ["generation simple-grid, 2 workers", "generation complex-grid, 2 workers"]
+    assert "NOT MET" in capsys.readouterr().out
+    loader = next(f for f in report["figures"] if f["subject"].startswith("loader"))
+    assert loader["value"] == 10.0 and loader["target"] == {"op": "<", "bound": 400.0}
+    step = report["figures"][-1]
+    assert step["subject"] == "training step, cnn, 16 teams"  # the real CNN, no stand-in
+    with pytest.raises(SystemExit):
+        data.main(["--snapshots", "2"])
+    assert "DataSpeedSettings.snapshots must be an integer >= 8, got 2" in capsys.readouterr().err
+
+
+def test_policy_and_legacy_figures() -> None:
+    pytest.importorskip("torch")
+    from mrpp_agents.bench.speed import figures_from_details
+
+    row = {"model": "geognn", "hops": 2, "parameters": 826217, "message_bytes_per_step": 1024,
+           "train_snapshots_per_s": 47.9, "train_step_ms": 334.0, "team_inference_ms": 12.5,
+           "decentralised_ms_per_robot": 5.75}  # fmt: skip
+    figures = figures_from_details("policy", {"device": "cpu", "hops": 2, "rows": [row]})
+    assert [f.quantity for f in figures][:2] == ["parameters", "message bytes/step"]
+    assert figures[0].subject == "geognn, 2 hops" and figures[0].value == 826217
+    legacy = _data_details(437.8)
+    del legacy["train_step"]["model"]  # the pre-report script's stand-in
+    assert figures_from_details("data", legacy)[-1].subject.startswith("training step, Mini-VGG")
+    with pytest.raises(ValueError, match="speed benchmark must be one of"):
+        figures_from_details("gpu", {})
+    assert math.isfinite(figures_from_details("data", legacy)[0].value)
