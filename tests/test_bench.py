@@ -16,10 +16,8 @@ from mrpp_agents.bench import (  # noqa: E402
     run_bench,
 )
 from mrpp_agents.bench.records import (  # noqa: E402
-    Estimate,
     RolloutRecord,
     SpeedRecord,
-    Summary,
     TrainRecord,
 )
 
@@ -118,7 +116,7 @@ def test_ray_backend_on_a_local_instance(tmp_path) -> None:
     assert sum(c["kind"] == "rollout" for c in results["cells"]) == 2
 
 
-def _fake_finished(cell, preset_name, out):
+def _fake(cell):
     """A stand-in for ``harness.run_cell``: every cell finishes at once with made-up values."""
     if isinstance(cell, TrainRecord):
         return cell.finished(test_accuracy=0.5, val_accuracy=0.5, parameters=1,
@@ -128,14 +126,27 @@ def _fake_finished(cell, preset_name, out):
 
 def test_subset_run_reports_every_finished_cell(tmp_path, monkeypatch) -> None:
     """``--only table1`` into a folder with Table II cells keeps them in results.json and
-    tables.md, and removes a plot that no longer has data."""
-    summary = Summary((("success_rate", Estimate(0.611, 0.6, 0.62)),))
-    table2 = RolloutRecord(table="table2", map_type="simple", model="geognn", hops=1,
-                           dataset="simple-random").finished(summary=summary, maps=2)  # fmt: skip
-    harness._save_record(tmp_path, table2)
+    tables.md, and removes a plot that no longer has data. The folder's records are in
+    the format written before records were typed: an old folder resumes."""
+    legacy = {
+        "table2/simple/geognn/h1": {"table": "table2", "map_type": "simple", "model": "geognn",
+                                    "hops": 1, "dataset": "simple-random", "maps": 2,
+                                    "summary": {"success_rate": {"value": 0.611, "ci_low": 0.6,
+                                                                 "ci_high": 0.62}}},
+        "table1/simple-random/cnn/h1/s0": {"table": "table1", "dataset": "simple-random",
+                                           "model": "cnn", "hops": 1, "seed": 0, "variant": None,
+                                           "test_accuracy": 0.25, "val_accuracy": 0.25,
+                                           "parameters": 1, "run_dir": "runs/x"},
+    }  # fmt: skip
+    for key, fields in legacy.items():
+        path = tmp_path / "cells" / f"{key}.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps({"key": key, **fields, "status": "ok", "error": None}))
     (tmp_path / "table3_ablation.png").write_bytes(b"stale")
-    monkeypatch.setattr(harness, "run_cell", _fake_finished)
+    ran = []
+    monkeypatch.setattr(harness, "run_cell", lambda c, p, o: ran.append(c.key) or _fake(c))
     results = run_bench("smoke", only=["table1"], out=tmp_path, progress=False)
+    assert ran == ["data/simple-random", "table1/simple-random/geognn/h1/s0"]  # cnn resumed
     keys = [c["key"] for c in results["cells"]]
     assert keys == ["data/simple-random", "table1/simple-random/cnn/h1/s0",
                     "table1/simple-random/geognn/h1/s0", "table2/simple/geognn/h1"]  # fmt: skip
@@ -145,6 +156,8 @@ def test_subset_run_reports_every_finished_cell(tmp_path, monkeypatch) -> None:
     md = (tmp_path / "tables.md").read_text()
     geo = next(ln for ln in md.split("## Table II")[1].splitlines() if ln.startswith("| GeoGNN"))
     assert "0.611 (0.700)" in geo
+    cnn = next(ln for ln in md.split("## Table I ")[1].splitlines() if ln.startswith("| CNN"))
+    assert "0.250 (0.780)" in cnn
     assert not (tmp_path / "table3_ablation.png").exists()
     assert (tmp_path / "table2_sr_ft.png").is_file()
 

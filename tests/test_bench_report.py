@@ -237,8 +237,8 @@ def test_speed_section_names_missed_targets_and_failed_output(tmp_path):
     assert [p.name for p in written] == ["tables.md"]  # no plot without data
     md = written[0].read_text()
     assert (
-        "- Speed targets: 1 of 2 not met (env: env, labels on, 30 obstacles 250.5 "
-        "env-steps/s (target ≥ 400))" in md
+        "- Speed targets: 1 of 2 not met — env, labels on, 30 obstacles: 250.5 "
+        "env-steps/s (target ≥ 400)\n" in md
     )
     speed = md.split("## Speed", 1)[1].split("## Failed cells")[0]
     assert "| env, labels on, 30 obstacles | env-steps/s | 250.5 | ≥ 400: **not met** |" in speed

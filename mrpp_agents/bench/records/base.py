@@ -12,8 +12,16 @@ A *cell* is one unit of work of a bench run. Each cell kind is one frozen datacl
 * where the report shows it (:attr:`~CellRecord.report_as`) and its JSON round trip
   (:meth:`~CellRecord.to_json`, :func:`record_from_json`).
 
-Defining a subclass with a ``kind`` registers it in :data:`RECORD_KINDS`: adding a kind
-of cell is one new class (plus a renderer if it needs a new table).
+Defining a subclass with a ``kind`` registers it in :data:`RECORD_KINDS` (import its
+module in :mod:`mrpp_agents.bench.records`): adding a kind of cell is one new class, plus
+a renderer in :mod:`mrpp_agents.bench.report.markdown` only if it needs a new table. A
+kind that adds rows to an existing table gives its records the attributes that table's
+section reads: ``accuracy`` sections read ``dataset``, ``row``, ``column``, ``seed``,
+``test_accuracy`` and ``val_accuracy`` (e.g. a rule baseline's accuracy in Table I);
+``rollout`` sections read ``map_type``, ``row``, ``column``, ``metric(name)`` and
+``maps`` (e.g. a rule policy or an edge-drop variant in closed loop). A subclass of an
+existing kind (e.g. DAgger runs as a ``TrainRecord`` subclass) must override
+:meth:`~CellRecord.plan`, or it would plan its parent's cells again.
 
 Status: a planned cell is ``"pending"``; a run cell is ``"ok"`` or ``"failed"`` (its
 ``error`` is the exception's last line, ``log_tail`` the last lines of the command's

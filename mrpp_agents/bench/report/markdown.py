@@ -58,12 +58,12 @@ def speed_targets_line(col: Collected) -> str | None:
     missed = [(n, f) for n, f in figures if f.met is False]
     if not missed:
         return f"all {len(figures)} met"
-    listed = "; ".join(f"{n}: {_figure_text(f)}" for n, f in missed)
-    return f"{len(missed)} of {len(figures)} not met ({listed})"
+    listed = "; ".join(_figure_text(f) for _, f in missed)
+    return f"{len(missed)} of {len(figures)} not met — {listed}"
 
 
 def _figure_text(f: Figure) -> str:
-    return f"{f.subject} {format_value(f.value)} {f.quantity} (target {_target_text(f)})"
+    return f"{f.subject}: {format_value(f.value)} {f.quantity} (target {_target_text(f)})"
 
 
 def _target_text(f: Figure) -> str:
