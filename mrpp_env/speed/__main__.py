@@ -4,4 +4,4 @@ import sys
 
 from mrpp_env.speed.env import main
 
-sys.exit(main())
+sys.exit(main(prog="python -m mrpp_env.speed"))

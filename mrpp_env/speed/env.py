@@ -383,10 +383,10 @@ def profile_env(config: EnvConfig, steps: int, seed: int, top: int = 20) -> None
 # ----------------------------------------------------------------------------- command line
 
 
-def env_parser(description: str | None = None) -> argparse.ArgumentParser:
+def env_parser(description: str | None = None, prog: str | None = None) -> argparse.ArgumentParser:
     """The env benchmark's arguments (callers may add their own)."""
     d = EnvSpeedSettings()
-    parser = argparse.ArgumentParser(description=description or __doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog=prog, description=description or __doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=d.steps, help="env steps per case")
     parser.add_argument("--seed", type=int, default=d.seed)
     parser.add_argument("--lidar-calls", type=int, default=d.lidar_calls)
@@ -437,10 +437,10 @@ def run_env_cli(
     return report
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
     """``python -m mrpp_env.speed``: the env benchmark without VMAS (no torch needed).
     Exit 0 whether or not the targets are met; 2 on bad arguments."""
-    parser = env_parser()
+    parser = env_parser(prog=prog)
     args = parser.parse_args(argv)
     try:
         settings = settings_from_args(args)
@@ -457,4 +457,4 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(prog="python -m mrpp_env.speed"))

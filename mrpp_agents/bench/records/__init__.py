@@ -1,13 +1,13 @@
 """Typed records of the bench harness's cells, one frozen class per kind (:mod:`.base`).
 
-=================  ========  ===================================================
-class              kind      cell
-=================  ========  ===================================================
-:class:`DataRecord`      data      generate one expert data set
-:class:`TrainRecord`     train     one behaviour-cloning run (Table I / III)
-:class:`RolloutRecord`   rollout   one policy in closed loop (Table II / III)
-:class:`SpeedRecord`     speed     one speed benchmark (subprocess)
-=================  ========  ===================================================
+=========================  =======  ==========================================
+class                      kind     cell
+=========================  =======  ==========================================
+:class:`DataRecord`        data     generate one expert data set
+:class:`TrainRecord`       train    one behaviour-cloning run (Table I / III)
+:class:`RolloutRecord`     rollout  one policy in closed loop (Table II / III)
+:class:`SpeedRecord`       speed    one speed benchmark (in a subprocess)
+=========================  =======  ==========================================
 """
 
 from mrpp_agents.bench.records.base import (

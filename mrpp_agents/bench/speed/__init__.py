@@ -68,7 +68,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
-    return BENCHMARKS[argv[0]].load().main(argv[1:])
+    prog = f"python -m mrpp_agents.bench.speed {argv[0]}"
+    return BENCHMARKS[argv[0]].load().main(argv[1:], prog=prog)
 
 
 __all__ = ["BENCHMARKS", "Figure", "SpeedBenchmark", "SpeedReport", "Target", "main"]

@@ -244,10 +244,10 @@ def report(details: dict[str, Any]) -> SpeedReport:
     return SpeedReport("data", figures(details), dumps_details(details), notes)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
     """Exit 0 whether or not the targets are met; 2 on bad arguments."""
     d = DataSpeedSettings()
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
     parser.add_argument("--snapshots", type=int, default=d.snapshots, help="per data set")
     parser.add_argument(
         "--workers", type=int, default=d.workers, help="generation / loader processes"
@@ -278,4 +278,4 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(prog="python -m mrpp_agents.bench.speed.data"))

@@ -166,10 +166,10 @@ def report(details: dict[str, Any]) -> SpeedReport:
     return SpeedReport("policy", figures(details), dumps_details(details), (note,))
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
     """Exit 0 on success; 2 on bad arguments."""
     d = PolicySpeedSettings()
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
     parser.add_argument("--hops", type=int, default=d.hops)
     parser.add_argument("--device", default=d.device)
     parser.add_argument("--steps", type=int, default=d.steps, help="timed training steps")
@@ -189,4 +189,4 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(prog="python -m mrpp_agents.bench.speed.policy"))
