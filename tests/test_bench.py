@@ -211,3 +211,23 @@ def test_missed_speed_target_is_ok_with_target_met_false(tmp_path, monkeypatch) 
     assert record.to_json()["target_met"] is False
     assert record.log_tail == ("generation: 45 snapshots/s args: --snapshots 100",)
     assert record.figures[0].met is False and json.loads(record.details) == {"n": 1}
+
+
+def test_smoke_env_speed_cell_runs_the_torch_free_module(tmp_path) -> None:
+    """The smoke preset skips VMAS, so its env cell runs ``python -m mrpp_env.speed``
+    (no torch import) single-threaded; the quick preset's runs the VMAS-capable module."""
+    from pathlib import Path
+
+    command = SpeedRecord(name="env").command(PRESETS["smoke"], Path("r.json"))
+    assert command[1:3] == ["-m", "mrpp_env.speed"]
+    quick = SpeedRecord(name="env").command(PRESETS["quick"], Path("r.json"))
+    assert quick[1:3] == ["-m", "mrpp_agents.bench.speed.env"]
+    record = harness.run_cell(SpeedRecord(name="env"), "smoke", str(tmp_path))
+    assert record.ok, record.log_tail
+    assert ("env, labels off, 30 obstacles", "env-steps/s") in [
+        (f.subject, f.quantity) for f in record.figures
+    ]
+    assert record.notes == ("VMAS comparison skipped: --skip-vmas",)
+    meta = json.loads(record.details)["meta"]
+    assert meta["steps"] == 100 and set(meta["threads"].values()) == {"1"}
+    assert any("env-steps/s" in line for line in record.log_tail)

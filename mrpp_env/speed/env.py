@@ -393,6 +393,11 @@ def env_parser(description: str | None = None, prog: str | None = None) -> argpa
     parser.add_argument("--expert-worlds", type=int, default=d.expert_worlds)
     parser.add_argument("--json", type=Path, default=None, help="write the report here")
     parser.add_argument(
+        "--skip-vmas",
+        action="store_true",
+        help="do not run the VMAS comparison (python -m mrpp_env.speed never runs it)",
+    )
+    parser.add_argument(
         "--profile",
         type=int,
         default=0,
@@ -449,7 +454,9 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
 
     def no_vmas(details: dict[str, Any]) -> None:
         details["meta"]["vmas_skipped"] = (
-            "python -m mrpp_env.speed (benchmarks/env_speed.py runs it)"
+            "--skip-vmas"
+            if args.skip_vmas
+            else "python -m mrpp_env.speed has no VMAS half (benchmarks/env_speed.py runs it)"
         )
 
     run_env_cli(settings, args.json, args.profile, no_vmas)

@@ -82,12 +82,12 @@ class SpeedRecord(CellRecord):
         """The benchmark's command line for ``preset``."""
         from mrpp_agents.bench.speed import BENCHMARKS
 
-        module = BENCHMARKS[self.name].module
+        args = preset.speed_args_of(self.name)
         return [
             sys.executable,
             "-m",
-            module,
-            *preset.speed_args_of(self.name),
+            BENCHMARKS[self.name].module_for(args),
+            *args,
             "--json",
             str(json_path),
         ]

@@ -27,21 +27,37 @@ from mrpp_env.speed import Figure, SpeedReport, Target
 @dataclass(frozen=True)
 class SpeedBenchmark:
     """One speed benchmark: ``module`` has ``main(argv)`` and ``figures(details)``;
-    ``single_thread``: run it with :data:`mrpp_env.speed.THREAD_VARIABLES` set to 1."""
+    ``single_thread``: run it with :data:`mrpp_env.speed.THREAD_VARIABLES` set to 1;
+    ``light``: ``(flag, module)``, a module without torch that runs the same command
+    line when ``flag`` is given (the env benchmark without VMAS: importing torch would
+    cost more than the measurement in the ``smoke`` preset)."""
 
     name: str
     module: str
     title: str
     single_thread: bool = False
+    light: tuple[str, str] | None = None
 
     def load(self) -> Any:
         return importlib.import_module(self.module)
+
+    def module_for(self, args: Sequence[str]) -> str:
+        """The module that runs command-line ``args``."""
+        if self.light is not None and self.light[0] in args:
+            return self.light[1]
+        return self.module
 
 
 BENCHMARKS: dict[str, SpeedBenchmark] = {
     b.name: b
     for b in (
-        SpeedBenchmark("env", "mrpp_agents.bench.speed.env", "env, lidar, expert (1 core)", True),
+        SpeedBenchmark(
+            "env",
+            "mrpp_agents.bench.speed.env",
+            "env, lidar, expert (1 core)",
+            single_thread=True,
+            light=("--skip-vmas", "mrpp_env.speed"),
+        ),
         SpeedBenchmark("data", "mrpp_agents.bench.speed.data", "data sets and loading"),
         SpeedBenchmark("policy", "mrpp_agents.bench.speed.policy", "policy networks"),
     )

@@ -63,7 +63,6 @@ def add_vmas(details: dict[str, Any], single_steps: int, batched_steps: int, see
 def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
     """Exit 0 whether or not the targets are met; 2 on bad arguments."""
     parser = env_parser("Single-core speed of mrpp_env and of the same scene in VMAS.", prog)
-    parser.add_argument("--skip-vmas", action="store_true", help="do not run the VMAS half")
     parser.add_argument("--vmas-steps", type=int, default=200, help="VMAS single-env steps")
     parser.add_argument(
         "--vmas-batched-steps",
