@@ -309,7 +309,10 @@ def _build_bench(parser: argparse.ArgumentParser, options: Options) -> Handler:
 
         kwargs = options.given(args, "run_bench")
         results = bench.run_bench(**kwargs, progress=True)
-        cells = results["cells"]
+        # the report holds every finished cell of the folder; the exit status and the
+        # summary are about the cells this run planned
+        planned = set(results.get("run", {}).get("keys", ()))
+        cells = [c for c in results["cells"] if not planned or c["key"] in planned]
         failed = [c["key"] for c in cells if c.get("status") == "failed"]
         missed = [c["key"] for c in cells if c.get("target_met") is False]
         out = kwargs.get("out") or Path("bench") / results.get("preset", "smoke")
