@@ -245,6 +245,8 @@ def train(
     if resume:
         run.check_resumable()
         stored = run.read_config()
+        # a config written before a layer option existed means that version's value
+        stored["model"] = PolicyNet.from_config(stored["model"]).config()
         spec = ModelSpec.resumed(model, hops, model_options, stored["model"])
         cfg, changed = resume_settings(
             TrainConfig.from_json(stored["training"]), config, RESUMABLE, run.config_path

@@ -98,8 +98,8 @@ from tqdm.auto import tqdm
 import mrpp_env
 from mrpp_agents.checkpoint import BEST_FILE, LAST_FILE, CheckpointError, read_run_config
 from mrpp_agents.evaluate import evaluation_layouts, run_on_layouts
+from mrpp_agents.nn import PolicyNet
 from mrpp_agents.policy import Policy, TorchPolicy
-from mrpp_agents.pretrained import PRETRAINED, pretrained_path
 from mrpp_agents.rl.policy import (
     TeamGNNPolicy,
     actor_state_dict,
@@ -583,13 +583,15 @@ def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
 
 
 def resolve_init(init: str | os.PathLike) -> tuple[Path, dict[str, Any]]:
-    """The run directory of ``init`` (a path or a pretrained name) and its config."""
-    path = pretrained_path(str(init)) if str(init) in PRETRAINED else Path(init)
-    if not path.is_dir():
-        raise ValueError(
-            f"init must be a run directory or one of {sorted(PRETRAINED)}, got {str(init)!r}"
-        )
-    return path, read_run_config(path)
+    """The run directory of ``init`` (a path or a pretrained name) and its config, whose
+    ``model`` is resolved (options an older config lacks take the values that version
+    used: :data:`mrpp_agents.nn.LEGACY_LAYER_OPTIONS`)."""
+    from mrpp_agents.registry import resolve_run_dir
+
+    path = resolve_run_dir(init, name="init")
+    config = read_run_config(path)
+    config["model"] = PolicyNet.from_config(config["model"]).config()
+    return path, config
 
 
 def _make_venv(config: FinetuneConfig) -> VecMonitor:
@@ -697,7 +699,7 @@ def finetune(
             RESUMABLE,
             run.config_path,
         )
-        if init_config["model"] != stored["model"]:
+        if init_config["model"] != PolicyNet.from_config(stored["model"]).config():
             raise ResumeError(
                 f"{run.config_path}: init {str(init)!r} is another network than the run's "
                 f"({init_config['model'].get('name')!r} vs {stored['model'].get('name')!r})"
