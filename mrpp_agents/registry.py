@@ -4,6 +4,8 @@
 name           policy
 =============  ===============================================================
 ``expert``     :class:`~mrpp_agents.policy.ExpertPolicy` (the env's labels)
+``greedy``     :class:`~mrpp_agents.rules.GreedyPolicy`: the move nearest the goal bearing
+``greedy-safe``  the same, skipping moves its own lidar shows to be blocked
 ``cnn``        Mini-VGG encoder + action mapper, no communication
 ``graphsage``  + GraphSAGE interaction layers
 ``magat``      + MAGAT key-query attention layers (Li et al. 2021)
@@ -52,15 +54,18 @@ from mrpp_agents.checkpoint import BEST_FILE, load_network
 from mrpp_agents.nn import NETWORKS, PolicyNet
 from mrpp_agents.policy import ExpertPolicy, Policy, TeamFunctionPolicy, TorchPolicy
 from mrpp_agents.pretrained import PRETRAINED, pretrained_path
+from mrpp_agents.rules import GreedyPolicy
 from mrpp_env.config import EnvConfig
 
 NAMED_POLICIES: dict[str, Callable[[EnvConfig], Policy]] = {
     "expert": lambda config: ExpertPolicy(),
+    "greedy": lambda config: GreedyPolicy(config),
+    "greedy-safe": lambda config: GreedyPolicy(config, safe=True),
 }
 """Policies known by a plain name → factory ``factory(config) -> Policy`` (``config`` is
-the env's :class:`~mrpp_env.EnvConfig`). Rule baselines (``greedy``, ``greedy-safe``) are
-added here; :func:`resolve_policy`, ``mrpp evaluate --policy NAME`` and ``--help`` pick
-them up."""
+the env's :class:`~mrpp_env.EnvConfig`): the expert and the rule baselines of
+:mod:`mrpp_agents.rules`. :func:`resolve_policy`, ``mrpp evaluate --policy NAME`` and
+``--help`` pick them up."""
 
 POLICIES: tuple[str, ...] = (*NAMED_POLICIES, *NETWORKS)
 
@@ -96,11 +101,13 @@ def check_device(device: Any, owner: str = "device") -> Any:
 
 
 def make_policy(name: str, hops: int = 2, device: str = "cpu", **options: Any) -> Policy:
-    """A policy by name (see the module table); ``options`` go to :class:`PolicyNet`."""
+    """A policy by name (see the module table); ``options`` go to :class:`PolicyNet`
+    (a named policy takes only ``config=EnvConfig(...)``, the env it runs in)."""
     if name in NAMED_POLICIES:
-        if options:
-            raise ValueError(f"the {name} policy takes no options, got {sorted(options)}")
-        return NAMED_POLICIES[name](EnvConfig())
+        unknown = sorted(set(options) - {"config"})
+        if unknown:
+            raise ValueError(f"the {name} policy takes only a config option, got {unknown}")
+        return NAMED_POLICIES[name](options.get("config") or EnvConfig())
     if name not in NETWORKS:
         raise ValueError(f"policy name must be one of {POLICIES}, got {name!r}")
     return TorchPolicy(PolicyNet(name, hops=hops, **options), device=check_device(device))

@@ -35,7 +35,7 @@ from typing import Any
 from mrpp_agents.nn import NETWORKS
 from mrpp_agents.train import TrainConfig
 from mrpp_env.config import EnvConfig
-from mrpp_env.datasets import DATASETS
+from mrpp_env.datasets import DATASETS, PAPER_DATASETS
 from mrpp_env.validation import (
     check_bool,
     check_choice,
@@ -215,7 +215,7 @@ PRESETS: dict[str, Preset] = {
     ),
     "quick": Preset(
         name="quick",
-        datasets=tuple(sorted(DATASETS)),
+        datasets=tuple(sorted(PAPER_DATASETS)),
         snapshots=1000,
         models=NETWORKS,
         hops=(2,),
@@ -232,7 +232,7 @@ PRESETS: dict[str, Preset] = {
     ),
     "paper": Preset(
         name="paper",
-        datasets=tuple(sorted(DATASETS)),
+        datasets=tuple(sorted(PAPER_DATASETS)),
         snapshots=10_000,
         models=NETWORKS,
         hops=(1, 2, 3),
