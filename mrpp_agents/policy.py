@@ -32,6 +32,8 @@ Implementations here:
   wrapped by the safety layer.
 * :class:`TorchPolicy` — a torch module ``net(local_map, edge_index, edge_attr) ->
   logits`` over the team graph (torch imported lazily).
+* :class:`NoCommunication` — any policy with every communication link removed from the
+  graph it is given (the edge-drop ablation: what a GNN does when it hears nobody).
 
 ``Policy.uses_expert_labels`` tells an evaluation whether the env must compute the
 expert's labels into ``infos`` (they cost about a third of an env step): True for
@@ -336,6 +338,36 @@ class TorchPolicy(Policy):
     def scores(self, observations, graph, infos) -> dict[str, np.ndarray]:
         logits = self.logits(observations, graph)
         return {a: logits[k].copy() for k, a in enumerate(graph.agents)}
+
+
+class NoCommunication(Policy):
+    """``policy`` run on the communication graph with every edge removed.
+
+    Only the graph handed to ``policy.scores`` loses its edges: the observations (and so
+    the safety layer around it, which reads teammates' offsets from them) are unchanged.
+    For a GNN this is the edge-drop ablation (each robot decides from its own local map);
+    a CNN or a rule is unaffected.
+    """
+
+    def __init__(self, policy: Policy) -> None:
+        if not isinstance(policy, Policy):
+            raise ValueError(f"NoCommunication needs a Policy, got {type(policy).__name__}")
+        self.policy = policy
+
+    def __repr__(self) -> str:
+        return f"NoCommunication({self.policy!r})"
+
+    def reset(self) -> None:
+        self.policy.reset()
+
+    def scores(self, observations, graph, infos) -> dict[str, np.ndarray]:
+        alone = CommGraph(
+            agents=graph.agents,
+            node_ids=graph.node_ids,
+            edge_index=np.zeros((2, 0), dtype=np.int64),
+            edge_attr=np.zeros((0, 2), dtype=np.float32),
+        )
+        return self.policy.scores(observations, alone, infos)
 
 
 def _import_torch():

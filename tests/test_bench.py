@@ -111,8 +111,9 @@ def test_ray_backend_on_a_local_instance(tmp_path) -> None:
         results = run_bench("smoke", only=("table3",), backend="ray", out=tmp_path, progress=False)
     finally:
         ray.shutdown()
-    # the data set, two training cells and the two variants in closed loop, each a Ray task
-    assert [c["status"] for c in results["cells"]] == ["ok"] * 5
+    # the data set, two training cells, the two variants in closed loop and their paired
+    # comparison, each a Ray task
+    assert [c["status"] for c in results["cells"]] == ["ok"] * 6
     assert sum(c["kind"] == "rollout" for c in results["cells"]) == 2
 
 
@@ -146,11 +147,15 @@ def test_subset_run_reports_every_finished_cell(tmp_path, monkeypatch) -> None:
     ran = []
     monkeypatch.setattr(harness, "run_cell", lambda c, p, o: ran.append(c.key) or _fake(c))
     results = run_bench("smoke", only=["table1"], out=tmp_path, progress=False)
-    assert ran == ["data/simple-random", "table1/simple-random/geognn/h1/s0"]  # cnn resumed
+    table1 = ["table1/simple-random/cnn/h1/s0", "table1/simple-random/geognn/h1/s0",
+              "table1/simple-random/greedy", "table1/simple-random/greedy-safe"]  # fmt: skip
+    compare = [f"compare/table1/simple-random/{pair}" for pair in (
+        "cnn-h1--vs--greedy-safe", "geognn-h1--vs--greedy-safe", "geognn-h1--vs--cnn-h1",
+        "geognn-h1-no-edges--vs--geognn-h1")]  # fmt: skip
+    assert ran == ["data/simple-random", *table1[1:], *compare]  # cnn resumed
     keys = [c["key"] for c in results["cells"]]
-    assert keys == ["data/simple-random", "table1/simple-random/cnn/h1/s0",
-                    "table1/simple-random/geognn/h1/s0", "table2/simple/geognn/h1"]  # fmt: skip
-    assert results["run"]["keys"] == keys[:3]
+    assert keys == ["data/simple-random", *table1, "table2/simple/geognn/h1", *compare]
+    assert results["run"]["keys"] == ["data/simple-random", *table1, *compare]
     saved = json.loads((tmp_path / "results.json").read_text())
     assert [c["key"] for c in saved["cells"]] == keys
     md = (tmp_path / "tables.md").read_text()

@@ -14,10 +14,12 @@ pytest.importorskip("torch")
 from mrpp_agents.bench import PRESETS, BenchResults, Preset, convert_results, plan  # noqa: E402
 from mrpp_agents.bench.records import (  # noqa: E402
     RECORD_KINDS,
+    CompareRecord,
     DataRecord,
     Estimate,
     RecordError,
     RolloutRecord,
+    RuleRecord,
     SpeedRecord,
     Summary,
     TrainRecord,
@@ -28,7 +30,10 @@ from mrpp_agents.pretrained import PRETRAINED  # noqa: E402
 from mrpp_env import EnvConfig  # noqa: E402
 from mrpp_env.speed import Figure, Target  # noqa: E402
 
-QUICK = Path(__file__).resolve().parents[1] / "results" / "quick" / "results.json"
+QUICK = Path(__file__).resolve().parent / "data" / "legacy_quick_results.json"
+"""A quick-preset results.json written before records were typed (and before the rule,
+comparison and edge-drop cells existed): the legacy format must keep reading."""
+LEGACY_ONLY_KINDS = ("rule", "compare")
 
 
 def _examples() -> list:
@@ -58,6 +63,12 @@ def _examples() -> list:
             dataset="complex-random",
             variant="none",
         ),  # fmt: skip
+        RuleRecord(dataset="simple-random", rule="greedy-safe").finished(
+            test_accuracy=0.77, val_accuracy=0.76, test=summary, run_dir="runs/r"
+        ),
+        CompareRecord(
+            table="table1", where="simple-random", candidate="geognn-h2", baseline="cnn-h2"
+        ).finished(diff=summary, seeds=(0, 1)),
         SpeedRecord(name="data").finished(
             figures=(Figure("gen", "snapshots/s", 50.0, Target(">=", 100.0)),),
             details=json.dumps({"a": [1, 2]}),
@@ -75,6 +86,8 @@ def test_keys_are_the_harness_layout() -> None:
         "table3/simple-random/geognn-fourier/h2/s0",
         "table2/simple/expert",
         "table3/complex/geognn-none/h1",
+        "table1/simple-random/greedy-safe",
+        "compare/table1/simple-random/geognn-h2--vs--cnn-h2",
         "speed/data",
     ]
     # the shipped checkpoints name their harness cells through the record class
@@ -148,8 +161,19 @@ def test_legacy_results_json_is_read() -> None:
     results = BenchResults.from_json(raw)
     assert results.unreadable == ()
     assert results.preset == PRESETS["quick"]
-    planned = [c.key for s in plan(PRESETS["quick"]) for c in s]
-    assert [r.key for r in results.records] == planned
+    planned = [c for s in plan(PRESETS["quick"]) for c in s]
+    read = [r.key for r in results.records]
+    assert {c["key"] for c in raw["cells"]} <= set(read)
+    assert read == [c.key for c in planned if c.key in set(read)]
+    new = [c for c in planned if c.key not in set(read)]
+    # what the old folder lacks are the cells added since: rules, comparisons, the rule
+    # baselines and edge-drop runs in closed loop (a resume runs just those)
+    assert new and all(
+        type(c).kind in LEGACY_ONLY_KINDS
+        or getattr(c, "model", None) in ("greedy", "greedy-safe")
+        or getattr(c, "drop_edges", False)
+        for c in new
+    ), [c.key for c in new if type(c).kind not in LEGACY_ONLY_KINDS][:5]
     by_key = {r.key: r for r in results.records}
     old = raw["cells"][0]
     assert by_key[old["key"]].test_accuracy == old["test_accuracy"]

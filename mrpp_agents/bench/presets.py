@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
 
+from mrpp_agents.frozen.heads import HeadConfig
 from mrpp_agents.nn import NETWORKS
 from mrpp_agents.train import TrainConfig
 from mrpp_env.config import EnvConfig
@@ -54,7 +55,16 @@ ABLATION_VARIANTS: MappingProxyType[str, MappingProxyType[str, str]] = MappingPr
 )
 """Table III variants → GeoGNN options ("fourier" is ours, not in the paper); read-only."""
 
-MAP_TYPES: tuple[str, ...] = ("simple", "complex")
+MAP_TYPES: tuple[str, ...] = ("simple", "complex", "walls")
+"""Closed-loop columns (Table II): the label of a kind of evaluation world."""
+PAPER_MAP_TYPES: tuple[str, ...] = ("simple", "complex")
+"""The paper's Table II columns (``walls`` is the family added where communication
+matters, :mod:`mrpp_env.datasets.families`)."""
+EVAL_WORLDS: MappingProxyType[str, str] = MappingProxyType(
+    {"simple": "simple-random", "complex": "complex-random", "walls": "walls-grid"}
+)
+"""Closed-loop column → the data set whose config draws its evaluation worlds (on the
+evaluation stream, never a data-set world) and whose models it evaluates."""
 PAPER_STEPS = 100 * 1000
 """The paper's optimizer steps per training run (100 epochs × 1000 iterations)."""
 PAPER_MAPS = 500
@@ -81,6 +91,19 @@ class Preset:
             cell's seed).
         speed_args: ``(benchmark name, extra command-line arguments)`` pairs of the speed
             cells (benchmarks not listed run with their defaults).
+        rules: rule baselines (:mod:`mrpp_agents.rules`) in Tables I and II.
+        ceiling_labels: test robots relabelled per data set for its information ceiling
+            (:mod:`mrpp_env.datasets.ceiling`; 0 skips it).
+        edge_drop: also evaluate every Table II GNN in closed loop with its edges dropped.
+        head: ``None`` for the end-to-end protocol (every Table I cell trains its whole
+            network); a :class:`~mrpp_agents.frozen.HeadConfig` for the frozen-encoder
+            protocol (:mod:`mrpp_agents.bench.records.frozen`): one CNN per data set is
+            trained end to end with ``train``, its encoder's features cached, and every
+            Table I cell trains only its model's head on them with this config.
+        head_variants: frozen-encoder protocol only: GeoGNN variants
+            (:data:`ABLATION_VARIANTS`) also trained as Table I heads on every data set.
+        table2_models: the models evaluated in closed loop (Table II); ``None`` = all of
+            ``models``.
         plumbing_check: the budget is too small for the numbers to mean anything; the
             report says so at the top.
     """
@@ -101,6 +124,12 @@ class Preset:
     train: TrainConfig = field(default_factory=TrainConfig)
     speed_args: tuple[tuple[str, tuple[str, ...]], ...] = ()
     plumbing_check: bool = False
+    rules: tuple[str, ...] = ("greedy", "greedy-safe")
+    ceiling_labels: int = 1000
+    edge_drop: bool = True
+    head: HeadConfig | None = None
+    head_variants: tuple[str, ...] = ()
+    table2_models: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         from mrpp_agents.bench.speed import BENCHMARKS
@@ -129,6 +158,37 @@ class Preset:
         if not isinstance(self.train, TrainConfig):
             fail(_OWNER, "train", "a TrainConfig", self.train)
         check_bool(_OWNER, "plumbing_check", self.plumbing_check)
+        check_bool(_OWNER, "edge_drop", self.edge_drop)
+        if self.head is not None and not isinstance(self.head, HeadConfig):
+            fail(_OWNER, "head", "None or a HeadConfig", self.head)
+        if isinstance(self.head_variants, str):
+            fail(
+                _OWNER,
+                "head_variants",
+                f"a tuple of {sorted(ABLATION_VARIANTS)}",
+                self.head_variants,
+            )
+        for v in self.head_variants:
+            check_choice(_OWNER, "head_variants", v, sorted(ABLATION_VARIANTS))
+        if self.head_variants and self.head is None:
+            fail(_OWNER, "head_variants", "() unless head is set", self.head_variants)
+        object.__setattr__(self, "head_variants", tuple(self.head_variants))
+        if self.table2_models is not None:
+            if isinstance(self.table2_models, str):
+                fail(
+                    _OWNER, "table2_models", f"None or a tuple of {self.models}", self.table2_models
+                )
+            for m in self.table2_models:
+                check_choice(_OWNER, "table2_models", m, self.models)
+            object.__setattr__(self, "table2_models", tuple(self.table2_models))
+        check_int(_OWNER, "ceiling_labels", self.ceiling_labels, 0)
+        from mrpp_agents.rules import RULES
+
+        if isinstance(self.rules, str):
+            fail(_OWNER, "rules", f"a tuple of {RULES}", self.rules)
+        for rule in self.rules:
+            check_choice(_OWNER, "rules", rule, RULES)
+        object.__setattr__(self, "rules", tuple(self.rules))
         pairs = []
         for pair in self.speed_args:
             ok = isinstance(pair, tuple) and len(pair) == 2 and not isinstance(pair[1], str)
@@ -141,6 +201,11 @@ class Preset:
     def speed_args_of(self, benchmark: str) -> tuple[str, ...]:
         """The extra command-line arguments of speed benchmark ``benchmark``."""
         return next((args for name, args in self.speed_args if name == benchmark), ())
+
+    @property
+    def closed_loop_models(self) -> tuple[str, ...]:
+        """The models of Table II (:attr:`table2_models`, or every model)."""
+        return self.models if self.table2_models is None else self.table2_models
 
     @property
     def optimizer_steps(self) -> int:
@@ -158,6 +223,7 @@ class Preset:
         out["env"] = self.env.to_dict()
         out["train"] = dataclasses.asdict(self.train)
         out["speed_args"] = {name: list(args) for name, args in self.speed_args}
+        out["head"] = None if self.head is None else dataclasses.asdict(self.head)
         return out
 
     @classmethod
@@ -173,6 +239,8 @@ class Preset:
         legacy_train = {k: d.pop(k) for k in ("epochs", "iterations", "batch_size") if k in d}
         train_config = TrainConfig(**(train if train is not None else legacy_train))
         speed = d.pop("speed_args", {}) or {}
+        head = d.pop("head", None)
+        head_config = None if head is None else HeadConfig.from_json(head)
         if "plumbing_check" not in d:
             known = PRESETS.get(d.get("name"))
             d["plumbing_check"] = known.plumbing_check if known else False
@@ -184,7 +252,7 @@ class Preset:
             if isinstance(v, list):
                 d[k] = tuple(v)
         speed_args = tuple((str(n), tuple(a)) for n, a in speed.items())
-        return cls(**d, env=env_config, train=train_config, speed_args=speed_args)
+        return cls(**d, env=env_config, train=train_config, speed_args=speed_args, head=head_config)
 
 
 PRESETS: dict[str, Preset] = {
@@ -203,6 +271,7 @@ PRESETS: dict[str, Preset] = {
         ablation_variants=("none", "fourier"),
         env=EnvConfig(n_robots=5, n_obstacles=10),
         train=TrainConfig(epochs=1, iterations=2, batch_size=4),
+        ceiling_labels=30,
         speed_args=(
             (
                 "env",
@@ -221,7 +290,7 @@ PRESETS: dict[str, Preset] = {
         hops=(2,),
         seeds=(0,),
         eval_maps=50,
-        eval_map_types=MAP_TYPES,
+        eval_map_types=PAPER_MAP_TYPES,
         table2_hops=2,
         ablation_dataset="simple-random",
         ablation_hops=2,
@@ -238,7 +307,7 @@ PRESETS: dict[str, Preset] = {
         hops=(1, 2, 3),
         seeds=(0, 1, 2, 3, 4),
         eval_maps=PAPER_MAPS,
-        eval_map_types=MAP_TYPES,
+        eval_map_types=PAPER_MAP_TYPES,
         table2_hops=2,
         ablation_dataset="simple-random",
         ablation_hops=2,

@@ -5,7 +5,9 @@ class                      kind     cell
 =========================  =======  ==========================================
 :class:`DataRecord`        data     generate one expert data set
 :class:`TrainRecord`       train    one behaviour-cloning run (Table I / III)
+:class:`RuleRecord`        rule     a rule baseline scored on a test split (Table I)
 :class:`RolloutRecord`     rollout  one policy in closed loop (Table II / III)
+:class:`CompareRecord`     compare  a paired difference between two policies
 :class:`SpeedRecord`       speed    one speed benchmark (in a subprocess)
 =========================  =======  ==========================================
 """
@@ -22,22 +24,29 @@ from mrpp_agents.bench.records.base import (
     record_from_json,
     upgrade_legacy_record,
 )
-from mrpp_agents.bench.records.data import DataRecord
-from mrpp_agents.bench.records.rollout import EXPERT, Estimate, RolloutRecord, Summary
+from mrpp_agents.bench.records.compare import CompareRecord
+from mrpp_agents.bench.records.data import Ceiling, DataRecord
+from mrpp_agents.bench.records.rollout import EXPERT, FIXED_POLICIES, RolloutRecord
+from mrpp_agents.bench.records.rule import RuleRecord
 from mrpp_agents.bench.records.speed import SpeedRecord
+from mrpp_agents.bench.records.summary import Estimate, Summary
 from mrpp_agents.bench.records.train import TrainRecord
 
 __all__ = [
     "EXPERT",
+    "FIXED_POLICIES",
     "LOG_TAIL_LINES",
     "RECORD_KINDS",
     "STATUSES",
     "CellError",
+    "Ceiling",
     "CellRecord",
+    "CompareRecord",
     "DataRecord",
     "Estimate",
     "RecordError",
     "RolloutRecord",
+    "RuleRecord",
     "RunContext",
     "SpeedRecord",
     "Summary",

@@ -53,7 +53,7 @@ STATUSES: tuple[str, ...] = ("pending", "ok", "failed")
 LOG_TAIL_LINES = 25
 """At most this many output / traceback lines are kept in a record's ``log_tail``."""
 
-REPORT_SECTIONS: tuple[str, ...] = ("data", "accuracy", "rollout", "speed")
+REPORT_SECTIONS: tuple[str, ...] = ("data", "accuracy", "rollout", "compare", "speed")
 """Where the report looks for a kind's cells (:attr:`CellRecord.report_as`)."""
 
 RECORD_KINDS: dict[str, type[CellRecord]] = {}

@@ -3,30 +3,73 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
-from mrpp_agents.bench.records.base import CellRecord, RunContext
+from mrpp_agents.bench.records.base import CellRecord, RecordError, RunContext
+from mrpp_agents.bench.records.summary import Summary
 
 if TYPE_CHECKING:
     from mrpp_agents.bench.presets import Preset
 
 
+@dataclass(frozen=True)
+class Ceiling:
+    """The information ceiling of a data set (:mod:`mrpp_env.datasets.ceiling`).
+
+    Attributes:
+        labels, worlds: test robots relabelled and the worlds they come from.
+        agreement: ``(knowledge/goal, Summary of accuracy, accuracy_2cm, regret_m)``.
+        headroom: ``h-hop/goal`` → accuracy gain over the own view (paired interval).
+    """
+
+    labels: int
+    worlds: int
+    agreement: tuple[tuple[str, Summary], ...]
+    headroom: Summary
+
+    def get(self, condition: str) -> Summary | None:
+        return next((s for c, s in self.agreement if c == condition), None)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "labels": self.labels,
+            "worlds": self.worlds,
+            "agreement": {c: s.to_json() for c, s in self.agreement},
+            "headroom": self.headroom.to_json(),
+        }
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> Ceiling:
+        if not isinstance(data, dict):
+            raise RecordError(f"ceiling must be an object, got {data!r}")
+        return cls(
+            int(data["labels"]),
+            int(data["worlds"]),
+            tuple((c, Summary.from_json(s)) for c, s in data["agreement"].items()),
+            Summary.from_json(data.get("headroom", {})),
+        )
+
+
 @dataclass(frozen=True, kw_only=True)
 class DataRecord(CellRecord):
     """Generate data set ``dataset`` (``preset.snapshots`` snapshots, seed 0, the preset's
-    ``EnvConfig`` except map type and placement) into ``<root>/data/<dataset>``.
+    ``EnvConfig`` overridden by the data set's own parameters,
+    :mod:`mrpp_env.datasets.families`) into ``<root>/data/<dataset>``, then measure its
+    information ceiling on ``preset.ceiling_labels`` test robots.
 
-    Results: ``snapshots`` generated and stored ``bytes_per_snapshot``.
+    Results: ``snapshots`` generated, stored ``bytes_per_snapshot`` and ``ceiling``.
     """
 
     kind: ClassVar[str] = "data"
     stage: ClassVar[int] = 0
     report_as: ClassVar[str] = "data"
+    _decoders: ClassVar[dict] = {"ceiling": Ceiling.from_json}
 
     table: str = "data"
     dataset: str
     snapshots: int | None = None
     bytes_per_snapshot: float | None = None
+    ceiling: Ceiling | None = None
 
     @property
     def key(self) -> str:
@@ -42,15 +85,24 @@ class DataRecord(CellRecord):
 
     def run(self, ctx: RunContext) -> DataRecord:
         from mrpp_env.datasets import generate_dataset
+        from mrpp_env.datasets.ceiling import information_ceiling
 
+        root = ctx.root / "data" / self.dataset
         summary = generate_dataset(
             self.dataset,
             ctx.preset.snapshots,
-            ctx.root / "data" / self.dataset,
+            root,
             seed=0,
             base_config=ctx.preset.env,
             progress=False,
         )
+        ceiling = None
+        if ctx.preset.ceiling_labels:
+            report = information_ceiling(root, "test", labels=ctx.preset.ceiling_labels)
+            if report.labels:
+                ceiling = Ceiling.from_json(report.to_json())
         return self.finished(
-            snapshots=summary.snapshots, bytes_per_snapshot=summary.bytes_per_snapshot
+            snapshots=summary.snapshots,
+            bytes_per_snapshot=summary.bytes_per_snapshot,
+            ceiling=ceiling,
         )

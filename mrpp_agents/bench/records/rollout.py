@@ -1,15 +1,16 @@
-"""Closed-loop cells: a policy (the expert, or the best seed of a training cell) inside
-the paper's safe sequential execution on ``eval_maps`` evaluation maps of one map type
-(Table II, and Table III's FT/SR columns)."""
+"""Closed-loop cells: a policy (the expert, a rule baseline, or the best seed of a training
+cell, optionally with its edges dropped) inside the paper's safe sequential execution on
+``eval_maps`` evaluation maps of one kind (Table II, and Table III's FT/SR columns)."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 from mrpp_agents.bench.records.base import CellRecord, RecordError, RunContext
+from mrpp_agents.bench.records.summary import Estimate, Summary
 from mrpp_agents.bench.records.train import TrainRecord
 from mrpp_env.validation import check_choice
 
@@ -17,74 +18,28 @@ if TYPE_CHECKING:
     from mrpp_agents.bench.presets import Preset
 
 EXPERT = "expert"
+FIXED_POLICIES: tuple[str, ...] = (EXPERT, "greedy", "greedy-safe")
+"""Policies evaluated without a training cell (the expert and the rule baselines)."""
 ROLLOUT_TABLES: tuple[str, ...] = ("table2", "table3")
-
-
-def _opt_float(x: Any) -> float | None:
-    return None if x is None else float(x)
-
-
-@dataclass(frozen=True)
-class Estimate:
-    """A metric's value and its 95 % bootstrap interval over maps (``None``: no interval).
-    ``value`` may be ``nan`` (e.g. flowtime increase when no robot reached its goal)."""
-
-    value: float
-    ci_low: float | None = None
-    ci_high: float | None = None
-
-    @property
-    def has_ci(self) -> bool:
-        return (
-            self.ci_low is not None
-            and self.ci_high is not None
-            and math.isfinite(self.ci_low)
-            and math.isfinite(self.ci_high)
-        )
-
-
-@dataclass(frozen=True)
-class Summary:
-    """The pooled metrics of a closed-loop evaluation (``mrpp_agents.evaluate``'s
-    ``summary``), as ``(name, Estimate)`` pairs in their original order."""
-
-    metrics: tuple[tuple[str, Estimate], ...]
-
-    def get(self, name: str) -> Estimate | None:
-        return next((e for n, e in self.metrics if n == name), None)
-
-    def to_json(self) -> dict[str, dict[str, float | None]]:
-        return {
-            n: {"value": e.value, "ci_low": e.ci_low, "ci_high": e.ci_high} for n, e in self.metrics
-        }
-
-    @classmethod
-    def from_json(cls, data: dict[str, Any]) -> Summary:
-        """From ``{name: {"value", "ci_low", "ci_high"}}`` (a bare number: no interval)."""
-        if not isinstance(data, dict):
-            raise RecordError(f"summary must be an object of metrics, got {data!r}")
-        metrics = []
-        for name, m in data.items():
-            if isinstance(m, dict):
-                e = Estimate(
-                    float(m["value"]), _opt_float(m.get("ci_low")), _opt_float(m.get("ci_high"))
-                )
-            else:
-                e = Estimate(float(m))
-            metrics.append((str(name), e))
-        return cls(tuple(metrics))
+NO_EDGES = "no-edges"
 
 
 @dataclass(frozen=True, kw_only=True)
 class RolloutRecord(CellRecord):
-    """Evaluate ``model`` (``"expert"``, or the best seed by validation accuracy of the
-    training cells of (``dataset``, ``model``, ``hops``, ``variant``)) on ``eval_maps``
-    maps of ``map_type``, seed 0, safe sequential execution, with the preset's
-    ``EnvConfig``.
+    """Evaluate ``model`` (a fixed policy of :data:`FIXED_POLICIES`, or the best seed by
+    validation accuracy of the training cells of (``dataset``, ``model``, ``hops``,
+    ``variant``)) on ``eval_maps`` maps of column ``map_type``, seed 0, safe sequential
+    execution. The worlds are drawn, on the evaluation stream, from the config of the
+    data set :data:`~mrpp_agents.bench.presets.EVAL_WORLDS` names for the column (the
+    preset's ``EnvConfig`` with that data set's parameters). ``drop_edges`` runs the
+    network with every communication link removed (:class:`~mrpp_agents.policy.
+    NoCommunication`; the safety layer still sees its teammates): the closed-loop
+    edge-drop ablation.
 
-    Key: ``{table}/{map_type}/expert`` or ``{table}/{map_type}/{model}[-{variant}]/h{hops}``.
-    Results: ``summary``, ``maps`` and the evaluated ``run_dir`` (``"expert"`` or
-    relative to the bench folder).
+    Key: ``{table}/{map_type}/{fixed policy}`` or
+    ``{table}/{map_type}/{model}[-{variant}]/h{hops}[/no-edges]``. Results: ``summary``,
+    ``maps`` and the evaluated ``run_dir`` (the policy's name or relative to the bench
+    folder); the per-map records go to ``runs/<key>/episodes.npz`` for comparison cells.
 
     In the report: the ``rollout`` sections, row :attr:`row`, hops column :attr:`column`.
     """
@@ -99,6 +54,7 @@ class RolloutRecord(CellRecord):
     hops: int | None = None
     dataset: str | None = None
     variant: str | None = None
+    drop_edges: bool = False
     summary: Summary | None = None
     maps: int | None = None
     run_dir: str | None = None
@@ -106,8 +62,15 @@ class RolloutRecord(CellRecord):
     def __post_init__(self) -> None:
         super().__post_init__()
         check_choice("RolloutRecord", "table", self.table, ROLLOUT_TABLES)
-        if self.model != EXPERT and (self.hops is None or self.dataset is None):
+        if self.fixed and self.drop_edges:
+            raise RecordError(f"RolloutRecord of {self.model!r} has no edges to drop")
+        if not self.fixed and (self.hops is None or self.dataset is None):
             raise RecordError(f"RolloutRecord of {self.model!r} needs hops and dataset")
+
+    @property
+    def fixed(self) -> bool:
+        """A policy without a training cell (the expert or a rule)."""
+        return self.model in FIXED_POLICIES
 
     @property
     def name(self) -> str:
@@ -115,21 +78,25 @@ class RolloutRecord(CellRecord):
 
     @property
     def key(self) -> str:
-        if self.model == EXPERT:
-            return f"{self.table}/{self.map_type}/{EXPERT}"
-        return f"{self.table}/{self.map_type}/{self.name}/h{self.hops}"
+        if self.fixed:
+            return f"{self.table}/{self.map_type}/{self.model}"
+        key = f"{self.table}/{self.map_type}/{self.name}/h{self.hops}"
+        return f"{key}/{NO_EDGES}" if self.drop_edges else key
 
     @property
     def row(self) -> str:
-        """The report row: the model (Table II) or the variant (Table III)."""
-        return self.model if self.table == "table2" else (self.variant or "bbf-sbf")
+        """The report row: the model (Table II) or the variant (Table III), with
+        `` (no edges)`` for an edge-drop cell."""
+        row = self.model if self.table == "table2" else (self.variant or "bbf-sbf")
+        return f"{row} ({NO_EDGES})" if self.drop_edges else row
 
     @property
     def column(self) -> int | None:
-        """The report's hops column (``None`` for the hop-independent expert; CNN in 1)."""
+        """The report's hops column (``None`` for the hop-independent expert; CNN and
+        the rules in 1)."""
         if self.model == EXPERT:
             return None
-        return 1 if self.model == "cnn" else self.hops
+        return 1 if self.model == "cnn" or self.fixed else self.hops
 
     def metric(self, name: str) -> Estimate | None:
         return None if self.summary is None else self.summary.get(name)
@@ -139,21 +106,29 @@ class RolloutRecord(CellRecord):
         """Table II: the expert and every model (from ``{map_type}-random``, at
         ``table2_hops``; CNN at the first hops) per evaluation map type. Table III: each
         variant on the map type of ``ablation_dataset``."""
+        from mrpp_agents.bench.presets import EVAL_WORLDS
+
         cells = []
         if "table2" in only:
-            cells += [cls(table="table2", map_type=m, model=EXPERT) for m in preset.eval_map_types]
+            for m in preset.eval_map_types:
+                cells += [
+                    cls(table="table2", map_type=m, model=fixed)
+                    for fixed in (EXPERT, *preset.rules)
+                ]
             for m in preset.eval_map_types:
                 for model in preset.models:
                     hops = preset.table2_hops if model != "cnn" else preset.hops[0]
-                    cells.append(
-                        cls(
-                            table="table2",
-                            map_type=m,
-                            model=model,
-                            hops=hops,
-                            dataset=f"{m}-random",
+                    for drop in (False, True) if preset.edge_drop and model != "cnn" else (False,):
+                        cells.append(
+                            cls(
+                                table="table2",
+                                map_type=m,
+                                model=model,
+                                hops=hops,
+                                dataset=EVAL_WORLDS[m],
+                                drop_edges=drop,
+                            )
                         )
-                    )
         if "table3" in only:
             map_type = preset.ablation_dataset.split("-", 1)[0]
             cells += [
@@ -171,7 +146,7 @@ class RolloutRecord(CellRecord):
 
     def training_cells(self, preset: Preset) -> list[TrainRecord]:
         """The training cells (one per seed) whose best run this cell evaluates."""
-        if self.model == EXPERT:
+        if self.fixed:
             return []
         table = "table1" if self.variant is None else "table3"
         return [
@@ -200,20 +175,40 @@ class RolloutRecord(CellRecord):
             )
         return best
 
-    def run(self, ctx: RunContext) -> RolloutRecord:
-        from mrpp_agents.evaluate import evaluate
+    def eval_config(self, preset: Preset):
+        """The env config of this column's evaluation worlds."""
+        from mrpp_agents.bench.presets import EVAL_WORLDS
+        from mrpp_env.datasets import dataset_config
 
-        policy = EXPERT if self.model == EXPERT else str(self.best_run(ctx))
+        return dataset_config(EVAL_WORLDS[self.map_type], preset.env)
+
+    def run(self, ctx: RunContext) -> RolloutRecord:
+        from mrpp_agents.bench.paired import EPISODES_FILE, save_episodes
+        from mrpp_agents.evaluate import evaluate
+        from mrpp_agents.policy import NoCommunication
+        from mrpp_agents.registry import load_policy
+
+        config = self.eval_config(ctx.preset)
+        if self.fixed:
+            policy, run_dir = self.model, self.model
+        else:
+            best = self.best_run(ctx)
+            policy = str(best)
+            if self.drop_edges:
+                policy = NoCommunication(load_policy(best))
+            run_dir = str(best.relative_to(ctx.root))
         result = evaluate(
             policy,
-            map_type=self.map_type,
+            map_type=config.map_type,
             maps=ctx.preset.eval_maps,
             seed=0,
             safety=True,
-            base_config=ctx.preset.env,
+            base_config=config,
             progress=False,
         )
-        run_dir = policy if policy == EXPERT else str(Path(policy).relative_to(ctx.root))
+        out = ctx.root / "runs" / self.key
+        out.mkdir(parents=True, exist_ok=True)
+        save_episodes(out / EPISODES_FILE, result.records)
         return self.finished(
             summary=Summary.from_json(result.summary), maps=ctx.preset.eval_maps, run_dir=run_dir
         )

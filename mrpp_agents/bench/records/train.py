@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar
 
 from mrpp_agents.bench.records.base import CellRecord, RunContext
+from mrpp_agents.bench.records.summary import Summary
 from mrpp_env.validation import check_choice
 
 if TYPE_CHECKING:
@@ -24,8 +25,13 @@ class TrainRecord(CellRecord):
 
     Key: ``{table}/{dataset}/{model}[-{variant}]/h{hops}/s{seed}``. Results:
     ``test_accuracy``, ``val_accuracy`` (best over training), ``parameters`` and
-    ``run_dir`` (relative to the bench folder, so the folder can move). A resumed cell
-    continues from the run's ``last.pt``.
+    ``run_dir`` (relative to the bench folder, so the folder can move); ``test``: the
+    best checkpoint's accuracy, accuracy within 2 cm and regret on the test split with
+    95 % intervals over worlds (:mod:`mrpp_env.action_metrics`), and for a GNN
+    ``test_no_edges`` (the same with every edge dropped at test time) and ``edge_drop``
+    (no edges − with edges, paired on the same robots). The run directory also keeps
+    the test predictions (:mod:`mrpp_agents.bench.paired`) for comparison cells. A
+    resumed cell continues from the run's ``last.pt``.
 
     In the report: the ``accuracy`` sections, row :attr:`row`, hops column :attr:`column`.
     """
@@ -33,6 +39,11 @@ class TrainRecord(CellRecord):
     kind: ClassVar[str] = "train"
     stage: ClassVar[int] = 1
     report_as: ClassVar[str] = "accuracy"
+    _decoders: ClassVar[dict] = {
+        "test": Summary.from_json,
+        "test_no_edges": Summary.from_json,
+        "edge_drop": Summary.from_json,
+    }
 
     dataset: str
     model: str
@@ -43,6 +54,9 @@ class TrainRecord(CellRecord):
     val_accuracy: float | None = None
     parameters: int | None = None
     run_dir: str | None = None
+    test: Summary | None = None
+    test_no_edges: Summary | None = None
+    edge_drop: Summary | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -117,4 +131,34 @@ class TrainRecord(CellRecord):
             val_accuracy=float(result["best_val_accuracy"]),
             parameters=int(result["parameters"]),
             run_dir=str(run_dir.relative_to(ctx.root)),
+            **score_run(run_dir, ctx.root / "data" / self.dataset),
         )
+
+
+def score_run(run_dir, data) -> dict[str, Summary | None]:
+    """Open-loop scores of a run's best checkpoint on ``data``'s test split, with and
+    (for a GNN) without its edges; saves both predictions into ``run_dir``. Returns the
+    ``test``, ``test_no_edges`` and ``edge_drop`` fields of a :class:`TrainRecord`."""
+    from mrpp_agents.bench.paired import (
+        PREDICTIONS_FILE,
+        PREDICTIONS_NO_EDGES_FILE,
+        save_predictions,
+    )
+    from mrpp_agents.checkpoint import load_network
+    from mrpp_agents.offline import network_predictions
+    from mrpp_env.action_metrics import bootstrap, paired_difference
+
+    net = load_network(run_dir)
+    with_edges = network_predictions(net, data, "test")
+    save_predictions(run_dir / PREDICTIONS_FILE, with_edges)
+    out: dict[str, Summary | None] = {
+        "test": Summary.from_json(bootstrap(with_edges)),
+        "test_no_edges": None,
+        "edge_drop": None,
+    }
+    if net.hops:
+        alone = network_predictions(net, data, "test", drop_edges=True)
+        save_predictions(run_dir / PREDICTIONS_NO_EDGES_FILE, alone)
+        out["test_no_edges"] = Summary.from_json(bootstrap(alone))
+        out["edge_drop"] = Summary.from_json(paired_difference(with_edges, alone))
+    return out

@@ -7,6 +7,7 @@ Records are grouped by where their kind says they belong
   cells (``test_accuracy``, ``val_accuracy``, ``seed``);
 * ``rollout`` — ``(table, map_type, row, column)`` → :class:`Group` of closed-loop cells
   (``summary``, ``maps``);
+* ``compare`` — :class:`~mrpp_agents.bench.records.CompareRecord` s;
 * ``speed`` and ``data`` — lists of records.
 
 A new kind that fills rows of an existing table only needs those attributes (``row``,
@@ -132,6 +133,7 @@ class Collected:
     results: BenchResults
     accuracy: dict[GroupKey, Group] = field(default_factory=dict)
     rollout: dict[GroupKey, Group] = field(default_factory=dict)
+    compare: list[CellRecord] = field(default_factory=list)
     speed: list[SpeedRecord] = field(default_factory=list)
     data: list[DataRecord] = field(default_factory=list)
     other: list[CellRecord] = field(default_factory=list)
@@ -154,6 +156,8 @@ def collect(results: BenchResults) -> Collected:
             col.accuracy.setdefault((r.table, r.dataset, r.row, r.column), Group()).add(r)
         elif r.report_as == "rollout":
             col.rollout.setdefault((r.table, r.map_type, r.row, r.column), Group()).add(r)
+        elif r.report_as == "compare":
+            col.compare.append(r)
         elif r.report_as == "speed":
             col.speed.append(r)
         elif r.report_as == "data":

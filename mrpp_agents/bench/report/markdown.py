@@ -12,6 +12,7 @@ from typing import Any
 
 from mrpp_agents.bench.presets import PAPER_MAPS, PAPER_STEPS, Preset
 from mrpp_agents.bench.report.collect import DASH, Collected, collect
+from mrpp_agents.bench.report.evidence import ceiling_md, comparisons_md, open_loop_md
 from mrpp_agents.bench.report.format import Footnotes, md_safe, md_table
 from mrpp_agents.bench.report.tables import table1_md, table2_md, table3_md
 from mrpp_agents.bench.results import BenchResults
@@ -204,7 +205,15 @@ def failures_md(col: Collected, notes: Footnotes) -> list[str]:
 
 Renderer = Callable[[Collected, Footnotes], list[str]]
 
-SECTIONS: tuple[Renderer, ...] = (table1_md, table2_md, table3_md, speed_md)
+SECTIONS: tuple[Renderer, ...] = (
+    table1_md,
+    open_loop_md,
+    ceiling_md,
+    table2_md,
+    table3_md,
+    comparisons_md,
+    speed_md,
+)
 """The renderers of ``tables.md``'s sections, in order (the failures section is last)."""
 
 

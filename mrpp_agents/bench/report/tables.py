@@ -44,7 +44,10 @@ def _sort_key(key: tuple) -> tuple:
 
 
 def model_name(model: str) -> str:
-    return paper.PAPER_MODEL_NAMES.get(model, model)
+    """The paper's name of a row (``geognn (no-edges)`` → ``GeoGNN (no edges)``)."""
+    base, sep, rest = model.partition(" (")
+    name = paper.PAPER_MODEL_NAMES.get(base, base)
+    return f"{name} ({rest.replace('-', ' ')}" if sep else name
 
 
 def variant_name(variant: str) -> str:
