@@ -10,9 +10,22 @@ preset     what it runs
 ``quick``  a meaningful subset in about an hour on a 2-core CPU: the 4 data sets (1000
            snapshots each), all 5 models at 2 hops, 3 × 50 iterations, Table II on 50
            maps per map type, the Table III ablation on ``simple-random``
+``cpu``    the frozen-encoder protocol (:mod:`mrpp_agents.bench.records.frozen`), built
+           to settle "does communication help?" on a 2-core CPU: all 6 data sets (the
+           paper's 4 and the ``walls`` family, 2500 snapshots each); per data set one
+           CNN trained end to end (8 × 100 steps), its encoder's features cached, and
+           the head of every model (CNN mapper; GraphSAGE, MAGAT, g-GNN, GeoGNN with
+           legendre, fourier and ``edge_basis="none"``, at 2 hops) trained on them for
+           3000 steps at 3 seeds; paired differences against the CNN head; Table II for
+           CNN and GeoGNN (and GeoGNN without edges) on 200 maps per column (simple,
+           complex, walls)
 ``paper``  the full protocol (a GPU or a cluster): 10 000 snapshots per data set, hops 1–3,
            best of 5 seeds, 100 × 1000 iterations, 500 maps per map type
 =========  ==================================================================================
+
+Selection is on validation only everywhere: a training run keeps its best-validation
+checkpoint, Table II evaluates the seed with the best validation accuracy, and a run's
+test split is read once (for its kept checkpoint).
 
 Table II evaluates the models trained on ``{map_type}-random`` at ``table2_hops`` (the
 best seed by validation accuracy), inside the paper's safe sequential execution, next to
@@ -297,6 +310,26 @@ PRESETS: dict[str, Preset] = {
         ablation_variants=tuple(ABLATION_VARIANTS),
         env=EnvConfig(n_robots=15, n_obstacles=30),
         train=TrainConfig(epochs=3, iterations=50, batch_size=16),
+        speed_args=(("env", ("--steps", "1000")),),
+    ),
+    "cpu": Preset(
+        name="cpu",
+        datasets=tuple(sorted(DATASETS)),
+        snapshots=2500,
+        models=NETWORKS,
+        hops=(2,),
+        seeds=(0, 1, 2),
+        eval_maps=200,
+        eval_map_types=MAP_TYPES,
+        table2_hops=2,
+        ablation_dataset="simple-random",
+        ablation_hops=2,
+        ablation_variants=("none",),
+        env=EnvConfig(n_robots=15, n_obstacles=30),
+        train=TrainConfig(epochs=8, iterations=100, batch_size=16),
+        head=HeadConfig(steps=3000, batch_size=16, eval_every=250),
+        head_variants=("fourier", "none"),
+        table2_models=("cnn", "geognn"),
         speed_args=(("env", ("--steps", "1000")),),
     ),
     "paper": Preset(

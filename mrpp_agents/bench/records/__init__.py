@@ -5,6 +5,9 @@ class                      kind     cell
 =========================  =======  ==========================================
 :class:`DataRecord`        data     generate one expert data set
 :class:`TrainRecord`       train    one behaviour-cloning run (Table I / III)
+:class:`EncoderRecord`     encoder  frozen-encoder protocol: the end-to-end CNN +
+                                    its feature cache
+:class:`HeadRecord`        head     frozen-encoder protocol: one head (Table I)
 :class:`RuleRecord`        rule     a rule baseline scored on a test split (Table I)
 :class:`RolloutRecord`     rollout  one policy in closed loop (Table II / III)
 :class:`CompareRecord`     compare  a paired difference between two policies
@@ -26,6 +29,7 @@ from mrpp_agents.bench.records.base import (
 )
 from mrpp_agents.bench.records.compare import CompareRecord
 from mrpp_agents.bench.records.data import Ceiling, DataRecord
+from mrpp_agents.bench.records.frozen import EncoderRecord, HeadRecord
 from mrpp_agents.bench.records.rollout import EXPERT, FIXED_POLICIES, RolloutRecord
 from mrpp_agents.bench.records.rule import RuleRecord
 from mrpp_agents.bench.records.speed import SpeedRecord
@@ -43,7 +47,9 @@ __all__ = [
     "CellRecord",
     "CompareRecord",
     "DataRecord",
+    "EncoderRecord",
     "Estimate",
+    "HeadRecord",
     "RecordError",
     "RolloutRecord",
     "RuleRecord",

@@ -15,8 +15,12 @@ table       candidate − baseline
 ==========  ===========================================================================
 table1      every network − ``greedy-safe``; every GNN − CNN; every GNN (no edges) −
             the same GNN (the edge-drop ablation)
-table2      the same three families, in closed loop, per evaluation column
-table3      every variant − ``none`` (the variant without the edge basis)
+table1      frozen-encoder presets, each GeoGNN head variant ``v``: ``geognn-v`` −
+            GeoGNN, − CNN, and − ``geognn-none`` (``v`` ≠ ``none``)
+table2      the same three families, in closed loop, per evaluation column, for the
+            preset's closed-loop models
+table3      end-to-end presets: every variant − ``none`` (the variant without the
+            edge basis)
 ==========  ===========================================================================
 """
 
@@ -71,7 +75,7 @@ class CompareRecord(CellRecord):
     """
 
     kind: ClassVar[str] = "compare"
-    stage: ClassVar[int] = 3
+    stage: ClassVar[int] = 4
     report_as: ClassVar[str] = "compare"
     _decoders: ClassVar[dict] = {"diff": Summary.from_json}
 
@@ -99,10 +103,10 @@ class CompareRecord(CellRecord):
     def plan(cls, preset: Preset, only: frozenset[str]) -> list[CompareRecord]:
         cells: list[CompareRecord] = []
 
-        def pairs(hops_list: tuple[int, ...]) -> list[tuple[str, str]]:
-            cnn = subject("cnn", preset.hops[0]) if "cnn" in preset.models else None
+        def pairs(hops_list: tuple[int, ...], models: tuple[str, ...]) -> list[tuple[str, str]]:
+            cnn = subject("cnn", preset.hops[0]) if "cnn" in models else None
             out = []
-            for model in preset.models:
+            for model in models:
                 for hops in (preset.hops[0],) if model == "cnn" else hops_list:
                     name = subject(model, hops)
                     if SAFE_RULE in preset.rules:
@@ -113,19 +117,33 @@ class CompareRecord(CellRecord):
                         out.append((subject(model, hops, drop_edges=True), name))
             return out
 
+        def variant_pairs() -> list[tuple[str, str]]:
+            """Frozen-encoder heads: each GeoGNN variant − GeoGNN, − CNN and − ``none``."""
+            out = []
+            cnn = subject("cnn", preset.hops[0]) if "cnn" in preset.models else None
+            for hops in preset.hops:
+                full = subject("geognn", hops)
+                for v in preset.head_variants:
+                    out.append((subject(f"geognn-{v}", hops), full))
+                    if cnn is not None:
+                        out.append((subject(f"geognn-{v}", hops), cnn))
+                    if v != "none" and "none" in preset.head_variants:
+                        out.append((subject(f"geognn-{v}", hops), subject("geognn-none", hops)))
+            return out
+
         if only & {"table1", "table2"}:
             for ds in preset.datasets:
                 cells += [
                     cls(table="table1", where=ds, candidate=c, baseline=b)
-                    for c, b in pairs(preset.hops)
+                    for c, b in pairs(preset.hops, preset.models) + variant_pairs()
                 ]
         if "table2" in only:
             for column in preset.eval_map_types:
-                for c, b in pairs((preset.table2_hops,)):
+                for c, b in pairs((preset.table2_hops,), preset.closed_loop_models):
                     if c.endswith(NO_EDGES) and not preset.edge_drop:
                         continue
                     cells.append(cls(table="table2", where=column, candidate=c, baseline=b))
-        if "table3" in only and "none" in preset.ablation_variants:
+        if "table3" in only and "none" in preset.ablation_variants and preset.head is None:
             cells += [
                 cls(table="table3", where=preset.ablation_dataset, candidate=v, baseline="none")
                 for v in preset.ablation_variants

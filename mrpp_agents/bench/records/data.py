@@ -78,9 +78,11 @@ class DataRecord(CellRecord):
     @classmethod
     def plan(cls, preset: Preset, only: frozenset[str]) -> list[DataRecord]:
         """One cell per data set that a planned training cell reads."""
+        from mrpp_agents.bench.records.frozen import EncoderRecord
         from mrpp_agents.bench.records.train import TrainRecord
 
-        needed = sorted({c.dataset for c in TrainRecord.plan(preset, only)})
+        training = [*TrainRecord.plan(preset, only), *EncoderRecord.plan(preset, only)]
+        needed = sorted({c.dataset for c in training})
         return [cls(dataset=ds) for ds in needed]
 
     def run(self, ctx: RunContext) -> DataRecord:

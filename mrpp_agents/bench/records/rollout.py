@@ -45,7 +45,7 @@ class RolloutRecord(CellRecord):
     """
 
     kind: ClassVar[str] = "rollout"
-    stage: ClassVar[int] = 2
+    stage: ClassVar[int] = 3
     report_as: ClassVar[str] = "rollout"
     _decoders: ClassVar[dict] = {"summary": Summary.from_json}
 
@@ -103,9 +103,11 @@ class RolloutRecord(CellRecord):
 
     @classmethod
     def plan(cls, preset: Preset, only: frozenset[str]) -> list[RolloutRecord]:
-        """Table II: the expert and every model (from ``{map_type}-random``, at
-        ``table2_hops``; CNN at the first hops) per evaluation map type. Table III: each
-        variant on the map type of ``ablation_dataset``."""
+        """Table II: the expert, the rules and every closed-loop model (trained on the
+        column's :data:`~mrpp_agents.bench.presets.EVAL_WORLDS` data set, at
+        ``table2_hops``; CNN at the first hops; with ``edge_drop`` each GNN also without
+        its edges) per evaluation column. Table III (end-to-end presets): each variant
+        on the map type of ``ablation_dataset``."""
         from mrpp_agents.bench.presets import EVAL_WORLDS
 
         cells = []
@@ -116,7 +118,7 @@ class RolloutRecord(CellRecord):
                     for fixed in (EXPERT, *preset.rules)
                 ]
             for m in preset.eval_map_types:
-                for model in preset.models:
+                for model in preset.closed_loop_models:
                     hops = preset.table2_hops if model != "cnn" else preset.hops[0]
                     for drop in (False, True) if preset.edge_drop and model != "cnn" else (False,):
                         cells.append(
@@ -129,7 +131,7 @@ class RolloutRecord(CellRecord):
                                 drop_edges=drop,
                             )
                         )
-        if "table3" in only:
+        if "table3" in only and preset.head is None:  # frozen: variants are Table I heads
             map_type = preset.ablation_dataset.split("-", 1)[0]
             cells += [
                 cls(

@@ -4,6 +4,7 @@ the Table III ablation (GeoGNN with one edge-basis variant)."""
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar
 
@@ -13,6 +14,7 @@ from mrpp_env.validation import check_choice
 
 if TYPE_CHECKING:
     from mrpp_agents.bench.presets import Preset
+    from mrpp_env.action_metrics import Predictions
 
 TRAIN_TABLES: tuple[str, ...] = ("table1", "table3")
 
@@ -86,7 +88,11 @@ class TrainRecord(CellRecord):
     def plan(cls, preset: Preset, only: frozenset[str]) -> list[TrainRecord]:
         """Table I cells (datasets × models × hops × seeds; CNN at the first hops only)
         when Table I or II is asked for; Table III cells (variants × seeds on
-        ``ablation_dataset`` at ``ablation_hops``) when Table III is."""
+        ``ablation_dataset`` at ``ablation_hops``) when Table III is. None in a
+        frozen-encoder preset (:mod:`.frozen` trains its Table I cells; its GeoGNN
+        variants are Table I heads)."""
+        if preset.head is not None:
+            return []
         cells = []
         if only & {"table1", "table2"}:
             for ds in preset.datasets:
@@ -137,27 +143,41 @@ class TrainRecord(CellRecord):
 
 def score_run(run_dir, data) -> dict[str, Summary | None]:
     """Open-loop scores of a run's best checkpoint on ``data``'s test split, with and
-    (for a GNN) without its edges; saves both predictions into ``run_dir``. Returns the
-    ``test``, ``test_no_edges`` and ``edge_drop`` fields of a :class:`TrainRecord`."""
+    (for a GNN) without its edges (:func:`score_predictions` of the whole network)."""
+    from mrpp_agents.checkpoint import load_network
+    from mrpp_agents.offline import network_predictions
+
+    net = load_network(run_dir)
+    return score_predictions(
+        run_dir,
+        lambda drop: network_predictions(net, data, "test", drop_edges=drop),
+        bool(net.hops),
+    )
+
+
+def score_predictions(
+    run_dir, predict: Callable[[bool], Predictions], has_edges: bool
+) -> dict[str, Summary | None]:
+    """The ``test``, ``test_no_edges`` and ``edge_drop`` fields of a :class:`TrainRecord`
+    from ``predict(drop_edges)`` (test-split predictions); saves both predictions into
+    ``run_dir`` for comparison cells. Without edges (``has_edges`` false: the CNN) only
+    ``test`` is scored."""
     from mrpp_agents.bench.paired import (
         PREDICTIONS_FILE,
         PREDICTIONS_NO_EDGES_FILE,
         save_predictions,
     )
-    from mrpp_agents.checkpoint import load_network
-    from mrpp_agents.offline import network_predictions
     from mrpp_env.action_metrics import bootstrap, paired_difference
 
-    net = load_network(run_dir)
-    with_edges = network_predictions(net, data, "test")
+    with_edges = predict(False)
     save_predictions(run_dir / PREDICTIONS_FILE, with_edges)
     out: dict[str, Summary | None] = {
         "test": Summary.from_json(bootstrap(with_edges)),
         "test_no_edges": None,
         "edge_drop": None,
     }
-    if net.hops:
-        alone = network_predictions(net, data, "test", drop_edges=True)
+    if has_edges:
+        alone = predict(True)
         save_predictions(run_dir / PREDICTIONS_NO_EDGES_FILE, alone)
         out["test_no_edges"] = Summary.from_json(bootstrap(alone))
         out["edge_drop"] = Summary.from_json(paired_difference(with_edges, alone))

@@ -17,6 +17,7 @@ from mrpp_agents.bench.records.compare import SAFE_RULE, _parse
 from mrpp_agents.bench.records.rollout import NO_EDGES
 from mrpp_agents.bench.report.collect import DASH, Collected, ordered
 from mrpp_agents.bench.report.format import Footnotes, md_table
+from mrpp_agents.bench.report.tables import model_name
 
 LOWER_IS_BETTER = frozenset(
     {"regret_m", "flowtime_increase_success", "flowtime_increase_common", "makespan"}
@@ -27,7 +28,11 @@ LOWER_IS_BETTER = frozenset(
 def subject_name(name: str) -> str:
     """A subject (``geognn-h2-no-edges``) in the paper's words (``GeoGNN h2, no edges``)."""
     model, hops, drop = _parse(name)
-    text = paper.PAPER_MODEL_NAMES.get(model, paper.PAPER_VARIANT_NAMES.get(model, model))
+    base, _, variant = model.partition("-")
+    if base in paper.PAPER_MODEL_NAMES and variant:  # a GeoGNN head variant: geognn-none
+        text = f"{paper.PAPER_MODEL_NAMES[base]} ({variant})"
+    else:
+        text = paper.PAPER_MODEL_NAMES.get(model, paper.PAPER_VARIANT_NAMES.get(model, model))
     if hops is not None:
         text += f" h{hops}"
     return f"{text}, no edges" if drop else text
@@ -108,14 +113,20 @@ def open_loop_md(col: Collected, notes: Footnotes) -> list[str]:
             test = getattr(best, "test", None)
             if test is None:
                 continue
-            name = model if getattr(best, "hops", None) is None else f"{model}-h{best.hops}"
+            if type(best).kind == "encoder":  # the end-to-end CNN of the frozen protocol
+                name, label = model, model_name(model)
+            elif getattr(best, "hops", None) is None:  # a rule
+                name = label = model
+            else:
+                name = f"{getattr(best, 'name', model)}-h{best.hops}"
+                label = subject_name(name)
             drop = _find(col, "table1", ds, f"{name}-{NO_EDGES}", name)
             vs_cnn = _find(col, "table1", ds, name, f"cnn-h{_cnn_hops(col)}")
             vs_rule = _find(col, "table1", ds, name, SAFE_RULE)
             rows.append(
                 [
                     ds,
-                    subject_name(name),
+                    label,
                     value_text(test, "accuracy"),
                     value_text(test, "accuracy_2cm"),
                     value_text(test, "regret_m", 3),

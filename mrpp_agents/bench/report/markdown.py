@@ -27,12 +27,21 @@ def budget_line(preset: Preset) -> str:
     n_ds = len(preset.datasets)
     seeds = ", ".join(str(s) for s in preset.seeds)
     steps = preset.optimizer_steps
-    return (
-        f"{n_ds} data set{'s' * (n_ds > 1)} × {preset.snapshots:,} snapshots "
-        f"({e.n_robots}-robot teams, {e.n_obstacles} obstacles); training "
+    training = (
         f"{t.epochs} epoch{'s' * (t.epochs > 1)} × {t.iterations:,} iterations × "
         f"{t.batch_size} snapshots = {steps:,} optimizer step{'s' * (steps > 1)} per run "
-        f"(the paper: {PAPER_STEPS:,}); seeds {seeds} (the paper: best of 5); hops "
+        f"(the paper: {PAPER_STEPS:,})"
+    )
+    if preset.head is not None:
+        h = preset.head
+        training = (
+            f"the frozen-encoder protocol: one CNN per data set trained end to end for "
+            f"{training}, then every head trained on its cached encoder features for "
+            f"{h.steps:,} steps × {h.batch_size} snapshots"
+        )
+    return (
+        f"{n_ds} data set{'s' * (n_ds > 1)} × {preset.snapshots:,} snapshots "
+        f"({e.n_robots}-robot teams, {e.n_obstacles} obstacles); training {training}; seeds {seeds} (the paper: best of 5); hops "
         f"{', '.join(str(h) for h in preset.hops)}; closed loop on {preset.eval_maps:,} "
         f"map{'s' * (preset.eval_maps > 1)} per map type (the paper: {PAPER_MAPS})"
     )
