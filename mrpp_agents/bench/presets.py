@@ -16,7 +16,7 @@ preset     what it runs
            CNN trained end to end (8 × 100 steps), its encoder's features cached, and
            the head of every model (CNN mapper; GraphSAGE, MAGAT, g-GNN, GeoGNN with
            legendre, fourier and ``edge_basis="none"``, at 2 hops) trained on them for
-           3000 steps at 3 seeds; paired differences against the CNN head; Table II for
+           1500 steps at 3 seeds; paired differences against the CNN head; Table II for
            CNN and GeoGNN (and GeoGNN without edges) on 200 maps per column (simple,
            complex, walls)
 ``paper``  the full protocol (a GPU or a cluster): 10 000 snapshots per data set, hops 1–3,
@@ -327,7 +327,7 @@ PRESETS: dict[str, Preset] = {
         ablation_variants=("none",),
         env=EnvConfig(n_robots=15, n_obstacles=30),
         train=TrainConfig(epochs=8, iterations=100, batch_size=16),
-        head=HeadConfig(steps=3000, batch_size=16, eval_every=250),
+        head=HeadConfig(steps=1500, batch_size=16, eval_every=250),
         head_variants=("fourier", "none"),
         table2_models=("cnn", "geognn"),
         speed_args=(("env", ("--steps", "1000")),),
