@@ -40,7 +40,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from mrpp_env.datasets import DATASETS
+from mrpp_env.datasets import DATASETS, PAPER_DATASETS
 from mrpp_env.speed import Figure, SpeedReport, Target, dumps_details
 from mrpp_env.validation import check_choice, check_int
 
@@ -178,7 +178,7 @@ def measure(settings: DataSpeedSettings = DataSpeedSettings(), out: Path | None 
         "loader": [],
     }
     try:
-        for name in DATASETS:
+        for name in sorted(PAPER_DATASETS):  # the walls family: dataset-stats times it
             r = time_generation(name, settings.snapshots, settings.workers, settings.seed, root)
             details["generation"].append(r)
             print(
