@@ -16,7 +16,9 @@ from mrpp_agents.bench.records import (  # noqa: E402
     RECORD_KINDS,
     CompareRecord,
     DataRecord,
+    EncoderRecord,
     Estimate,
+    HeadRecord,
     RecordError,
     RolloutRecord,
     RuleRecord,
@@ -69,6 +71,17 @@ def _examples() -> list:
         CompareRecord(
             table="table1", where="simple-random", candidate="geognn-h2", baseline="cnn-h2"
         ).finished(diff=summary, seeds=(0, 1)),
+        EncoderRecord(table="table1", dataset="walls-grid").finished(
+            test_accuracy=0.8,
+            val_accuracy=0.79,
+            parameters=5,
+            run_dir="runs/e",
+            cache_dir="cache/walls-grid",
+            test=summary,
+        ),  # fmt: skip
+        HeadRecord(
+            table="table1", dataset="walls-grid", model="geognn", hops=2, seed=2, variant="fourier"
+        ),  # fmt: skip
         SpeedRecord(name="data").finished(
             figures=(Figure("gen", "snapshots/s", 50.0, Target(">=", 100.0)),),
             details=json.dumps({"a": [1, 2]}),
@@ -88,6 +101,8 @@ def test_keys_are_the_harness_layout() -> None:
         "table3/complex/geognn-none/h1",
         "table1/simple-random/greedy-safe",
         "compare/table1/simple-random/geognn-h2--vs--cnn-h2",
+        "encoder/walls-grid",
+        "table1/walls-grid/geognn-fourier/h2/s2",
         "speed/data",
     ]
     # the shipped checkpoints name their harness cells through the record class
