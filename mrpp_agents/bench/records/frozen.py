@@ -11,7 +11,8 @@
   cells find it like a trained network; its run directory holds the whole network.
 
 Open-loop scores of a head are computed on the cached features (equal to the whole
-network's predictions, tested in ``tests/test_frozen.py``), which costs no encoder pass.
+network's predictions, tested in ``tests/mrpp_agents/test_frozen.py``), which costs no
+encoder pass.
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ from PIL import Image
 
 from mrpp_env.cli import main
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_demo_prints_metrics_and_writes_gif(tmp_path, capsys) -> None:

@@ -374,7 +374,7 @@ def test_plug_in_example_runs():
     import sys
     from pathlib import Path
 
-    script = Path(__file__).resolve().parents[1] / "examples" / "plug_in_policy.py"
+    script = Path(__file__).resolve().parents[2] / "examples" / "plug_in_policy.py"
     result = subprocess.run(
         [sys.executable, str(script), "--maps", "1"],
         capture_output=True,

@@ -130,7 +130,7 @@ def test_pool_workers_exit_when_generate_is_killed(tmp_path) -> None:
         "    base_config=mrpp_env.EnvConfig(n_robots=5, n_obstacles=10),\n"
         "    snapshots_per_shard=4000, progress=False)\n"
     )
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
     main = subprocess.Popen([sys.executable, "-c", script], env=env)
     workers: set[int] = set()
     try:

@@ -22,7 +22,7 @@ import pytest
 
 from mrpp_env.cli import ENV_COMMANDS, Flag, Options, Param, build_parser, dataclass_params
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _agents_cli():
