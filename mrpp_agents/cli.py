@@ -225,6 +225,7 @@ def _finetune_module():
 
 def _build_finetune(parser: argparse.ArgumentParser, options: Options) -> Handler:
     from mrpp_env.config import MAP_TYPES
+    from mrpp_env.team_env import TEAM_REWARDS
 
     finetune_module = _finetune_module()
 
@@ -241,7 +242,7 @@ def _build_finetune(parser: argparse.ArgumentParser, options: Options) -> Handle
     cls = finetune_module.FinetuneConfig
     choices = {
         "advantages": finetune_module.ADVANTAGES,
-        "team_reward": finetune_module.TEAM_REWARDS,
+        "team_reward": TEAM_REWARDS,
         "map_type": MAP_TYPES,
     }
     flags = {

@@ -79,251 +79,42 @@ from __future__ import annotations
 import csv
 import math
 import os
-import random
 import time
-from collections import deque
 from collections.abc import Mapping
-from contextlib import contextmanager
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 from tqdm.auto import tqdm
 
-import mrpp_env
-from mrpp_agents.checkpoint import BEST_FILE, LAST_FILE, CheckpointError, read_run_config
+from mrpp_agents.checkpoint import BEST_FILE, LAST_FILE, read_run_config
 from mrpp_agents.evaluate import evaluation_layouts, run_on_layouts
 from mrpp_agents.nn import PolicyNet
-from mrpp_agents.policy import Policy, TorchPolicy
+from mrpp_agents.policy import TorchPolicy
+from mrpp_agents.rl.config import (  # noqa: F401 (re-exported)
+    ADVANTAGES,
+    EVAL_FILE,
+    EVAL_METRICS,
+    PROGRESS_FILE,
+    RESUMABLE,
+    FinetuneConfig,
+)
 from mrpp_agents.rl.policy import (
     TeamGNNPolicy,
-    actor_state_dict,
     export_policy_net,
     load_bc_weights,
 )
+from mrpp_agents.rl.progress import _Ticking, _TrainingBar
+from mrpp_agents.rl.resume_state import _restore, _resume_state
 from mrpp_agents.rl.robot_ppo import RobotGNNPolicy, RobotPPO
 from mrpp_agents.rundir import ResumeError, RunDir, deterministic, resume_settings
 from mrpp_agents.safety import SafeSequentialPolicy
 from mrpp_env.metrics import summarize
-from mrpp_env.team_env import TEAM_REWARDS, MRPPTeamEnv
-from mrpp_env.validation import check_choice, check_float, check_int, check_int_tuple
-
-ADVANTAGES: tuple[str, ...] = ("robot", "team")
-"""``"robot"``: :class:`~mrpp_agents.rl.robot_ppo.RobotPPO` (each robot's own reward,
-per-robot critic and GAE); ``"team"``: SB3's PPO on the team reward."""
-
-EVAL_FILE = "eval.csv"
-PROGRESS_FILE = "progress.json"
-EVAL_METRICS: tuple[str, ...] = (
-    "success_rate",
-    "flowtime_increase_success",
-    "all_success_rate",
-    "collisions_per_robot",
-    "makespan",
-)
-"""Validation metrics written to ``eval.csv`` and TensorBoard (``eval/<name>``)."""
-
-
-_OWNER = "FinetuneConfig"
-
-
-@dataclass(frozen=True)
-class FinetuneConfig:
-    """Every setting of a fine-tuning run (stored in ``config.json``).
-
-    PPO: ``n_envs`` teams × ``n_steps`` steps per rollout, ``n_epochs`` passes of
-    minibatches of ``batch_size`` team steps, ``learning_rate``, ``gamma``,
-    ``gae_lambda``, ``clip_range``, ``ent_coef``, ``vf_coef``, ``max_grad_norm``,
-    ``target_kl`` (``None``: no early stop), ``advantages`` (:data:`ADVANTAGES`).
-    Policy: ``freeze_encoder``, ``value_hidden``, ``critic_warmup`` (rollouts). Env:
-    ``map_type``, ``team_reward``, ``env_overrides`` (:class:`mrpp_env.EnvConfig`
-    fields; given as a mapping or ``(key, value)`` pairs, stored immutably as pairs
-    sorted by key, list values turned into tuples). Validation: every ``eval_every``
-    team steps on ``eval_maps`` worlds of ``eval_seed``, with ``safety``.
-    ``config.json`` stores :meth:`to_json` (``env_overrides`` as a JSON object).
-    """
-
-    timesteps: int = 20_000
-    n_envs: int = 4
-    n_steps: int = 128
-    batch_size: int = 64
-    n_epochs: int = 4
-    learning_rate: float = 2e-4
-    gamma: float = 0.99
-    gae_lambda: float = 0.95
-    clip_range: float = 0.1
-    ent_coef: float = 0.01
-    vf_coef: float = 0.5
-    max_grad_norm: float = 0.5
-    target_kl: float | None = 0.02
-    freeze_encoder: bool = True
-    value_hidden: tuple[int, ...] = (256, 256)
-    critic_warmup: int = 2
-    advantages: str = "robot"
-    map_type: str = "complex"
-    team_reward: str = "sum"
-    env_overrides: tuple[tuple[str, Any], ...] = ()
-    eval_every: int = 2048
-    eval_maps: int = 20
-    eval_seed: int = 1
-    safety: bool = True
-    seed: int = 0
-    device: str = "cpu"
-
-    def __post_init__(self) -> None:
-        positive = ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs")
-        for name in (*positive, "eval_every", "eval_maps"):
-            check_int(_OWNER, name, getattr(self, name), 1)
-        for name in ("critic_warmup", "seed", "eval_seed"):
-            check_int(_OWNER, name, getattr(self, name), 0)
-        for name in ("learning_rate", "clip_range", "max_grad_norm"):
-            check_float(_OWNER, name, getattr(self, name))
-        for name in ("ent_coef", "vf_coef"):
-            check_float(_OWNER, name, getattr(self, name), strict=False)
-        for name in ("gamma", "gae_lambda"):
-            check_float(_OWNER, name, getattr(self, name), high=1.0)
-        if self.target_kl is not None:
-            check_float(_OWNER, "target_kl", self.target_kl)
-        if self.batch_size < 2 or self.n_envs * self.n_steps < 2:
-            raise ValueError(
-                "FinetuneConfig.batch_size and n_envs * n_steps must be >= 2 (PPO normalises "
-                f"advantages over a minibatch), got batch_size={self.batch_size}, "
-                f"n_envs * n_steps={self.n_envs * self.n_steps}"
-            )
-        object.__setattr__(
-            self, "value_hidden", check_int_tuple(_OWNER, "value_hidden", self.value_hidden)
-        )
-        check_choice(_OWNER, "advantages", self.advantages, ADVANTAGES)
-        check_choice(_OWNER, "team_reward", self.team_reward, TEAM_REWARDS)
-        if self.device.startswith("cuda") and not torch.cuda.is_available():
-            raise ValueError(f"FinetuneConfig.device={self.device!r} but CUDA is not available")
-        object.__setattr__(self, "env_overrides", _override_pairs(self.env_overrides))
-        self.env_config()  # validates map_type and env_overrides (EnvConfig's errors)
-
-    def env_config(self) -> mrpp_env.EnvConfig:
-        """The training env's config (no expert labels: RL does not need them)."""
-        return mrpp_env.EnvConfig().replace(
-            **{**dict(self.env_overrides), "map_type": self.map_type, "expert_labels": False}
-        )
-
-    def to_json(self) -> dict[str, Any]:
-        """JSON-able fields (``env_overrides`` as an object), inverse of :meth:`from_json`."""
-        return {**asdict(self), "env_overrides": dict(self.env_overrides)}
-
-    @classmethod
-    def from_json(cls, data: Mapping[str, Any]) -> FinetuneConfig:
-        """From ``config.json``'s ``"finetune"`` (unknown keys are an error)."""
-        unknown = sorted(set(data) - {f.name for f in fields(cls)})
-        if unknown:
-            raise ValueError(f"FinetuneConfig has no field(s) {unknown}")
-        return cls(**data)
-
-
-def _frozen(value: Any) -> Any:
-    """JSON lists back to tuples (EnvConfig's tuple fields want tuples; hashable)."""
-    return tuple(_frozen(v) for v in value) if isinstance(value, list | tuple) else value
-
-
-def _override_pairs(overrides: Any) -> tuple[tuple[str, Any], ...]:
-    """``env_overrides`` as sorted ``(key, value)`` pairs, from a mapping or pairs."""
-    if isinstance(overrides, Mapping):
-        items = list(overrides.items())
-    else:
-        try:
-            items = [tuple(pair) for pair in overrides]
-        except TypeError:
-            items = None
-        if items is None or any(len(pair) != 2 for pair in items):
-            raise ValueError(
-                "FinetuneConfig.env_overrides must be a mapping (or (key, value) pairs) of "
-                f"EnvConfig fields, got {overrides!r}"
-            )
-    keys = [k for k, _ in items]
-    bad = [k for k in keys if not isinstance(k, str)]
-    if bad or len(set(keys)) != len(keys):
-        raise ValueError(
-            "FinetuneConfig.env_overrides needs distinct EnvConfig field names as keys, "
-            f"got {keys!r}"
-        )
-    return tuple(sorted((k, _frozen(v)) for k, v in items))
-
-
-RESUMABLE: dict[str, str] = {
-    "timesteps": "a new total budget of team steps (extends or shortens the run)",
-    "device": "where the resumed run computes (recorded; not bit-reproducible across devices)",
-}
-"""The :class:`FinetuneConfig` fields a resume may change, and what that means."""
-
-
-# --------------------------------------------------------------------------- progress
-class _TrainingBar:
-    """The ``finetune`` bar over training team steps. :meth:`paused` keeps a validation
-    out of its elapsed time, rate and ETA (tqdm's ``unpause`` restarts its clock)."""
-
-    def __init__(self, total: int, initial: int, enabled: bool, **kwargs: Any) -> None:
-        self.bar = tqdm(
-            total=total,
-            initial=min(initial, total),
-            desc="finetune",
-            unit="step",
-            disable=not enabled,
-            **kwargs,
-        )
-
-    def update(self, steps: int) -> None:
-        self.bar.update(steps)
-
-    @contextmanager
-    def paused(self, what: str = "validating"):
-        self.bar.set_postfix_str(what)
-        try:
-            yield
-        finally:
-            self.bar.set_postfix_str("", refresh=False)
-            self.bar.unpause()
-
-    def close(self) -> None:
-        self.bar.close()
-
-
-class _Ticking(Policy):
-    """``policy`` unchanged, moving ``bar`` one step per team decision.
-
-    The bar counts ``maps × max_cycles`` steps (an upper bound: an episode that ends
-    early jumps to its map's end), with ``map k/M`` beside it.
-    """
-
-    def __init__(self, policy: Policy, bar: tqdm, max_cycles: int, maps: int) -> None:
-        self.policy, self.bar, self.max_cycles, self.maps = policy, bar, max_cycles, maps
-        self.map, self.steps = 0, 0
-
-    def _finish_map(self) -> None:
-        if self.map:
-            self.bar.update(max(0, self.max_cycles - self.steps))
-        self.steps = 0
-
-    def reset(self) -> None:
-        self._finish_map()
-        self.map += 1
-        self.bar.set_postfix_str(f"map {self.map}/{self.maps}", refresh=False)
-        self.policy.reset()
-
-    def close(self) -> None:
-        self._finish_map()
-
-    def scores(self, observations, graph, infos):
-        return self.policy.scores(observations, graph, infos)
-
-    def __call__(self, observations, infos):
-        actions = self.policy(observations, infos)
-        self.steps += 1
-        self.bar.update(1)
-        return actions
+from mrpp_env.team_env import MRPPTeamEnv
 
 
 # --------------------------------------------------------------------------- callbacks
@@ -385,88 +176,6 @@ class _Validation(BaseCallback):
 
     def _on_step(self) -> bool:
         return True
-
-
-# --------------------------------------------------------------------------- resume state
-def _rng_state() -> dict[str, Any]:
-    """The global RNG states SB3 draws from (torch, numpy, random), as tensors."""
-    _, keys, pos, has_gauss, cached = np.random.get_state()  # noqa: NPY002 - SB3's generator
-    version, words, gauss_next = random.getstate()
-    return {
-        "torch": torch.get_rng_state(),
-        "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_initialized() else [],
-        "numpy": {
-            "keys": torch.from_numpy(keys.astype(np.int64)),
-            "pos": int(pos),
-            "has_gauss": int(has_gauss),
-            "cached_gaussian": float(cached),
-        },
-        "random": {
-            "version": int(version),
-            "words": torch.tensor(words, dtype=torch.int64),
-            "gauss_next": gauss_next,
-        },
-    }
-
-
-def _set_rng_state(state: Mapping[str, Any]) -> None:
-    torch.set_rng_state(state["torch"])
-    if state["cuda"] and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(state["cuda"])
-    n = state["numpy"]
-    np.random.set_state(  # noqa: NPY002 - SB3's generator
-        (
-            "MT19937",
-            n["keys"].numpy().astype(np.uint32),
-            n["pos"],
-            n["has_gauss"],
-            n["cached_gaussian"],
-        )
-    )
-    r = state["random"]
-    random.setstate((r["version"], tuple(int(w) for w in r["words"].tolist()), r["gauss_next"]))
-
-
-def _resume_state(model: PPO) -> dict[str, Any]:
-    """``last.pt`` (module table): tensors and plain values only."""
-    return {
-        "algorithm": type(model).__name__,
-        "model": actor_state_dict(model.policy),
-        "policy": model.policy.state_dict(),
-        "optimizer": model.policy.optimizer.state_dict(),
-        "num_timesteps": int(model.num_timesteps),
-        "n_updates": int(model._n_updates),
-        "episode_num": int(model._episode_num),
-        "ep_info_buffer": [
-            {str(k): float(v) for k, v in info.items()} for info in (model.ep_info_buffer or [])
-        ],
-        "ep_success_buffer": [bool(v) for v in (model.ep_success_buffer or [])],
-        "rng": _rng_state(),
-    }
-
-
-def _restore(model: PPO, state: Any, path: Path, venv: VecMonitor, seed: int) -> None:
-    """Load a :func:`_resume_state` into a model rebuilt from the run's config."""
-    try:
-        if state["algorithm"] != type(model).__name__:
-            raise ValueError(
-                f"it holds a {state['algorithm']} state, the config builds {type(model).__name__}"
-            )
-        model.policy.load_state_dict(state["policy"])
-        model.policy.optimizer.load_state_dict(state["optimizer"])
-        model.num_timesteps = int(state["num_timesteps"])
-        model._n_updates = int(state["n_updates"])
-        model._episode_num = int(state["episode_num"])
-        window = model._stats_window_size
-        model.ep_info_buffer = deque(state["ep_info_buffer"], maxlen=window)
-        model.ep_success_buffer = deque(state["ep_success_buffer"], maxlen=window)
-        _set_rng_state(state["rng"])
-    except (KeyError, TypeError, ValueError, RuntimeError) as error:
-        raise CheckpointError(
-            f"{path}: not a resume state of this run ({str(error).splitlines()[0]})"
-        ) from error
-    venv.seed(seed + model.num_timesteps)
-    model._last_obs = None  # force a reset with the new seeds (an episode is not saved)
 
 
 # --------------------------------------------------------------------------- the run

@@ -113,7 +113,7 @@ def test_mrpp_evaluate_loads_the_run(e2e_run, tmp_path, monkeypatch, capsys) -> 
     # `mrpp evaluate` has no team-size flags: shrink its default world (15 robots, 30
     # obstacles) so one map takes a second, not twenty
     small = functools.partial(mrpp_env.EnvConfig, **TINY_ENV)
-    monkeypatch.setattr(finetune_module.mrpp_env, "EnvConfig", small)
+    monkeypatch.setattr(mrpp_env, "EnvConfig", small)
     report = tmp_path / "ev"
     code = main(["evaluate", "--policy", str(out), "--maps", "1", "--out", str(report)])
     assert code == 0

@@ -1,0 +1,160 @@
+"""The settings of one fine-tuning run (:class:`FinetuneConfig`) and the names of its
+output files; see :mod:`mrpp_agents.rl.finetune` for the protocol."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+import torch
+
+import mrpp_env
+from mrpp_env.team_env import TEAM_REWARDS
+from mrpp_env.validation import check_choice, check_float, check_int, check_int_tuple
+
+ADVANTAGES: tuple[str, ...] = ("robot", "team")
+"""``"robot"``: :class:`~mrpp_agents.rl.robot_ppo.RobotPPO` (each robot's own reward,
+per-robot critic and GAE); ``"team"``: SB3's PPO on the team reward."""
+
+EVAL_FILE = "eval.csv"
+PROGRESS_FILE = "progress.json"
+EVAL_METRICS: tuple[str, ...] = (
+    "success_rate",
+    "flowtime_increase_success",
+    "all_success_rate",
+    "collisions_per_robot",
+    "makespan",
+)
+"""Validation metrics written to ``eval.csv`` and TensorBoard (``eval/<name>``)."""
+
+
+_OWNER = "FinetuneConfig"
+
+
+@dataclass(frozen=True)
+class FinetuneConfig:
+    """Every setting of a fine-tuning run (stored in ``config.json``).
+
+    PPO: ``n_envs`` teams × ``n_steps`` steps per rollout, ``n_epochs`` passes of
+    minibatches of ``batch_size`` team steps, ``learning_rate``, ``gamma``,
+    ``gae_lambda``, ``clip_range``, ``ent_coef``, ``vf_coef``, ``max_grad_norm``,
+    ``target_kl`` (``None``: no early stop), ``advantages`` (:data:`ADVANTAGES`).
+    Policy: ``freeze_encoder``, ``value_hidden``, ``critic_warmup`` (rollouts). Env:
+    ``map_type``, ``team_reward``, ``env_overrides`` (:class:`mrpp_env.EnvConfig`
+    fields; given as a mapping or ``(key, value)`` pairs, stored immutably as pairs
+    sorted by key, list values turned into tuples). Validation: every ``eval_every``
+    team steps on ``eval_maps`` worlds of ``eval_seed``, with ``safety``.
+    ``config.json`` stores :meth:`to_json` (``env_overrides`` as a JSON object).
+    """
+
+    timesteps: int = 20_000
+    n_envs: int = 4
+    n_steps: int = 128
+    batch_size: int = 64
+    n_epochs: int = 4
+    learning_rate: float = 2e-4
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_range: float = 0.1
+    ent_coef: float = 0.01
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    target_kl: float | None = 0.02
+    freeze_encoder: bool = True
+    value_hidden: tuple[int, ...] = (256, 256)
+    critic_warmup: int = 2
+    advantages: str = "robot"
+    map_type: str = "complex"
+    team_reward: str = "sum"
+    env_overrides: tuple[tuple[str, Any], ...] = ()
+    eval_every: int = 2048
+    eval_maps: int = 20
+    eval_seed: int = 1
+    safety: bool = True
+    seed: int = 0
+    device: str = "cpu"
+
+    def __post_init__(self) -> None:
+        positive = ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs")
+        for name in (*positive, "eval_every", "eval_maps"):
+            check_int(_OWNER, name, getattr(self, name), 1)
+        for name in ("critic_warmup", "seed", "eval_seed"):
+            check_int(_OWNER, name, getattr(self, name), 0)
+        for name in ("learning_rate", "clip_range", "max_grad_norm"):
+            check_float(_OWNER, name, getattr(self, name))
+        for name in ("ent_coef", "vf_coef"):
+            check_float(_OWNER, name, getattr(self, name), strict=False)
+        for name in ("gamma", "gae_lambda"):
+            check_float(_OWNER, name, getattr(self, name), high=1.0)
+        if self.target_kl is not None:
+            check_float(_OWNER, "target_kl", self.target_kl)
+        if self.batch_size < 2 or self.n_envs * self.n_steps < 2:
+            raise ValueError(
+                "FinetuneConfig.batch_size and n_envs * n_steps must be >= 2 (PPO normalises "
+                f"advantages over a minibatch), got batch_size={self.batch_size}, "
+                f"n_envs * n_steps={self.n_envs * self.n_steps}"
+            )
+        object.__setattr__(
+            self, "value_hidden", check_int_tuple(_OWNER, "value_hidden", self.value_hidden)
+        )
+        check_choice(_OWNER, "advantages", self.advantages, ADVANTAGES)
+        check_choice(_OWNER, "team_reward", self.team_reward, TEAM_REWARDS)
+        if self.device.startswith("cuda") and not torch.cuda.is_available():
+            raise ValueError(f"FinetuneConfig.device={self.device!r} but CUDA is not available")
+        object.__setattr__(self, "env_overrides", _override_pairs(self.env_overrides))
+        self.env_config()  # validates map_type and env_overrides (EnvConfig's errors)
+
+    def env_config(self) -> mrpp_env.EnvConfig:
+        """The training env's config (no expert labels: RL does not need them)."""
+        return mrpp_env.EnvConfig().replace(
+            **{**dict(self.env_overrides), "map_type": self.map_type, "expert_labels": False}
+        )
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-able fields (``env_overrides`` as an object), inverse of :meth:`from_json`."""
+        return {**asdict(self), "env_overrides": dict(self.env_overrides)}
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> FinetuneConfig:
+        """From ``config.json``'s ``"finetune"`` (unknown keys are an error)."""
+        unknown = sorted(set(data) - {f.name for f in fields(cls)})
+        if unknown:
+            raise ValueError(f"FinetuneConfig has no field(s) {unknown}")
+        return cls(**data)
+
+
+def _frozen(value: Any) -> Any:
+    """JSON lists back to tuples (EnvConfig's tuple fields want tuples; hashable)."""
+    return tuple(_frozen(v) for v in value) if isinstance(value, list | tuple) else value
+
+
+def _override_pairs(overrides: Any) -> tuple[tuple[str, Any], ...]:
+    """``env_overrides`` as sorted ``(key, value)`` pairs, from a mapping or pairs."""
+    if isinstance(overrides, Mapping):
+        items = list(overrides.items())
+    else:
+        try:
+            items = [tuple(pair) for pair in overrides]
+        except TypeError:
+            items = None
+        if items is None or any(len(pair) != 2 for pair in items):
+            raise ValueError(
+                "FinetuneConfig.env_overrides must be a mapping (or (key, value) pairs) of "
+                f"EnvConfig fields, got {overrides!r}"
+            )
+    keys = [k for k, _ in items]
+    bad = [k for k in keys if not isinstance(k, str)]
+    if bad or len(set(keys)) != len(keys):
+        raise ValueError(
+            "FinetuneConfig.env_overrides needs distinct EnvConfig field names as keys, "
+            f"got {keys!r}"
+        )
+    return tuple(sorted((k, _frozen(v)) for k, v in items))
+
+
+RESUMABLE: dict[str, str] = {
+    "timesteps": "a new total budget of team steps (extends or shortens the run)",
+    "device": "where the resumed run computes (recorded; not bit-reproducible across devices)",
+}
+"""The :class:`FinetuneConfig` fields a resume may change, and what that means."""
