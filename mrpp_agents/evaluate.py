@@ -79,6 +79,7 @@ from mrpp_agents.registry import PolicySpec, check_device, resolve_policy
 from mrpp_agents.safety import SafeSequentialPolicy
 from mrpp_env.config import MAP_TYPES
 from mrpp_env.metrics import EpisodeRecord, summarize
+from mrpp_env.processes import end_with_parent
 from mrpp_env.validation import check_bool, check_choice, check_int
 
 EVAL_STREAM = 100
@@ -205,8 +206,11 @@ _QUEUE: Any = None  # the worker's progress queue (set by _init_worker)
 _REPORT_EVERY_S = 0.25
 
 
-def _init_worker(progress_queue: Any, threads: int | None) -> None:
+def _init_worker(parent: int, progress_queue: Any, threads: int | None) -> None:
+    """Pool initializer: end with the parent process (``mrpp_env.processes``), keep the
+    progress queue, set torch's threads."""
     global _QUEUE
+    end_with_parent(parent)
     _QUEUE = progress_queue
     if threads is not None:
         import torch
@@ -305,7 +309,9 @@ def _run_pool(blocks, workers: int, threads, progress: _Progress) -> list[Episod
     # deadlock in its first torch op
     ctx = mp.get_context("spawn")
     progress_queue = ctx.Queue()
-    pool = ctx.Pool(workers, initializer=_init_worker, initargs=(progress_queue, threads))
+    pool = ctx.Pool(
+        workers, initializer=_init_worker, initargs=(os.getpid(), progress_queue, threads)
+    )
     try:
         tasks = [pool.apply_async(_run_block, (b,)) for b in blocks]
 

@@ -115,9 +115,18 @@ def _execute(
 
     threads = max(1, (os.cpu_count() or 1) // workers)
     with mp.get_context("spawn").Pool(
-        workers, initializer=_limit_threads, initargs=(threads,)
+        workers, initializer=_init_worker, initargs=(os.getpid(), threads)
     ) as pool:
         yield from pool.imap_unordered(_run_cell_star, [(c, preset, str(root)) for c in cells])
+
+
+def _init_worker(parent: int, threads: int) -> None:
+    """Pool initializer: end with the parent process (a killed ``mrpp bench`` leaves no
+    worker running beside its rerun), then :func:`_limit_threads`."""
+    from mrpp_env.processes import end_with_parent
+
+    end_with_parent(parent)
+    _limit_threads(threads)
 
 
 def _limit_threads(threads: int) -> None:

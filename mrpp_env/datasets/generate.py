@@ -46,19 +46,15 @@ Worker processes
     itself when the process that started it dies, so a killed ``mrpp generate`` leaves
     no worker running beside its rerun: on Linux through ``prctl(PR_SET_PDEATHSIG,
     SIGKILL)`` (immediate, even inside a long compiled call), everywhere through a
-    daemon thread that polls ``os.getppid()`` every :data:`PARENT_POLL_SECONDS`. A
+    daemon thread that polls ``os.getppid()`` every :data:`mrpp_env.processes.PARENT_POLL_SECONDS`. A
     worker killed mid-shard leaves at most a temporary file, which the rerun deletes.
 """
 
 from __future__ import annotations
 
-import ctypes
 import json
 import multiprocessing as mp
 import os
-import signal
-import sys
-import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -80,15 +76,14 @@ from mrpp_env.env import MRPPParallelEnv
 from mrpp_env.geometry import obstacle_segments, wall_segments
 from mrpp_env.observation import ObservationBuilder
 from mrpp_env.planner import expert_decisions
+from mrpp_env.processes import end_with_parent
 from mrpp_env.world import WorldGenerationError, generate_placement, generate_world_with_field
 
 SOURCES: tuple[str, ...] = ("snapshot", "rollout")
 SPLITS: tuple[str, ...] = ("train", "test", "val")
 SPLIT_CYCLE: tuple[str, ...] = ("train", "train", "train", "test", "val")
 MANIFEST = "manifest.json"
-PARENT_POLL_SECONDS = 0.5
 """How often a pool worker checks that its parent is still alive (the portable path)."""
-_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 
 
 @dataclass(frozen=True)
@@ -412,30 +407,6 @@ class GenerationSummary:
         ]
 
 
-def _end_with_parent(parent: int) -> None:
-    """Pool initializer: end this worker process when process ``parent`` dies.
-
-    Linux: ``PR_SET_PDEATHSIG`` makes the kernel send SIGKILL at the parent's death.
-    Everywhere: a daemon thread polls ``os.getppid()`` (a dead parent's children are
-    re-parented, so it changes) and calls ``os._exit``.
-    """
-    if sys.platform.startswith("linux"):
-        try:
-            libc = ctypes.CDLL(None, use_errno=True)
-            libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
-        except (OSError, AttributeError):  # no libc prctl: the thread below suffices
-            pass
-    if os.getppid() != parent:  # the parent died before the signal was armed
-        os._exit(1)
-
-    def watch() -> None:
-        while os.getppid() == parent:
-            time.sleep(PARENT_POLL_SECONDS)
-        os._exit(1)
-
-    threading.Thread(target=watch, name="mrpp-parent-watchdog", daemon=True).start()
-
-
 def _refuse_orphan_shards(out: Path) -> None:
     """Refuse ``out`` when it holds shard files but no manifest (see the module docs)."""
     orphans = sorted(p.name for p in out.glob("*.shard"))
@@ -534,7 +505,7 @@ def generate_dataset(
         pool = None
     else:
         context = mp.get_context("fork" if os.name == "posix" else "spawn")
-        pool = context.Pool(workers, initializer=_end_with_parent, initargs=(os.getpid(),))
+        pool = context.Pool(workers, initializer=end_with_parent, initargs=(os.getpid(),))
         results = pool.imap_unordered(build_shard, pending)
     try:
         for entry in results:

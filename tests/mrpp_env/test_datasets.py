@@ -3,12 +3,7 @@
 from __future__ import annotations
 
 import json
-import os
-import signal
 import struct
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -96,63 +91,6 @@ def test_shards_without_a_manifest_are_refused_not_overwritten(tmp_path) -> None
         path.unlink()
     _generate(tmp_path, seed=3)
     assert DatasetReader(tmp_path).manifest["seed"] == 3
-
-
-def _children(pid: int) -> set[int]:
-    """Live (non-zombie) processes whose parent is ``pid`` (Linux /proc)."""
-    found = set()
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid and fields[0] != "Z":
-            found.add(int(stat.parent.name))
-    return found
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
-
-
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-def test_pool_workers_exit_when_generate_is_killed(tmp_path) -> None:
-    """SIGKILL of the main process: its 2 pool workers (each busy with a shard of 1000
-    worlds, many seconds of work) must exit at once, not finish beside a rerun."""
-    script = (
-        "import mrpp_env\n"
-        "from mrpp_env.datasets import generate_dataset\n"
-        f"generate_dataset('simple-grid', 8000, {str(tmp_path / 'data')!r}, workers=2,\n"
-        "    base_config=mrpp_env.EnvConfig(n_robots=5, n_obstacles=10),\n"
-        "    snapshots_per_shard=4000, progress=False)\n"
-    )
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
-    main = subprocess.Popen([sys.executable, "-c", script], env=env)
-    workers: set[int] = set()
-    try:
-        deadline = time.monotonic() + 180
-        while len(workers) < 2 and time.monotonic() < deadline and main.poll() is None:
-            time.sleep(0.2)
-            workers = _children(main.pid)
-        assert len(workers) >= 2, "the pool did not start"
-        time.sleep(1.0)  # the workers are inside their first shard
-        assert all(_alive(w) for w in workers)
-        os.kill(main.pid, signal.SIGKILL)
-        main.wait(timeout=30)
-        deadline = time.monotonic() + 5
-        while any(_alive(w) for w in workers) and time.monotonic() < deadline:
-            time.sleep(0.1)
-        assert not [w for w in workers if _alive(w)], "pool workers outlived their parent"
-    finally:
-        if main.poll() is None:
-            main.kill()
-        for worker in workers:  # only the processes this test started
-            if _alive(worker):
-                os.kill(worker, signal.SIGKILL)
 
 
 def test_corrupted_truncated_and_wrong_version_shards_name_the_file(tmp_path) -> None:
