@@ -48,6 +48,13 @@ Worker processes
     SIGKILL)`` (immediate, even inside a long compiled call), everywhere through a
     daemon thread that polls ``os.getppid()`` every :data:`PARENT_POLL_SECONDS`. A
     worker killed mid-shard leaves at most a temporary file, which the rerun deletes.
+Building blocks for other writers of the same format
+    (``mrpp_agents.dagger`` writes the states its policies visit with them):
+    :func:`policy_rollout` (the states of an episode of any team policy, with the env's
+    expert labels), :func:`snapshot_builder` + :func:`team_record` (one stored state),
+    :func:`write_snapshot_shard` / :func:`reuse_shard` (one shard and its manifest
+    entry; resume), :func:`open_dataset_folder` / :func:`finish_manifest` (the
+    manifest's lifecycle above).
 """
 
 from __future__ import annotations
@@ -60,7 +67,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -138,7 +145,7 @@ def world_rng(seed: int, dataset: str, world: int) -> np.random.Generator:
     return np.random.default_rng([seed, DATASETS[dataset].stream, world])
 
 
-def _team_record(
+def team_record(
     config: EnvConfig,
     builder: ObservationBuilder,
     starts: np.ndarray,
@@ -150,7 +157,18 @@ def _team_record(
     costs: np.ndarray,
     step: int,
 ) -> dict[str, np.ndarray]:
-    """Arrays of one snapshot; rows of inactive robots hold zeros / -1 / nan."""
+    """The arrays of one stored team state (the module's "Sample"), N robots.
+
+    Args:
+        config: the data set's env config.
+        builder: :func:`snapshot_builder` of the world (senses lidar and line of sight).
+        starts, positions, goals: (N, 2) metres.
+        active: (N,) bool live robots.
+        labels: (N,) expert actions; distance: (N,) metres; costs: (N, 9) metres.
+        step: env step of the state.
+
+    Rows of inactive robots hold zeros / -1 / nan.
+    """
     n, rays = config.n_robots, config.lidar_rays
     ids = np.flatnonzero(active)
     lidar = np.zeros((n, rays), dtype=np.float32)
@@ -190,11 +208,17 @@ def world_snapshots(
     raise AssertionError("unreachable")
 
 
-def _world_records(config, source, count, rng, layout, field):
-    edges = obstacle_segments(layout.obstacles)
-    builder = ObservationBuilder(
+def snapshot_builder(config: EnvConfig, obstacles: np.ndarray) -> ObservationBuilder:
+    """The sensor model of a world with ``obstacles`` (M, 5), as the env builds it (so a
+    stored lidar re-assembles bit-exactly into the env's observations)."""
+    edges = obstacle_segments(obstacles)
+    return ObservationBuilder(
         config, np.concatenate([edges, wall_segments(config.arena_size)]), edges
     )
+
+
+def _world_records(config, source, count, rng, layout, field):
+    builder = snapshot_builder(config, layout.obstacles)
     n = config.n_robots
     everyone = np.ones(n, dtype=bool)
     records = []
@@ -206,7 +230,7 @@ def _world_records(config, source, count, rng, layout, field):
                 field, layout.starts, np.arange(n), layout.obstacles, config
             )
             records.append(
-                _team_record(
+                team_record(
                     config,
                     builder,
                     layout.starts,
@@ -222,21 +246,23 @@ def _world_records(config, source, count, rng, layout, field):
         return layout.obstacles, records
     if source != "rollout":
         raise ValueError(f"source must be one of {SOURCES}, got {source!r}")
-    states = list(_expert_rollout(config, layout))
+    states = list(policy_rollout(config, layout))
     picks = np.sort(rng.choice(len(states), size=count, replace=len(states) < count))
     for t in picks:
-        positions, active, labels, distance = states[t]
-        _, _, costs = expert_decisions(field, positions, np.arange(n), layout.obstacles, config)
+        state = states[t]
+        _, _, costs = expert_decisions(
+            field, state.positions, np.arange(n), layout.obstacles, config
+        )
         records.append(
-            _team_record(
+            team_record(
                 config,
                 builder,
                 layout.starts,
-                positions,
+                state.positions,
                 layout.goals,
-                active,
-                labels,
-                distance,
+                state.active,
+                state.labels,
+                state.distance,
                 costs,
                 t,
             )
@@ -244,11 +270,42 @@ def _world_records(config, source, count, rng, layout, field):
     return layout.obstacles, records
 
 
-def _expert_rollout(config: EnvConfig, layout) -> Iterator[tuple[np.ndarray, ...]]:
-    """(positions, active, labels, distance) of every state of an expert episode that
-    still has a live robot (state t = after t steps)."""
+@dataclass(frozen=True)
+class RolloutState:
+    """One state of an episode that still has a live robot (state ``step`` = after
+    ``step`` team steps), as :func:`policy_rollout` yields it.
+
+    Attributes:
+        step: env step of the state.
+        positions: (N, 2) float64 metres.
+        active: (N,) bool live robots.
+        labels: (N,) int64 the env's expert labels (``infos[a]["expert_action"]``), -1
+            for finished robots.
+        distance: (N,) float64 geodesic distance to goal in metres, nan for finished
+            robots.
+        field: the world's distance field (the expert's; for the action costs).
+    """
+
+    step: int
+    positions: np.ndarray
+    active: np.ndarray
+    labels: np.ndarray
+    distance: np.ndarray
+    field: Any
+
+
+def policy_rollout(
+    config: EnvConfig, layout, policy: Callable[[dict, dict], dict] | None = None
+) -> Iterator[RolloutState]:
+    """Every state of one episode on ``layout`` that still has a live robot.
+
+    The env runs with expert labels on; each state is yielded *before* the team acts on
+    it. ``policy`` is a team policy ``policy(observations, infos) -> {agent: action}``
+    over the live agents (default: the expert, :func:`mrpp_env.episode.expert_policy`),
+    called once per state, after the state is yielded.
+    """
     env = MRPPParallelEnv(config.replace(expert_labels=True))
-    _, infos = env.reset(options={"layout": layout})
+    observations, infos = env.reset(options={"layout": layout})
     n = config.n_robots
     while env.agents:
         active = np.zeros(n, dtype=bool)
@@ -259,8 +316,15 @@ def _expert_rollout(config: EnvConfig, layout) -> Iterator[tuple[np.ndarray, ...
             active[i] = True
             labels[i] = infos[agent]["expert_action"]
             distance[i] = infos[agent]["distance_to_goal"]
-        yield env.positions, active, labels, distance
-        _, _, _, _, infos = env.step({a: infos[a]["expert_action"] for a in env.agents})
+        yield RolloutState(
+            env.num_steps, env.positions, active, labels, distance, env.distance_field
+        )
+        live = env.agents
+        if policy is None:
+            actions = {a: infos[a]["expert_action"] for a in live}
+        else:
+            actions = policy({a: observations[a] for a in live}, {a: infos[a] for a in live})
+        observations, _, _, _, infos = env.step(actions)
 
 
 @dataclass(frozen=True)
@@ -289,33 +353,75 @@ def _shard_meta(job: _Job) -> dict[str, Any]:
 
 def build_shard(job: _Job) -> dict[str, Any]:
     """Generate and write one shard; returns its manifest entry."""
-    obstacles, world_of, records = [], [], []
-    for row, (world, count) in enumerate(zip(job.task.worlds, job.task.counts)):
-        obs, recs = world_snapshots(
+    worlds = []
+    for world, count in zip(job.task.worlds, job.task.counts):
+        obstacles, records = world_snapshots(
             job.config, job.source, count, world_rng(job.seed, job.dataset, world)
         )
-        obstacles.append(obs)
+        worlds.append((world, obstacles, records))
+    return write_snapshot_shard(
+        job.out / job.task.filename,
+        job.config,
+        job.task.split,
+        job.task.index,
+        worlds,
+        _shard_meta(job),
+    )
+
+
+def write_snapshot_shard(
+    path: str | os.PathLike,
+    config: EnvConfig,
+    split: str,
+    index: int,
+    worlds: Sequence[tuple[int, np.ndarray, list[dict[str, np.ndarray]]]],
+    meta: dict[str, Any],
+) -> dict[str, Any]:
+    """Write the snapshots of consecutive worlds as one shard (atomically) and return
+    its manifest entry.
+
+    Args:
+        path: the shard file (``{split}-{index:05d}.shard`` in the data set folder).
+        config: the data set's env config (for the statistics).
+        split, index: where the shard belongs (recorded in the entry).
+        worlds: per world, in order, ``(world id, obstacles (M, 5), records)`` with the
+            :func:`team_record` s of its snapshots (at least one in all; every world
+            must have the same M).
+        meta: the shard header's JSON ``meta`` (what a resume compares, see
+            :func:`reuse_shard`).
+
+    Returns:
+        ``{"file", "split", "index", "worlds", "snapshots", "bytes", "sha256",
+        "stats"}`` (``stats``: :func:`shard_stats`, dropped from the manifest by
+        :func:`finish_manifest`).
+    """
+    path = Path(path)
+    world_of, records = [], []
+    for row, (_, _, recs) in enumerate(worlds):
         world_of += [row] * len(recs)
         records += recs
+    if not records:
+        raise ValueError(f"{path}: a shard needs at least one snapshot")
     arrays = {key: np.stack([r[key] for r in records]) for key in records[0]}
     arrays["world_row"] = np.asarray(world_of, dtype=np.int32)
-    arrays["world_ids"] = np.asarray(job.task.worlds, dtype=np.int64)
-    arrays["obstacles"] = np.stack(obstacles)
-    path = job.out / job.task.filename
-    size = write_shard(path, arrays, _shard_meta(job))
-    return _entry(job, path, size, arrays)
+    arrays["world_ids"] = np.asarray([w for w, _, _ in worlds], dtype=np.int64)
+    arrays["obstacles"] = np.stack([obstacles for _, obstacles, _ in worlds])
+    size = write_shard(path, arrays, meta)
+    return _entry(path, split, index, size, config, arrays)
 
 
-def _entry(job: _Job, path: Path, size: int, arrays: dict[str, np.ndarray]) -> dict[str, Any]:
+def _entry(
+    path: Path, split: str, index: int, size: int, config: EnvConfig, arrays: dict[str, np.ndarray]
+) -> dict[str, Any]:
     return {
         "file": path.name,
-        "split": job.task.split,
-        "index": job.task.index,
-        "worlds": list(job.task.worlds),
-        "snapshots": job.task.snapshots,
+        "split": split,
+        "index": index,
+        "worlds": arrays["world_ids"].tolist(),
+        "snapshots": int(len(arrays["labels"])),
         "bytes": size,
         "sha256": file_sha256(path),
-        "stats": shard_stats(job.config, arrays),
+        "stats": shard_stats(config, arrays),
     }
 
 
@@ -335,18 +441,28 @@ def shard_stats(config: EnvConfig, arrays: dict[str, np.ndarray]) -> dict[str, l
     }
 
 
-def _reuse(job: _Job) -> dict[str, Any] | None:
-    """The manifest entry of an existing valid shard for ``job``, else ``None``."""
-    path = job.out / job.task.filename
+def reuse_shard(
+    path: str | os.PathLike, split: str, index: int, config: EnvConfig, meta: dict[str, Any]
+) -> dict[str, Any] | None:
+    """The manifest entry of the valid shard at ``path`` when its header's ``meta``
+    equals ``meta`` (a resume keeps it), else ``None`` (missing, damaged or written
+    with other parameters: it is to be regenerated)."""
+    path = Path(path)
     if not path.exists():
         return None
     try:
-        arrays, meta = read_shard(path)
+        arrays, stored = read_shard(path)
     except ShardError:
         return None
-    if meta != json.loads(json.dumps(_shard_meta(job))):
+    if stored != json.loads(json.dumps(meta)):
         return None
-    return _entry(job, path, path.stat().st_size, arrays)
+    return _entry(path, split, index, path.stat().st_size, config, arrays)
+
+
+def _reuse(job: _Job) -> dict[str, Any] | None:
+    """The manifest entry of an existing valid shard for ``job``, else ``None``."""
+    t = job.task
+    return reuse_shard(job.out / t.filename, t.split, t.index, job.config, _shard_meta(job))
 
 
 def _plan_record(
@@ -448,6 +564,66 @@ def _refuse_orphan_shards(out: Path) -> None:
         )
 
 
+def open_dataset_folder(out: str | os.PathLike, plan: dict[str, Any]) -> None:
+    """Start (or resume) writing a data set with manifest fields ``plan`` into ``out``.
+
+    Creates ``out``; refuses a folder whose manifest has another value for any key of
+    ``plan``, or that holds shards but no manifest (module docstring, "Storage"); writes
+    ``{**plan, "complete": false}`` and deletes temporary files a killed writer left.
+
+    Raises:
+        ValueError: naming the folder and the differing key; ShardError for a manifest
+            that is not JSON.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    manifest_path = out / MANIFEST
+    if not manifest_path.exists():
+        _refuse_orphan_shards(out)
+    else:
+        try:
+            previous = json.loads(manifest_path.read_text())
+        except ValueError as error:
+            raise ShardError(f"{manifest_path}: not valid JSON ({error})") from error
+        for key, value in plan.items():
+            if json.loads(json.dumps(value)) != previous.get(key):
+                raise ValueError(
+                    f"{out} holds a data set with {key}={previous.get(key)!r}, not {value!r}: "
+                    "use another --out folder (or delete this one)"
+                )
+    _write_json(manifest_path, {**plan, "complete": False})
+    for stale in out.glob(".*.tmp-*"):
+        stale.unlink()
+
+
+def finish_manifest(
+    out: str | os.PathLike, plan: dict[str, Any], entries: Sequence[dict[str, Any]]
+) -> dict[str, Any]:
+    """Write the complete manifest of ``out``: ``plan``, per split its worlds / snapshots
+    / shards, the shard ``entries`` (in order, without their stats) and the label and
+    neighbour-degree histograms summed over them. Returns what was written."""
+    labels = np.sum([e["stats"]["labels"] for e in entries], axis=0).astype(int).tolist()
+    degree = np.sum([e["stats"]["degree"] for e in entries], axis=0)
+    splits = {
+        split: {
+            "worlds": sum(len(e["worlds"]) for e in entries if e["split"] == split),
+            "snapshots": sum(e["snapshots"] for e in entries if e["split"] == split),
+            "shards": sum(1 for e in entries if e["split"] == split),
+        }
+        for split in SPLITS
+    }
+    manifest = {
+        **plan,
+        "complete": True,
+        "splits": splits,
+        "shards": [{k: v for k, v in e.items() if k != "stats"} for e in entries],
+        "label_histogram": labels,
+        "degree_histogram": degree.astype(int).tolist(),
+    }
+    _write_json(Path(out) / MANIFEST, manifest)
+    return manifest
+
+
 def generate_dataset(
     dataset: str,
     snapshots: int,
@@ -490,27 +666,10 @@ def generate_dataset(
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     tasks = plan_shards(snapshots, snapshots_per_world, snapshots_per_shard)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     plan = _plan_record(
         dataset, source, seed, snapshots, snapshots_per_world, snapshots_per_shard, config
     )
-    manifest_path = out / MANIFEST
-    if not manifest_path.exists():
-        _refuse_orphan_shards(out)
-    else:
-        try:
-            previous = json.loads(manifest_path.read_text())
-        except ValueError as error:
-            raise ShardError(f"{manifest_path}: not valid JSON ({error})") from error
-        for key, value in plan.items():
-            if json.loads(json.dumps(value)) != previous.get(key):
-                raise ValueError(
-                    f"{out} holds a data set with {key}={previous.get(key)!r}, not {value!r}: "
-                    "use another --out folder (or delete this one)"
-                )
-    _write_json(manifest_path, {**plan, "complete": False})
-    for stale in out.glob(".*.tmp-*"):
-        stale.unlink()
+    open_dataset_folder(out, plan)
 
     jobs = [_Job(t, config, dataset, source, seed, out) for t in tasks]
     entries: dict[str, dict[str, Any]] = {}
@@ -547,27 +706,9 @@ def generate_dataset(
     seconds = time.perf_counter() - start
 
     ordered = [entries[j.task.filename] for j in jobs]
-    labels = np.sum([e["stats"]["labels"] for e in ordered], axis=0).astype(int).tolist()
-    degree = np.sum([e["stats"]["degree"] for e in ordered], axis=0)
-    splits = {
-        split: {
-            "worlds": sum(len(e["worlds"]) for e in ordered if e["split"] == split),
-            "snapshots": sum(e["snapshots"] for e in ordered if e["split"] == split),
-            "shards": sum(1 for e in ordered if e["split"] == split),
-        }
-        for split in SPLITS
-    }
-    _write_json(
-        manifest_path,
-        {
-            **plan,
-            "complete": True,
-            "splits": splits,
-            "shards": [{k: v for k, v in e.items() if k != "stats"} for e in ordered],
-            "label_histogram": labels,
-            "degree_histogram": degree.astype(int).tolist(),
-        },
-    )
+    manifest = finish_manifest(out, plan, ordered)
+    degree = np.asarray(manifest["degree_histogram"])
+    labels = manifest["label_histogram"]
     return GenerationSummary(
         out=out,
         snapshots=snapshots,
