@@ -8,6 +8,9 @@ Pieces
     :class:`TeamSnapshotDataset`
         ``torch.utils.data.Dataset`` of one split; ``dataset[i]`` is a
         :class:`TeamSample`. Worker-safe (see below).
+    :class:`MultiRootDataset`
+        the same split of several data set folders as one data set (e.g. an expert data
+        set and the DAgger rounds' data sets, :mod:`mrpp_agents.dagger`).
     :func:`collate_teams`
         list of :class:`TeamSample` → :class:`TeamBatch` (flat layout, below).
     :class:`ShardBlockSampler`
@@ -88,6 +91,7 @@ from mrpp_env.datasets import DatasetReader
 from mrpp_env.datasets.reader import Snapshot, load_checked_shard, snapshot_from_arrays
 
 __all__ = [
+    "MultiRootDataset",
     "ShardBlockSampler",
     "TeamBatch",
     "TeamSample",
@@ -369,6 +373,89 @@ class TeamSnapshotDataset(Dataset):
         return TeamSample.from_snapshot(self.snapshot(index), index)
 
 
+class MultiRootDataset(Dataset):
+    """One split of several data set folders, concatenated in the order given.
+
+    Index ``i`` runs over ``roots[0]``'s split, then ``roots[1]``'s, ...; a sample is
+    the :class:`TeamSample` of that root's snapshot with ``index = i``. Splits are never
+    mixed: every root contributes only its ``split`` shards (a root without any, e.g. a
+    DAgger data set's "val", contributes nothing). :attr:`shard_offsets` concatenates
+    the roots' shards, so :class:`ShardBlockSampler` (``make_loader(shuffle=True)``)
+    shuffles over every shard of every root: the order is uniform over all snapshots.
+    World ids are the roots' own (two roots may both have a world 0).
+
+    Args:
+        roots: data set folders (at least one), all generated with the same env config.
+        split: "train", "test" or "val".
+        cache_shards: decoded shards kept per process and root (LRU, >= 1).
+        verify_files: as :class:`TeamSnapshotDataset`.
+
+    Raises:
+        ValueError: no roots, or a root whose env config differs from the first one's
+            (naming the root and the first differing field).
+    """
+
+    def __init__(
+        self,
+        roots: Sequence[str | os.PathLike],
+        split: str = "train",
+        cache_shards: int = 4,
+        verify_files: bool = True,
+    ) -> None:
+        if isinstance(roots, (str, os.PathLike)) or not len(roots):
+            raise ValueError(
+                f"MultiRootDataset needs a sequence of data set folders, got {roots!r}"
+            )
+        self.parts = [TeamSnapshotDataset(r, split, cache_shards, verify_files) for r in roots]
+        first = self.parts[0].config.to_dict()
+        for part in self.parts[1:]:
+            other = part.config.to_dict()
+            if other != first:
+                key = next(
+                    k for k in sorted(set(first) | set(other)) if first.get(k) != other.get(k)
+                )
+                raise ValueError(
+                    f"data set {part.root} was generated with EnvConfig.{key}="
+                    f"{other.get(key)!r}, {self.parts[0].root} with {first.get(key)!r}: "
+                    "only data sets of the same env config can be trained on together"
+                )
+        self.roots = [part.root for part in self.parts]
+        self.split = split
+        self.cache_shards = cache_shards
+        sizes = np.array([len(part) for part in self.parts], dtype=np.int64)
+        self.root_offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        """(R+1,) first index of each root."""
+        self.shard_offsets = np.concatenate(
+            [[0]]
+            + [part.shard_offsets[1:] + self.root_offsets[k] for k, part in enumerate(self.parts)]
+        ).astype(np.int64)
+        """(S+1,) first index of each shard, over the shards of every root."""
+
+    @property
+    def config(self) -> EnvConfig:
+        """The env config of every root."""
+        return self.parts[0].config
+
+    def __len__(self) -> int:
+        return int(self.root_offsets[-1])
+
+    def snapshot(self, index: int) -> Snapshot:
+        """The numpy snapshot behind ``self[index]``."""
+        index = int(index)
+        if index < 0:
+            index += len(self)
+        if not 0 <= index < len(self):
+            raise IndexError(f"{self.split} has {len(self)} snapshots, got index {index}")
+        k = int(np.searchsorted(self.root_offsets, index, side="right")) - 1
+        return self.parts[k].snapshot(index - int(self.root_offsets[k]))
+
+    def __getitem__(self, index: int) -> TeamSample:
+        index = int(index)
+        if index < 0:
+            index += len(self)
+        return TeamSample.from_snapshot(self.snapshot(index), index)
+
+
 class ShardBlockSampler(Sampler[int]):
     """Shard-aware shuffling: permute shards, then samples within blocks of shards.
 
@@ -412,7 +499,7 @@ class ShardBlockSampler(Sampler[int]):
 
 
 def make_loader(
-    root: str | os.PathLike | TeamSnapshotDataset,
+    root: str | os.PathLike | TeamSnapshotDataset | MultiRootDataset,
     split: str = "train",
     batch_size: int = 16,
     shuffle: bool | str | None = None,
@@ -428,7 +515,8 @@ def make_loader(
     """A ``DataLoader`` of :class:`TeamBatch` es over one split.
 
     Args:
-        root: data set folder, or an existing :class:`TeamSnapshotDataset`.
+        root: data set folder, or an existing :class:`TeamSnapshotDataset` or
+            :class:`MultiRootDataset`.
         split: "train", "test" or "val" (ignored when ``root`` is a dataset).
         batch_size: team snapshots per batch (the paper: 16).
         shuffle: ``True`` → :class:`ShardBlockSampler`, ``"uniform"`` → uniform
@@ -443,7 +531,7 @@ def make_loader(
         prefetch_factor: batches prefetched per worker (torch default when None).
         **kwargs: passed on to ``DataLoader``.
     """
-    if isinstance(root, TeamSnapshotDataset):
+    if isinstance(root, (TeamSnapshotDataset, MultiRootDataset)):
         dataset = root
         split = dataset.split
     else:

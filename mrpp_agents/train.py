@@ -36,7 +36,7 @@ from __future__ import annotations
 import csv
 import os
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -46,7 +46,7 @@ import torch.nn.functional as F
 from tqdm.auto import tqdm
 
 from mrpp_agents.checkpoint import BEST_FILE, LAST_FILE, load_state, sha256_file, write_json_atomic
-from mrpp_agents.data import TeamBatch, TeamSnapshotDataset, make_loader
+from mrpp_agents.data import MultiRootDataset, TeamBatch, TeamSnapshotDataset, make_loader
 from mrpp_agents.nn import PolicyNet
 from mrpp_agents.rundir import ResumeError, RunDir, deterministic, resume_settings
 from mrpp_env.action_metrics import METRICS, Predictions
@@ -274,7 +274,7 @@ def _train(
     train_set = TeamSnapshotDataset(data, "train")
     torch.manual_seed(cfg.seed)
     net = spec.build(train_set.config).to(device)
-    run_config = {"model": net.config(), "training": asdict(cfg), "data": _data_record(data)}
+    run_config = {"model": net.config(), "training": asdict(cfg), "data": data_record(data)}
 
     # ---------------------------------------------------------------- 2. optimiser state
     optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
@@ -295,7 +295,7 @@ def _train(
         start_epoch, best_accuracy = 0, -1.0
         run.start(run_config, state(0, best_accuracy))
     else:
-        changed = {**resumed.changed, **_same_run(resumed.stored, run_config, run)}
+        changed = {**resumed.changed, **check_same_run(resumed.stored, run_config, run)}
         last = run.load(LAST_FILE, device)
         load_state(net, last["model"], run.file(LAST_FILE))
         optimizer.load_state_dict(last["optimizer"])
@@ -310,7 +310,7 @@ def _train(
             )
         run.record_resume({**resumed.stored, **run_config}, {"epoch": start_epoch}, changed)
     val_loader = make_loader(data, "val", batch_size=64, shuffle=False)
-    writer = _tensorboard(run)
+    writer = tensorboard_writer(run)
     metrics = _MetricsCsv(run.file(METRICS_FILE), start_epoch)
 
     # ---------------------------------------------------------------- 3. the epochs
@@ -323,7 +323,7 @@ def _train(
     )
     for epoch in range(start_epoch, cfg.epochs):
         started = time.perf_counter()
-        fit = _fit_epoch(net, optimizer, _epoch_batches(train_set, cfg, epoch), device, bar)
+        fit = train_epoch(net, optimizer, train_set, cfg, epoch, device, bar)
         val = evaluate(net, val_loader, device)
         scheduler.step(val["loss"])
         row = {
@@ -369,6 +369,46 @@ def _train(
     return result
 
 
+def train_epoch(
+    net: PolicyNet,
+    optimizer: torch.optim.Optimizer,
+    data: str | os.PathLike | Sequence[str | os.PathLike] | TeamSnapshotDataset | MultiRootDataset,
+    cfg: TrainConfig,
+    epoch: int,
+    device: str | torch.device = "cpu",
+    bar=None,
+) -> dict[str, float]:
+    """One epoch of behaviour cloning, exactly as :func:`train` runs it.
+
+    ``cfg.iterations`` cross-entropy steps (batches of ``cfg.batch_size`` team
+    snapshots, every live robot's label) on the *training split* of ``data``, in the
+    order seeded by ``(cfg.seed, epoch)`` (module docstring, "Epochs and data order");
+    ``cfg``'s other fields are not read (the optimizer is the caller's).
+
+    Args:
+        net: the network (put in train mode).
+        optimizer: its optimizer (stepped ``cfg.iterations`` times).
+        data: a data set folder; a sequence of folders, whose training splits are
+            trained on together, uniformly over all their snapshots
+            (:class:`~mrpp_agents.data.MultiRootDataset`); or such a dataset object.
+        cfg: ``iterations``, ``batch_size``, ``seed``, ``num_workers``.
+        epoch: the epoch number (the data order).
+        device: where the batches go (the network's device).
+        bar: optional tqdm bar, advanced once per step.
+
+    Returns:
+        ``{"loss", "accuracy"}``: means over the epoch's live robots.
+    """
+    if isinstance(data, (str, os.PathLike)):
+        data = TeamSnapshotDataset(data, "train")
+    elif not isinstance(data, (TeamSnapshotDataset, MultiRootDataset)):
+        data = MultiRootDataset(list(data), "train")
+    if data.split != "train":
+        raise ValueError(f"train_epoch trains on a train split, got a {data.split!r} dataset")
+    batches = _epoch_batches(data, cfg, epoch)
+    return _fit_epoch(net, optimizer, batches, torch.device(device), bar)
+
+
 def _fit_epoch(net: PolicyNet, optimizer, batches, device: torch.device, bar) -> dict[str, float]:
     """One epoch of cross-entropy steps; mean loss and accuracy over its live robots."""
     net.train()
@@ -384,11 +424,12 @@ def _fit_epoch(net: PolicyNet, optimizer, batches, device: torch.device, bar) ->
         loss_sum += loss.item() * n
         correct += int((logits.detach().argmax(dim=1) == batch.labels).sum())
         total += n
-        bar.update(1)
+        if bar is not None:
+            bar.update(1)
     return {"loss": loss_sum / max(1, total), "accuracy": correct / max(1, total)}
 
 
-def _data_record(data: Path) -> dict[str, Any]:
+def data_record(data: Path) -> dict[str, Any]:
     """``config.json``'s ``"data"``: the folder, the data set's name, its manifest's hash."""
     from mrpp_env.datasets import DatasetReader
     from mrpp_env.datasets.generate import MANIFEST
@@ -400,7 +441,9 @@ def _data_record(data: Path) -> dict[str, Any]:
     }
 
 
-def _same_run(stored: dict[str, Any], now: dict[str, Any], run: RunDir) -> dict[str, list[Any]]:
+def check_same_run(
+    stored: dict[str, Any], now: dict[str, Any], run: RunDir
+) -> dict[str, list[Any]]:
     """Refuse a resume with another network or data set; return the honoured changes
     (a moved data set folder)."""
     if stored["model"] != now["model"]:
@@ -439,7 +482,7 @@ class _MetricsCsv:
             csv.writer(f).writerow([row[k] for k in METRIC_FIELDS])
 
 
-def _tensorboard(run: RunDir):
+def tensorboard_writer(run: RunDir):
     folder = run.tensorboard_dir()
     if folder is None:  # tensorboard is optional: metrics.csv has the same numbers
         return None
