@@ -6,6 +6,7 @@ Commands::
     train      behaviour cloning of a policy on a data set (mrpp_agents.train)
     evaluate   closed-loop evaluation on seeded worlds, with intervals (mrpp_agents.evaluate)
     finetune   PPO fine-tuning of a BC policy (mrpp_agents.rl.finetune)
+    dagger     DAgger from a BC policy with the online expert (mrpp_agents.dagger)
     bench      the paper's tables (mrpp_agents.bench)
 
 Every option of a configuration (``TrainConfig``, ``FinetuneConfig``, ``EnvConfig``) or
@@ -284,6 +285,67 @@ def _build_finetune(parser: argparse.ArgumentParser, options: Options) -> Handle
     return run
 
 
+# -------------------------------------------------------------------------- dagger
+
+DAGGER_FLAGS: dict[str, Flag] = {
+    "rounds": Flag(help="DAgger rounds (with --resume: a new total)"),
+    "episodes_per_round": Flag(help="episodes collected per round (fresh training worlds)"),
+    "beta": Flag(
+        help="probability of the expert's action per robot and step: a number in "
+        "[0, 1], exp:P (P**k in round k) or B1,B2,... (last one kept)"
+    ),
+    "safety": Flag(
+        help="collect and validate inside the safe sequential execution (on: what "
+        "is deployed) or with the network alone (off)"
+    ),
+    "steps_per_round": Flag(help="Adam steps on the aggregate per round (continued training)"),
+    "batch_size": Flag(help="team snapshots per batch"),
+    "lr": Flag(help="Adam learning rate"),
+    "weight_decay": Flag(help="Adam weight decay"),
+    "val_maps": Flag(help="closed-loop validation worlds per round"),
+    "val_seed": Flag(help="validation worlds' seed (evaluate's test seed is 0)"),
+    "workers": Flag(help="validation processes (results do not depend on it)"),
+    "seed": Flag(help="seed of the collection worlds, the expert mixing and the data order"),
+    "num_workers": Flag(names=("--loader-workers",), help="DataLoader worker processes"),
+    "device": Flag(help="cpu or cuda[:i]"),
+}
+"""Spellings and help of :class:`mrpp_agents.dagger.DaggerConfig` options."""
+
+
+def _build_dagger(parser: argparse.ArgumentParser, options: Options) -> Handler:
+    from mrpp_agents import dagger as dagger_module
+
+    flags = {
+        "init": Flag(help="BC run directory or pretrained name to start from", metavar="RUN"),
+        "data": Flag(help="the expert data set the init was trained on", metavar="DIR"),
+        "out": Flag(help="output run directory", metavar="DIR"),
+        "resume": Flag(switch=True, help="continue the run in --out after its last round"),
+        "config": Flag(skip=True),
+        "progress": Flag(skip=True),
+    }
+    options.add(parser, function_params(dagger_module.dagger, "dagger"), flags)
+    cls = dagger_module.DaggerConfig
+    group = parser.add_argument_group("DAgger settings (mrpp_agents.dagger.DaggerConfig)")
+    options.add(group, dataclass_params(cls), DAGGER_FLAGS)
+
+    def run(args: argparse.Namespace, options: Options) -> int:
+        from mrpp_agents import dagger as dagger_module
+
+        kwargs = options.given(args, "dagger")
+        given = options.given(args, cls.__name__)
+        resume = bool(kwargs.get("resume"))
+        # resume: only the given settings are passed (a mapping), so the library compares
+        # exactly those with the stored run and refuses a change it cannot honour
+        config = (given or None) if resume else cls(**given)
+        result = dagger_module.dagger(**kwargs, config=config, progress=True)
+        keys = ("round", "aggregate_snapshots", "val_accuracy", "val_success_rate")
+        rows = {name: {k: result[name][k] for k in keys} for name in ("init", "best", "final")}
+        print(json.dumps({"out": result["out"], "rounds": result["rounds"], **rows}, indent=2))
+        return 0
+
+    return run
+
+
 # --------------------------------------------------------------------------- bench
 
 
@@ -353,6 +415,14 @@ AGENT_COMMANDS: tuple[Command, ...] = (
         "run directory that mrpp evaluate --policy DIR loads. --resume continues it.",
     ),
     Command(
+        "dagger",
+        "closed-loop imitation of the online expert from a BC policy (resumable)",
+        _build_dagger,
+        "DAgger: each round rolls out the current policy (mixed with the expert by --beta)\n"
+        "on fresh training worlds, labels the visited states with the expert, adds them\n"
+        "to the data and trains on the aggregate (OUT/rounds.csv, best.pt, data/round-*).",
+    ),
+    Command(
         "bench",
         "regenerate the paper's tables (resumable)",
         _build_bench,
@@ -361,7 +431,7 @@ AGENT_COMMANDS: tuple[Command, ...] = (
         "is skipped on the next run. Exit status 1 only when a cell failed.",
     ),
 )
-"""The torch-side commands (a later ``dagger`` is one more entry)."""
+"""The torch-side commands."""
 
 COMMANDS: tuple[Command, ...] = (*ENV_COMMANDS, *AGENT_COMMANDS)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import math
 import os
+import sys
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -158,9 +159,10 @@ def dagger(
         CheckpointError: ``out`` holds a run and ``resume`` is false, or has nothing to
             resume; ResumeError (a subclass) for a change a resume cannot honour.
     """
-    run = RunDir(out)
     data = Path(data)
     reader = _read_data(data)
+    init_dir = resolve_run_dir(init, name="init")
+    run = RunDir(out)
     if resume:
         run.check_resumable()
         stored = run.read_config()
@@ -172,7 +174,6 @@ def dagger(
         run.check_new()
         cfg = DaggerConfig(**config) if isinstance(config, Mapping) else config or DaggerConfig()
         resumed = None
-    init_dir = resolve_run_dir(init, name="init")
     net = load_network(init_dir, BEST_FILE, device=cfg.device)
     _check_compatible(net, str(init), reader.config, data)
     with deterministic(cfg.device):
@@ -425,7 +426,8 @@ class _Loop:
                 f"(+{row['new_snapshots']}), on-policy accuracy {row['on_policy_accuracy']:.3f}, "
                 f"val accuracy {row['val_accuracy']:.3f}, val SR {row['val_success_rate']:.3f}"
                 + (" (best)" if row["best"] else "")
-                + f" [{row['seconds']:.0f} s]"
+                + f" [{row['seconds']:.0f} s]",
+                file=sys.stderr,  # beside the bars: stdout keeps the command's result
             )
 
 
