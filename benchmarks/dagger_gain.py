@@ -1,0 +1,321 @@
+"""Does DAgger (closed-loop imitation with the online expert) beat behaviour cloning?
+
+Command (the README's table; ``results/dagger/``)::
+
+    python benchmarks/dagger_gain.py --out bench/dagger --report results/dagger \\
+        --snapshots 2000 --bc-epochs 4 --bc-iterations 60 \\
+        --rounds 3 --episodes-per-round 8 --steps-per-round 80 --val-maps 10 \\
+        --test-maps 200 --workers 2
+
+Every stage is skipped when its output is already there, so rerunning the command
+resumes it (and re-reports from the cached evaluations).
+
+1. Data: ``complex-random`` (``mrpp generate``, seed 0, ``--snapshots`` snapshots,
+   3:1:1 train:test:val by world) into ``OUT/data``.
+2. BC baselines: ``mrpp_agents.train.train`` of each ``--models`` network (hops 2)
+   for ``--bc-epochs`` x ``--bc-iterations`` Adam steps (batch 16, lr 1e-3, seed 0) into
+   ``OUT/bc-{model}``; ``best.pt`` = best validation accuracy.
+3. DAgger: :func:`mrpp_agents.dagger.dagger` from each BC run on the same data
+   (``--rounds`` rounds of ``--episodes-per-round`` episodes, ``--steps-per-round``
+   steps each, beta 0, collection inside the safety layer unless ``--collect-safety
+   off``) into ``OUT/dagger-{model}`` (``-collect-off`` appended without safety);
+   ``best.pt`` = best closed-loop validation SR over rounds 0..K (seed 1 worlds).
+4. Test: the expert once, and every BC and DAgger policy with the safe sequential
+   execution on and off, on the *same* ``--test-maps`` complex worlds (evaluation seed
+   ``--test-seed`` 0; never used for any selection); each evaluation is cached in
+   ``OUT/eval/*.json`` (``EvaluationResult.to_json``).
+5. Report: SR, all-robots-home rate, flowtime increase of the robots that arrived (FT)
+   and makespan of each policy with 95 % bootstrap intervals over maps, and DAgger - BC
+   as a paired difference (:func:`mrpp_env.metrics.paired_bootstrap_ci`), and the
+   fraction of BC's SR gap to the expert that DAgger closes, ``(SR_dagger - SR_bc) /
+   (SR_expert - SR_bc)``, with a paired bootstrap interval (the same resampled maps
+   for all three). Target (the issue): at least half the gap with safety, more
+   without it; reported as met / not met. Writes ``dagger_gain.json`` and
+   ``dagger_gain.md`` into ``--report`` and copies each run's ``rounds.csv`` there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from mrpp_agents.dagger import PROGRESS_FILE, ROUNDS_FILE, DaggerConfig, dagger
+from mrpp_agents.evaluate import evaluate
+from mrpp_agents.train import TrainConfig, train
+from mrpp_env.datasets import generate_dataset
+from mrpp_env.metrics import METRICS, EpisodeRecord, paired_bootstrap_ci
+
+REPORTED = ("success_rate", "all_success_rate", "flowtime_increase_success", "makespan")
+LABELS = {
+    "success_rate": "SR",
+    "all_success_rate": "all home",
+    "flowtime_increase_success": "FT (%)",
+    "makespan": "makespan",
+}
+DATASET = "complex-random"
+MAP_TYPE = "complex"
+BOOTSTRAP = 1000
+
+
+def _records(data: dict[str, Any], max_cycles: int) -> list[EpisodeRecord]:
+    """``EpisodeRecord`` s back from ``EvaluationResult.to_json()["per_map"]``."""
+    return [
+        EpisodeRecord(
+            reached=np.asarray(m["reached"], dtype=bool),
+            path_length=np.asarray(m["path_length"], dtype=float),
+            expert_length=np.asarray(m["expert_length"], dtype=float),
+            collisions=np.asarray(m["collisions"], dtype=int),
+            reach_step=np.asarray(m["reach_step"], dtype=int),
+            steps=int(m["steps"]),
+            max_cycles=max_cycles,
+        )
+        for m in data["per_map"]
+    ]
+
+
+def _evaluation(
+    name: str, spec: str, safety: bool, args: argparse.Namespace, cache: Path
+) -> dict[str, Any]:
+    """The cached (or now computed) evaluation of ``spec``; the cache must match the
+    test worlds asked for."""
+    path = cache / f"{name}-safety-{'on' if safety else 'off'}.json"
+    if path.is_file():
+        data = json.loads(path.read_text())
+        if (data["maps"], data["seed"], data["map_type"]) == (
+            args.test_maps,
+            args.test_seed,
+            MAP_TYPE,
+        ):
+            return data
+    result = evaluate(
+        spec,
+        map_type=MAP_TYPE,
+        maps=args.test_maps,
+        seed=args.test_seed,
+        safety=safety,
+        workers=args.workers,
+    )
+    data = result.to_json()
+    cache.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(data) + "\n")
+    return data
+
+
+def _gap_closed(expert, bc, dag, seed: int) -> tuple[float, float, float]:
+    """``(SR_d - SR_b) / (SR_e - SR_b)`` and its paired percentile bootstrap interval."""
+    sr = METRICS["success_rate"]
+
+    def ratio(picks) -> float:
+        e, b, d = (sr([r[i] for i in picks]) for r in (expert, bc, dag))
+        return (d - b) / (e - b) if e - b > 1e-12 else float("nan")
+
+    value = ratio(range(len(bc)))
+    rng = np.random.default_rng(seed)
+    draws = np.array([ratio(row) for row in rng.integers(0, len(bc), size=(BOOTSTRAP, len(bc)))])
+    draws = draws[np.isfinite(draws)]
+    if not len(draws):
+        return value, float("nan"), float("nan")
+    return value, float(np.percentile(draws, 2.5)), float(np.percentile(draws, 97.5))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("bench/dagger"))
+    parser.add_argument("--report", type=Path, default=Path("results/dagger"))
+    parser.add_argument("--models", default="cnn,geognn")
+    parser.add_argument("--snapshots", type=int, default=2000)
+    parser.add_argument("--bc-epochs", type=int, default=4)
+    parser.add_argument("--bc-iterations", type=int, default=60)
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--episodes-per-round", type=int, default=8)
+    parser.add_argument("--steps-per-round", type=int, default=80)
+    parser.add_argument("--val-maps", type=int, default=10)
+    parser.add_argument("--beta", default="0")
+    parser.add_argument("--collect-safety", choices=("on", "off"), default="on")
+    parser.add_argument("--test-maps", type=int, default=200)
+    parser.add_argument("--test-seed", type=int, default=0)
+    parser.add_argument("--workers", type=int, default=2, help="processes")
+    args = parser.parse_args()
+    models = [m for m in args.models.split(",") if m]
+    collect_safety = args.collect_safety == "on"
+    out, started = args.out, time.perf_counter()
+    seconds: dict[str, float] = {}
+
+    # 1. data
+    data = out / "data"
+    t0 = time.perf_counter()
+    generate_dataset(DATASET, args.snapshots, data, seed=0, workers=args.workers, progress=True)
+    seconds["data"] = time.perf_counter() - t0
+
+    runs: dict[str, dict[str, Path]] = {}
+    for model in models:
+        # 2. BC
+        bc = out / f"bc-{model}"
+        t0 = time.perf_counter()
+        if not (bc / "test_metrics.json").is_file():
+            config = TrainConfig(epochs=args.bc_epochs, iterations=args.bc_iterations, seed=0)
+            train(model, data, bc, hops=2, config=config, resume=(bc / "last.pt").is_file())
+        seconds[f"bc-{model}"] = time.perf_counter() - t0
+        # 3. DAgger
+        name = f"dagger-{model}" + ("" if collect_safety else "-collect-off")
+        run = out / name
+        t0 = time.perf_counter()
+        progress = run / PROGRESS_FILE
+        finished = progress.is_file() and json.loads(progress.read_text()).get("finished")
+        if not finished:
+            config = DaggerConfig(
+                rounds=args.rounds,
+                episodes_per_round=args.episodes_per_round,
+                steps_per_round=args.steps_per_round,
+                val_maps=args.val_maps,
+                beta=args.beta,
+                safety=collect_safety,
+                workers=args.workers,
+            )
+            resume = (run / "last.pt").is_file()
+            dagger(bc, data, run, None if resume else config, resume=resume)
+        seconds[name] = time.perf_counter() - t0
+        runs[model] = {"bc": bc, "dagger": run}
+
+    # 4. test worlds
+    cache = out / "eval"
+    t0 = time.perf_counter()
+    expert_json = _evaluation("expert", "expert", True, args, cache)
+    max_cycles = 100  # the EnvConfig default the evaluation worlds use
+    expert = _records(expert_json, max_cycles)
+    evals: dict[tuple[str, str, bool], dict[str, Any]] = {}
+    for model, paths in runs.items():
+        for safety in (True, False):
+            for kind, path in paths.items():
+                evals[model, kind, safety] = _evaluation(path.name, str(path), safety, args, cache)
+    seconds["test"] = time.perf_counter() - t0
+
+    # 5. report
+    cells: list[dict[str, Any]] = []
+    for model in runs:
+        for safety in (True, False):
+            bc_json, dag_json = evals[model, "bc", safety], evals[model, "dagger", safety]
+            bc_rec, dag_rec = _records(bc_json, max_cycles), _records(dag_json, max_cycles)
+            paired = {
+                m: paired_bootstrap_ci(bc_rec, dag_rec, METRICS[m], seed=args.test_seed)
+                for m in REPORTED
+            }
+            gap = _gap_closed(expert, bc_rec, dag_rec, args.test_seed)
+            target = 0.5 if safety else None  # "more than with safety": compared below
+            cells.append(
+                {
+                    "model": model,
+                    "safety": safety,
+                    "bc": {m: bc_json["summary"][m] for m in REPORTED},
+                    "dagger": {m: dag_json["summary"][m] for m in REPORTED},
+                    "paired_difference": {
+                        m: {"value": d, "ci_low": lo, "ci_high": hi}
+                        for m, (d, lo, hi) in paired.items()
+                    },
+                    "gap_closed": {"value": gap[0], "ci_low": gap[1], "ci_high": gap[2]},
+                    "target": target,
+                }
+            )
+    for cell in cells:
+        if cell["safety"]:
+            cell["target_met"] = bool(cell["gap_closed"]["value"] >= 0.5)
+        else:
+            with_safety = next(c for c in cells if c["model"] == cell["model"] and c["safety"])
+            cell["target_met"] = bool(
+                cell["gap_closed"]["value"] > with_safety["gap_closed"]["value"]
+            )
+    report = {
+        "command": "python benchmarks/dagger_gain.py " + " ".join(_argv(args)),
+        "dataset": DATASET,
+        "map_type": MAP_TYPE,
+        "test_maps": args.test_maps,
+        "test_seed": args.test_seed,
+        "settings": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
+        "expert": {m: expert_json["summary"][m] for m in REPORTED},
+        "cells": cells,
+        "rounds": {
+            model: _read_rounds(paths["dagger"] / ROUNDS_FILE) for model, paths in runs.items()
+        },
+        "seconds": {k: round(v, 1) for k, v in seconds.items()},
+        "total_seconds": round(time.perf_counter() - started, 1),
+        "hardware": f"{platform.machine()}, {torch.get_num_threads()} torch threads, "
+        f"{args.workers} evaluation processes (2-core machine shared with other jobs)",
+        "versions": {"torch": torch.__version__, "python": platform.python_version()},
+    }
+    args.report.mkdir(parents=True, exist_ok=True)
+    (args.report / "dagger_gain.json").write_text(json.dumps(report, indent=1) + "\n")
+    for paths in runs.values():
+        shutil.copyfile(
+            paths["dagger"] / ROUNDS_FILE, args.report / f"rounds-{paths['dagger'].name}.csv"
+        )
+    table = markdown(report)
+    (args.report / "dagger_gain.md").write_text(table)
+    print(table)
+    print(f"wrote {args.report / 'dagger_gain.json'}, {args.report / 'dagger_gain.md'}")
+
+
+def _argv(args: argparse.Namespace) -> list[str]:
+    out = []
+    for key, value in vars(args).items():
+        out += [f"--{key.replace('_', '-')}", str(value)]
+    return out
+
+
+def _read_rounds(path: Path) -> list[dict[str, str]]:
+    import csv
+
+    return list(csv.DictReader(path.read_text().splitlines()))
+
+
+def markdown(report: dict[str, Any]) -> str:
+    """The README's table of ``report``."""
+
+    def scale(metric: str) -> float:
+        return 100.0 if metric.startswith("flowtime") else 1.0
+
+    def cell(m: dict[str, float], metric: str, signed: bool = False) -> str:
+        s, f = scale(metric), "+.3f" if signed else ".3f"
+        return f"{s * m['value']:{f}} [{s * m['ci_low']:{f}}, {s * m['ci_high']:{f}}]"
+
+    lines = [
+        f"{report['test_maps']} {report['map_type']} test worlds (evaluation seed "
+        f"{report['test_seed']}), the same for every row; 95 % bootstrap intervals over "
+        "maps; DAgger − BC paired over maps.",
+        "",
+        "| model | safety | metric | expert | BC | DAgger | DAgger − BC (paired) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for c in report["cells"]:
+        for metric in REPORTED:
+            lines.append(
+                f"| {c['model']} | {'on' if c['safety'] else 'off'} | {LABELS[metric]} | "
+                f"{cell(report['expert'][metric], metric)} | {cell(c['bc'][metric], metric)} | "
+                f"{cell(c['dagger'][metric], metric)} | "
+                f"{cell(c['paired_difference'][metric], metric, True)} |"
+            )
+    lines += [
+        "",
+        "| model | safety | SR gap to the expert closed by DAgger | target | met |",
+        "|---|---|---|---|---|",
+    ]
+    for c in report["cells"]:
+        target = "≥ 0.5" if c["safety"] else "> the safety-on value"
+        lines.append(
+            f"| {c['model']} | {'on' if c['safety'] else 'off'} | "
+            f"{cell(c['gap_closed'], 'success_rate', True)} | {target} | "
+            f"{'met' if c['target_met'] else 'not met'} |"
+        )
+    lines.append("")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    main()
