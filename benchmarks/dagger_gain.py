@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from mrpp_agents.dagger import PROGRESS_FILE, ROUNDS_FILE, DaggerConfig, dagger
+from mrpp_agents.dagger import DATA_DIR, PROGRESS_FILE, ROUNDS_FILE, DaggerConfig, dagger
 from mrpp_agents.evaluate import evaluate
 from mrpp_agents.train import TrainConfig, train
 from mrpp_env.datasets import generate_dataset
@@ -124,6 +124,62 @@ def _gap_closed(expert, bc, dag, seed: int) -> tuple[float, float, float]:
     if not len(draws):
         return value, float("nan"), float("nan")
     return value, float(np.percentile(draws, 2.5)), float(np.percentile(draws, 97.5))
+
+
+LATE_STEP = 50
+"""States at or after this env step count as "late" in the diagnostics (half the
+100-step lifetime: by then the expert has brought 88 % of its teams home)."""
+CROWDED_M = 0.9
+"""A robot state is "crowded" when a live teammate is closer than this (2 radii + one
+step: the safety layer may act on it)."""
+
+
+def on_policy_diagnostics(folder: Path) -> dict[str, float]:
+    """How the learner's own actions agree with the expert on the states it visited
+    (one DAgger round's data set): exact and tie-aware (2 cm) accuracy and regret,
+    overall, on late (step >= :data:`LATE_STEP`) and early states, on crowded and free
+    states, and the share of late and crowded states; also how often the executed
+    action (after the safety layer) was the label."""
+    from mrpp_env.action_metrics import Predictions
+    from mrpp_env.datasets.shards import read_shard
+
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("learner", "executed", "label", "cost")}
+    parts.update(late=[], crowded=[])
+    for shard in sorted(folder.glob("train-*.shard")):
+        arrays, _ = read_shard(shard)
+        active = arrays["active"]
+        pos = arrays["positions"]
+        gap = np.linalg.norm(pos[:, :, None] - pos[:, None], axis=-1)
+        n = gap.shape[1]
+        gap[:, np.arange(n), np.arange(n)] = np.inf
+        gap = np.where(active[:, None, :], gap, np.inf).min(axis=-1)
+        parts["learner"].append(arrays["learner_actions"][active])
+        parts["executed"].append(arrays["executed_actions"][active])
+        parts["label"].append(arrays["labels"][active])
+        parts["cost"].append(arrays["costs"][active])
+        parts["late"].append(np.broadcast_to(arrays["step"][:, None], active.shape)[active])
+        parts["crowded"].append(gap[active] < CROWDED_M)
+    learner, executed, label, cost, step, crowded = (
+        np.concatenate(parts[k])
+        for k in ("learner", "executed", "label", "cost", "late", "crowded")
+    )
+    late = step >= LATE_STEP
+    hit = Predictions(
+        learner.astype(int), label.astype(int), cost, np.zeros(len(label), dtype=int)
+    ).per_robot()
+    out = {"robot_states": int(len(label)), "late_share": float(late.mean())}
+    out["crowded_share"] = float(crowded.mean())
+    out["executed_is_label"] = float((executed == label).mean())
+    for name, mask in (
+        ("all", np.ones(len(label), dtype=bool)),
+        ("early", ~late),
+        ("late", late),
+        ("free", ~crowded),
+        ("crowded", crowded),
+    ):
+        for metric, values in hit.items():
+            out[f"{metric}_{name}"] = float(values[mask].mean()) if mask.any() else float("nan")
+    return out
 
 
 def main() -> None:
@@ -243,6 +299,13 @@ def main() -> None:
         "cells": cells,
         "rounds": {
             model: _read_rounds(paths["dagger"] / ROUNDS_FILE) for model, paths in runs.items()
+        },
+        "on_policy": {
+            model: {
+                folder.name: on_policy_diagnostics(folder)
+                for folder in sorted((paths["dagger"] / DATA_DIR).glob("round-*"))
+            }
+            for model, paths in runs.items()
         },
         "seconds": {k: round(v, 1) for k, v in seconds.items()},
         "total_seconds": round(time.perf_counter() - started, 1),
