@@ -182,6 +182,35 @@ def on_policy_diagnostics(folder: Path) -> dict[str, float]:
     return out
 
 
+def fit_on_rounds(nets: dict[str, tuple[Path, str]], folders: list[Path]) -> dict[str, Any]:
+    """Accuracy of each network (``name -> (run dir, checkpoint file)``) on every
+    round's states, overall and on early / late states: does training on the visited
+    states fit them, and does the next policy generalise to its own new states?"""
+    from mrpp_agents.checkpoint import load_network
+    from mrpp_agents.data import make_loader
+    from mrpp_agents.train import _forward
+
+    out: dict[str, Any] = {}
+    for name, (run, which) in nets.items():
+        net = load_network(run, which)
+        net.eval()
+        out[name] = {}
+        for folder in folders:
+            hits, late = [], []
+            with torch.no_grad():
+                for batch in make_loader(folder, "train", batch_size=32, shuffle=False):
+                    logits = _forward(net, batch)
+                    hits.append((logits.argmax(dim=1) == batch.labels).numpy())
+                    late.append((batch.steps[batch.batch] >= LATE_STEP).numpy())
+            hit, is_late = np.concatenate(hits), np.concatenate(late)
+            out[name][folder.name] = {
+                "accuracy_all": float(hit.mean()),
+                "accuracy_early": float(hit[~is_late].mean()) if (~is_late).any() else None,
+                "accuracy_late": float(hit[is_late].mean()) if is_late.any() else None,
+            }
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("bench/dagger"))
@@ -305,6 +334,17 @@ def main() -> None:
                 folder.name: on_policy_diagnostics(folder)
                 for folder in sorted((paths["dagger"] / DATA_DIR).glob("round-*"))
             }
+            for model, paths in runs.items()
+        },
+        "fit": {
+            model: fit_on_rounds(
+                {
+                    "bc": (paths["bc"], "best.pt"),
+                    "dagger_best": (paths["dagger"], "best.pt"),
+                    "dagger_last": (paths["dagger"], "last.pt"),
+                },
+                sorted((paths["dagger"] / DATA_DIR).glob("round-*")),
+            )
             for model, paths in runs.items()
         },
         "seconds": {k: round(v, 1) for k, v in seconds.items()},
