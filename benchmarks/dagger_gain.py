@@ -5,7 +5,7 @@ Command (the README's table; ``results/dagger/``)::
     python benchmarks/dagger_gain.py --out bench/dagger --report results/dagger \\
         --snapshots 2000 --bc-epochs 4 --bc-iterations 60 \\
         --rounds 3 --episodes-per-round 8 --steps-per-round 80 --val-maps 10 \\
-        --test-maps 200 --workers 2
+        --test-maps 200 --test-maps-safety-off 200 --workers 2
 
 Every stage is skipped when its output is already there, so rerunning the command
 resumes it (and re-reports from the cached evaluations).
@@ -47,11 +47,13 @@ from typing import Any
 import numpy as np
 import torch
 
+from mrpp_agents.checkpoint import LAST_FILE
 from mrpp_agents.dagger import DATA_DIR, PROGRESS_FILE, ROUNDS_FILE, DaggerConfig, dagger
 from mrpp_agents.evaluate import evaluate
+from mrpp_agents.registry import load_policy
 from mrpp_agents.train import TrainConfig, train
 from mrpp_env.datasets import generate_dataset
-from mrpp_env.metrics import METRICS, EpisodeRecord, paired_bootstrap_ci
+from mrpp_env.metrics import METRICS, EpisodeRecord, bootstrap_ci, paired_bootstrap_ci
 
 REPORTED = ("success_rate", "all_success_rate", "flowtime_increase_success", "makespan")
 LABELS = {
@@ -82,15 +84,15 @@ def _records(data: dict[str, Any], max_cycles: int) -> list[EpisodeRecord]:
 
 
 def _evaluation(
-    name: str, spec: str, safety: bool, args: argparse.Namespace, cache: Path
+    name: str, spec: Any, safety: bool, maps: int, args: argparse.Namespace, cache: Path
 ) -> dict[str, Any]:
-    """The cached (or now computed) evaluation of ``spec``; the cache must match the
-    test worlds asked for."""
+    """The cached (or now computed) evaluation of ``spec`` on the first ``maps`` test
+    worlds (world ``m`` does not depend on how many are evaluated, so a cache of more
+    maps of the same seed serves too)."""
     path = cache / f"{name}-safety-{'on' if safety else 'off'}.json"
     if path.is_file():
         data = json.loads(path.read_text())
-        if (data["maps"], data["seed"], data["map_type"]) == (
-            args.test_maps,
+        if data["maps"] >= maps and (data["seed"], data["map_type"]) == (
             args.test_seed,
             MAP_TYPE,
         ):
@@ -98,7 +100,7 @@ def _evaluation(
     result = evaluate(
         spec,
         map_type=MAP_TYPE,
-        maps=args.test_maps,
+        maps=maps,
         seed=args.test_seed,
         safety=safety,
         workers=args.workers,
@@ -107,6 +109,27 @@ def _evaluation(
     cache.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(data) + "\n")
     return data
+
+
+def _summary(records: list[EpisodeRecord], seed: int) -> dict[str, dict[str, float]]:
+    """The reported metrics of ``records`` with 95 % bootstrap intervals over maps."""
+    out = {}
+    for metric in REPORTED:
+        lo, hi = bootstrap_ci(records, METRICS[metric], samples=BOOTSTRAP, seed=seed)
+        out[metric] = {"value": METRICS[metric](records), "ci_low": lo, "ci_high": hi}
+    return out
+
+
+def _rounds_of(run: Path) -> tuple[int, int]:
+    """(the round ``best.pt`` holds, the last round) of a finished DAgger run."""
+    progress = json.loads((run / PROGRESS_FILE).read_text())
+    return int(progress["best"]["round"]), int(progress["rounds_done"])
+
+
+def _same_weights(a: Path, b: Path) -> bool:
+    """Whether two ``best.pt`` files hold the same tensors."""
+    x, y = (torch.load(p, weights_only=True) for p in (a, b))
+    return x.keys() == y.keys() and all(torch.equal(x[k], y[k]) for k in x)
 
 
 def _gap_closed(expert, bc, dag, seed: int) -> tuple[float, float, float]:
@@ -226,7 +249,20 @@ def main() -> None:
     parser.add_argument("--beta", default="0")
     parser.add_argument("--collect-safety", choices=("on", "off"), default="on")
     parser.add_argument("--test-maps", type=int, default=200)
+    parser.add_argument(
+        "--test-maps-safety-off",
+        type=int,
+        default=None,
+        help="test worlds without the safety layer (default: --test-maps); the first "
+        "ones of the same stream, so every comparison stays paired",
+    )
     parser.add_argument("--test-seed", type=int, default=0)
+    parser.add_argument(
+        "--last",
+        choices=("auto", "always", "never"),
+        default="auto",
+        help="also test the last round's network: auto = when best.pt is the init's",
+    )
     parser.add_argument("--workers", type=int, default=2, help="processes")
     args = parser.parse_args()
     models = [m for m in args.models.split(",") if m]
@@ -273,50 +309,79 @@ def main() -> None:
     # 4. test worlds
     cache = out / "eval"
     t0 = time.perf_counter()
-    expert_json = _evaluation("expert", "expert", True, args, cache)
+    maps = {True: args.test_maps, False: args.test_maps_safety_off or args.test_maps}
+    expert_json = _evaluation("expert", "expert", True, max(maps.values()), args, cache)
     max_cycles = 100  # the EnvConfig default the evaluation worlds use
-    expert = _records(expert_json, max_cycles)
-    evals: dict[tuple[str, str, bool], dict[str, Any]] = {}
+    expert_all = _records(expert_json, max_cycles)
+    evals: dict[tuple[str, str, bool], list[EpisodeRecord]] = {}
+    variants: dict[str, list[tuple[str, str]]] = {}
     for model, paths in runs.items():
+        best_round, last_round = _rounds_of(paths["dagger"])
+        same = _same_weights(paths["bc"] / "best.pt", paths["dagger"] / "best.pt")
+        variants[model] = [("dagger", f"DAgger best.pt (round {best_round})")]
+        if args.last == "always" or (args.last == "auto" and same):
+            variants[model].append(("dagger-last", f"DAgger last round ({last_round})"))
         for safety in (True, False):
-            for kind, path in paths.items():
-                evals[model, kind, safety] = _evaluation(path.name, str(path), safety, args, cache)
+            n = maps[safety]
+            bc = _evaluation(paths["bc"].name, str(paths["bc"]), safety, n, args, cache)
+            evals[model, "bc", safety] = _records(bc, max_cycles)[:n]
+            if same:  # best.pt is the init's network: the same episodes, not re-run
+                evals[model, "dagger", safety] = evals[model, "bc", safety]
+            else:
+                run = paths["dagger"]
+                got = _evaluation(run.name, str(run), safety, n, args, cache)
+                evals[model, "dagger", safety] = _records(got, max_cycles)[:n]
+            if any(kind == "dagger-last" for kind, _ in variants[model]):
+                last = load_policy(paths["dagger"], which=LAST_FILE)
+                got = _evaluation(f"{paths['dagger'].name}-last", last, safety, n, args, cache)
+                evals[model, "dagger-last", safety] = _records(got, max_cycles)[:n]
     seconds["test"] = time.perf_counter() - t0
 
     # 5. report
     cells: list[dict[str, Any]] = []
     for model in runs:
         for safety in (True, False):
-            bc_json, dag_json = evals[model, "bc", safety], evals[model, "dagger", safety]
-            bc_rec, dag_rec = _records(bc_json, max_cycles), _records(dag_json, max_cycles)
-            paired = {
-                m: paired_bootstrap_ci(bc_rec, dag_rec, METRICS[m], seed=args.test_seed)
-                for m in REPORTED
+            n = maps[safety]
+            bc_rec, expert = evals[model, "bc", safety], expert_all[:n]
+            cell: dict[str, Any] = {
+                "model": model,
+                "safety": safety,
+                "maps": n,
+                "expert": _summary(expert, args.test_seed),
+                "bc": _summary(bc_rec, args.test_seed),
+                "variants": [],
             }
-            gap = _gap_closed(expert, bc_rec, dag_rec, args.test_seed)
-            target = 0.5 if safety else None  # "more than with safety": compared below
-            cells.append(
-                {
-                    "model": model,
-                    "safety": safety,
-                    "bc": {m: bc_json["summary"][m] for m in REPORTED},
-                    "dagger": {m: dag_json["summary"][m] for m in REPORTED},
-                    "paired_difference": {
-                        m: {"value": d, "ci_low": lo, "ci_high": hi}
-                        for m, (d, lo, hi) in paired.items()
-                    },
-                    "gap_closed": {"value": gap[0], "ci_low": gap[1], "ci_high": gap[2]},
-                    "target": target,
+            for kind, label in variants[model]:
+                dag_rec = evals[model, kind, safety]
+                paired = {
+                    m: paired_bootstrap_ci(bc_rec, dag_rec, METRICS[m], seed=args.test_seed)
+                    for m in REPORTED
                 }
-            )
+                gap = _gap_closed(expert, bc_rec, dag_rec, args.test_seed)
+                cell["variants"].append(
+                    {
+                        "kind": kind,
+                        "label": label,
+                        "summary": _summary(dag_rec, args.test_seed),
+                        "paired_difference": {
+                            m: {"value": d, "ci_low": lo, "ci_high": hi}
+                            for m, (d, lo, hi) in paired.items()
+                        },
+                        "gap_closed": {"value": gap[0], "ci_low": gap[1], "ci_high": gap[2]},
+                    }
+                )
+            cells.append(cell)
     for cell in cells:
-        if cell["safety"]:
-            cell["target_met"] = bool(cell["gap_closed"]["value"] >= 0.5)
-        else:
-            with_safety = next(c for c in cells if c["model"] == cell["model"] and c["safety"])
-            cell["target_met"] = bool(
-                cell["gap_closed"]["value"] > with_safety["gap_closed"]["value"]
-            )
+        for variant in cell["variants"]:
+            closed = variant["gap_closed"]["value"]
+            if cell["safety"]:
+                variant["target"] = "at least 0.5"
+                variant["target_met"] = bool(closed >= 0.5)
+            else:
+                on = next(c for c in cells if c["model"] == cell["model"] and c["safety"])
+                same = next(v for v in on["variants"] if v["kind"] == variant["kind"])
+                variant["target"] = "above the safety-on value"
+                variant["target_met"] = bool(closed > same["gap_closed"]["value"])
     report = {
         "command": "python benchmarks/dagger_gain.py " + " ".join(_argv(args)),
         "dataset": DATASET,
@@ -324,7 +389,8 @@ def main() -> None:
         "test_maps": args.test_maps,
         "test_seed": args.test_seed,
         "settings": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
-        "expert": {m: expert_json["summary"][m] for m in REPORTED},
+        "test_maps_safety_off": maps[False],
+        "expert_safety_note": "the expert is never wrapped in the safety layer (mrpp evaluate)",
         "cells": cells,
         "rounds": {
             model: _read_rounds(paths["dagger"] / ROUNDS_FILE) for model, paths in runs.items()
@@ -379,7 +445,7 @@ def _read_rounds(path: Path) -> list[dict[str, str]]:
 
 
 def markdown(report: dict[str, Any]) -> str:
-    """The README's table of ``report``."""
+    """The README's tables of ``report``."""
 
     def scale(metric: str) -> float:
         return 100.0 if metric.startswith("flowtime") else 1.0
@@ -389,33 +455,35 @@ def markdown(report: dict[str, Any]) -> str:
         return f"{s * m['value']:{f}} [{s * m['ci_low']:{f}}, {s * m['ci_high']:{f}}]"
 
     lines = [
-        f"{report['test_maps']} {report['map_type']} test worlds (evaluation seed "
-        f"{report['test_seed']}), the same for every row; 95 % bootstrap intervals over "
-        "maps; DAgger − BC paired over maps.",
+        f"{report['map_type']} test worlds of evaluation seed {report['test_seed']} (the "
+        "first `maps` of them, the same for every policy of a row); 95 % bootstrap "
+        "intervals over maps; DAgger − BC paired over maps. The expert is never wrapped "
+        "in the safety layer.",
         "",
-        "| model | safety | metric | expert | BC | DAgger | DAgger − BC (paired) |",
-        "|---|---|---|---|---|---|---|",
+        "| model | safety | maps | metric | expert | BC | DAgger | which | DAgger − BC (paired) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for c in report["cells"]:
-        for metric in REPORTED:
-            lines.append(
-                f"| {c['model']} | {'on' if c['safety'] else 'off'} | {LABELS[metric]} | "
-                f"{cell(report['expert'][metric], metric)} | {cell(c['bc'][metric], metric)} | "
-                f"{cell(c['dagger'][metric], metric)} | "
-                f"{cell(c['paired_difference'][metric], metric, True)} |"
-            )
+        for v in c["variants"]:
+            for metric in REPORTED:
+                lines.append(
+                    f"| {c['model']} | {'on' if c['safety'] else 'off'} | {c['maps']} | "
+                    f"{LABELS[metric]} | {cell(c['expert'][metric], metric)} | "
+                    f"{cell(c['bc'][metric], metric)} | {cell(v['summary'][metric], metric)} | "
+                    f"{v['label']} | {cell(v['paired_difference'][metric], metric, True)} |"
+                )
     lines += [
         "",
-        "| model | safety | SR gap to the expert closed by DAgger | target | met |",
-        "|---|---|---|---|---|",
+        "| model | safety | DAgger | SR gap to the expert closed | target | met |",
+        "|---|---|---|---|---|---|",
     ]
     for c in report["cells"]:
-        target = "≥ 0.5" if c["safety"] else "> the safety-on value"
-        lines.append(
-            f"| {c['model']} | {'on' if c['safety'] else 'off'} | "
-            f"{cell(c['gap_closed'], 'success_rate', True)} | {target} | "
-            f"{'met' if c['target_met'] else 'not met'} |"
-        )
+        for v in c["variants"]:
+            lines.append(
+                f"| {c['model']} | {'on' if c['safety'] else 'off'} | {v['label']} | "
+                f"{cell(v['gap_closed'], 'success_rate', True)} | {v['target']} | "
+                f"{'met' if v['target_met'] else 'not met'} |"
+            )
     lines.append("")
     return "\n".join(lines)
 
