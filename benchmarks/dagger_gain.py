@@ -324,25 +324,28 @@ def main() -> None:
         for safety in (True, False):
             n = maps[safety]
             bc = _evaluation(paths["bc"].name, str(paths["bc"]), safety, n, args, cache)
-            evals[model, "bc", safety] = _records(bc, max_cycles)[:n]
+            evals[model, "bc", safety] = _records(bc, max_cycles)
             if same:  # best.pt is the init's network: the same episodes, not re-run
                 evals[model, "dagger", safety] = evals[model, "bc", safety]
             else:
                 run = paths["dagger"]
                 got = _evaluation(run.name, str(run), safety, n, args, cache)
-                evals[model, "dagger", safety] = _records(got, max_cycles)[:n]
+                evals[model, "dagger", safety] = _records(got, max_cycles)
             if any(kind == "dagger-last" for kind, _ in variants[model]):
                 last = load_policy(paths["dagger"], which=LAST_FILE)
                 got = _evaluation(f"{paths['dagger'].name}-last", last, safety, n, args, cache)
-                evals[model, "dagger-last", safety] = _records(got, max_cycles)[:n]
+                evals[model, "dagger-last", safety] = _records(got, max_cycles)
     seconds["test"] = time.perf_counter() - t0
 
     # 5. report
     cells: list[dict[str, Any]] = []
     for model in runs:
         for safety in (True, False):
-            n = maps[safety]
-            bc_rec, expert = evals[model, "bc", safety], expert_all[:n]
+            # every map that all policies of the row have (cached runs of more maps of the
+            # same seed are used whole: world m does not depend on the number of maps)
+            kinds = ["bc", *(kind for kind, _ in variants[model])]
+            n = min(len(expert_all), *(len(evals[model, k, safety]) for k in kinds))
+            bc_rec, expert = evals[model, "bc", safety][:n], expert_all[:n]
             cell: dict[str, Any] = {
                 "model": model,
                 "safety": safety,
@@ -352,7 +355,7 @@ def main() -> None:
                 "variants": [],
             }
             for kind, label in variants[model]:
-                dag_rec = evals[model, kind, safety]
+                dag_rec = evals[model, kind, safety][:n]
                 paired = {
                     m: paired_bootstrap_ci(bc_rec, dag_rec, METRICS[m], seed=args.test_seed)
                     for m in REPORTED
