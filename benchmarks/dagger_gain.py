@@ -383,8 +383,8 @@ def main() -> None:
             else:
                 on = next(c for c in cells if c["model"] == cell["model"] and c["safety"])
                 same = next(v for v in on["variants"] if v["kind"] == variant["kind"])
-                variant["target"] = "above the safety-on value"
-                variant["target_met"] = bool(closed > same["gap_closed"]["value"])
+                variant["target"] = "at least 0.5 and above the safety-on value"
+                variant["target_met"] = bool(closed >= 0.5 and closed > same["gap_closed"]["value"])
     report = {
         "command": "python benchmarks/dagger_gain.py " + " ".join(_argv(args)),
         "dataset": DATASET,
