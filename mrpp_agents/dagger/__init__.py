@@ -39,9 +39,11 @@ Choices (and why)
       deployed (inside :class:`~mrpp_agents.safety.SafeSequentialPolicy`); the labels
       are the expert's at those states either way, and ``--safety off`` collects what
       the network alone visits (its collisions included).
-    * Continued training, uniform aggregate: each round adds a few thousand states to
-      a 1.6k-snapshot expert set, so uniform sampling already gives the new states
-      their share; a balanced scheme would over-weight the first small rounds.
+    * Continued training, uniform aggregate: each round adds its visited team states
+      (about 80 per episode of 15 robots) to the expert set, so uniform sampling
+      gives the new states a share that grows with the rounds; a balanced scheme
+      would over-weight the first, small rounds. Retraining from scratch each round
+      would multiply the cost by the number of rounds.
 
 Files of ``OUT``: ``config.json`` (model, ``training.dagger`` = the
 :class:`DaggerConfig`, ``training.init``, the data set), ``best.pt`` / ``last.pt``
