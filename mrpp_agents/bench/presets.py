@@ -9,7 +9,8 @@ preset     what it runs
            are not results; the report says so.
 ``quick``  a meaningful subset in about an hour on a 2-core CPU: the 4 data sets (1000
            snapshots each), all 5 models at 2 hops, 3 × 50 iterations, Table II on 50
-           maps per map type, the Table III ablation on ``simple-random``
+           maps per map type, the Table III ablation on ``simple-random``, a small
+           DAgger stage (2 rounds × 4 episodes × 50 steps) from every Table II model
 ``cpu``    the frozen-encoder protocol (:mod:`mrpp_agents.bench.records.frozen`), built
            to settle "does communication help?" on a 2-core CPU: all 6 data sets (the
            paper's 4 and the ``walls`` family, 2500 snapshots each); per data set one
@@ -18,7 +19,8 @@ preset     what it runs
            legendre, fourier and ``edge_basis="none"``, at 2 hops) trained on them for
            1500 steps at 3 seeds; paired differences against the CNN head; Table II for
            CNN and GeoGNN (and GeoGNN without edges) on 200 maps per column (simple,
-           complex, walls)
+           complex, walls); DAgger (3 rounds × 8 episodes × 100 steps) from each of
+           them
 ``paper``  the full protocol (a GPU or a cluster): 10 000 snapshots per data set, hops 1–3,
            best of 5 seeds, 100 × 1000 iterations, 500 maps per map type
 =========  ==================================================================================
@@ -45,6 +47,7 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
 
+from mrpp_agents.dagger.config import DaggerConfig
 from mrpp_agents.frozen.heads import HeadConfig
 from mrpp_agents.nn import NETWORKS
 from mrpp_agents.train import TrainConfig
@@ -117,6 +120,10 @@ class Preset:
             (:data:`ABLATION_VARIANTS`) also trained as Table I heads on every data set.
         table2_models: the models evaluated in closed loop (Table II); ``None`` = all of
             ``models``.
+        dagger: ``None`` (no DAgger stage) or the :class:`~mrpp_agents.dagger.DaggerConfig`
+            of the DAgger stage (:mod:`mrpp_agents.bench.records.dagger`): every
+            closed-loop model is also trained by DAgger from its Table II run and
+            evaluated beside it.
         plumbing_check: the budget is too small for the numbers to mean anything; the
             report says so at the top.
     """
@@ -143,6 +150,7 @@ class Preset:
     head: HeadConfig | None = None
     head_variants: tuple[str, ...] = ()
     table2_models: tuple[str, ...] | None = None
+    dagger: DaggerConfig | None = None
 
     def __post_init__(self) -> None:
         from mrpp_agents.bench.speed import BENCHMARKS
@@ -186,6 +194,8 @@ class Preset:
         if self.head_variants and self.head is None:
             fail(_OWNER, "head_variants", "() unless head is set", self.head_variants)
         object.__setattr__(self, "head_variants", tuple(self.head_variants))
+        if self.dagger is not None and not isinstance(self.dagger, DaggerConfig):
+            fail(_OWNER, "dagger", "None or a DaggerConfig", self.dagger)
         if self.table2_models is not None:
             if isinstance(self.table2_models, str):
                 fail(
@@ -237,6 +247,7 @@ class Preset:
         out["train"] = dataclasses.asdict(self.train)
         out["speed_args"] = {name: list(args) for name, args in self.speed_args}
         out["head"] = None if self.head is None else dataclasses.asdict(self.head)
+        out["dagger"] = None if self.dagger is None else self.dagger.to_json()
         return out
 
     @classmethod
@@ -252,10 +263,18 @@ class Preset:
         legacy_train = {k: d.pop(k) for k in ("epochs", "iterations", "batch_size") if k in d}
         train_config = TrainConfig(**(train if train is not None else legacy_train))
         speed = d.pop("speed_args", {}) or {}
-        head = d.pop("head", None)
-        head_config = None if head is None else HeadConfig.from_json(head)
+        known = PRESETS.get(d.get("name"))
+        # a stage written before it existed takes the named preset's current setting,
+        # so an old folder of a built-in preset resumes with the preset's new cells
+        head_config = known.head if known and "head" not in d else None
+        if d.get("head") is not None:
+            head_config = HeadConfig.from_json(d["head"])
+        dagger_config = known.dagger if known and "dagger" not in d else None
+        if d.get("dagger") is not None:
+            dagger_config = DaggerConfig.from_json(d["dagger"])
+        d.pop("head", None)
+        d.pop("dagger", None)
         if "plumbing_check" not in d:
-            known = PRESETS.get(d.get("name"))
             d["plumbing_check"] = known.plumbing_check if known else False
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(d) - names)
@@ -265,7 +284,14 @@ class Preset:
             if isinstance(v, list):
                 d[k] = tuple(v)
         speed_args = tuple((str(n), tuple(a)) for n, a in speed.items())
-        return cls(**d, env=env_config, train=train_config, speed_args=speed_args, head=head_config)
+        return cls(
+            **d,
+            env=env_config,
+            train=train_config,
+            speed_args=speed_args,
+            head=head_config,
+            dagger=dagger_config,
+        )
 
 
 PRESETS: dict[str, Preset] = {
@@ -310,6 +336,7 @@ PRESETS: dict[str, Preset] = {
         ablation_variants=tuple(ABLATION_VARIANTS),
         env=EnvConfig(n_robots=15, n_obstacles=30),
         train=TrainConfig(epochs=3, iterations=50, batch_size=16),
+        dagger=DaggerConfig(rounds=2, episodes_per_round=4, steps_per_round=50, val_maps=5),
         speed_args=(("env", ("--steps", "1000")),),
     ),
     "cpu": Preset(
@@ -330,6 +357,7 @@ PRESETS: dict[str, Preset] = {
         head=HeadConfig(steps=1500, batch_size=16, eval_every=250),
         head_variants=("fourier", "none"),
         table2_models=("cnn", "geognn"),
+        dagger=DaggerConfig(rounds=3, episodes_per_round=8, steps_per_round=100, val_maps=10),
         speed_args=(("env", ("--steps", "1000")),),
     ),
     "paper": Preset(
@@ -347,6 +375,7 @@ PRESETS: dict[str, Preset] = {
         ablation_variants=tuple(ABLATION_VARIANTS),
         env=EnvConfig(n_robots=15, n_obstacles=30),
         train=TrainConfig(epochs=100, iterations=1000, batch_size=16),
+        dagger=DaggerConfig(),
     ),
 }
 """The presets by name."""

@@ -9,6 +9,7 @@ class                      kind     cell
                                     its feature cache
 :class:`HeadRecord`        head     frozen-encoder protocol: one head (Table I)
 :class:`RuleRecord`        rule     a rule baseline scored on a test split (Table I)
+:class:`DaggerRecord`      dagger   DAgger from a Table II model's best run
 :class:`RolloutRecord`     rollout  one policy in closed loop (Table II / III)
 :class:`CompareRecord`     compare  a paired difference between two policies
 :class:`SpeedRecord`       speed    one speed benchmark (in a subprocess)
@@ -28,6 +29,7 @@ from mrpp_agents.bench.records.base import (
     upgrade_legacy_record,
 )
 from mrpp_agents.bench.records.compare import CompareRecord
+from mrpp_agents.bench.records.dagger import DaggerRecord
 from mrpp_agents.bench.records.data import Ceiling, DataRecord
 from mrpp_agents.bench.records.frozen import EncoderRecord, HeadRecord
 from mrpp_agents.bench.records.rollout import EXPERT, FIXED_POLICIES, RolloutRecord
@@ -46,6 +48,7 @@ __all__ = [
     "Ceiling",
     "CellRecord",
     "CompareRecord",
+    "DaggerRecord",
     "DataRecord",
     "EncoderRecord",
     "Estimate",

@@ -18,7 +18,8 @@ table1      every network − ``greedy-safe``; every GNN − CNN; every GNN (no 
 table1      frozen-encoder presets, each GeoGNN head variant ``v``: ``geognn-v`` −
             GeoGNN, − CNN, and − ``geognn-none`` (``v`` ≠ ``none``)
 table2      the same three families, in closed loop, per evaluation column, for the
-            preset's closed-loop models
+            preset's closed-loop models; with a ``dagger`` config also every DAgger run −
+            its BC init
 table3      end-to-end presets: every variant − ``none`` (the variant without the
             edge basis)
 ==========  ===========================================================================
@@ -30,7 +31,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar
 
 from mrpp_agents.bench.records.base import CellRecord, RecordError, RunContext
-from mrpp_agents.bench.records.rollout import FIXED_POLICIES, NO_EDGES, RolloutRecord
+from mrpp_agents.bench.records.rollout import DAGGER, FIXED_POLICIES, NO_EDGES, RolloutRecord
 from mrpp_agents.bench.records.rule import RuleRecord
 from mrpp_agents.bench.records.summary import Summary
 from mrpp_agents.bench.records.train import TrainRecord
@@ -43,23 +44,35 @@ COMPARE_TABLES: tuple[str, ...] = ("table1", "table2", "table3")
 SAFE_RULE = "greedy-safe"
 
 
-def subject(model: str, hops: int | None = None, drop_edges: bool = False) -> str:
+def subject(model: str, hops: int | None = None, drop_edges: bool = False,
+            dagger: bool = False) -> str:  # fmt: skip
     """The subject name of a policy (module docstring)."""
     if hops is None:
         return model
     name = f"{model}-h{hops}"
+    if dagger:
+        return f"{name}-{DAGGER}"
     return f"{name}-{NO_EDGES}" if drop_edges else name
+
+
+def _parse_all(name: str) -> tuple[str, int | None, bool, bool]:
+    """(model, hops, drop_edges, dagger) of a subject name."""
+    drop = name.endswith(f"-{NO_EDGES}")
+    dag = name.endswith(f"-{DAGGER}")
+    if drop:
+        name = name[: -len(NO_EDGES) - 1]
+    elif dag:
+        name = name[: -len(DAGGER) - 1]
+    model, sep, hops = name.rpartition("-h")
+    if sep and hops.isdigit():
+        return model, int(hops), drop, dag
+    return name, None, drop, dag
 
 
 def _parse(name: str) -> tuple[str, int | None, bool]:
     """(model, hops, drop_edges) of a subject name."""
-    drop = name.endswith(f"-{NO_EDGES}")
-    if drop:
-        name = name[: -len(NO_EDGES) - 1]
-    model, sep, hops = name.rpartition("-h")
-    if sep and hops.isdigit():
-        return model, int(hops), drop
-    return name, None, drop
+    model, hops, drop, _ = _parse_all(name)
+    return model, hops, drop
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -75,7 +88,7 @@ class CompareRecord(CellRecord):
     """
 
     kind: ClassVar[str] = "compare"
-    stage: ClassVar[int] = 4
+    stage: ClassVar[int] = 5
     report_as: ClassVar[str] = "compare"
     _decoders: ClassVar[dict] = {"diff": Summary.from_json}
 
@@ -143,6 +156,12 @@ class CompareRecord(CellRecord):
                     if c.endswith(NO_EDGES) and not preset.edge_drop:
                         continue
                     cells.append(cls(table="table2", where=column, candidate=c, baseline=b))
+                if preset.dagger is not None:  # DAgger − its BC init, per model
+                    for model in preset.closed_loop_models:
+                        hops = preset.table2_hops if model != "cnn" else preset.hops[0]
+                        cells.append(cls(table="table2", where=column,
+                                         candidate=subject(model, hops, dagger=True),
+                                         baseline=subject(model, hops)))  # fmt: skip
         if "table3" in only and "none" in preset.ablation_variants and preset.head is None:
             cells += [
                 cls(table="table3", where=preset.ablation_dataset, candidate=v, baseline="none")
@@ -194,7 +213,7 @@ class CompareRecord(CellRecord):
         from mrpp_agents.bench.paired import EPISODES_FILE
         from mrpp_agents.bench.presets import EVAL_WORLDS
 
-        model, hops, drop = _parse(name)
+        model, hops, drop, dag = _parse_all(name)
         if model in FIXED_POLICIES:
             cell = RolloutRecord(table="table2", map_type=self.where, model=model)
         else:
@@ -205,6 +224,7 @@ class CompareRecord(CellRecord):
                 hops=hops,
                 dataset=EVAL_WORLDS[self.where],
                 drop_edges=drop,
+                dagger=dag,
             )
         rec = ctx.load(cell.key)
         path = ctx.root / "runs" / cell.key / EPISODES_FILE

@@ -22,6 +22,7 @@ FIXED_POLICIES: tuple[str, ...] = (EXPERT, "greedy", "greedy-safe")
 """Policies evaluated without a training cell (the expert and the rule baselines)."""
 ROLLOUT_TABLES: tuple[str, ...] = ("table2", "table3")
 NO_EDGES = "no-edges"
+DAGGER = "dagger"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -45,7 +46,7 @@ class RolloutRecord(CellRecord):
     """
 
     kind: ClassVar[str] = "rollout"
-    stage: ClassVar[int] = 3
+    stage: ClassVar[int] = 4
     report_as: ClassVar[str] = "rollout"
     _decoders: ClassVar[dict] = {"summary": Summary.from_json}
 
@@ -55,6 +56,7 @@ class RolloutRecord(CellRecord):
     dataset: str | None = None
     variant: str | None = None
     drop_edges: bool = False
+    dagger: bool = False
     summary: Summary | None = None
     maps: int | None = None
     run_dir: str | None = None
@@ -64,6 +66,10 @@ class RolloutRecord(CellRecord):
         check_choice("RolloutRecord", "table", self.table, ROLLOUT_TABLES)
         if self.fixed and self.drop_edges:
             raise RecordError(f"RolloutRecord of {self.model!r} has no edges to drop")
+        if self.drop_edges and self.dagger:
+            raise RecordError("RolloutRecord: drop_edges and dagger are separate cells")
+        if self.fixed and self.dagger:
+            raise RecordError(f"RolloutRecord of {self.model!r} has no DAgger run")
         if not self.fixed and (self.hops is None or self.dataset is None):
             raise RecordError(f"RolloutRecord of {self.model!r} needs hops and dataset")
 
@@ -81,6 +87,8 @@ class RolloutRecord(CellRecord):
         if self.fixed:
             return f"{self.table}/{self.map_type}/{self.model}"
         key = f"{self.table}/{self.map_type}/{self.name}/h{self.hops}"
+        if self.dagger:
+            return f"{key}/{DAGGER}"
         return f"{key}/{NO_EDGES}" if self.drop_edges else key
 
     @property
@@ -88,6 +96,8 @@ class RolloutRecord(CellRecord):
         """The report row: the model (Table II) or the variant (Table III), with
         `` (no edges)`` for an edge-drop cell."""
         row = self.model if self.table == "table2" else (self.variant or "bbf-sbf")
+        if self.dagger:
+            return f"{row} ({DAGGER})"
         return f"{row} ({NO_EDGES})" if self.drop_edges else row
 
     @property
@@ -120,7 +130,12 @@ class RolloutRecord(CellRecord):
             for m in preset.eval_map_types:
                 for model in preset.closed_loop_models:
                     hops = preset.table2_hops if model != "cnn" else preset.hops[0]
-                    for drop in (False, True) if preset.edge_drop and model != "cnn" else (False,):
+                    variants = [{}]
+                    if preset.edge_drop and model != "cnn":
+                        variants.append({"drop_edges": True})
+                    if preset.dagger is not None:
+                        variants.append({"dagger": True})
+                    for extra in variants:
                         cells.append(
                             cls(
                                 table="table2",
@@ -128,8 +143,8 @@ class RolloutRecord(CellRecord):
                                 model=model,
                                 hops=hops,
                                 dataset=EVAL_WORLDS[m],
-                                drop_edges=drop,
-                            )
+                                **extra,
+                            )  # fmt: skip
                         )
         if "table3" in only and preset.head is None:  # frozen: variants are Table I heads
             map_type = preset.ablation_dataset.split("-", 1)[0]
@@ -193,6 +208,16 @@ class RolloutRecord(CellRecord):
         config = self.eval_config(ctx.preset)
         if self.fixed:
             policy, run_dir = self.model, self.model
+        elif self.dagger:
+            from mrpp_agents.bench.records.dagger import DaggerRecord
+
+            cell = DaggerRecord(map_type=self.map_type, model=self.model, hops=self.hops,
+                                dataset=self.dataset)  # fmt: skip
+            rec = ctx.load(cell.key)
+            if not isinstance(rec, DaggerRecord) or not rec.ok or rec.run_dir is None:
+                raise RuntimeError(f"no finished DAgger run {cell.key}")
+            best = ctx.root / rec.run_dir
+            policy, run_dir = str(best), rec.run_dir
         else:
             best = self.best_run(ctx)
             policy = str(best)

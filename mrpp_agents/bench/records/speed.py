@@ -36,7 +36,7 @@ class SpeedRecord(CellRecord):
     """
 
     kind: ClassVar[str] = "speed"
-    stage: ClassVar[int] = 4
+    stage: ClassVar[int] = 5
     report_as: ClassVar[str] = "speed"
     _decoders: ClassVar[dict] = {
         "figures": lambda fs: tuple(Figure.from_json(f) for f in fs),

@@ -17,6 +17,7 @@ from mrpp_agents.bench import (  # noqa: E402
     plan,
     run_bench,
 )
+from mrpp_agents.dagger import DaggerConfig  # noqa: E402
 from mrpp_agents.frozen import HeadConfig  # noqa: E402
 
 TINY = dataclasses.replace(
@@ -26,6 +27,7 @@ TINY = dataclasses.replace(
     head=HeadConfig(steps=6, batch_size=4, eval_every=3),
     head_variants=("none",),
     table2_models=("geognn",),
+    dagger=DaggerConfig(rounds=1, episodes_per_round=1, steps_per_round=2, val_maps=1),
     plumbing_check=True,
 )
 
@@ -33,7 +35,9 @@ TINY = dataclasses.replace(
 def test_cpu_preset_plans_the_frozen_protocol() -> None:
     stages = plan(PRESETS["cpu"])
     kinds = [sorted({type(c).kind for c in s}) for s in stages]
-    assert kinds == [["data"], ["encoder", "rule"], ["head"], ["rollout"], ["compare", "speed"]]
+    assert kinds == [
+        ["data"], ["encoder", "rule"], ["head"], ["dagger"], ["rollout"], ["compare", "speed"]
+    ]  # fmt: skip
     keys = {c.key for s in stages for c in s}
     assert "encoder/walls-grid" in keys and "table1/walls-grid/geognn-fourier/h2/s2" in keys
     assert "table2/walls/geognn/h2/no-edges" in keys and "table2/walls/magat/h2" not in keys
@@ -57,7 +61,16 @@ def test_frozen_preset_end_to_end(tmp_path, monkeypatch) -> None:
     diff = cells["compare/table1/simple-random/geognn-h1--vs--cnn-h1"]
     assert diff["seeds"] == [0, 1]
     assert "table2/simple/geognn/h1/no-edges" in cells and "table2/simple/cnn/h1" not in cells
+    # DAgger from the head run, evaluated beside it, with the paired difference
+    dag = cells["dagger/simple/geognn/h1"]
+    assert (
+        dag["init_run"] == cells["table1/simple-random/geognn/h1/s0"]["run_dir"]
+        or dag["init_run"] == cells["table1/simple-random/geognn/h1/s1"]["run_dir"]
+    )
+    assert cells["table2/simple/geognn/h1/dagger"]["run_dir"] == dag["run_dir"]
+    assert "compare/table2/simple/geognn-h1-dagger--vs--geognn-h1" in cells
     md = (tmp_path / "tables.md").read_text()
     table1 = md.split("## Table I ")[1].split("\n## ")[0]
     for row in ("| CNN (end to end)", "| GeoGNN (none)", "| CNN ", "| GeoGNN "):
         assert row in table1, row
+    assert "| GeoGNN (dagger)" in md.split("## Table II")[1]

@@ -15,6 +15,7 @@ from mrpp_agents.bench import PRESETS, BenchResults, Preset, convert_results, pl
 from mrpp_agents.bench.records import (  # noqa: E402
     RECORD_KINDS,
     CompareRecord,
+    DaggerRecord,
     DataRecord,
     EncoderRecord,
     Estimate,
@@ -35,7 +36,7 @@ from mrpp_env.speed import Figure, Target  # noqa: E402
 QUICK = Path(__file__).resolve().parent / "data" / "legacy_quick_results.json"
 """A quick-preset results.json written before records were typed (and before the rule,
 comparison and edge-drop cells existed): the legacy format must keep reading."""
-LEGACY_ONLY_KINDS = ("rule", "compare")
+LEGACY_ONLY_KINDS = ("rule", "compare", "dagger")
 
 
 def _examples() -> list:
@@ -82,6 +83,13 @@ def _examples() -> list:
         HeadRecord(
             table="table1", dataset="walls-grid", model="geognn", hops=2, seed=2, variant="fourier"
         ),  # fmt: skip
+        DaggerRecord(map_type="walls", model="cnn", hops=2, dataset="walls-grid").finished(
+            run_dir="runs/d",
+            init_run="runs/i",
+            best_round=1,
+            init_val_success_rate=0.5,
+            best_val_success_rate=0.6,
+        ),
         SpeedRecord(name="data").finished(
             figures=(Figure("gen", "snapshots/s", 50.0, Target(">=", 100.0)),),
             details=json.dumps({"a": [1, 2]}),
@@ -103,6 +111,7 @@ def test_keys_are_the_harness_layout() -> None:
         "compare/table1/simple-random/geognn-h2--vs--cnn-h2",
         "encoder/walls-grid",
         "table1/walls-grid/geognn-fourier/h2/s2",
+        "dagger/walls/cnn/h2",
         "speed/data",
     ]
     # the shipped checkpoints name their harness cells through the record class
@@ -164,7 +173,7 @@ def test_bad_records_name_the_problem() -> None:
     with pytest.raises(RecordError, match=r"unknown field\(s\) \['colour'\]"):
         record_from_json({**good, "colour": "red"})
     with pytest.raises(RecordError, match="kind must be one of"):
-        record_from_json({**good, "kind": "dagger"})
+        record_from_json({**good, "kind": "bogus"})
     with pytest.raises(RecordError, match="unknown table"):
         record_from_json({"key": "x", "table": "table9"})
 
@@ -187,6 +196,7 @@ def test_legacy_results_json_is_read() -> None:
         type(c).kind in LEGACY_ONLY_KINDS
         or getattr(c, "model", None) in ("greedy", "greedy-safe")
         or getattr(c, "drop_edges", False)
+        or getattr(c, "dagger", False)
         for c in new
     ), [c.key for c in new if type(c).kind not in LEGACY_ONLY_KINDS][:5]
     by_key = {r.key: r for r in results.records}

@@ -1,0 +1,95 @@
+"""DAgger cells (presets with a ``dagger`` config): closed-loop imitation with the online
+expert (:func:`mrpp_agents.dagger.dagger`) from the best seed of each Table II model.
+
+One cell per evaluation column × closed-loop model: the init is the run that the
+column's Table II cell evaluates (best seed by validation accuracy, trained on the
+column's :data:`~mrpp_agents.bench.presets.EVAL_WORLDS` data set), DAgger runs on that
+data set into ``runs/<key>``, and a :class:`~mrpp_agents.bench.records.rollout.
+RolloutRecord` with ``dagger=True`` evaluates it beside its BC init (Table II row
+``<model> (dagger)``), with the paired closed-loop difference DAgger − BC.
+
+A DAgger run keeps the round with the best closed-loop validation SR, round 0 (the BC
+init) included; the record names that round (``best_round``), so a row equal to BC says so.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, ClassVar
+
+from mrpp_agents.bench.records.base import CellRecord, RunContext
+
+if TYPE_CHECKING:
+    from mrpp_agents.bench.presets import Preset
+
+
+@dataclass(frozen=True, kw_only=True)
+class DaggerRecord(CellRecord):
+    """DAgger from the best ``(dataset, model, hops)`` run with the preset's
+    ``DaggerConfig``.
+
+    Key: ``dagger/{map_type}/{model}/h{hops}``. Results: ``run_dir`` (relative to the
+    bench folder), ``init_run``, ``best_round``, ``init_val_success_rate`` and
+    ``best_val_success_rate`` (closed-loop validation, the rounds' own worlds).
+    """
+
+    kind: ClassVar[str] = "dagger"
+    stage: ClassVar[int] = 3
+    report_as: ClassVar[str] = "data"
+
+    table: str = "table2"
+    map_type: str
+    model: str
+    hops: int
+    dataset: str
+    run_dir: str | None = None
+    init_run: str | None = None
+    best_round: int | None = None
+    init_val_success_rate: float | None = None
+    best_val_success_rate: float | None = None
+
+    @property
+    def key(self) -> str:
+        return f"dagger/{self.map_type}/{self.model}/h{self.hops}"
+
+    @classmethod
+    def plan(cls, preset: Preset, only: frozenset[str]) -> list[DaggerRecord]:
+        from mrpp_agents.bench.presets import EVAL_WORLDS
+
+        if preset.dagger is None or "table2" not in only:
+            return []
+        return [
+            cls(
+                map_type=m,
+                model=model,
+                dataset=EVAL_WORLDS[m],
+                hops=preset.table2_hops if model != "cnn" else preset.hops[0],
+            )  # fmt: skip
+            for m in preset.eval_map_types
+            for model in preset.closed_loop_models
+        ]
+
+    def bc_cell(self):
+        """The Table II cell of the BC init (whose best run this cell starts from)."""
+        from mrpp_agents.bench.records.rollout import RolloutRecord
+
+        return RolloutRecord(table="table2", map_type=self.map_type, model=self.model,
+                             hops=self.hops, dataset=self.dataset)  # fmt: skip
+
+    def run(self, ctx: RunContext) -> DaggerRecord:
+        from mrpp_agents.dagger import dagger
+
+        assert ctx.preset.dagger is not None
+        init = self.bc_cell().best_run(ctx)
+        out = ctx.root / "runs" / self.key
+        config = dataclasses.replace(ctx.preset.dagger, workers=1)
+        result = dagger(init, ctx.root / "data" / self.dataset, out, config,
+                        resume=(out / "last.pt").exists(), progress=False)  # fmt: skip
+        return self.finished(
+            run_dir=str(out.relative_to(ctx.root)),
+            init_run=str(init.relative_to(ctx.root)),
+            best_round=int(result["best"]["round"]),
+            init_val_success_rate=float(result["init"]["val_success_rate"]),
+            best_val_success_rate=float(result["best"]["val_success_rate"]),
+        )
