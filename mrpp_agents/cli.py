@@ -31,6 +31,7 @@ import argparse
 import dataclasses
 import importlib
 import json
+import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -65,6 +66,10 @@ TRAIN_FLAGS: dict[str, Flag] = {
     "seed": Flag(help="seed of the weights and the data order"),
     "num_workers": Flag(names=("--workers", "--num-workers"), help="DataLoader worker processes"),
     "device": Flag(help="cpu or cuda[:i]"),
+    "channels_last": Flag(help="channels-last encoder (less precise BN)"),
+    "threads": Flag(help="torch threads (0: torch's); 1 is fastest when busy"),
+    "compile": Flag(help="torch.compile the network"),
+    "amp": Flag(help="autocast (CUDA float16, CPU bfloat16)"),
 }
 """Spellings and help of :class:`mrpp_agents.train.TrainConfig` options (new fields are
 derived without an entry here)."""
@@ -214,6 +219,15 @@ FINETUNE_FLAGS: dict[str, Flag] = {
     "safety": Flag(help="validate inside the safe sequential execution"),
     "seed": Flag(help="seed of the run"),
     "device": Flag(help="cpu or cuda[:i]"),
+    "channels_last": Flag(
+        help="encoder in channels-last layout (faster CPU convolutions; CPU BatchNorm less "
+        "precise, ~1e-4)"
+    ),
+    "threads": Flag(
+        help="torch threads of the run (0: torch's default); 1 is fastest on a busy machine"
+    ),
+    "compile": Flag(help="torch.compile the network (slow first step)"),
+    "amp": Flag(help="autocast: float16 on CUDA, bfloat16 on CPU (changes the numerics)"),
 }
 """Spellings and help of ``FinetuneConfig`` options (new fields are derived)."""
 
@@ -371,8 +385,17 @@ DESCRIPTION = (
 )
 
 
+OMP_WAIT_POLICY = "PASSIVE"
+"""What :func:`main` sets ``OMP_WAIT_POLICY`` to when it is unset (before torch loads
+OpenMP): idle OpenMP threads sleep instead of spinning, which on a machine shared with
+other busy processes made a two-thread CNN training step ~1.5-2.5x faster (measured with
+``benchmarks/policy_speed.py``'s set-up; one thread was faster still, see
+:class:`mrpp_agents.train.TrainConfig` ``threads``)."""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """The ``mrpp`` script."""
+    """The ``mrpp`` script (sets :data:`OMP_WAIT_POLICY` unless the variable is set)."""
+    os.environ.setdefault("OMP_WAIT_POLICY", OMP_WAIT_POLICY)
     return run_cli("mrpp", COMMANDS, argv, DESCRIPTION)
 
 

@@ -28,16 +28,37 @@ Resume
     manifest's SHA-256 when recorded) with :class:`~mrpp_agents.rundir.ResumeError`.
     A moved data set folder (same manifest) is fine and recorded.
 
+Speed (CPU and GPU; :class:`TrainConfig` ``channels_last``, ``threads``, ``amp``, ``compile``)
+    ``channels_last=True`` runs the encoder in channels-last memory format (oneDNN's
+    native layout for its convolutions; 1.1-1.4x faster CPU steps of the CNN here). It
+    is off by default because torch's CPU BatchNorm is less precise in that layout: a
+    relative error of ~1e-4 in the normalised activations and a few per cent in the
+    gradients against a float64 reference, where the default layout is at ~1e-6
+    (``tests/test_train_speed.py``). ``threads`` sets torch's
+    threads for the run (0: leave torch's setting): on a machine shared with other busy
+    processes one thread per training run beats two (the threads wait on each other at
+    every operation), measured by ``benchmarks/policy_speed.py``. ``amp=True`` runs the
+    forward pass under autocast, float16 with a gradient scaler on CUDA, bfloat16 on CPU
+    (oneDNN's AMX kernels where the CPU has them; it changes the numerics, so it is off
+    by default). On CUDA a run also sets ``torch.backends.cudnn.benchmark`` (restored
+    afterwards), pins the loader's batches and copies them with ``non_blocking=True``.
+    ``compile=True`` wraps the network in ``torch.compile`` (a minute of compilation on
+    a CPU; the weights and checkpoints are the plain module's). With ``num_workers > 0``
+    one loader with persistent workers serves every epoch, re-seeded per epoch, so the
+    batches are exactly those of a fresh loader per epoch. The ``mrpp`` command sets
+    ``OMP_WAIT_POLICY=PASSIVE`` unless it is set (:func:`mrpp_agents.cli.main`).
+
 Run directory layout: :mod:`mrpp_agents.checkpoint`; lifecycle: :mod:`mrpp_agents.rundir`.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import os
 import time
-from collections.abc import Mapping
-from dataclasses import asdict, dataclass, fields
+from collections.abc import Iterator, Mapping
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -51,7 +72,7 @@ from mrpp_agents.nn import PolicyNet
 from mrpp_agents.rundir import ResumeError, RunDir, deterministic, resume_settings
 from mrpp_env.action_metrics import METRICS, Predictions
 from mrpp_env.config import EnvConfig
-from mrpp_env.validation import check_float, check_int
+from mrpp_env.validation import check_bool, check_float, check_int
 
 METRIC_FIELDS = (
     "epoch",
@@ -71,7 +92,14 @@ _OWNER = "TrainConfig"
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Hyper-parameters of one behaviour-cloning run (paper defaults)."""
+    """Hyper-parameters of one behaviour-cloning run (paper defaults).
+
+    ``channels_last``, ``threads``, ``compile`` and ``amp`` only change how the steps run
+    (module docstring, *Speed*): ``threads`` and ``compile`` give the same results up to
+    float rounding; ``channels_last`` (CPU BatchNorm's precision drops to ~1e-4) and
+    ``amp`` (float16 autocast on CUDA, bfloat16 on CPU) trade precision for speed, so
+    they are off by default.
+    """
 
     epochs: int = 100
     iterations: int = 1000
@@ -81,6 +109,10 @@ class TrainConfig:
     seed: int = 0
     num_workers: int = 0
     device: str = "cpu"
+    channels_last: bool = False
+    threads: int = 0
+    compile: bool = False
+    amp: bool = False
 
     def __post_init__(self) -> None:
         for name in ("epochs", "iterations", "batch_size"):
@@ -89,12 +121,16 @@ class TrainConfig:
             check_float(_OWNER, name, getattr(self, name), strict=False)
         check_int(_OWNER, "seed", self.seed, 0)
         check_int(_OWNER, "num_workers", self.num_workers, 0)
+        check_int(_OWNER, "threads", self.threads, 0)
+        for name in ("channels_last", "compile", "amp"):
+            check_bool(_OWNER, name, getattr(self, name))
         if self.device.startswith("cuda") and not torch.cuda.is_available():
             raise ValueError(f"TrainConfig.device={self.device!r} but CUDA is not available")
 
     @classmethod
     def from_json(cls, data: Mapping[str, Any]) -> TrainConfig:
-        """From ``config.json``'s ``"training"`` (unknown keys are an error)."""
+        """From ``config.json``'s ``"training"`` (unknown keys are an error; fields the
+        file predates take their defaults)."""
         unknown = sorted(set(data) - {f.name for f in fields(cls)})
         if unknown:
             raise ValueError(f"TrainConfig has no field(s) {unknown}")
@@ -105,6 +141,8 @@ RESUMABLE: dict[str, str] = {
     "epochs": "a new total number of epochs; training continues up to it",
     "num_workers": "loader processes; the data order does not depend on them",
     "device": "where the resumed run computes (recorded; not bit-reproducible across devices)",
+    "compile": "torch.compile of the network (same results up to float rounding)",
+    "threads": "torch threads of the run (same results up to float rounding)",
 }
 """The :class:`TrainConfig` fields a resume may change, and what that means."""
 
@@ -157,15 +195,90 @@ def _forward(net: PolicyNet, batch: TeamBatch) -> torch.Tensor:
     return net(batch.local_map, batch.edge_index, batch.edge_attr)
 
 
+def _channels_last(net: torch.nn.Module) -> bool:
+    """Whether ``net``'s first convolution is stored channels-last (then its input is
+    converted too; a mixed layout would make oneDNN convert at every layer)."""
+    conv = next((m for m in net.modules() if isinstance(m, torch.nn.Conv2d)), None)
+    return conv is not None and conv.weight.is_contiguous(memory_format=torch.channels_last)
+
+
+def _on_device(batch: TeamBatch, device: torch.device, channels_last: bool) -> TeamBatch:
+    """``batch`` on ``device`` (non-blocking from pinned memory on CUDA), its maps in the
+    network's memory format."""
+    batch = batch.to(device, non_blocking=device.type == "cuda")
+    if channels_last:
+        batch = replace(
+            batch, local_map=batch.local_map.contiguous(memory_format=torch.channels_last)
+        )
+    return batch
+
+
+class _Runtime:
+    """How the training steps run (module docstring, *Speed*): the network in its memory
+    format, the (compiled) forward, autocast (float16 with a gradient scaler on CUDA,
+    bfloat16 elsewhere)."""
+
+    def __init__(self, net: PolicyNet, cfg: TrainConfig, device: torch.device) -> None:
+        self.device = device
+        self.channels_last = cfg.channels_last
+        if cfg.channels_last:
+            net.to(memory_format=torch.channels_last)
+        self.forward = torch.compile(net) if cfg.compile else net
+        self.amp = cfg.amp
+        cuda = device.type == "cuda"
+        self.amp_dtype = torch.float16 if cuda else torch.bfloat16
+        self.scaler = torch.amp.GradScaler("cuda", enabled=cfg.amp and cuda)
+
+    def batch(self, batch: TeamBatch) -> TeamBatch:
+        return _on_device(batch, self.device, self.channels_last)
+
+    def logits(self, batch: TeamBatch) -> torch.Tensor:
+        """(sum K, n_actions) float32 logits."""
+        with torch.autocast(self.device.type, dtype=self.amp_dtype, enabled=self.amp):
+            logits = _forward(self.forward, batch)
+        return logits.float()
+
+    def step(self, optimizer: torch.optim.Optimizer, loss: torch.Tensor) -> None:
+        optimizer.zero_grad(set_to_none=True)
+        self.scaler.scale(loss).backward()
+        self.scaler.step(optimizer)
+        self.scaler.update()
+
+
+@contextlib.contextmanager
+def _threads(threads: int) -> Iterator[None]:
+    """``torch.set_num_threads(threads)`` for the block (nothing when 0), restored."""
+    previous = torch.get_num_threads()
+    if threads:
+        torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
+
+
+@contextlib.contextmanager
+def _cudnn_benchmark(device: torch.device) -> Iterator[None]:
+    """``torch.backends.cudnn.benchmark = True`` on CUDA (the batch shapes repeat), restored."""
+    previous = torch.backends.cudnn.benchmark
+    torch.backends.cudnn.benchmark = previous or device.type == "cuda"
+    try:
+        yield
+    finally:
+        torch.backends.cudnn.benchmark = previous
+
+
 @torch.no_grad()
 def evaluate(net: PolicyNet, loader, device: str | torch.device) -> dict[str, float]:
     """Mean cross-entropy, accuracy, tie-aware accuracy (within 2 cm) and regret (metres)
     over every live robot of ``loader``'s split (:mod:`mrpp_env.action_metrics`)."""
     net.eval()
+    device = torch.device(device)
+    channels_last = _channels_last(net)
     loss_sum, total = 0.0, 0
     sums = dict.fromkeys(METRICS, 0.0)
     for batch in loader:
-        batch = batch.to(device)
+        batch = _on_device(batch, device, channels_last)
         logits = _forward(net, batch)
         loss_sum += float(F.cross_entropy(logits, batch.labels, reduction="sum"))
         scored = Predictions(
@@ -182,22 +295,55 @@ def evaluate(net: PolicyNet, loader, device: str | torch.device) -> dict[str, fl
     return {"loss": loss_sum / total, **{k: v / total for k, v in sums.items()}, "robots": total}
 
 
-def _epoch_batches(dataset: TeamSnapshotDataset, cfg: TrainConfig, epoch: int):
-    loader = make_loader(
-        dataset,
-        batch_size=cfg.batch_size,
-        shuffle=True,
-        num_workers=cfg.num_workers,
-        seed=cfg.seed * 1_000_003 + epoch,
-        persistent_workers=False,
-    )
+def _epoch_seed(cfg: TrainConfig, epoch: int) -> int:
+    return cfg.seed * 1_000_003 + epoch
+
+
+def _cycle(loader, iterations: int):
+    """``iterations`` batches of ``loader``, starting new passes as needed."""
     produced = 0
     while True:
         for batch in loader:
             yield batch
             produced += 1
-            if produced == cfg.iterations:
+            if produced == iterations:
                 return
+
+
+def _epoch_batches(dataset: TeamSnapshotDataset, cfg: TrainConfig, epoch: int):
+    """The ``cfg.iterations`` batches of ``epoch`` from a fresh loader seeded by
+    ``(seed, epoch)`` (module docstring, *Epochs and data order*)."""
+    loader = make_loader(
+        dataset,
+        batch_size=cfg.batch_size,
+        shuffle=True,
+        num_workers=cfg.num_workers,
+        seed=_epoch_seed(cfg, epoch),
+        persistent_workers=False,
+        pin_memory=cfg.device.startswith("cuda"),
+    )
+    return _cycle(loader, cfg.iterations)
+
+
+class _EpochLoader:
+    """One loader for every epoch (persistent workers when ``num_workers > 0``); epoch
+    ``e``'s batches equal :func:`_epoch_batches` ``(dataset, cfg, e)``: the sampler's
+    generator is re-seeded to the fresh loader's seed at the start of each epoch."""
+
+    def __init__(self, dataset: TeamSnapshotDataset, cfg: TrainConfig) -> None:
+        self.cfg = cfg
+        self.loader = make_loader(
+            dataset,
+            batch_size=cfg.batch_size,
+            shuffle=True,
+            num_workers=cfg.num_workers,
+            seed=_epoch_seed(cfg, 0),
+            pin_memory=cfg.device.startswith("cuda"),
+        )
+
+    def epoch(self, epoch: int):
+        self.loader.sampler.generator.manual_seed(_epoch_seed(self.cfg, epoch))
+        return _cycle(self.loader, self.cfg.iterations)
 
 
 class _Resume(NamedTuple):
@@ -257,7 +403,11 @@ def train(
         spec = ModelSpec(model, 2 if hops is None else hops, model_options or {})
         cfg = TrainConfig(**config) if isinstance(config, Mapping) else config or TrainConfig()
         resumed = None
-    with deterministic(cfg.device):
+    with (
+        deterministic(cfg.device),
+        _cudnn_benchmark(torch.device(cfg.device)),
+        _threads(cfg.threads),
+    ):
         return _train(spec, Path(data), run, cfg, resumed, progress)
 
 
@@ -277,7 +427,10 @@ def _train(
     run_config = {"model": net.config(), "training": asdict(cfg), "data": _data_record(data)}
 
     # ---------------------------------------------------------------- 2. optimiser state
-    optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    runtime = _Runtime(net, cfg, device)
+    optimizer = torch.optim.Adam(
+        net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, foreach=True
+    )
     scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(optimizer)
 
     def state(epoch: int, best: float) -> dict[str, Any]:
@@ -309,7 +462,9 @@ def _train(
                 "done; give a total of at least that many"
             )
         run.record_resume({**resumed.stored, **run_config}, {"epoch": start_epoch}, changed)
-    val_loader = make_loader(data, "val", batch_size=64, shuffle=False)
+    pinned = device.type == "cuda"
+    val_loader = make_loader(data, "val", batch_size=64, shuffle=False, pin_memory=pinned)
+    epochs = _EpochLoader(train_set, cfg)
     writer = _tensorboard(run)
     metrics = _MetricsCsv(run.file(METRICS_FILE), start_epoch)
 
@@ -323,7 +478,7 @@ def _train(
     )
     for epoch in range(start_epoch, cfg.epochs):
         started = time.perf_counter()
-        fit = _fit_epoch(net, optimizer, _epoch_batches(train_set, cfg, epoch), device, bar)
+        fit = _fit_epoch(net, optimizer, epochs.epoch(epoch), device, bar, runtime)
         val = evaluate(net, val_loader, device)
         scheduler.step(val["loss"])
         row = {
@@ -352,7 +507,8 @@ def _train(
 
     # ---------------------------------------------------------------- 4. test the best
     load_state(net, run.load(BEST_FILE, device), run.file(BEST_FILE))
-    test = evaluate(net, make_loader(data, "test", batch_size=64, shuffle=False), device)
+    test_loader = make_loader(data, "test", batch_size=64, shuffle=False, pin_memory=pinned)
+    test = evaluate(net, test_loader, device)
     result = {
         "test_accuracy": test["accuracy"],
         "test_accuracy_2cm": test["accuracy_2cm"],
@@ -369,17 +525,25 @@ def _train(
     return result
 
 
-def _fit_epoch(net: PolicyNet, optimizer, batches, device: torch.device, bar) -> dict[str, float]:
-    """One epoch of cross-entropy steps; mean loss and accuracy over its live robots."""
+def _fit_epoch(
+    net: PolicyNet,
+    optimizer,
+    batches,
+    device: torch.device,
+    bar,
+    runtime: _Runtime | None = None,
+) -> dict[str, float]:
+    """One epoch of cross-entropy steps; mean loss and accuracy over its live robots.
+    ``runtime``: how the steps run (default: plain float32 steps of ``net`` as it is)."""
     net.train()
+    if runtime is None:
+        runtime = _Runtime(net, TrainConfig(device=str(device), channels_last=False), device)
     loss_sum, correct, total = 0.0, 0, 0
     for batch in batches:
-        batch = batch.to(device)
-        logits = _forward(net, batch)
+        batch = runtime.batch(batch)
+        logits = runtime.logits(batch)
         loss = F.cross_entropy(logits, batch.labels)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
+        runtime.step(optimizer, loss)
         n = int(batch.labels.numel())
         loss_sum += loss.item() * n
         correct += int((logits.detach().argmax(dim=1) == batch.labels).sum())

@@ -210,7 +210,8 @@ def test_help_shows_defaults_help_and_choices_without_rst() -> None:
     train = _help("train")
     for f in dataclasses.fields(TrainConfig):
         flag = "--workers" if f.name == "num_workers" else "--" + f.name.replace("_", "-")
-        assert re.search(rf"{flag}\b[^\n]*\n?[^\n]*\(default: {f.default}\)", train), f.name
+        default = ("on" if f.default else "off") if isinstance(f.default, bool) else f.default
+        assert re.search(rf"{flag}\b[^\n]*\n?[^\n]*\(default: {default}\)", train), f.name
     assert ",".join(TABLES) in _help("bench")
     evaluate = " ".join(_help("evaluate").replace("-\n", "-").split())
     evaluate = re.sub(r"-\s+", "-", evaluate)  # argparse wraps lines at hyphens
