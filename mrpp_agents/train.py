@@ -213,10 +213,12 @@ def _on_device(batch: TeamBatch, device: torch.device, channels_last: bool) -> T
     return batch
 
 
-class _Runtime:
-    """How the training steps run (module docstring, *Speed*): the network in its memory
-    format, the (compiled) forward, autocast (float16 with a gradient scaler on CUDA,
-    bfloat16 elsewhere)."""
+class StepRuntime:
+    """How the training steps of ``net`` under ``cfg`` run (module docstring, *Speed*):
+    the network in its memory format (``net`` is converted in place), the (compiled)
+    forward, autocast (float16 with a gradient scaler on CUDA, bfloat16 elsewhere).
+    ``benchmarks/policy_speed.py`` times its steps. ``cfg.threads`` is applied by
+    :func:`train`, not here."""
 
     def __init__(self, net: PolicyNet, cfg: TrainConfig, device: torch.device) -> None:
         self.device = device
@@ -230,6 +232,7 @@ class _Runtime:
         self.scaler = torch.amp.GradScaler("cuda", enabled=cfg.amp and cuda)
 
     def batch(self, batch: TeamBatch) -> TeamBatch:
+        """``batch`` on the device, its maps in the network's memory format."""
         return _on_device(batch, self.device, self.channels_last)
 
     def logits(self, batch: TeamBatch) -> torch.Tensor:
@@ -239,6 +242,7 @@ class _Runtime:
         return logits.float()
 
     def step(self, optimizer: torch.optim.Optimizer, loss: torch.Tensor) -> None:
+        """Backward pass of ``loss`` (scaled under CUDA autocast) and one optimizer step."""
         optimizer.zero_grad(set_to_none=True)
         self.scaler.scale(loss).backward()
         self.scaler.step(optimizer)
@@ -427,7 +431,7 @@ def _train(
     run_config = {"model": net.config(), "training": asdict(cfg), "data": _data_record(data)}
 
     # ---------------------------------------------------------------- 2. optimiser state
-    runtime = _Runtime(net, cfg, device)
+    runtime = StepRuntime(net, cfg, device)
     optimizer = torch.optim.Adam(
         net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, foreach=True
     )
@@ -531,13 +535,13 @@ def _fit_epoch(
     batches,
     device: torch.device,
     bar,
-    runtime: _Runtime | None = None,
+    runtime: StepRuntime | None = None,
 ) -> dict[str, float]:
     """One epoch of cross-entropy steps; mean loss and accuracy over its live robots.
     ``runtime``: how the steps run (default: plain float32 steps of ``net`` as it is)."""
     net.train()
     if runtime is None:
-        runtime = _Runtime(net, TrainConfig(device=str(device), channels_last=False), device)
+        runtime = StepRuntime(net, TrainConfig(device=str(device), channels_last=False), device)
     loss_sum, correct, total = 0.0, 0, 0
     for batch in batches:
         batch = runtime.batch(batch)

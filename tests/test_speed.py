@@ -156,3 +156,44 @@ def test_policy_and_legacy_figures() -> None:
     with pytest.raises(ValueError, match="speed benchmark must be one of"):
         figures_from_details("gpu", {})
     assert math.isfinite(figures_from_details("data", legacy)[0].value)
+
+
+def test_policy_benchmark_flops_peak_and_cnn_setups(tmp_path) -> None:
+    torch = pytest.importorskip("torch")
+    import mrpp_env
+    from mrpp_agents.bench.speed import figures_from_details, policy
+    from mrpp_agents.data import make_loader
+    from mrpp_env.datasets import generate_dataset
+
+    generate_dataset("simple-grid", 6, tmp_path, progress=False,
+                     base_config=mrpp_env.EnvConfig(n_robots=3, n_obstacles=5))  # fmt: skip
+    loader = make_loader(tmp_path, "train", batch_size=2, shuffle=False)
+    batch = next(iter(loader))
+    threads = torch.get_num_threads()
+    setups = {"float32": {}, "channels-last, 1 thread": {"channels_last": True, "threads": 1}}
+    rows = policy.time_cnn_setups(batch, 1, setups)
+    assert torch.get_num_threads() == threads  # restored
+    assert [r["setup"] for r in rows] == list(setups) and rows[0]["speedup"] == 1.0
+    assert rows[1]["threads"] == 1 and rows[1]["train_snapshots_per_s"] > 0
+    peak = policy.fp32_peak_gflops(1, repeats=1)
+    assert peak["sgemm"] > 0 and peak["flop_per_cycle"] in (8, 32, 64)
+    profile = policy.profile_cnn_step(batch, loader)
+    assert math.isclose(sum(profile["self_cpu_shares"].values()), 1.0)
+    assert profile["self_cpu_shares"]["convolution"] > 0 and profile["batch_assembly_ms"] > 0
+
+    def step() -> None:  # one 3x3 convolution of 1 -> 1 channel on 4x4, forward only
+        torch.nn.functional.conv2d(torch.ones(1, 1, 4, 4), torch.ones(1, 1, 3, 3), padding=1)
+
+    assert policy._step_gflop(step) * 1e9 == 2 * 9 * 16
+    row = {"model": "cnn", "hops": 0, "parameters": 1, "message_bytes_per_step": 0,
+           "train_snapshots_per_s": 10.0, "train_step_ms": 1.6e3, "train_gflops": 25.0,
+           "train_gflop_per_step": 40.0, "team_inference_ms": 1.0,
+           "decentralised_ms_per_robot": 1.0}  # fmt: skip
+    details = {"device": "cpu", "hops": 2, "rows": [row], "cnn_setups": rows,
+               "fp32_peak_gflops": {**peak, "nominal": 100.0}, "load_average": [1.0, 2.0],
+               "cnn_profile": profile}  # fmt: skip
+    figures = {(f.subject, f.quantity): f.value for f in figures_from_details("policy", details)}
+    assert figures[("cnn", "training share of nominal peak")] == 0.25
+    assert figures[("cnn training, channels-last, 1 thread", "speed-up")] == rows[1]["speedup"]
+    text = policy.report(details).format_text()
+    assert "load average 1.00" in text and "batch assembly" in text

@@ -16,10 +16,10 @@ from mrpp_agents.data import TeamSnapshotDataset  # noqa: E402
 from mrpp_agents.nn import PolicyNet  # noqa: E402
 from mrpp_agents.rundir import ResumeError  # noqa: E402
 from mrpp_agents.train import (  # noqa: E402
+    StepRuntime,
     TrainConfig,
     _epoch_batches,
     _EpochLoader,
-    _Runtime,
     train,
 )
 from mrpp_env.datasets import generate_dataset  # noqa: E402
@@ -46,7 +46,7 @@ def _weights(run):
 def _gradients(batch, cfg: TrainConfig, dtype: torch.dtype) -> dict[str, torch.Tensor]:
     torch.manual_seed(0)
     net = PolicyNet("cnn").train().to(dtype)
-    runtime = _Runtime(net, cfg, torch.device("cpu"))
+    runtime = StepRuntime(net, cfg, torch.device("cpu"))
     moved = runtime.batch(batch)
     moved = replace(moved, local_map=moved.local_map.to(dtype))
     assert moved.local_map.is_contiguous(memory_format=torch.channels_last) == cfg.channels_last
@@ -117,8 +117,8 @@ def test_amp_on_cpu_runs_the_forward_in_bfloat16(data) -> None:
     batch = next(iter(_EpochLoader(dataset, cfg).epoch(0)))
     torch.manual_seed(0)
     net = PolicyNet("cnn").eval()
-    exact = _Runtime(net, TrainConfig(), torch.device("cpu"))
-    bf16 = _Runtime(net, cfg, torch.device("cpu"))
+    exact = StepRuntime(net, TrainConfig(), torch.device("cpu"))
+    bf16 = StepRuntime(net, cfg, torch.device("cpu"))
     with torch.no_grad():
         a = exact.logits(exact.batch(batch))
         b = bf16.logits(bf16.batch(batch))
