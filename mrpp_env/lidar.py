@@ -22,6 +22,7 @@ tests check 1e-6 m).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -32,10 +33,14 @@ from mrpp_env._segments import intersection_params
 _TWO_PI = 2.0 * math.pi
 
 
+@functools.lru_cache(maxsize=16)
 def ray_directions(n_rays: int) -> tuple[np.ndarray, np.ndarray]:
-    """(cos, sin) of the ``n_rays`` ray angles, each (n_rays,) float64."""
+    """(cos, sin) of the ``n_rays`` ray angles, each (n_rays,) float64, read-only (cached:
+    every scan and every map raster of a step needs them)."""
     angles = np.arange(n_rays, dtype=np.float64) * (_TWO_PI / n_rays)
-    return np.cos(angles), np.sin(angles)
+    cos_t, sin_t = np.cos(angles), np.sin(angles)
+    cos_t.flags.writeable = sin_t.flags.writeable = False
+    return cos_t, sin_t
 
 
 @njit

@@ -137,3 +137,25 @@ def test_expert_goes_around_a_wall() -> None:
     assert infos["robot_0"]["distance_to_goal"] > 4.0 + 1.0
     metrics = mrpp_env.run_episode(env, options={"layout": env.layout})
     assert metrics.success_rate == 1.0 and metrics.collisions_per_robot == 0
+
+
+def test_ray_directions_are_cached_read_only_and_exact() -> None:
+    from mrpp_env.lidar import ray_directions
+
+    cos_t, sin_t = ray_directions(7)
+    assert ray_directions(7)[0] is cos_t  # computed once per ray count
+    angles = np.arange(7, dtype=np.float64) * (2.0 * np.pi / 7)
+    assert np.array_equal(cos_t, np.cos(angles)) and np.array_equal(sin_t, np.sin(angles))
+    with pytest.raises(ValueError, match="read-only"):
+        cos_t[0] = 2.0
+
+
+def test_physics_positions_and_moves_match_pymunk_bodies() -> None:
+    from mrpp_env.physics import PhysicsWorld
+
+    world = PhysicsWorld(np.zeros((0, 5)), 10.0, 0.2, np.array([[2.0, 2.0], [5.0, 5.0]]))
+    positions, collided = world.step(np.array([[0.3, 0.0], [0.0, -0.2]]))
+    bodies = np.array([tuple(b.position) for b in world._bodies])
+    assert np.array_equal(positions, bodies) and not collided.any()
+    assert np.allclose(positions, [[2.3, 2.0], [5.0, 4.8]], atol=1e-9)
+    assert all(tuple(b.velocity) == (0.0, 0.0) for b in world._bodies)
