@@ -4,6 +4,7 @@ Commands::
 
     demo / generate / dataset-stats   the environment's commands (mrpp_env.cli)
     train      behaviour cloning of a policy on a data set (mrpp_agents.train)
+    export     ONNX models of the per-robot stages of a trained network (mrpp_agents.export)
     evaluate   closed-loop evaluation on seeded worlds, with intervals (mrpp_agents.evaluate)
     finetune   PPO fine-tuning of a BC policy (mrpp_agents.rl.finetune)
     bench      the paper's tables (mrpp_agents.bench)
@@ -32,6 +33,7 @@ import dataclasses
 import importlib
 import json
 import os
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -180,6 +182,37 @@ def _build_evaluate(parser: argparse.ArgumentParser, options: Options) -> Handle
         print(result.table())
         if "out" in kwargs:
             print(f"wrote {Path(kwargs['out']) / 'evaluation.json'}")
+        return 0
+
+    return run
+
+
+# ------------------------------------------------------------------------ export
+
+
+def _build_export(parser: argparse.ArgumentParser, options: Options) -> Handler:
+    from mrpp_agents import export as export_module
+
+    flags = {
+        "policy": Flag(help="run directory (mrpp train / finetune) or pretrained name"),
+        "out": Flag(help="folder for the ONNX stages and manifest.json", metavar="DIR"),
+        "atol": Flag(help="largest accepted logit difference from the network"),
+    }
+    options.add(parser, function_params(export_module.export_policy, "export"), flags)
+
+    def run(args: argparse.Namespace, options: Options) -> int:
+        from mrpp_agents import export as export_module
+
+        try:
+            result = export_module.export_policy(**options.given(args, "export"))
+        except export_module.ExportError as error:
+            print(f"mrpp: error: {error}", file=sys.stderr)
+            return 1
+        print(
+            f"wrote {len(result.files)} files to {result.folder}: {', '.join(result.files)}; "
+            f"onnxruntime vs the network: largest logit difference {result.max_abs_diff:.2g}, "
+            f"error {result.error:.2g} ({result.robots_checked} robots)"
+        )
         return 0
 
     return run
@@ -365,6 +398,14 @@ AGENT_COMMANDS: tuple[Command, ...] = (
         _build_finetune,
         "PPO fine-tuning (stable-baselines3) of a behaviour-cloned policy; the result is a\n"
         "run directory that mrpp evaluate --policy DIR loads. --resume continues it.",
+    ),
+    Command(
+        "export",
+        "ONNX models of the stages one robot runs (needs the onnx extra)",
+        _build_export,
+        "Writes ONNX models of a trained network's per-robot stages (encode its map;\n"
+        "each hop: send, and receive from the neighbours' messages and (r, theta);\n"
+        "decide) and checks them against the network with onnxruntime.",
     ),
     Command(
         "bench",
