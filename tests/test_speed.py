@@ -188,12 +188,15 @@ def test_policy_benchmark_flops_peak_and_cnn_setups(tmp_path) -> None:
     row = {"model": "cnn", "hops": 0, "parameters": 1, "message_bytes_per_step": 0,
            "train_snapshots_per_s": 10.0, "train_step_ms": 1.6e3, "train_gflops": 25.0,
            "train_gflop_per_step": 40.0, "team_inference_ms": 1.0,
-           "decentralised_ms_per_robot": 1.0}  # fmt: skip
+           "decentralised_ms_per_robot": 1.0, "onnx_ms_per_robot": 2.5}  # fmt: skip
     details = {"device": "cpu", "hops": 2, "rows": [row], "cnn_setups": rows,
                "fp32_peak_gflops": {**peak, "nominal": 100.0}, "load_average": [1.0, 2.0],
                "cnn_profile": profile}  # fmt: skip
-    figures = {(f.subject, f.quantity): f.value for f in figures_from_details("policy", details)}
+    listed = figures_from_details("policy", details)
+    figures = {(f.subject, f.quantity): f.value for f in listed}
     assert figures[("cnn", "training share of nominal peak")] == 0.25
+    onnx = next(f for f in listed if f.quantity == "onnx decision ms/robot")
+    assert onnx.value == 2.5 and onnx.met is False  # the 2 ms target
     assert figures[("cnn training, channels-last, 1 thread", "speed-up")] == rows[1]["speedup"]
     text = policy.report(details).format_text()
     assert "load average 1.00" in text and "batch assembly" in text

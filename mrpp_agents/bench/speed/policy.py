@@ -15,6 +15,11 @@ d = 40; seed 0):
 * decentralised latency per robot — :meth:`PolicyNet.decentralised_forward` of the team
   divided by its robots (each robot encodes its map and runs its own hops on its
   neighbours' messages; a Python-loop reference, an upper bound on the on-robot cost);
+* ONNX decision latency per robot — the network's per-robot stages exported by
+  :mod:`mrpp_agents.export` and run by onnxruntime on one thread
+  (:func:`mrpp_agents.export.time_robot_decision`: encode, ``hops`` × (send, receive
+  from 4 neighbours), decide), median of 50; target ≤ :data:`TARGET_ONNX_MS` ms. Only
+  with the ``onnx`` extra installed (``details["onnx"]`` says why not otherwise);
 * parameters and the bytes a robot sends per step (hops × F × 4 for float32);
 * achieved GFLOP/s of each training step: its floating-point operations counted by
   ``torch.utils.flop_counter`` (forward + backward; convolutions and matrix products)
@@ -32,8 +37,8 @@ d = 40; seed 0):
 CPU runs use all cores torch sees (``torch_threads`` in the details) unless a set-up
 says otherwise; ``load_average`` records how busy the machine was. ``OMP_WAIT_POLICY``
 is set to ``PASSIVE`` as ``mrpp`` does (:data:`mrpp_agents.cli.OMP_WAIT_POLICY`) unless
-it is set. No targets: :data:`PEAK_FRACTION_GOAL` is the issue's goal for the CNN, shown
-beside the figure.
+it is set. One target (the ONNX latency); :data:`PEAK_FRACTION_GOAL` is the issue's goal
+for the CNN, shown beside the figure.
 """
 
 from __future__ import annotations
@@ -49,11 +54,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from mrpp_env.speed import Figure, SpeedReport, dumps_details
+from mrpp_env.speed import Figure, SpeedReport, Target, dumps_details
 from mrpp_env.validation import check_int
 
 SNAPSHOTS = 40
 """Team snapshots generated for the measurement (one batch of 16 is used)."""
+
+TARGET_ONNX_MS = 2.0
+"""Decision latency per robot of the exported stages on one core (ms)."""
 
 PEAK_FRACTION_GOAL = 0.5
 """The issue's goal for the CNN training step: half the cores' nominal fp32 peak."""
@@ -146,9 +154,11 @@ def time_network(name: str, hops: int, batch: Any, team: Any, device: Any, steps
             3,
             device,
         )
+    onnx = _onnx_latency(net) if device.type == "cpu" else None
     return {
         "model": name,
         "hops": net.hops,
+        "onnx_ms_per_robot": onnx,
         "parameters": net.num_parameters(),
         "message_bytes_per_step": net.message_bytes_per_step(),
         "train_snapshots_per_s": batch.num_teams / step_s,
@@ -158,6 +168,18 @@ def time_network(name: str, hops: int, batch: Any, team: Any, device: Any, steps
         "team_inference_ms": team_s * 1e3,
         "decentralised_ms_per_robot": dec_s * 1e3 / team.num_nodes,
     }
+
+
+def _onnx_latency(net: Any) -> float | None:
+    """ms of one robot's decision with the exported stages (None without the extra)."""
+    try:
+        from mrpp_agents.export import RobotRuntime, export_network, time_robot_decision
+
+        with tempfile.TemporaryDirectory() as folder:
+            export_network(net.cpu().eval(), folder)
+            return time_robot_decision(RobotRuntime(folder, threads=1)) * 1e3
+    except ImportError:
+        return None
 
 
 def _step_gflop(step: Callable[[], Any]) -> float:
@@ -218,6 +240,16 @@ def fp32_peak_gflops(threads: int, repeats: int = 3) -> dict[str, Any]:
         "nominal": nominal,
         "sgemm": 2 * 2048**3 / seconds / 1e9,
     }
+
+
+def _onnx_status() -> str:
+    """onnxruntime's version, or why the ONNX latency was not measured."""
+    try:
+        import onnx  # noqa: F401
+        import onnxruntime
+    except ImportError:
+        return "not measured: pip install 'mrpp-geognn[onnx]'"
+    return f"onnxruntime {onnxruntime.__version__}"
 
 
 def time_cnn_setups(batch: Any, steps: int, setups: dict[str, dict[str, Any]]) -> list[dict]:
@@ -358,6 +390,7 @@ def measure(settings: PolicySpeedSettings = PolicySpeedSettings()) -> dict[str, 
         "cnn_setups": setups,
         "cnn_profile": profile,
         "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
+        "onnx": _onnx_status(),
         "load_average": [load_before[0], os.getloadavg()[0]],
     }
 
@@ -388,6 +421,9 @@ def figures(details: dict[str, Any]) -> tuple[Figure, ...]:
             Figure(subject, "team inference ms", r["team_inference_ms"]),
             Figure(subject, "decentralised ms/robot", r["decentralised_ms_per_robot"]),
         ]
+        if r.get("onnx_ms_per_robot") is not None:
+            target = Target("<=", TARGET_ONNX_MS)
+            out.append(Figure(subject, "onnx decision ms/robot", r["onnx_ms_per_robot"], target))
     if peak:
         out += [
             Figure(f"fp32 peak, {peak['threads']} cores", "nominal GFLOP/s", peak["nominal"]),
@@ -406,6 +442,8 @@ def report(details: dict[str, Any]) -> SpeedReport:
     if "torch_threads" in details:
         note += f", {details['torch_threads']} torch threads"
     notes = [note]
+    if details.get("onnx"):
+        notes.append(f"onnx decision latency (1 thread): {details['onnx']}")
     if details.get("load_average"):
         start, end = details["load_average"]
         notes.append(f"load average {start:.2f} at the start, {end:.2f} at the end")
