@@ -3,6 +3,10 @@
 Command (about a minute on a 2-core machine, half of it VMAS)::
 
     python benchmarks/env_speed.py [--steps 2000] [--seed 0] [--json OUT.json] [--skip-vmas]
+        [--scale-steps 200] [--no-scaling]
+
+(with the scaling sizes of :data:`mrpp_env.speed.env.SCALES` unless ``--no-scaling``; the
+240-robot world's resets alone take seconds).
 
 A thin wrapper: it sets ``NUMBA_NUM_THREADS``, ``OMP_NUM_THREADS`` and ``MKL_NUM_THREADS``
 to 1 before numba / torch load and runs :func:`mrpp_agents.bench.speed.env.main` (what
@@ -19,4 +23,9 @@ for _name in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 from mrpp_agents.bench.speed.env import main  # noqa: E402
 
 if __name__ == "__main__":
-    sys.exit(main())
+    args = sys.argv[1:]
+    if "--no-scaling" in args:
+        args.remove("--no-scaling")
+    elif "--scaling" not in args:
+        args.append("--scaling")
+    sys.exit(main(args))

@@ -87,6 +87,28 @@ def test_measure_env_tiny_scene() -> None:
     assert ratio.quantity == "×" and ratio.value == pytest.approx(50.0) and ratio.met
 
 
+def test_measure_env_scaling_sizes(monkeypatch) -> None:
+    from mrpp_env.speed import env as env_speed
+
+    monkeypatch.setattr(env_speed, "SCALES", ((3, 6.0, 2), (6, 9.0, 4)))
+    settings = EnvSpeedSettings(steps=2, lidar_calls=1, expert_worlds=1, obstacle_counts=(2,),
+                                n_robots=3, lidar_rays=16, local_map_size=8, scaling=True,
+                                scale_steps=3)  # fmt: skip
+    details = measure_env(settings)
+    rows = details["scaling"]
+    assert [(r["robots"], r["obstacles"], r["steps"]) for r in rows] == [(3, 2, 3), (6, 4, 3)]
+    assert rows[1]["config"]["arena_size"] == 9.0 and not rows[1]["config"]["expert_labels"]
+    figures = {(f.subject, f.quantity): f for f in env_figures(details)}
+    ratio = figures[("scaling, 3 robots over 6 robots", "agent-steps/s ratio")]
+    assert ratio.value == pytest.approx(rows[0]["agent_steps_per_s"] / rows[1]["agent_steps_per_s"])
+    assert ratio.target is not None and ratio.target.bound == env_speed.TARGET_SCALING_RATIO
+    reset = figures[("scaling, 6 robots, 9 m, 4 obstacles", "reset ms")]
+    assert reset.target is not None and reset.value > 0
+    assert figures[("scaling, 3 robots, 6 m, 2 obstacles", "reset ms")].target is None
+    with pytest.raises(ValueError, match="scaling"):
+        EnvSpeedSettings(scaling="yes")
+
+
 def test_env_settings_and_cli_errors_name_the_value(capsys) -> None:
     with pytest.raises(ValueError, match=r"EnvSpeedSettings\.steps must be an integer >= 1, got 0"):
         EnvSpeedSettings(steps=0)

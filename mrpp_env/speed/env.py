@@ -20,14 +20,22 @@ What the env figures mean
 ``expert build, N obstacles``
     :func:`mrpp_env.planner.build_distance_field` (the per-reset expert preprocessing),
     mean ms over ``expert_worlds`` worlds from :func:`mrpp_env.generate_world`.
+``scaling, N robots, W m, M obstacles`` (``--scaling``; ``benchmarks/env_speed.py`` runs it)
+    ``parallel_env`` with labels off at the sizes of :data:`SCALES` (robots, arena side,
+    obstacles: density held), ``scale_steps`` steps each: agent-steps/s, its ratio to
+    the first size's (target: the largest size within :data:`TARGET_SCALING_RATIO` ×
+    of the first, i.e. cost that grows no worse than linearly), and the mean reset time
+    (world generation, reachability, expert build, physics, first observation; target
+    ≤ :data:`TARGET_RESET_MS` ms at the largest size).
 ``VMAS …`` / ``mrpp ÷ VMAS``
     Only when the caller adds a ``"vmas"`` block to the details (the VMAS scene needs
     torch, so it lives in ``mrpp_agents.bench.speed.vmas``; ``benchmarks/env_speed.py``
     runs both). The ratio is mrpp env-steps/s (most obstacles, labels off) over VMAS
     single-env env-steps/s.
 
-Targets (of the speed issue): ≥ 1000 env-steps/s with labels off, ≥ 400 with labels on,
-expert build ≤ 50 ms (each at every obstacle count), ≥ 20× VMAS single env.
+Targets (of the speed issues): ≥ 3000 env-steps/s with labels off, ≥ 1500 with labels
+on (the second round; the first asked 1000 / 400), expert build ≤ 50 ms (each at every
+obstacle count), ≥ 20× VMAS single env; the scaling targets above.
 
 Single core: :func:`main` pins the process to one CPU (:func:`pin_to_one_core`); the
 library functions do not touch the caller's process. ``NUMBA_NUM_THREADS``,
@@ -55,13 +63,19 @@ import numpy as np
 
 from mrpp_env.config import EnvConfig
 from mrpp_env.speed.report import Figure, SpeedReport, Target, dumps_details
-from mrpp_env.validation import check_int, check_int_tuple
+from mrpp_env.validation import check_bool, check_int, check_int_tuple
 
 THREAD_VARIABLES: tuple[str, ...] = ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 """Environment variables a single-core measurement sets to 1 before numba / numpy load."""
 
-TARGET_LABELS_OFF = 1000.0  # env-steps/s
-TARGET_LABELS_ON = 400.0  # env-steps/s
+TARGET_LABELS_OFF = 3000.0  # env-steps/s
+TARGET_LABELS_ON = 1500.0  # env-steps/s
+TARGET_SCALING_RATIO = 1.5  # first size's agent-steps/s over the largest's, at most
+TARGET_RESET_MS = 500.0  # mean reset at the largest size
+
+SCALES: tuple[tuple[int, float, int], ...] = ((15, 20.0, 30), (60, 40.0, 120), (240, 80.0, 480))
+"""(robots, arena side in metres, obstacles) of the scaling cases: 4x robots and obstacles
+per 2x side, so the density stays that of the first."""
 TARGET_EXPERT_MS = 50.0  # ms per build
 TARGET_VMAS_RATIO = 20.0  # × VMAS single env
 
@@ -84,10 +98,14 @@ class EnvSpeedSettings:
     n_robots: int = 15
     lidar_rays: int = 360
     local_map_size: int = 40
+    scaling: bool = False
+    scale_steps: int = 200
 
     def __post_init__(self) -> None:
         owner = "EnvSpeedSettings"
-        for name in ("steps", "lidar_calls", "expert_worlds", "n_robots", "lidar_rays"):
+        check_bool(owner, "scaling", self.scaling)
+        for name in ("steps", "lidar_calls", "expert_worlds", "n_robots", "lidar_rays",
+                     "scale_steps"):  # fmt: skip
             check_int(owner, name, getattr(self, name), 1)
         check_int(owner, "seed", self.seed, 0)
         check_int(owner, "local_map_size", self.local_map_size, 2)
@@ -105,6 +123,20 @@ class EnvSpeedSettings:
         )
 
 
+def scale_config(
+    settings: EnvSpeedSettings, robots: int, arena: float, obstacles: int
+) -> EnvConfig:
+    """The labels-off :class:`EnvConfig` of one scaling case."""
+    return EnvConfig(
+        n_robots=robots,
+        arena_size=arena,
+        n_obstacles=obstacles,
+        expert_labels=False,
+        lidar_rays=settings.lidar_rays,
+        local_map_size=settings.local_map_size,
+    )
+
+
 def pin_to_one_core() -> int | None:
     """Pin this process to one CPU (the lowest it may use); its id, ``None`` if unsupported."""
     if not hasattr(os, "sched_setaffinity"):
@@ -114,12 +146,16 @@ def pin_to_one_core() -> int | None:
     return cpu
 
 
-def time_env(config: EnvConfig, steps: int, seed: int) -> dict[str, Any]:
-    """Time ``steps`` ``env.step`` calls with random actions (module docstring)."""
+def time_env(config: EnvConfig, steps: int, seed: int, resets: int = 3) -> dict[str, Any]:
+    """Time ``steps`` ``env.step`` calls with random actions (module docstring); when no
+    episode ends within them, ``resets`` extra resets are timed (the first reset is
+    timed too, as ``first_reset_ms``)."""
     from mrpp_env.env import parallel_env
 
     env = parallel_env(config=config)
+    t_first = time.perf_counter()
     env.reset(seed=seed)
+    first_reset_ms = (time.perf_counter() - t_first) * 1e3
     for i, agent in enumerate(env.possible_agents):
         env.action_space(agent).seed(seed + i)
     env.step({a: env.action_space(a).sample() for a in env.agents})  # numba warm-up
@@ -139,7 +175,7 @@ def time_env(config: EnvConfig, steps: int, seed: int) -> dict[str, Any]:
         env.step(actions)
         step_times.append(clock() - t0)
     if not reset_times:  # a short run: measure a few resets anyway
-        for _ in range(3):
+        for _ in range(resets):
             t0 = clock()
             env.reset()
             reset_times.append(clock() - t0)
@@ -156,8 +192,9 @@ def time_env(config: EnvConfig, steps: int, seed: int) -> dict[str, Any]:
         "ms_per_step_p99": float(np.percentile(step_times, 99)) * 1e3,
         "ms_per_step_max": float(np.max(step_times)) * 1e3,
         "mean_live_agents": agent_steps / steps,
-        "reset_ms_mean": float(np.mean(reset_times)) * 1e3,
+        "reset_ms_mean": float(np.mean(reset_times or [first_reset_ms / 1e3])) * 1e3,
         "resets_timed": len(reset_times),
+        "first_reset_ms": first_reset_ms,
         "config": config.to_dict(),
     }
 
@@ -288,6 +325,18 @@ def measure_env(
         block["lidar"] = time_lidar(cfg, settings.seed, settings.lidar_calls)
         block["expert_build"] = time_expert(cfg, settings.seed, settings.expert_worlds)
         details["mrpp"][str(n_obs)] = block
+    if settings.scaling:
+        details["scaling"] = []
+        for robots, arena, obstacles in SCALES:
+            if log:
+                log(
+                    f"[{time.perf_counter() - start:6.1f}s] scaling: {robots} robots, "
+                    f"{arena:g} m, {obstacles} obstacles ..."
+                )
+            config = scale_config(settings, robots, arena, obstacles)
+            row = time_env(config, settings.scale_steps, settings.seed, resets=1)
+            details["scaling"].append({"robots": robots, "arena": arena,
+                                       "obstacles": obstacles, **row})  # fmt: skip
     details["meta"]["total_s"] = time.perf_counter() - start
     return details
 
@@ -317,6 +366,25 @@ def env_figures(details: dict[str, Any]) -> tuple[Figure, ...]:
                 "ms",
                 b["expert_build"]["build_ms_mean"],
                 Target("<=", TARGET_EXPERT_MS),
+            )
+        )
+    scaling = details.get("scaling") or []
+    for row in scaling:
+        subject = (
+            f"scaling, {row['robots']} robots, {row['arena']:g} m, {row['obstacles']} obstacles"
+        )
+        figures.append(Figure(subject, "agent-steps/s", row["agent_steps_per_s"]))
+        last = row is scaling[-1]
+        reset_target = Target("<=", TARGET_RESET_MS) if last else None
+        figures.append(Figure(subject, "reset ms", row["reset_ms_mean"], reset_target))
+    if len(scaling) > 1:
+        first, last = scaling[0], scaling[-1]
+        figures.append(
+            Figure(
+                f"scaling, {first['robots']} robots over {last['robots']} robots",
+                "agent-steps/s ratio",
+                first["agent_steps_per_s"] / last["agent_steps_per_s"],
+                Target("<=", TARGET_SCALING_RATIO),
             )
         )
     vmas = details.get("vmas")
@@ -398,6 +466,14 @@ def env_parser(description: str | None = None, prog: str | None = None) -> argpa
         help="do not run the VMAS comparison (python -m mrpp_env.speed never runs it)",
     )
     parser.add_argument(
+        "--scaling",
+        action="store_true",
+        help=f"also time the scaling sizes {', '.join(f'{r}/{a:g} m/{o}' for r, a, o in SCALES)}"
+        " (benchmarks/env_speed.py does)",
+    )
+    parser.add_argument("--scale-steps", type=int, default=d.scale_steps,
+                        help="env steps per scaling size")  # fmt: skip
+    parser.add_argument(
         "--profile",
         type=int,
         default=0,
@@ -415,6 +491,8 @@ def settings_from_args(args: argparse.Namespace) -> EnvSpeedSettings:
         seed=args.seed,
         lidar_calls=args.lidar_calls,
         expert_worlds=args.expert_worlds,
+        scaling=args.scaling,
+        scale_steps=args.scale_steps,
     )
 
 
