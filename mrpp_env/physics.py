@@ -32,16 +32,8 @@ from __future__ import annotations
 
 import numpy as np
 import pymunk
-from pymunk._chipmunk import lib as _chipmunk
 
 from mrpp_env.geometry import rectangle_corners
-
-# pymunk's own C entry points (what ``Body.velocity = v`` and ``Body.position`` call
-# after their Python checks): a step sets 15 robots' velocities 5 times, and the
-# property round trip cost more than the contacts (same values, bit for bit).
-_set_velocity = _chipmunk.cpBodySetVelocity
-_get_position = _chipmunk.cpBodyGetPosition
-_ZERO = (0.0, 0.0)
 
 COLLISION_TOLERANCE: float = 1e-3
 """Metres of deviation from the commanded move that count as a collision."""
@@ -103,23 +95,13 @@ class PhysicsWorld:
             space.add(body, shape)
             self._bodies.append(body)
         self._space = space
-        self._handles = [body._body for body in self._bodies]  # their chipmunk bodies
         self._parked = np.zeros(len(self._bodies), dtype=bool)
         self._positions = self.positions
-
-    def __getstate__(self) -> dict:
-        state = self.__dict__.copy()
-        del state["_handles"]  # C pointers: rebuilt from the unpickled bodies
-        return state
-
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self._handles = [body._body for body in self._bodies]
 
     @property
     def positions(self) -> np.ndarray:
         """(N, 2) float64 robot centres in metres, read from pymunk (a fresh array)."""
-        return np.array([(v.x, v.y) for v in map(_get_position, self._handles)], dtype=np.float64)
+        return np.array([tuple(b.position) for b in self._bodies], dtype=np.float64)
 
     @property
     def parked(self) -> np.ndarray:
@@ -137,21 +119,25 @@ class PhysicsWorld:
             ``(positions, collided)``: (N, 2) float64 centres after the step and (N,) bool.
         """
         before = self._positions
-        commands = np.asarray(displacements, dtype=np.float64).tolist()
-        moving = [h for h, parked in zip(self._handles, self._parked.tolist()) if not parked]
-        for handle, (dx, dy), parked in zip(self._handles, commands, self._parked.tolist()):
-            if not parked:
-                _set_velocity(handle, (dx, dy))  # one second per env step
+        moving = [
+            (body, float(dx), float(dy))
+            for body, (dx, dy), parked in zip(
+                self._bodies, np.asarray(displacements, dtype=np.float64), self._parked
+            )
+            if not parked
+        ]
+        for body, dx, dy in moving:
+            body.velocity = (dx, dy)  # one second per env step
         space_step = self._space.step
         dt = self._dt
         for _ in range(self.substeps):
             space_step(dt)
         for _ in range(self.settle_substeps):
-            for handle in moving:
-                _set_velocity(handle, _ZERO)
+            for body, _, _ in moving:
+                body.velocity = (0.0, 0.0)
             space_step(dt)
-        for handle in moving:
-            _set_velocity(handle, _ZERO)
+        for body, _, _ in moving:
+            body.velocity = (0.0, 0.0)
         after = self.positions
         self._positions = after
         commanded = np.where(self._parked[:, None], 0.0, displacements)
