@@ -105,6 +105,11 @@ def test_measure_env_scaling_sizes(monkeypatch) -> None:
     reset = figures[("scaling, 6 robots, 9 m, 4 obstacles", "reset ms")]
     assert reset.target is not None and reset.value > 0
     assert figures[("scaling, 3 robots, 6 m, 2 obstacles", "reset ms")].target is None
+    off = figures[("env, labels off, 2 obstacles", "env-steps/s")]
+    assert off.target is not None and off.target.bound == env_speed.TARGET_LABELS_OFF == 3000
+    del details["meta"]["targets"]  # a report from before: judged by its own targets
+    legacy = {(f.subject, f.quantity): f for f in env_figures(details)}
+    assert legacy[("env, labels off, 2 obstacles", "env-steps/s")].target.bound == 1000
     with pytest.raises(ValueError, match="scaling"):
         EnvSpeedSettings(scaling="yes")
 

@@ -34,7 +34,8 @@ What the env figures mean
     single-env env-steps/s.
 
 Targets (of the speed issues): ≥ 3000 env-steps/s with labels off, ≥ 1500 with labels
-on (the second round; the first asked 1000 / 400), expert build ≤ 50 ms (each at every
+on (the second round; the first asked 1000 / 400, :data:`LEGACY_TARGETS`, which still
+judge a report that does not record its targets), expert build ≤ 50 ms (each at every
 obstacle count), ≥ 20× VMAS single env; the scaling targets above.
 
 Single core: :func:`main` pins the process to one CPU (:func:`pin_to_one_core`); the
@@ -70,6 +71,10 @@ THREAD_VARIABLES: tuple[str, ...] = ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "MK
 
 TARGET_LABELS_OFF = 3000.0  # env-steps/s
 TARGET_LABELS_ON = 1500.0  # env-steps/s
+LEGACY_TARGETS: dict[str, float] = {"labels_off": 1000.0, "labels_on": 400.0}
+"""The first round's env-steps/s targets: :func:`env_figures` judges details that do not
+record their targets (``meta["targets"]``, written since the second round) by these, so
+an old report keeps the verdict of its time."""
 TARGET_SCALING_RATIO = 1.5  # first size's agent-steps/s over the largest's, at most
 TARGET_RESET_MS = 500.0  # mean reset at the largest size
 
@@ -306,6 +311,7 @@ def measure_env(
             "lidar_calls": settings.lidar_calls,
             "expert_worlds": settings.expert_worlds,
             "n_robots": settings.n_robots,
+            "targets": {"labels_off": TARGET_LABELS_OFF, "labels_on": TARGET_LABELS_ON},
         },
         "mrpp": {},
     }
@@ -347,11 +353,12 @@ def env_figures(details: dict[str, Any]) -> tuple[Figure, ...]:
     figures: list[Figure] = []
     blocks = details.get("mrpp", {})
     counts = sorted(blocks, key=int)
+    targets = details.get("meta", {}).get("targets", LEGACY_TARGETS)
     for n in counts:
         b = blocks[n]
         for key, label, target in (
-            ("labels_off", "labels off", TARGET_LABELS_OFF),
-            ("labels_on", "labels on", TARGET_LABELS_ON),
+            ("labels_off", "labels off", targets["labels_off"]),
+            ("labels_on", "labels on", targets["labels_on"]),
         ):
             subject = f"env, {label}, {n} obstacles"
             figures.append(
