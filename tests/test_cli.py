@@ -107,7 +107,16 @@ assert not any(m == "torch" or m.startswith("torch.") for m in sys.modules if sy
 def test_agents_cli_has_every_command() -> None:
     cli = _agents_cli()
     names = [c.name for c in cli.COMMANDS]
-    assert names == ["demo", "generate", "dataset-stats", "train", "evaluate", "finetune", "export", "bench"]
+    assert names == [
+        "demo",
+        "generate",
+        "dataset-stats",
+        "train",
+        "evaluate",
+        "finetune",
+        "export",
+        "bench",
+    ]
     text = (ROOT / "pyproject.toml").read_text()
     assert 'mrpp = "mrpp_agents.cli:main"' in text
     assert 'mrpp-env = "mrpp_env.cli:main"' in text
