@@ -4,6 +4,7 @@ Commands::
 
     demo / generate / dataset-stats   the environment's commands (mrpp_env.cli)
     train      behaviour cloning of a policy on a data set (mrpp_agents.train)
+    export     ONNX models of the per-robot stages of a trained network (mrpp_agents.export)
     evaluate   closed-loop evaluation on seeded worlds, with intervals (mrpp_agents.evaluate)
     finetune   PPO fine-tuning of a BC policy (mrpp_agents.rl.finetune)
     dagger     DAgger from a BC policy with the online expert (mrpp_agents.dagger)
@@ -32,6 +33,8 @@ import argparse
 import dataclasses
 import importlib
 import json
+import os
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -66,6 +69,10 @@ TRAIN_FLAGS: dict[str, Flag] = {
     "seed": Flag(help="seed of the weights and the data order"),
     "num_workers": Flag(names=("--workers", "--num-workers"), help="DataLoader worker processes"),
     "device": Flag(help="cpu or cuda[:i]"),
+    "channels_last": Flag(help="channels-last encoder (less precise BN)"),
+    "threads": Flag(help="torch threads (0: torch's); 1 is fastest when busy"),
+    "compile": Flag(help="torch.compile the network"),
+    "amp": Flag(help="autocast (CUDA float16, CPU bfloat16)"),
 }
 """Spellings and help of :class:`mrpp_agents.train.TrainConfig` options (new fields are
 derived without an entry here)."""
@@ -181,6 +188,37 @@ def _build_evaluate(parser: argparse.ArgumentParser, options: Options) -> Handle
     return run
 
 
+# ------------------------------------------------------------------------ export
+
+
+def _build_export(parser: argparse.ArgumentParser, options: Options) -> Handler:
+    from mrpp_agents import export as export_module
+
+    flags = {
+        "policy": Flag(help="run directory (mrpp train / finetune) or pretrained name"),
+        "out": Flag(help="folder for the ONNX stages and manifest.json", metavar="DIR"),
+        "atol": Flag(help="largest accepted logit difference from the network"),
+    }
+    options.add(parser, function_params(export_module.export_policy, "export"), flags)
+
+    def run(args: argparse.Namespace, options: Options) -> int:
+        from mrpp_agents import export as export_module
+
+        try:
+            result = export_module.export_policy(**options.given(args, "export"))
+        except export_module.ExportError as error:
+            print(f"mrpp: error: {error}", file=sys.stderr)
+            return 1
+        print(
+            f"wrote {len(result.files)} files to {result.folder}: {', '.join(result.files)}; "
+            f"onnxruntime vs the network: largest logit difference {result.max_abs_diff:.2g}, "
+            f"error {result.error:.2g} ({result.robots_checked} robots)"
+        )
+        return 0
+
+    return run
+
+
 # ------------------------------------------------------------------------ finetune
 
 FINETUNE_FLAGS: dict[str, Flag] = {
@@ -215,6 +253,15 @@ FINETUNE_FLAGS: dict[str, Flag] = {
     "safety": Flag(help="validate inside the safe sequential execution"),
     "seed": Flag(help="seed of the run"),
     "device": Flag(help="cpu or cuda[:i]"),
+    "channels_last": Flag(
+        help="encoder in channels-last layout (faster CPU convolutions; CPU BatchNorm less "
+        "precise, ~1e-4)"
+    ),
+    "threads": Flag(
+        help="torch threads of the run (0: torch's default); 1 is fastest on a busy machine"
+    ),
+    "compile": Flag(help="torch.compile the network (slow first step)"),
+    "amp": Flag(help="autocast: float16 on CUDA, bfloat16 on CPU (changes the numerics)"),
 }
 """Spellings and help of ``FinetuneConfig`` options (new fields are derived)."""
 
@@ -424,6 +471,14 @@ AGENT_COMMANDS: tuple[Command, ...] = (
         "to the data and trains on the aggregate (OUT/rounds.csv, best.pt, data/round-*).",
     ),
     Command(
+        "export",
+        "ONNX models of the stages one robot runs (needs the onnx extra)",
+        _build_export,
+        "Writes ONNX models of a trained network's per-robot stages (encode its map;\n"
+        "each hop: send, and receive from the neighbours' messages and (r, theta);\n"
+        "decide) and checks them against the network with onnxruntime.",
+    ),
+    Command(
         "bench",
         "regenerate the paper's tables (resumable)",
         _build_bench,
@@ -442,8 +497,17 @@ DESCRIPTION = (
 )
 
 
+OMP_WAIT_POLICY = "PASSIVE"
+"""What :func:`main` sets ``OMP_WAIT_POLICY`` to when it is unset (before torch loads
+OpenMP): idle OpenMP threads sleep instead of spinning, which on a machine shared with
+other busy processes made a two-thread CNN training step ~1.5-2.5x faster (measured with
+``benchmarks/policy_speed.py``'s set-up; one thread was faster still, see
+:class:`mrpp_agents.train.TrainConfig` ``threads``)."""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """The ``mrpp`` script."""
+    """The ``mrpp`` script (sets :data:`OMP_WAIT_POLICY` unless the variable is set)."""
+    os.environ.setdefault("OMP_WAIT_POLICY", OMP_WAIT_POLICY)
     return run_cli("mrpp", COMMANDS, argv, DESCRIPTION)
 
 

@@ -87,6 +87,33 @@ def test_measure_env_tiny_scene() -> None:
     assert ratio.quantity == "×" and ratio.value == pytest.approx(50.0) and ratio.met
 
 
+def test_measure_env_scaling_sizes(monkeypatch) -> None:
+    from mrpp_env.speed import env as env_speed
+
+    monkeypatch.setattr(env_speed, "SCALES", ((3, 6.0, 2), (6, 9.0, 4)))
+    settings = EnvSpeedSettings(steps=2, lidar_calls=1, expert_worlds=1, obstacle_counts=(2,),
+                                n_robots=3, lidar_rays=16, local_map_size=8, scaling=True,
+                                scale_steps=3)  # fmt: skip
+    details = measure_env(settings)
+    rows = details["scaling"]
+    assert [(r["robots"], r["obstacles"], r["steps"]) for r in rows] == [(3, 2, 3), (6, 4, 3)]
+    assert rows[1]["config"]["arena_size"] == 9.0 and not rows[1]["config"]["expert_labels"]
+    figures = {(f.subject, f.quantity): f for f in env_figures(details)}
+    ratio = figures[("scaling, 3 robots over 6 robots", "agent-steps/s ratio")]
+    assert ratio.value == pytest.approx(rows[0]["agent_steps_per_s"] / rows[1]["agent_steps_per_s"])
+    assert ratio.target is not None and ratio.target.bound == env_speed.TARGET_SCALING_RATIO
+    reset = figures[("scaling, 6 robots, 9 m, 4 obstacles", "reset ms")]
+    assert reset.target is not None and reset.value > 0
+    assert figures[("scaling, 3 robots, 6 m, 2 obstacles", "reset ms")].target is None
+    off = figures[("env, labels off, 2 obstacles", "env-steps/s")]
+    assert off.target is not None and off.target.bound == env_speed.TARGET_LABELS_OFF == 3000
+    del details["meta"]["targets"]  # a report from before: judged by its own targets
+    legacy = {(f.subject, f.quantity): f for f in env_figures(details)}
+    assert legacy[("env, labels off, 2 obstacles", "env-steps/s")].target.bound == 1000
+    with pytest.raises(ValueError, match="scaling"):
+        EnvSpeedSettings(scaling="yes")
+
+
 def test_env_settings_and_cli_errors_name_the_value(capsys) -> None:
     with pytest.raises(ValueError, match=r"EnvSpeedSettings\.steps must be an integer >= 1, got 0"):
         EnvSpeedSettings(steps=0)
@@ -156,3 +183,47 @@ def test_policy_and_legacy_figures() -> None:
     with pytest.raises(ValueError, match="speed benchmark must be one of"):
         figures_from_details("gpu", {})
     assert math.isfinite(figures_from_details("data", legacy)[0].value)
+
+
+def test_policy_benchmark_flops_peak_and_cnn_setups(tmp_path) -> None:
+    torch = pytest.importorskip("torch")
+    import mrpp_env
+    from mrpp_agents.bench.speed import figures_from_details, policy
+    from mrpp_agents.data import make_loader
+    from mrpp_env.datasets import generate_dataset
+
+    generate_dataset("simple-grid", 6, tmp_path, progress=False,
+                     base_config=mrpp_env.EnvConfig(n_robots=3, n_obstacles=5))  # fmt: skip
+    loader = make_loader(tmp_path, "train", batch_size=2, shuffle=False)
+    batch = next(iter(loader))
+    threads = torch.get_num_threads()
+    setups = {"float32": {}, "channels-last, 1 thread": {"channels_last": True, "threads": 1}}
+    rows = policy.time_cnn_setups(batch, 1, setups)
+    assert torch.get_num_threads() == threads  # restored
+    assert [r["setup"] for r in rows] == list(setups) and rows[0]["speedup"] == 1.0
+    assert rows[1]["threads"] == 1 and rows[1]["train_snapshots_per_s"] > 0
+    peak = policy.fp32_peak_gflops(1, repeats=1)
+    assert peak["sgemm"] > 0 and peak["flop_per_cycle"] in (8, 32, 64)
+    profile = policy.profile_cnn_step(batch, loader)
+    assert math.isclose(sum(profile["self_cpu_shares"].values()), 1.0)
+    assert profile["self_cpu_shares"]["convolution"] > 0 and profile["batch_assembly_ms"] > 0
+
+    def step() -> None:  # one 3x3 convolution of 1 -> 1 channel on 4x4, forward only
+        torch.nn.functional.conv2d(torch.ones(1, 1, 4, 4), torch.ones(1, 1, 3, 3), padding=1)
+
+    assert policy._step_gflop(step) * 1e9 == 2 * 9 * 16
+    row = {"model": "cnn", "hops": 0, "parameters": 1, "message_bytes_per_step": 0,
+           "train_snapshots_per_s": 10.0, "train_step_ms": 1.6e3, "train_gflops": 25.0,
+           "train_gflop_per_step": 40.0, "team_inference_ms": 1.0,
+           "decentralised_ms_per_robot": 1.0, "onnx_ms_per_robot": 2.5}  # fmt: skip
+    details = {"device": "cpu", "hops": 2, "rows": [row], "cnn_setups": rows,
+               "fp32_peak_gflops": {**peak, "nominal": 100.0}, "load_average": [1.0, 2.0],
+               "cnn_profile": profile}  # fmt: skip
+    listed = figures_from_details("policy", details)
+    figures = {(f.subject, f.quantity): f.value for f in listed}
+    assert figures[("cnn", "training share of nominal peak")] == 0.25
+    onnx = next(f for f in listed if f.quantity == "onnx decision ms/robot")
+    assert onnx.value == 2.5 and onnx.met is False  # the 2 ms target
+    assert figures[("cnn training, channels-last, 1 thread", "speed-up")] == rows[1]["speedup"]
+    text = policy.report(details).format_text()
+    assert "load average 1.00" in text and "batch assembly" in text
