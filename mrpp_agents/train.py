@@ -58,7 +58,7 @@ import csv
 import os
 import time
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -72,7 +72,7 @@ from mrpp_agents.nn import PolicyNet
 from mrpp_agents.rundir import ResumeError, RunDir, deterministic, resume_settings
 from mrpp_env.action_metrics import METRICS, Predictions
 from mrpp_env.config import EnvConfig
-from mrpp_env.validation import check_bool, check_float, check_int
+from mrpp_env.validation import check_bool, check_float, check_int, from_fields
 
 METRIC_FIELDS = (
     "epoch",
@@ -131,10 +131,7 @@ class TrainConfig:
     def from_json(cls, data: Mapping[str, Any]) -> TrainConfig:
         """From ``config.json``'s ``"training"`` (unknown keys are an error; fields the
         file predates take their defaults)."""
-        unknown = sorted(set(data) - {f.name for f in fields(cls)})
-        if unknown:
-            raise ValueError(f"TrainConfig has no field(s) {unknown}")
-        return cls(**data)
+        return from_fields(cls, data)
 
 
 RESUMABLE: dict[str, str] = {

@@ -28,6 +28,7 @@ __all__ = [
     "check_int",
     "check_int_tuple",
     "fail",
+    "from_fields",
     "is_integer",
     "is_number",
 ]
@@ -99,3 +100,14 @@ def check_int_tuple(owner: str, name: str, value: Any, low: int = 1) -> tuple[in
     ):
         fail(owner, name, f"a non-empty sequence of integers >= {low}", value)
     return tuple(int(v) for v in value)
+
+
+def from_fields(cls: type, data: Any) -> Any:
+    """``cls(**data)`` for a dataclass read from JSON: a key that is not a field of
+    ``cls`` is a ``ValueError`` naming it; fields the data predates take their defaults."""
+    import dataclasses
+
+    unknown = sorted(set(data) - {f.name for f in dataclasses.fields(cls)})
+    if unknown:
+        raise ValueError(f"{cls.__name__} has no field(s) {unknown}")
+    return cls(**data)

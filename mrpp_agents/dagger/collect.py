@@ -60,12 +60,11 @@ from mrpp_env.datasets.generate import (
     open_dataset_folder,
     policy_rollout,
     reuse_shard,
+    rollout_record,
     snapshot_builder,
-    team_record,
     write_snapshot_shard,
 )
 from mrpp_env.datasets.shards import FORMAT_VERSION
-from mrpp_env.planner import expert_decisions
 
 DAGGER_STREAM = 200
 """Second entropy word of every collection world (data sets < 100, evaluation 100)."""
@@ -170,23 +169,7 @@ def collect_episode(
         return actions
 
     for state in policy_rollout(config, layout, act):
-        _, _, costs = expert_decisions(
-            state.field, state.positions, np.arange(n), layout.obstacles, config
-        )
-        records.append(
-            team_record(
-                config,
-                builder,
-                layout.starts,
-                state.positions,
-                layout.goals,
-                state.active,
-                state.labels,
-                state.distance,
-                costs,
-                state.step,
-            )
-        )
+        records.append(rollout_record(config, builder, layout, state.field, state, state.step))
     return episode, layout.obstacles, records
 
 

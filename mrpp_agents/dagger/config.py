@@ -27,10 +27,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from typing import Any
 
-from mrpp_env.validation import check_bool, check_float, check_int, fail
+from mrpp_env.validation import check_bool, check_float, check_int, fail, from_fields
 
 BETA_FORMS = "a number in [0, 1], 'exp:P' (P**k in round k) or a list 'B1,B2,...'"
 """The accepted ``beta`` forms, for messages and ``--help``."""
@@ -127,10 +127,7 @@ class DaggerConfig:
     @classmethod
     def from_json(cls, data: Mapping[str, Any]) -> DaggerConfig:
         """From ``config.json``'s ``"training"["dagger"]`` (unknown keys are an error)."""
-        unknown = sorted(set(data) - {f.name for f in fields(cls)})
-        if unknown:
-            raise ValueError(f"DaggerConfig has no field(s) {unknown}")
-        return cls(**data)
+        return from_fields(cls, data)
 
 
 RESUMABLE: dict[str, str] = {

@@ -36,7 +36,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -50,7 +50,7 @@ from mrpp_agents.nn import PolicyNet
 from mrpp_agents.rundir import ResumeError, RunDir, deterministic, resume_settings
 from mrpp_agents.train import TEST_FILE, ModelSpec
 from mrpp_env.action_metrics import METRICS, Predictions
-from mrpp_env.validation import check_float, check_int
+from mrpp_env.validation import check_float, check_int, from_fields
 
 __all__ = ["HEAD_RESUMABLE", "PROTOCOL", "HeadConfig", "head_predictions", "train_head"]
 
@@ -81,11 +81,7 @@ class HeadConfig:
     @classmethod
     def from_json(cls, data: Mapping[str, Any]) -> HeadConfig:
         """From ``config.json``'s ``"training"`` (the ``protocol`` key removed)."""
-        data = {k: v for k, v in data.items() if k != "protocol"}
-        unknown = sorted(set(data) - {f.name for f in fields(cls)})
-        if unknown:
-            raise ValueError(f"HeadConfig has no field(s) {unknown}")
-        return cls(**data)
+        return from_fields(cls, {k: v for k, v in data.items() if k != "protocol"})
 
 
 HEAD_RESUMABLE: dict[str, str] = {

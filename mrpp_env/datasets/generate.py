@@ -140,6 +140,23 @@ def world_rng(seed: int, dataset: str, world: int) -> np.random.Generator:
     return np.random.default_rng([seed, DATASETS[dataset].stream, world])
 
 
+def rollout_record(
+    config: EnvConfig,
+    builder: ObservationBuilder,
+    layout: Any,
+    field: Any,
+    state: Any,
+    step: int,
+) -> dict[str, np.ndarray]:
+    """:func:`team_record` of one state of :func:`policy_rollout` in world ``layout``
+    (its expert ``field``), with the expert's 9 action costs of every robot."""
+    _, _, costs = expert_decisions(
+        field, state.positions, np.arange(config.n_robots), layout.obstacles, config
+    )
+    return team_record(config, builder, layout.starts, state.positions, layout.goals,
+                       state.active, state.labels, state.distance, costs, step)  # fmt: skip
+
+
 def team_record(
     config: EnvConfig,
     builder: ObservationBuilder,
@@ -244,24 +261,7 @@ def _world_records(config, source, count, rng, layout, field):
     states = list(policy_rollout(config, layout))
     picks = np.sort(rng.choice(len(states), size=count, replace=len(states) < count))
     for t in picks:
-        state = states[t]
-        _, _, costs = expert_decisions(
-            field, state.positions, np.arange(n), layout.obstacles, config
-        )
-        records.append(
-            team_record(
-                config,
-                builder,
-                layout.starts,
-                state.positions,
-                layout.goals,
-                state.active,
-                state.labels,
-                state.distance,
-                costs,
-                t,
-            )
-        )
+        records.append(rollout_record(config, builder, layout, field, states[t], int(t)))
     return layout.obstacles, records
 
 
