@@ -19,8 +19,12 @@ preset     what it runs
            legendre, fourier and ``edge_basis="none"``, at 2 hops) trained on them for
            1500 steps at 3 seeds; paired differences against the CNN head; Table II for
            CNN and GeoGNN (and GeoGNN without edges) on 200 maps per column (simple,
-           complex, walls); DAgger (3 rounds × 8 episodes × 100 steps) from each of
-           them
+           complex, walls). Two choices keep it within its budget: the stage-1 CNN
+           trains under bfloat16 autocast (``TrainConfig.amp``: 2.7× faster on this
+           CPU class, −0.6 points at the same seed, and every head sees the same
+           features, so the paired comparisons are unaffected; the cache itself is
+           computed in float32), and there is no DAgger stage (measured on its own,
+           ``benchmarks/dagger_gain.py``, ``results/dagger/``)
 ``paper``  the full protocol (a GPU or a cluster): 10 000 snapshots per data set, hops 1–3,
            best of 5 seeds, 100 × 1000 iterations, 500 maps per map type
 =========  ==================================================================================
@@ -353,11 +357,10 @@ PRESETS: dict[str, Preset] = {
         ablation_hops=2,
         ablation_variants=("none",),
         env=EnvConfig(n_robots=15, n_obstacles=30),
-        train=TrainConfig(epochs=8, iterations=100, batch_size=16),
+        train=TrainConfig(epochs=8, iterations=100, batch_size=16, amp=True),
         head=HeadConfig(steps=1500, batch_size=16, eval_every=250),
         head_variants=("fourier", "none"),
         table2_models=("cnn", "geognn"),
-        dagger=DaggerConfig(rounds=3, episodes_per_round=8, steps_per_round=100, val_maps=10),
         speed_args=(("env", ("--steps", "1000")),),
     ),
     "paper": Preset(

@@ -36,7 +36,7 @@ def test_cpu_preset_plans_the_frozen_protocol() -> None:
     stages = plan(PRESETS["cpu"])
     kinds = [sorted({type(c).kind for c in s}) for s in stages]
     assert kinds == [
-        ["data"], ["encoder", "rule"], ["head"], ["dagger"], ["rollout"], ["compare", "speed"]
+        ["data"], ["encoder", "rule"], ["head"], ["rollout"], ["compare", "speed"]
     ]  # fmt: skip
     keys = {c.key for s in stages for c in s}
     assert "encoder/walls-grid" in keys and "table1/walls-grid/geognn-fourier/h2/s2" in keys
