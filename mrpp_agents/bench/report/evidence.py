@@ -13,7 +13,7 @@ from typing import Any
 
 from mrpp_agents.bench import paper_numbers as paper
 from mrpp_agents.bench.records import CompareRecord, Summary
-from mrpp_agents.bench.records.compare import SAFE_RULE, _parse
+from mrpp_agents.bench.records.compare import SAFE_RULE, _parse_all
 from mrpp_agents.bench.records.rollout import NO_EDGES
 from mrpp_agents.bench.report.collect import DASH, Collected, ordered
 from mrpp_agents.bench.report.format import Footnotes, md_table
@@ -26,8 +26,9 @@ LOWER_IS_BETTER = frozenset(
 
 
 def subject_name(name: str) -> str:
-    """A subject (``geognn-h2-no-edges``) in the paper's words (``GeoGNN h2, no edges``)."""
-    model, hops, drop = _parse(name)
+    """A subject (``geognn-h2-no-edges``) in the paper's words (``GeoGNN h2, no edges``;
+    a DAgger run: ``GeoGNN h2, DAgger``)."""
+    model, hops, drop, dagger = _parse_all(name)
     base, _, variant = model.partition("-")
     if base in paper.PAPER_MODEL_NAMES and variant:  # a GeoGNN head variant: geognn-none
         text = f"{paper.PAPER_MODEL_NAMES[base]} ({variant})"
@@ -35,6 +36,8 @@ def subject_name(name: str) -> str:
         text = paper.PAPER_MODEL_NAMES.get(model, paper.PAPER_VARIANT_NAMES.get(model, model))
     if hops is not None:
         text += f" h{hops}"
+    if dagger:
+        return f"{text}, DAgger"
     return f"{text}, no edges" if drop else text
 
 

@@ -286,3 +286,15 @@ def test_main_cli(tmp_path, capsys):
     assert main([str(path)]) == 0
     assert (tmp_path / "tables.md").exists()
     assert "tables.md" in capsys.readouterr().out
+
+
+def test_subject_names_keep_what_distinguishes_them():
+    """A DAgger run and a run without edges never read as their BC / full-graph twin
+    (the closed-loop DAgger − BC rows once read "CNN h2 | CNN h2")."""
+    from mrpp_agents.bench.report.evidence import subject_name
+
+    assert subject_name("geognn-h2") == "GeoGNN h2"
+    assert subject_name("geognn-h2-no-edges") == "GeoGNN h2, no edges"
+    assert subject_name("cnn-h2-dagger") == "CNN h2, DAgger"
+    assert subject_name("geognn-none-h2") == "GeoGNN (none) h2"
+    assert subject_name("greedy-safe") == "greedy-safe"
