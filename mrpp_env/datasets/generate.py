@@ -48,22 +48,26 @@ Worker processes
     SIGKILL)`` (immediate, even inside a long compiled call), everywhere through a
     daemon thread that polls ``os.getppid()`` every :data:`mrpp_env.processes.PARENT_POLL_SECONDS`. A
     worker killed mid-shard leaves at most a temporary file, which the rerun deletes.
-Building blocks for other writers of the same format
-    (``mrpp_agents.dagger`` writes the states its policies visit with them):
-    :func:`policy_rollout` (the states of an episode of any team policy, with the env's
-    expert labels), :func:`snapshot_builder` + :func:`team_record` (one stored state),
-    :func:`write_snapshot_shard` / :func:`reuse_shard` (one shard and its manifest
-    entry; resume), :func:`open_dataset_folder` / :func:`finish_manifest` (the
+Modules
+    This one owns the plan (worlds → splits → shards, :func:`plan_shards`), the world
+    seeds (:func:`world_rng`), the shard jobs and their worker pool
+    (:func:`generate_dataset`). The building blocks, also used by other writers of the
+    same format (``mrpp_agents.dagger`` writes the states its policies visit with them)
+    and re-exported here: :mod:`mrpp_env.datasets.sources` (:func:`policy_rollout`, the
+    states of an episode of any team policy with the env's expert labels;
+    :func:`snapshot_builder` + :func:`team_record`, one stored state;
+    :func:`world_snapshots`) and :mod:`mrpp_env.datasets.writer`
+    (:func:`write_snapshot_shard` / :func:`reuse_shard`, one shard and its manifest
+    entry, resume; :func:`open_dataset_folder` / :func:`finish_manifest`, the
     manifest's lifecycle above).
 """
 
 from __future__ import annotations
 
-import json
 import multiprocessing as mp
 import os
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -72,25 +76,54 @@ import numpy as np
 
 from mrpp_env.config import EnvConfig
 from mrpp_env.datasets.families import DATASETS, dataset_config
-from mrpp_env.datasets.shards import (
-    FORMAT_VERSION,
-    ShardError,
-    file_sha256,
-    read_shard,
-    write_shard,
+from mrpp_env.datasets.shards import FORMAT_VERSION
+from mrpp_env.datasets.sources import (
+    SOURCES,
+    RolloutState,
+    policy_rollout,
+    rollout_record,
+    snapshot_builder,
+    team_record,
+    world_snapshots,
 )
-from mrpp_env.env import MRPPParallelEnv
-from mrpp_env.geometry import obstacle_segments, wall_segments
-from mrpp_env.observation import ObservationBuilder
-from mrpp_env.planner import expert_decisions
+from mrpp_env.datasets.writer import (
+    MANIFEST,
+    SPLITS,
+    finish_manifest,
+    open_dataset_folder,
+    reuse_shard,
+    shard_stats,
+    write_snapshot_shard,
+)
 from mrpp_env.processes import end_with_parent
-from mrpp_env.world import WorldGenerationError, generate_placement, generate_world_with_field
 
-SOURCES: tuple[str, ...] = ("snapshot", "rollout")
-SPLITS: tuple[str, ...] = ("train", "test", "val")
+__all__ = [
+    "DATASETS",
+    "MANIFEST",
+    "SOURCES",
+    "SPLITS",
+    "SPLIT_CYCLE",
+    "GenerationSummary",
+    "RolloutState",
+    "ShardTask",
+    "build_shard",
+    "finish_manifest",
+    "generate_dataset",
+    "open_dataset_folder",
+    "plan_shards",
+    "policy_rollout",
+    "reuse_shard",
+    "rollout_record",
+    "shard_stats",
+    "snapshot_builder",
+    "team_record",
+    "world_rng",
+    "world_snapshots",
+    "write_snapshot_shard",
+]
+
 SPLIT_CYCLE: tuple[str, ...] = ("train", "train", "train", "test", "val")
-MANIFEST = "manifest.json"
-"""How often a pool worker checks that its parent is still alive (the portable path)."""
+"""World ``w``'s split is ``SPLIT_CYCLE[w % 5]`` (module docstring, "Splits")."""
 
 
 @dataclass(frozen=True)
@@ -140,188 +173,6 @@ def world_rng(seed: int, dataset: str, world: int) -> np.random.Generator:
     return np.random.default_rng([seed, DATASETS[dataset].stream, world])
 
 
-def rollout_record(
-    config: EnvConfig,
-    builder: ObservationBuilder,
-    layout: Any,
-    field: Any,
-    state: Any,
-    step: int,
-) -> dict[str, np.ndarray]:
-    """:func:`team_record` of one state of :func:`policy_rollout` in world ``layout``
-    (its expert ``field``), with the expert's 9 action costs of every robot."""
-    _, _, costs = expert_decisions(
-        field, state.positions, np.arange(config.n_robots), layout.obstacles, config
-    )
-    return team_record(config, builder, layout.starts, state.positions, layout.goals,
-                       state.active, state.labels, state.distance, costs, step)  # fmt: skip
-
-
-def team_record(
-    config: EnvConfig,
-    builder: ObservationBuilder,
-    starts: np.ndarray,
-    positions: np.ndarray,
-    goals: np.ndarray,
-    active: np.ndarray,
-    labels: np.ndarray,
-    distance: np.ndarray,
-    costs: np.ndarray,
-    step: int,
-) -> dict[str, np.ndarray]:
-    """The arrays of one stored team state (the module's "Sample"), N robots.
-
-    Args:
-        config: the data set's env config.
-        builder: :func:`snapshot_builder` of the world (senses lidar and line of sight).
-        starts, positions, goals: (N, 2) metres.
-        active: (N,) bool live robots.
-        labels: (N,) expert actions; distance: (N,) metres; costs: (N, 9) metres.
-        step: env step of the state.
-
-    Rows of inactive robots hold zeros / -1 / nan.
-    """
-    n, rays = config.n_robots, config.lidar_rays
-    ids = np.flatnonzero(active)
-    lidar = np.zeros((n, rays), dtype=np.float32)
-    visible = np.zeros((n, n), dtype=bool)
-    lidar[ids], visible[ids] = builder.sense(positions, active, ids)
-    return {
-        "starts": np.asarray(starts, dtype=np.float64),
-        "positions": np.asarray(positions, dtype=np.float64),
-        "goals": np.asarray(goals, dtype=np.float64),
-        "active": np.asarray(active, dtype=bool),
-        "lidar": lidar,
-        "visible": visible,
-        "labels": np.where(active, labels, -1).astype(np.int8),
-        "distance": np.where(active, distance, np.nan).astype(np.float32),
-        "costs": np.where(active[:, None], costs, np.nan).astype(np.float32),
-        "step": np.int32(step),
-    }
-
-
-def world_snapshots(
-    config: EnvConfig, source: str, count: int, rng: np.random.Generator
-) -> tuple[np.ndarray, list[dict[str, np.ndarray]]]:
-    """The obstacles of one world and ``count`` snapshot records drawn from ``rng``.
-
-    A world on which a later snapshot's placement cannot be made (every goal reachable
-    from its start, :func:`mrpp_env.world.generate_placement`) is dropped and a new
-    world is drawn from the same ``rng`` (deterministic; walled-in regions make this
-    happen in cluttered families such as ``walls-*``), at most ``max_world_attempts``
-    times."""
-    for attempt in range(config.max_world_attempts):
-        layout, field = generate_world_with_field(config, rng)
-        try:
-            return _world_records(config, source, count, rng, layout, field)
-        except WorldGenerationError:
-            if attempt + 1 == config.max_world_attempts:
-                raise
-    raise AssertionError("unreachable")
-
-
-def snapshot_builder(config: EnvConfig, obstacles: np.ndarray) -> ObservationBuilder:
-    """The sensor model of a world with ``obstacles`` (M, 5), as the env builds it (so a
-    stored lidar re-assembles bit-exactly into the env's observations)."""
-    edges = obstacle_segments(obstacles)
-    return ObservationBuilder(
-        config, np.concatenate([edges, wall_segments(config.arena_size)]), edges
-    )
-
-
-def _world_records(config, source, count, rng, layout, field):
-    builder = snapshot_builder(config, layout.obstacles)
-    n = config.n_robots
-    everyone = np.ones(n, dtype=bool)
-    records = []
-    if source == "snapshot":
-        for k in range(count):
-            if k:
-                layout, field = generate_placement(config, layout.obstacles, rng)
-            labels, distance, costs = expert_decisions(
-                field, layout.starts, np.arange(n), layout.obstacles, config
-            )
-            records.append(
-                team_record(
-                    config,
-                    builder,
-                    layout.starts,
-                    layout.starts,
-                    layout.goals,
-                    everyone,
-                    labels,
-                    distance,
-                    costs,
-                    0,
-                )
-            )
-        return layout.obstacles, records
-    if source != "rollout":
-        raise ValueError(f"source must be one of {SOURCES}, got {source!r}")
-    states = list(policy_rollout(config, layout))
-    picks = np.sort(rng.choice(len(states), size=count, replace=len(states) < count))
-    for t in picks:
-        records.append(rollout_record(config, builder, layout, field, states[t], int(t)))
-    return layout.obstacles, records
-
-
-@dataclass(frozen=True)
-class RolloutState:
-    """One state of an episode that still has a live robot (state ``step`` = after
-    ``step`` team steps), as :func:`policy_rollout` yields it.
-
-    Attributes:
-        step: env step of the state.
-        positions: (N, 2) float64 metres.
-        active: (N,) bool live robots.
-        labels: (N,) int64 the env's expert labels (``infos[a]["expert_action"]``), -1
-            for finished robots.
-        distance: (N,) float64 geodesic distance to goal in metres, nan for finished
-            robots.
-        field: the world's distance field (the expert's; for the action costs).
-    """
-
-    step: int
-    positions: np.ndarray
-    active: np.ndarray
-    labels: np.ndarray
-    distance: np.ndarray
-    field: Any
-
-
-def policy_rollout(
-    config: EnvConfig, layout, policy: Callable[[dict, dict], dict] | None = None
-) -> Iterator[RolloutState]:
-    """Every state of one episode on ``layout`` that still has a live robot.
-
-    The env runs with expert labels on; each state is yielded *before* the team acts on
-    it. ``policy`` is a team policy ``policy(observations, infos) -> {agent: action}``
-    over the live agents (default: the expert, :func:`mrpp_env.episode.expert_policy`),
-    called once per state, after the state is yielded.
-    """
-    env = MRPPParallelEnv(config.replace(expert_labels=True))
-    observations, infos = env.reset(options={"layout": layout})
-    n = config.n_robots
-    while env.agents:
-        active = np.zeros(n, dtype=bool)
-        labels = np.full(n, -1, dtype=np.int64)
-        distance = np.full(n, np.nan)
-        for agent in env.agents:
-            i = env.possible_agents.index(agent)
-            active[i] = True
-            labels[i] = infos[agent]["expert_action"]
-            distance[i] = infos[agent]["distance_to_goal"]
-        yield RolloutState(
-            env.num_steps, env.positions, active, labels, distance, env.distance_field
-        )
-        live = env.agents
-        if policy is None:
-            actions = {a: infos[a]["expert_action"] for a in live}
-        else:
-            actions = policy({a: observations[a] for a in live}, {a: infos[a] for a in live})
-        observations, _, _, _, infos = env.step(actions)
-
-
 @dataclass(frozen=True)
 class _Job:
     task: ShardTask
@@ -364,96 +215,6 @@ def build_shard(job: _Job) -> dict[str, Any]:
     )
 
 
-def write_snapshot_shard(
-    path: str | os.PathLike,
-    config: EnvConfig,
-    split: str,
-    index: int,
-    worlds: Sequence[tuple[int, np.ndarray, list[dict[str, np.ndarray]]]],
-    meta: dict[str, Any],
-) -> dict[str, Any]:
-    """Write the snapshots of consecutive worlds as one shard (atomically) and return
-    its manifest entry.
-
-    Args:
-        path: the shard file (``{split}-{index:05d}.shard`` in the data set folder).
-        config: the data set's env config (for the statistics).
-        split, index: where the shard belongs (recorded in the entry).
-        worlds: per world, in order, ``(world id, obstacles (M, 5), records)`` with the
-            :func:`team_record` s of its snapshots (at least one in all; every world
-            must have the same M).
-        meta: the shard header's JSON ``meta`` (what a resume compares, see
-            :func:`reuse_shard`).
-
-    Returns:
-        ``{"file", "split", "index", "worlds", "snapshots", "bytes", "sha256",
-        "stats"}`` (``stats``: :func:`shard_stats`, dropped from the manifest by
-        :func:`finish_manifest`).
-    """
-    path = Path(path)
-    world_of, records = [], []
-    for row, (_, _, recs) in enumerate(worlds):
-        world_of += [row] * len(recs)
-        records += recs
-    if not records:
-        raise ValueError(f"{path}: a shard needs at least one snapshot")
-    arrays = {key: np.stack([r[key] for r in records]) for key in records[0]}
-    arrays["world_row"] = np.asarray(world_of, dtype=np.int32)
-    arrays["world_ids"] = np.asarray([w for w, _, _ in worlds], dtype=np.int64)
-    arrays["obstacles"] = np.stack([obstacles for _, obstacles, _ in worlds])
-    size = write_shard(path, arrays, meta)
-    return _entry(path, split, index, size, config, arrays)
-
-
-def _entry(
-    path: Path, split: str, index: int, size: int, config: EnvConfig, arrays: dict[str, np.ndarray]
-) -> dict[str, Any]:
-    return {
-        "file": path.name,
-        "split": split,
-        "index": index,
-        "worlds": arrays["world_ids"].tolist(),
-        "snapshots": int(len(arrays["labels"])),
-        "bytes": size,
-        "sha256": file_sha256(path),
-        "stats": shard_stats(config, arrays),
-    }
-
-
-def shard_stats(config: EnvConfig, arrays: dict[str, np.ndarray]) -> dict[str, list[int]]:
-    """Histograms of one shard: expert labels (9 bins) and live-neighbour counts per
-    live robot (0..N-1)."""
-    active = arrays["active"]
-    labels = arrays["labels"][active].astype(np.int64)
-    pos = arrays["positions"]
-    dist = np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1)
-    link = (dist < config.r_com) & active[:, :, None] & active[:, None, :]
-    link &= ~np.eye(config.n_robots, dtype=bool)[None]
-    degree = link.sum(axis=2)[active]
-    return {
-        "labels": np.bincount(labels, minlength=config.n_actions).tolist(),
-        "degree": np.bincount(degree, minlength=config.n_robots).tolist(),
-    }
-
-
-def reuse_shard(
-    path: str | os.PathLike, split: str, index: int, config: EnvConfig, meta: dict[str, Any]
-) -> dict[str, Any] | None:
-    """The manifest entry of the valid shard at ``path`` when its header's ``meta``
-    equals ``meta`` (a resume keeps it), else ``None`` (missing, damaged or written
-    with other parameters: it is to be regenerated)."""
-    path = Path(path)
-    if not path.exists():
-        return None
-    try:
-        arrays, stored = read_shard(path)
-    except ShardError:
-        return None
-    if stored != json.loads(json.dumps(meta)):
-        return None
-    return _entry(path, split, index, path.stat().st_size, config, arrays)
-
-
 def _reuse(job: _Job) -> dict[str, Any] | None:
     """The manifest entry of an existing valid shard for ``job``, else ``None``."""
     t = job.task
@@ -479,12 +240,6 @@ def _plan_record(
         "snapshots_per_shard": per_shard,
         "config": config.to_dict(),
     }
-
-
-def _write_json(path: Path, data: dict[str, Any]) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
-    os.replace(tmp, path)
 
 
 @dataclass(frozen=True)
@@ -521,78 +276,6 @@ class GenerationSummary:
             f"labels (0-7 directions, 8 stop) {labels}",
             f"mean neighbour degree {self.mean_degree:.2f}",
         ]
-
-
-def _refuse_orphan_shards(out: Path) -> None:
-    """Refuse ``out`` when it holds shard files but no manifest (see the module docs)."""
-    orphans = sorted(p.name for p in out.glob("*.shard"))
-    if orphans:
-        raise ValueError(
-            f"{out} holds {len(orphans)} shard file(s) ({orphans[0]}, ...) but no {MANIFEST}: "
-            "they belong to a data set whose manifest is gone, and generating here would "
-            "overwrite them. Use a new --out folder, or delete those .shard files to "
-            "regenerate in this one"
-        )
-
-
-def open_dataset_folder(out: str | os.PathLike, plan: dict[str, Any]) -> None:
-    """Start (or resume) writing a data set with manifest fields ``plan`` into ``out``.
-
-    Creates ``out``; refuses a folder whose manifest has another value for any key of
-    ``plan``, or that holds shards but no manifest (module docstring, "Storage"); writes
-    ``{**plan, "complete": false}`` and deletes temporary files a killed writer left.
-
-    Raises:
-        ValueError: naming the folder and the differing key; ShardError for a manifest
-            that is not JSON.
-    """
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    manifest_path = out / MANIFEST
-    if not manifest_path.exists():
-        _refuse_orphan_shards(out)
-    else:
-        try:
-            previous = json.loads(manifest_path.read_text())
-        except ValueError as error:
-            raise ShardError(f"{manifest_path}: not valid JSON ({error})") from error
-        for key, value in plan.items():
-            if json.loads(json.dumps(value)) != previous.get(key):
-                raise ValueError(
-                    f"{out} holds a data set with {key}={previous.get(key)!r}, not {value!r}: "
-                    "use another --out folder (or delete this one)"
-                )
-    _write_json(manifest_path, {**plan, "complete": False})
-    for stale in out.glob(".*.tmp-*"):
-        stale.unlink()
-
-
-def finish_manifest(
-    out: str | os.PathLike, plan: dict[str, Any], entries: Sequence[dict[str, Any]]
-) -> dict[str, Any]:
-    """Write the complete manifest of ``out``: ``plan``, per split its worlds / snapshots
-    / shards, the shard ``entries`` (in order, without their stats) and the label and
-    neighbour-degree histograms summed over them. Returns what was written."""
-    labels = np.sum([e["stats"]["labels"] for e in entries], axis=0).astype(int).tolist()
-    degree = np.sum([e["stats"]["degree"] for e in entries], axis=0)
-    splits = {
-        split: {
-            "worlds": sum(len(e["worlds"]) for e in entries if e["split"] == split),
-            "snapshots": sum(e["snapshots"] for e in entries if e["split"] == split),
-            "shards": sum(1 for e in entries if e["split"] == split),
-        }
-        for split in SPLITS
-    }
-    manifest = {
-        **plan,
-        "complete": True,
-        "splits": splits,
-        "shards": [{k: v for k, v in e.items() if k != "stats"} for e in entries],
-        "label_histogram": labels,
-        "degree_histogram": degree.astype(int).tolist(),
-    }
-    _write_json(Path(out) / MANIFEST, manifest)
-    return manifest
 
 
 def generate_dataset(
