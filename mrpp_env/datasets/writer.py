@@ -128,7 +128,8 @@ def _write_json(path: Path, data: dict[str, Any]) -> None:
 
 
 def _refuse_orphan_shards(out: Path) -> None:
-    """Refuse ``out`` when it holds shard files but no manifest (see the module docs)."""
+    """Refuse ``out`` when it holds shard files but no manifest
+    (:mod:`mrpp_env.datasets.generate`, "Storage")."""
     orphans = sorted(p.name for p in out.glob("*.shard"))
     if orphans:
         raise ValueError(
@@ -143,8 +144,9 @@ def open_dataset_folder(out: str | os.PathLike, plan: dict[str, Any]) -> None:
     """Start (or resume) writing a data set with manifest fields ``plan`` into ``out``.
 
     Creates ``out``; refuses a folder whose manifest has another value for any key of
-    ``plan``, or that holds shards but no manifest (module docstring, "Storage"); writes
-    ``{**plan, "complete": false}`` and deletes temporary files a killed writer left.
+    ``plan``, or that holds shards but no manifest (:mod:`mrpp_env.datasets.generate`,
+    "Storage"); writes ``{**plan, "complete": false}`` and deletes temporary files a
+    killed writer left.
 
     Raises:
         ValueError: naming the folder and the differing key; ShardError for a manifest

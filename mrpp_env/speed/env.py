@@ -44,6 +44,11 @@ library functions do not touch the caller's process. ``NUMBA_NUM_THREADS``,
 load, so the command-line wrappers (``benchmarks/env_speed.py``, the bench harness) set
 them to 1 first; the values found are recorded in ``details["meta"]["threads"]``.
 
+This module owns the settings, the targets, the figures and the command line; the timers
+(:func:`time_env`, :func:`time_lidar`, :func:`time_expert`, :func:`profile_env`,
+:func:`machine_meta`, :func:`pin_to_one_core`) are :mod:`mrpp_env.speed.timing`'s,
+re-exported here.
+
 Run ``python -m mrpp_env.speed [--steps 2000] [--json OUT]`` (env only, no torch), or
 ``python benchmarks/env_speed.py`` for the same plus the VMAS comparison.
 """
@@ -51,8 +56,6 @@ Run ``python -m mrpp_env.speed [--steps 2000] [--json OUT]`` (env only, no torch
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -60,14 +63,46 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from mrpp_env.config import EnvConfig
 from mrpp_env.speed.report import Figure, SpeedReport, Target, dumps_details
+from mrpp_env.speed.timing import (
+    THREAD_VARIABLES,
+    machine_meta,
+    pin_to_one_core,
+    profile_env,
+    time_env,
+    time_expert,
+    time_lidar,
+)
 from mrpp_env.validation import check_bool, check_int, check_int_tuple
 
-THREAD_VARIABLES: tuple[str, ...] = ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-"""Environment variables a single-core measurement sets to 1 before numba / numpy load."""
+__all__ = [
+    "LEGACY_TARGETS",
+    "SCALES",
+    "TARGET_EXPERT_MS",
+    "TARGET_LABELS_OFF",
+    "TARGET_LABELS_ON",
+    "TARGET_RESET_MS",
+    "TARGET_SCALING_RATIO",
+    "TARGET_VMAS_RATIO",
+    "THREAD_VARIABLES",
+    "EnvSpeedSettings",
+    "env_figures",
+    "env_parser",
+    "env_report",
+    "machine_meta",
+    "main",
+    "measure_env",
+    "pin_to_one_core",
+    "profile_env",
+    "run_env_cli",
+    "scale_config",
+    "settings_from_args",
+    "time_env",
+    "time_expert",
+    "time_lidar",
+]
+
 
 TARGET_LABELS_OFF = 3000.0  # env-steps/s
 TARGET_LABELS_ON = 1500.0  # env-steps/s
@@ -140,156 +175,6 @@ def scale_config(
         lidar_rays=settings.lidar_rays,
         local_map_size=settings.local_map_size,
     )
-
-
-def pin_to_one_core() -> int | None:
-    """Pin this process to one CPU (the lowest it may use); its id, ``None`` if unsupported."""
-    if not hasattr(os, "sched_setaffinity"):
-        return None
-    cpu = min(os.sched_getaffinity(0))
-    os.sched_setaffinity(0, {cpu})
-    return cpu
-
-
-def time_env(config: EnvConfig, steps: int, seed: int, resets: int = 3) -> dict[str, Any]:
-    """Time ``steps`` ``env.step`` calls with random actions (module docstring); when no
-    episode ends within them, ``resets`` extra resets are timed (the first reset is
-    timed too, as ``first_reset_ms``)."""
-    from mrpp_env.env import parallel_env
-
-    env = parallel_env(config=config)
-    t_first = time.perf_counter()
-    env.reset(seed=seed)
-    first_reset_ms = (time.perf_counter() - t_first) * 1e3
-    for i, agent in enumerate(env.possible_agents):
-        env.action_space(agent).seed(seed + i)
-    env.step({a: env.action_space(a).sample() for a in env.agents})  # numba warm-up
-    step_times: list[float] = []
-    reset_times: list[float] = []
-    agent_steps = episodes = 0
-    clock = time.perf_counter
-    for _ in range(steps):
-        if not env.agents:
-            episodes += 1
-            t0 = clock()
-            env.reset()
-            reset_times.append(clock() - t0)
-        actions = {a: env.action_space(a).sample() for a in env.agents}
-        agent_steps += len(actions)
-        t0 = clock()
-        env.step(actions)
-        step_times.append(clock() - t0)
-    if not reset_times:  # a short run: measure a few resets anyway
-        for _ in range(resets):
-            t0 = clock()
-            env.reset()
-            reset_times.append(clock() - t0)
-    env.close()
-    total = float(np.sum(step_times))
-    return {
-        "steps": steps,
-        "episodes_finished": episodes,
-        "step_time_s": total,
-        "env_steps_per_s": steps / total,
-        "agent_steps_per_s": agent_steps / total,
-        "ms_per_step": total / steps * 1e3,
-        "ms_per_step_median": float(np.median(step_times)) * 1e3,
-        "ms_per_step_p99": float(np.percentile(step_times, 99)) * 1e3,
-        "ms_per_step_max": float(np.max(step_times)) * 1e3,
-        "mean_live_agents": agent_steps / steps,
-        "reset_ms_mean": float(np.mean(reset_times or [first_reset_ms / 1e3])) * 1e3,
-        "resets_timed": len(reset_times),
-        "first_reset_ms": first_reset_ms,
-        "config": config.to_dict(),
-    }
-
-
-def time_lidar(config: EnvConfig, seed: int, calls: int, n_worlds: int = 5) -> dict[str, Any]:
-    """Time ``lidar_scan`` of all robots at the starts of ``n_worlds`` generated worlds."""
-    from mrpp_env.geometry import obstacle_segments, wall_segments
-    from mrpp_env.lidar import lidar_scan
-    from mrpp_env.world import generate_world
-
-    rng = np.random.default_rng(seed)
-    scenes = []
-    for _ in range(n_worlds):
-        layout = generate_world(config, rng)
-        segments = np.concatenate(
-            [obstacle_segments(layout.obstacles), wall_segments(config.arena_size)]
-        )
-        scenes.append((np.asarray(layout.starts, dtype=np.float64), segments))
-    ids = np.arange(config.n_robots)
-    args = (config.robot_radius,)
-    lidar_scan(ids, scenes[0][0], *args, scenes[0][1], config.lidar_rays, config.lidar_range)
-    t0 = time.perf_counter()
-    for k in range(calls):
-        discs, segs = scenes[k % n_worlds]
-        lidar_scan(ids, discs, *args, segs, config.lidar_rays, config.lidar_range)
-    elapsed = time.perf_counter() - t0
-    return {
-        "calls": calls,
-        "worlds": n_worlds,
-        "robots_per_call": int(len(ids)),
-        "calls_per_s": calls / elapsed,
-        "ms_per_call": elapsed / calls * 1e3,
-    }
-
-
-def time_expert(config: EnvConfig, seed: int, n_worlds: int) -> dict[str, Any]:
-    """Time ``build_distance_field`` on ``n_worlds`` worlds (and ``generate_world``)."""
-    from mrpp_env.planner import build_distance_field
-    from mrpp_env.world import generate_world
-
-    rng = np.random.default_rng(seed)
-    gen_times, layouts = [], []
-    for _ in range(n_worlds):
-        t0 = time.perf_counter()
-        layouts.append(generate_world(config, rng))
-        gen_times.append(time.perf_counter() - t0)
-    build_distance_field(config, layouts[0].obstacles, layouts[0].goals)  # warm-up
-    times = []
-    for layout in layouts:
-        t0 = time.perf_counter()
-        build_distance_field(config, layout.obstacles, layout.goals)
-        times.append(time.perf_counter() - t0)
-    ms = np.array(times) * 1e3
-    return {
-        "worlds": n_worlds,
-        "planner": config.planner,
-        "build_ms_mean": float(ms.mean()),
-        "build_ms_min": float(ms.min()),
-        "build_ms_max": float(ms.max()),
-        "world_gen_ms_mean": float(np.mean(gen_times) * 1e3),
-    }
-
-
-def machine_meta() -> dict[str, Any]:
-    """Versions and machine of this process (for a benchmark's details)."""
-    import numba
-    import pymunk
-
-    import mrpp_env
-
-    meta = {
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "numba": numba.__version__,
-        "pymunk": pymunk.version,
-        "mrpp_env": mrpp_env.__version__,
-        "processor": platform.processor() or platform.machine(),
-        "platform": platform.platform(),
-        "cpus": os.cpu_count(),
-        "timestamp": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        "threads": {v: os.environ.get(v) for v in THREAD_VARIABLES},
-    }
-    try:
-        with open("/proc/cpuinfo") as f:
-            model = next((ln.split(":", 1)[1].strip() for ln in f if "model name" in ln), None)
-        if model:
-            meta["processor"] = model
-    except OSError:
-        pass
-    return meta
 
 
 def measure_env(
@@ -425,34 +310,6 @@ def env_report(details: dict[str, Any]) -> SpeedReport:
     if skipped:
         notes.append(f"VMAS comparison skipped: {skipped}")
     return SpeedReport("env", env_figures(details), dumps_details(details), tuple(notes))
-
-
-def profile_env(config: EnvConfig, steps: int, seed: int, top: int = 20) -> None:
-    """cProfile ``steps`` random-action env steps (resets included) and print the top
-    functions by own time: which part of a step dominates."""
-    import cProfile
-    import pstats
-
-    from mrpp_env.env import parallel_env
-
-    env = parallel_env(config=config)
-    env.reset(seed=seed)
-    for i, agent in enumerate(env.possible_agents):
-        env.action_space(agent).seed(seed + i)
-
-    def run() -> None:
-        for _ in range(steps):
-            if not env.agents:
-                env.reset()
-            env.step({a: env.action_space(a).sample() for a in env.agents})
-
-    profiler = cProfile.Profile()
-    profiler.runcall(run)
-    print(
-        f"\ncProfile: {steps} steps, {config.n_obstacles} obstacles, "
-        f"expert_labels={config.expert_labels} (profiling inflates Python-heavy parts)"
-    )
-    pstats.Stats(profiler, stream=sys.stdout).sort_stats("tottime").print_stats(top)
 
 
 # ----------------------------------------------------------------------------- command line

@@ -1,0 +1,202 @@
+"""The timers of the env benchmark (no torch), each on one config in this process.
+
+:func:`time_env` (``env.step`` with random actions, and resets), :func:`time_lidar`
+(``lidar_scan`` of a team), :func:`time_expert` (the expert's distance-field build),
+:func:`profile_env` (cProfile of env steps); :func:`machine_meta` (versions and machine
+for a report) and :func:`pin_to_one_core` / :data:`THREAD_VARIABLES` (single-core
+measurement). What each figure means, the targets and the command line:
+:mod:`mrpp_env.speed.env`.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from mrpp_env.config import EnvConfig
+
+THREAD_VARIABLES: tuple[str, ...] = ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+"""Environment variables a single-core measurement sets to 1 before numba / numpy load."""
+
+
+def pin_to_one_core() -> int | None:
+    """Pin this process to one CPU (the lowest it may use); its id, ``None`` if unsupported."""
+    if not hasattr(os, "sched_setaffinity"):
+        return None
+    cpu = min(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {cpu})
+    return cpu
+
+
+def time_env(config: EnvConfig, steps: int, seed: int, resets: int = 3) -> dict[str, Any]:
+    """Time ``steps`` ``env.step`` calls with random actions (what is timed:
+    :mod:`mrpp_env.speed.env`); when no episode ends within them, ``resets`` extra
+    resets are timed (the first reset is timed too, as ``first_reset_ms``)."""
+    from mrpp_env.env import parallel_env
+
+    env = parallel_env(config=config)
+    t_first = time.perf_counter()
+    env.reset(seed=seed)
+    first_reset_ms = (time.perf_counter() - t_first) * 1e3
+    for i, agent in enumerate(env.possible_agents):
+        env.action_space(agent).seed(seed + i)
+    env.step({a: env.action_space(a).sample() for a in env.agents})  # numba warm-up
+    step_times: list[float] = []
+    reset_times: list[float] = []
+    agent_steps = episodes = 0
+    clock = time.perf_counter
+    for _ in range(steps):
+        if not env.agents:
+            episodes += 1
+            t0 = clock()
+            env.reset()
+            reset_times.append(clock() - t0)
+        actions = {a: env.action_space(a).sample() for a in env.agents}
+        agent_steps += len(actions)
+        t0 = clock()
+        env.step(actions)
+        step_times.append(clock() - t0)
+    if not reset_times:  # a short run: measure a few resets anyway
+        for _ in range(resets):
+            t0 = clock()
+            env.reset()
+            reset_times.append(clock() - t0)
+    env.close()
+    total = float(np.sum(step_times))
+    return {
+        "steps": steps,
+        "episodes_finished": episodes,
+        "step_time_s": total,
+        "env_steps_per_s": steps / total,
+        "agent_steps_per_s": agent_steps / total,
+        "ms_per_step": total / steps * 1e3,
+        "ms_per_step_median": float(np.median(step_times)) * 1e3,
+        "ms_per_step_p99": float(np.percentile(step_times, 99)) * 1e3,
+        "ms_per_step_max": float(np.max(step_times)) * 1e3,
+        "mean_live_agents": agent_steps / steps,
+        "reset_ms_mean": float(np.mean(reset_times or [first_reset_ms / 1e3])) * 1e3,
+        "resets_timed": len(reset_times),
+        "first_reset_ms": first_reset_ms,
+        "config": config.to_dict(),
+    }
+
+
+def time_lidar(config: EnvConfig, seed: int, calls: int, n_worlds: int = 5) -> dict[str, Any]:
+    """Time ``lidar_scan`` of all robots at the starts of ``n_worlds`` generated worlds."""
+    from mrpp_env.geometry import obstacle_segments, wall_segments
+    from mrpp_env.lidar import lidar_scan
+    from mrpp_env.world import generate_world
+
+    rng = np.random.default_rng(seed)
+    scenes = []
+    for _ in range(n_worlds):
+        layout = generate_world(config, rng)
+        segments = np.concatenate(
+            [obstacle_segments(layout.obstacles), wall_segments(config.arena_size)]
+        )
+        scenes.append((np.asarray(layout.starts, dtype=np.float64), segments))
+    ids = np.arange(config.n_robots)
+    args = (config.robot_radius,)
+    lidar_scan(ids, scenes[0][0], *args, scenes[0][1], config.lidar_rays, config.lidar_range)
+    t0 = time.perf_counter()
+    for k in range(calls):
+        discs, segs = scenes[k % n_worlds]
+        lidar_scan(ids, discs, *args, segs, config.lidar_rays, config.lidar_range)
+    elapsed = time.perf_counter() - t0
+    return {
+        "calls": calls,
+        "worlds": n_worlds,
+        "robots_per_call": int(len(ids)),
+        "calls_per_s": calls / elapsed,
+        "ms_per_call": elapsed / calls * 1e3,
+    }
+
+
+def time_expert(config: EnvConfig, seed: int, n_worlds: int) -> dict[str, Any]:
+    """Time ``build_distance_field`` on ``n_worlds`` worlds (and ``generate_world``)."""
+    from mrpp_env.planner import build_distance_field
+    from mrpp_env.world import generate_world
+
+    rng = np.random.default_rng(seed)
+    gen_times, layouts = [], []
+    for _ in range(n_worlds):
+        t0 = time.perf_counter()
+        layouts.append(generate_world(config, rng))
+        gen_times.append(time.perf_counter() - t0)
+    build_distance_field(config, layouts[0].obstacles, layouts[0].goals)  # warm-up
+    times = []
+    for layout in layouts:
+        t0 = time.perf_counter()
+        build_distance_field(config, layout.obstacles, layout.goals)
+        times.append(time.perf_counter() - t0)
+    ms = np.array(times) * 1e3
+    return {
+        "worlds": n_worlds,
+        "planner": config.planner,
+        "build_ms_mean": float(ms.mean()),
+        "build_ms_min": float(ms.min()),
+        "build_ms_max": float(ms.max()),
+        "world_gen_ms_mean": float(np.mean(gen_times) * 1e3),
+    }
+
+
+def machine_meta() -> dict[str, Any]:
+    """Versions and machine of this process (for a benchmark's details)."""
+    import numba
+    import pymunk
+
+    import mrpp_env
+
+    meta = {
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+        "pymunk": pymunk.version,
+        "mrpp_env": mrpp_env.__version__,
+        "processor": platform.processor() or platform.machine(),
+        "platform": platform.platform(),
+        "cpus": os.cpu_count(),
+        "timestamp": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "threads": {v: os.environ.get(v) for v in THREAD_VARIABLES},
+    }
+    try:
+        with open("/proc/cpuinfo") as f:
+            model = next((ln.split(":", 1)[1].strip() for ln in f if "model name" in ln), None)
+        if model:
+            meta["processor"] = model
+    except OSError:
+        pass
+    return meta
+
+
+def profile_env(config: EnvConfig, steps: int, seed: int, top: int = 20) -> None:
+    """cProfile ``steps`` random-action env steps (resets included) and print the top
+    functions by own time: which part of a step dominates."""
+    import cProfile
+    import pstats
+
+    from mrpp_env.env import parallel_env
+
+    env = parallel_env(config=config)
+    env.reset(seed=seed)
+    for i, agent in enumerate(env.possible_agents):
+        env.action_space(agent).seed(seed + i)
+
+    def run() -> None:
+        for _ in range(steps):
+            if not env.agents:
+                env.reset()
+            env.step({a: env.action_space(a).sample() for a in env.agents})
+
+    profiler = cProfile.Profile()
+    profiler.runcall(run)
+    print(
+        f"\ncProfile: {steps} steps, {config.n_obstacles} obstacles, "
+        f"expert_labels={config.expert_labels} (profiling inflates Python-heavy parts)"
+    )
+    pstats.Stats(profiler, stream=sys.stdout).sort_stats("tottime").print_stats(top)
