@@ -53,294 +53,64 @@ Progress
     seconds; its ETA is the remaining maps at the rate observed so far (every map
     counts ``max_cycles`` steps, so early finishes do not inflate it). The postfix shows
     the maps done, their success rate and the wall time per team step.
+
+Modules
+    This one owns :func:`evaluate` and :class:`EvaluationResult`; the worlds and the
+    in-process episode loop are :mod:`mrpp_agents.eval_worlds`, the worker pool and the
+    progress bar :mod:`mrpp_agents.eval_workers` (their names are re-exported here).
 """
 
 from __future__ import annotations
 
-import contextlib
 import json
-import multiprocessing as mp
 import os
 import pickle
-import queue as queue_module
-import sys
-import time
 import warnings
-from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 import mrpp_env
-from mrpp_agents.policy import ExpertPolicy, Policy
+from mrpp_agents.eval_workers import (
+    BLOCK_MAPS,
+    Block,
+    PolicyTransferError,
+    Progress,
+    run_pool,
+)
+from mrpp_agents.eval_worlds import (
+    EVAL_STREAM,
+    EXPERT_NOTE,
+    build_policy,
+    evaluation_layouts,
+    run_on_layouts,
+    torch_threads,
+    wrap_safety,
+)
+from mrpp_agents.policy import Policy
 from mrpp_agents.registry import PolicySpec, check_device, resolve_policy
-from mrpp_agents.safety import SafeSequentialPolicy
 from mrpp_env.config import MAP_TYPES
 from mrpp_env.metrics import EpisodeRecord, summarize
-from mrpp_env.processes import end_with_parent
 from mrpp_env.validation import check_bool, check_choice, check_int
 
-EVAL_STREAM = 100
-"""Second entropy word of every evaluation world's generator (data sets use 0..3)."""
-
-BLOCK_MAPS = 25
-"""Most maps one worker runs per task (the policy is built once per block)."""
-
-EXPERT_NOTE = (
-    "the expert is never wrapped by the safety layer: it is the reference row (as in the "
-    "paper) and plans without its teammates, so its collisions are counted as they happen"
-)
+__all__ = [
+    "BLOCK_MAPS",
+    "EVAL_STREAM",
+    "EXPERT_NOTE",
+    "EvaluationResult",
+    "PolicyTransferError",
+    "build_policy",
+    "evaluate",
+    "evaluation_layouts",
+    "run_on_layouts",
+    "torch_threads",
+    "wrap_safety",
+]
 
 _OWNER = "evaluate"
 
-
-def evaluation_layouts(
-    config: mrpp_env.EnvConfig, maps: int, seed: int = 0, first: int = 0
-) -> list[mrpp_env.WorldLayout]:
-    """Worlds ``first .. first+maps-1`` of the evaluation with ``seed``."""
-    return [
-        mrpp_env.generate_world(config, np.random.default_rng([seed, EVAL_STREAM, m]))
-        for m in range(first, first + maps)
-    ]
-
-
-def wrap_safety(
-    policy: Policy, config: mrpp_env.EnvConfig, safety: bool
-) -> tuple[Policy, bool, str | None]:
-    """``(policy to run, safety layer applied, note)`` for ``policy`` (see module docs)."""
-    if not safety:
-        return policy, False, None
-    if isinstance(policy, ExpertPolicy):
-        return policy, False, EXPERT_NOTE
-    if isinstance(policy, SafeSequentialPolicy):
-        return policy, True, None
-    return SafeSequentialPolicy(policy, config), True, None
-
-
-def build_policy(
-    spec: PolicySpec, config: mrpp_env.EnvConfig, safety: bool = True, device: str = "cpu"
-) -> Policy:
-    """The policy named by ``spec`` (:func:`~mrpp_agents.registry.resolve_policy`), inside
-    the safety layer when ``safety`` (never the expert)."""
-    return wrap_safety(resolve_policy(spec, config, device), config, safety)[0]
-
-
-@contextlib.contextmanager
-def torch_threads(threads: int | None) -> Iterator[None]:
-    """Run the block with ``torch.set_num_threads(threads)`` (restored afterwards).
-
-    Does nothing when ``threads`` is None or torch was never imported (a numpy policy).
-    """
-    torch = sys.modules.get("torch")
-    if threads is None or torch is None:
-        yield
-        return
-    before = torch.get_num_threads()
-    torch.set_num_threads(threads)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
-
-
-class _Counted:
-    """Team-policy wrapper that reports every executed team step to ``on_step``."""
-
-    def __init__(self, policy: Policy, on_step: Callable[[], None]) -> None:
-        self.policy = policy
-        self.on_step = on_step
-
-    def __call__(self, observations, infos):
-        actions = self.policy(observations, infos)
-        self.on_step()
-        return actions
-
-
-def run_on_layouts(
-    policy: Policy,
-    config: mrpp_env.EnvConfig,
-    layouts: list[mrpp_env.WorldLayout],
-    on_step: Callable[[], None] | None = None,
-    on_episode: Callable[[EpisodeRecord], None] | None = None,
-) -> list[EpisodeRecord]:
-    """One episode of ``policy`` (reset before each) per world, in order, in this process.
-
-    ``on_step()`` is called after every team step and ``on_episode(record)`` after every
-    episode (progress reporting; both optional).
-    """
-    env = mrpp_env.parallel_env(config)
-    runner = policy if on_step is None else _Counted(policy, on_step)
-    records = []
-    for layout in layouts:
-        policy.reset()
-        record = mrpp_env.run_episode(env, runner, options={"layout": layout}).record
-        records.append(record)
-        if on_episode is not None:
-            on_episode(record)
-    return records
-
-
-# ------------------------------------------------------------------ worker processes
-
-
-class PolicyTransferError(RuntimeError):
-    """A policy object could not be sent to (unpickled in) a worker process."""
-
-
-@dataclass(frozen=True)
-class _Block:
-    index: int
-    spec: str | None  # a named policy, rebuilt in the worker
-    payload: bytes | None  # or a pickled policy object
-    config: mrpp_env.EnvConfig
-    seed: int
-    first: int
-    count: int
-    safety: bool
-    device: str
-
-
-_QUEUE: Any = None  # the worker's progress queue (set by _init_worker)
-_REPORT_EVERY_S = 0.25
-
-
-def _init_worker(parent: int, progress_queue: Any, threads: int | None) -> None:
-    """Pool initializer: end with the parent process (``mrpp_env.processes``), keep the
-    progress queue, set torch's threads."""
-    global _QUEUE
-    end_with_parent(parent)
-    _QUEUE = progress_queue
-    if threads is not None:
-        import torch
-
-        torch.set_num_threads(threads)
-
-
-def _block_policy(block: _Block) -> Policy:
-    if block.spec is not None:
-        policy = resolve_policy(block.spec, block.config, block.device)
-    else:
-        try:
-            policy = pickle.loads(block.payload)
-        except Exception as error:
-            raise PolicyTransferError(
-                f"a worker process could not unpickle the policy ({type(error).__name__}: {error})"
-            ) from None
-    return wrap_safety(policy, block.config, block.safety)[0]
-
-
-def _run_block(block: _Block) -> list[EpisodeRecord]:
-    policy = _block_policy(block)
-    layouts = evaluation_layouts(block.config, block.count, block.seed, block.first)
-    pending = [0, time.monotonic()]
-
-    def flush() -> None:
-        if pending[0] and _QUEUE is not None:
-            _QUEUE.put(("steps", pending[0]))
-        pending[0], pending[1] = 0, time.monotonic()
-
-    def on_step() -> None:
-        pending[0] += 1
-        if time.monotonic() - pending[1] >= _REPORT_EVERY_S:
-            flush()
-
-    def on_episode(record: EpisodeRecord) -> None:
-        flush()
-        if _QUEUE is not None:
-            _QUEUE.put(("episode", record))
-
-    return run_on_layouts(policy, block.config, layouts, on_step, on_episode)
-
-
-# ------------------------------------------------------------------------- progress
-
-
-class _Progress:
-    """The evaluation's bar: fractional maps, advanced per team step (see module docs)."""
-
-    def __init__(
-        self, maps: int, max_cycles: int, label: str, enabled: bool, file: Any = None
-    ) -> None:
-        from tqdm.auto import tqdm
-
-        self.max_cycles = max_cycles
-        self.bar = tqdm(
-            total=maps,
-            desc=f"evaluate {label}",
-            unit="map",
-            disable=not enabled,
-            file=file,
-            bar_format="{l_bar}{bar}| {n:.1f}/{total_fmt} maps [{elapsed}<{remaining}{postfix}]",
-        )
-        self.steps = 0  # team steps of this map so far, per map not yet finished
-        self.done: list[EpisodeRecord] = []
-        self.started: float | None = None  # at the first step: excludes start-up time
-        self.total_steps = 0
-
-    def step(self, count: int = 1) -> None:
-        if self.started is None:
-            self.started = time.perf_counter()
-        self.total_steps += count
-        self.bar.update(count / self.max_cycles)
-
-    def episode(self, record: EpisodeRecord) -> None:
-        self.done.append(record)
-        self.bar.update((self.max_cycles - record.steps) / self.max_cycles)
-        reached = np.concatenate([r.reached for r in self.done])
-        started = self.started or time.perf_counter()
-        ms = 1e3 * (time.perf_counter() - started) / max(1, self.total_steps)
-        self.bar.set_postfix_str(
-            f"done={len(self.done)} sr={reached.mean():.3f} ms/step={ms:.0f}", refresh=False
-        )
-
-    def complete(self) -> None:
-        """Every map is done (worker messages may still be in flight): show the total."""
-        self.bar.n = self.bar.total
-        self.bar.refresh()
-
-    def close(self) -> None:
-        self.bar.close()
-
-
-def _run_pool(blocks, workers: int, threads, progress: _Progress) -> list[EpisodeRecord]:
-    # spawn, not fork: a forked child of a process that has used torch's thread pool can
-    # deadlock in its first torch op
-    ctx = mp.get_context("spawn")
-    progress_queue = ctx.Queue()
-    pool = ctx.Pool(
-        workers, initializer=_init_worker, initargs=(os.getpid(), progress_queue, threads)
-    )
-    try:
-        tasks = [pool.apply_async(_run_block, (b,)) for b in blocks]
-
-        def drain(timeout: float) -> None:
-            try:
-                while True:
-                    kind, value = progress_queue.get(timeout=timeout)
-                    timeout = 0.0
-                    if kind == "steps":
-                        progress.step(value)
-                    else:
-                        progress.episode(value)
-            except queue_module.Empty:
-                pass
-
-        while not all(t.ready() for t in tasks):
-            drain(0.2)
-            for t in tasks:
-                if t.ready() and not t.successful():
-                    t.get()  # re-raises the worker's exception here
-        records = [r for t in tasks for r in t.get()]
-        drain(0.05)
-        return records
-    finally:
-        pool.terminate()
-        pool.join()
-
-
-# --------------------------------------------------------------------------- result
+_Progress = Progress
+"""The bar's former private name here (``tests/mrpp_agents/test_evaluate.py`` imports it)."""
 
 
 @dataclass(frozen=True)
@@ -476,15 +246,15 @@ def evaluate(
             warnings.warn(notes[-1], RuntimeWarning, stacklevel=2)
     size = max(1, min(BLOCK_MAPS, -(-maps // max(1, used))))
     blocks = [
-        _Block(k, spec, payload, config, seed, first, min(size, maps - first), safety, device)
+        Block(k, spec, payload, config, seed, first, min(size, maps - first), safety, device)
         for k, first in enumerate(range(0, maps, size))
     ]
-    bar = _Progress(maps, config.max_cycles, label, progress)
+    bar = Progress(maps, config.max_cycles, label, progress)
     try:
         records = None
         if used > 1 and len(blocks) > 1:
             try:
-                records = _run_pool(blocks, used, threads, bar)
+                records = run_pool(blocks, used, threads, bar)
             except PolicyTransferError as error:
                 used = 1
                 notes.append(_fallback_note(error))

@@ -1,0 +1,118 @@
+"""The evaluation worlds and the episode loop of one process.
+
+:func:`evaluation_layouts` (map ``m`` of seed ``s``, never a training world),
+:func:`wrap_safety` / :func:`build_policy` (the safety layer, never around the expert),
+:func:`torch_threads` (torch's threads for a block) and :func:`run_on_layouts` (one
+episode per world, with per-step and per-episode callbacks). The choices are documented
+in :mod:`mrpp_agents.evaluate`, which re-exports these names; the worker processes that
+run them in parallel: :mod:`mrpp_agents.eval_workers`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+from collections.abc import Callable, Iterator
+
+import numpy as np
+
+import mrpp_env
+from mrpp_agents.policy import ExpertPolicy, Policy
+from mrpp_agents.registry import PolicySpec, resolve_policy
+from mrpp_agents.safety import SafeSequentialPolicy
+from mrpp_env.metrics import EpisodeRecord
+
+EVAL_STREAM = 100
+"""Second entropy word of every evaluation world's generator (data sets use 0..3)."""
+
+EXPERT_NOTE = (
+    "the expert is never wrapped by the safety layer: it is the reference row (as in the "
+    "paper) and plans without its teammates, so its collisions are counted as they happen"
+)
+
+
+def evaluation_layouts(
+    config: mrpp_env.EnvConfig, maps: int, seed: int = 0, first: int = 0
+) -> list[mrpp_env.WorldLayout]:
+    """Worlds ``first .. first+maps-1`` of the evaluation with ``seed``."""
+    return [
+        mrpp_env.generate_world(config, np.random.default_rng([seed, EVAL_STREAM, m]))
+        for m in range(first, first + maps)
+    ]
+
+
+def wrap_safety(
+    policy: Policy, config: mrpp_env.EnvConfig, safety: bool
+) -> tuple[Policy, bool, str | None]:
+    """``(policy to run, safety layer applied, note)`` for ``policy``
+    (:mod:`mrpp_agents.evaluate`, "Safety layer")."""
+    if not safety:
+        return policy, False, None
+    if isinstance(policy, ExpertPolicy):
+        return policy, False, EXPERT_NOTE
+    if isinstance(policy, SafeSequentialPolicy):
+        return policy, True, None
+    return SafeSequentialPolicy(policy, config), True, None
+
+
+def build_policy(
+    spec: PolicySpec, config: mrpp_env.EnvConfig, safety: bool = True, device: str = "cpu"
+) -> Policy:
+    """The policy named by ``spec`` (:func:`~mrpp_agents.registry.resolve_policy`), inside
+    the safety layer when ``safety`` (never the expert)."""
+    return wrap_safety(resolve_policy(spec, config, device), config, safety)[0]
+
+
+@contextlib.contextmanager
+def torch_threads(threads: int | None) -> Iterator[None]:
+    """Run the block with ``torch.set_num_threads(threads)`` (restored afterwards).
+
+    Does nothing when ``threads`` is None or torch was never imported (a numpy policy).
+    """
+    torch = sys.modules.get("torch")
+    if threads is None or torch is None:
+        yield
+        return
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+class _Counted:
+    """Team-policy wrapper that reports every executed team step to ``on_step``."""
+
+    def __init__(self, policy: Policy, on_step: Callable[[], None]) -> None:
+        self.policy = policy
+        self.on_step = on_step
+
+    def __call__(self, observations, infos):
+        actions = self.policy(observations, infos)
+        self.on_step()
+        return actions
+
+
+def run_on_layouts(
+    policy: Policy,
+    config: mrpp_env.EnvConfig,
+    layouts: list[mrpp_env.WorldLayout],
+    on_step: Callable[[], None] | None = None,
+    on_episode: Callable[[EpisodeRecord], None] | None = None,
+) -> list[EpisodeRecord]:
+    """One episode of ``policy`` (reset before each) per world, in order, in this process.
+
+    ``on_step()`` is called after every team step and ``on_episode(record)`` after every
+    episode (progress reporting; both optional).
+    """
+    env = mrpp_env.parallel_env(config)
+    runner = policy if on_step is None else _Counted(policy, on_step)
+    records = []
+    for layout in layouts:
+        policy.reset()
+        record = mrpp_env.run_episode(env, runner, options={"layout": layout}).record
+        records.append(record)
+        if on_episode is not None:
+            on_episode(record)
+    return records
