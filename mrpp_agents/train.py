@@ -112,7 +112,8 @@ __all__ = [
     "train_epoch",
 ]
 
-# Former private names of this module that tests and benchmarks import.
+# Former private names of this module, still imported from here by
+# tests/mrpp_agents/test_train_speed.py and benchmarks/dagger_gain.py.
 _forward = forward
 _epoch_batches = epoch_batches
 _EpochLoader = EpochLoader

@@ -1,7 +1,8 @@
-"""Expert data sets: the registry (:mod:`.families`), generation (:mod:`.generate`),
-storage (:mod:`.shards`), reading (:mod:`.reader`), statistics (:mod:`.stats`) and the
-information ceiling (:mod:`.ceiling`). Numpy only; the torch ``Dataset`` is
-:mod:`mrpp_agents.data`."""
+"""Expert data sets: the registry (:mod:`.families`), generation (:mod:`.generate`: the
+plan and the worker pool; :mod:`.sources`: the snapshot and rollout records;
+:mod:`.writer`: shards and the manifest), storage (:mod:`.shards`), reading
+(:mod:`.reader`), statistics (:mod:`.stats`) and the information ceiling
+(:mod:`.ceiling`). Numpy only; the torch ``Dataset`` is :mod:`mrpp_agents.data`."""
 
 from mrpp_env.datasets.families import (
     DATASETS,

@@ -7,7 +7,8 @@
   ``details``, every measured number (seeds, counts, configs, versions) as JSON text. A
   missed target is a measurement, reported as "not met": no benchmark exits non-zero
   for it.
-* :mod:`.env` — the env benchmark (``python -m mrpp_env.speed``).
+* :mod:`.env` — the env benchmark (``python -m mrpp_env.speed``): settings, targets,
+  figures, command line; its timers are :mod:`.timing`'s.
 """
 
 from mrpp_env.speed.env import (
