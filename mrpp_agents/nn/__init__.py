@@ -7,7 +7,9 @@ Pieces
     :mod:`.encoder`
         :class:`MiniVGGEncoder`, :class:`ActionMapper` (shared by every policy).
     :mod:`.layers`
-        :class:`SAGELayer`, :class:`MAGATLayer`, :class:`GGNNLayer`, :class:`GeoGNNLayer`.
+        :class:`SAGELayer`, :class:`MAGATLayer`, :class:`GGNNLayer`, :class:`GeoGNNLayer`
+        (re-exported from :mod:`.geognn_layer`); the contract they share,
+        :class:`InteractionLayer` and :data:`INITS`, is :mod:`.interaction`'s.
     :mod:`.basis`
         :class:`BesselBasis`, :class:`SphericalBasis`, :class:`GaussianBasis`,
         :class:`Envelope`, :func:`spherical_jn`, :func:`spherical_jn_zeros`.

@@ -75,6 +75,10 @@ MOVED: dict[str, dict[str, tuple[str, ...]]] = {
             "tensorboard_writer",
         ),
     },
+    "mrpp_agents.nn.layers": {
+        "mrpp_agents.nn.interaction": ("INITS", "InteractionLayer"),
+        "mrpp_agents.nn.geognn_layer": ("EDGE_BASES", "GeoGNNLayer"),
+    },
 }
 """Original module -> new home -> the names that moved there."""
 
