@@ -76,6 +76,9 @@ MOVED: dict[str, dict[str, tuple[str, ...]]] = {
             "tensorboard_writer",
         ),
     },
+    "mrpp_agents.cli": {
+        "mrpp_agents.cli_runs": ("DAGGER_FLAGS", "FINETUNE_FLAGS", "TRAIN_FLAGS"),
+    },
     "mrpp_agents.nn.layers": {
         "mrpp_agents.nn.interaction": ("INITS", "InteractionLayer"),
         "mrpp_agents.nn.geognn_layer": ("EDGE_BASES", "GeoGNNLayer"),
