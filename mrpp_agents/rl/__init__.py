@@ -10,7 +10,8 @@
   :func:`finetune`, ``advantages="robot"``).
 * :mod:`mrpp_agents.rl.finetune` — :func:`finetune` (PPO from a BC run directory, with
   closed-loop validation, best checkpoint, TensorBoard, resume); ``mrpp finetune`` on
-  the command line.
+  the command line. Its validation and run bookkeeping (with the SB3 callbacks) are
+  :mod:`mrpp_agents.rl.validation`.
 
 Needs ``pip install 'mrpp-geognn[rl]'`` (stable-baselines3).
 """

@@ -72,29 +72,28 @@ Choices (the issue leaves them open):
   run continues from the saved model, optimizer and RNG states, with the team envs
   reseeded from ``seed`` and the timestep count (an episode in progress is not
   saved), so it is reproducible but not bit-identical to an uninterrupted run.
+
+Modules: this module builds the envs and the (Robot)PPO model, starts or resumes the run
+directory and runs ``model.learn``; the closed-loop validation, ``best.pt``/``eval.csv``/
+``progress.json`` bookkeeping and the SB3 callbacks are :mod:`mrpp_agents.rl.validation`'s
+(``_Run``, ``EVAL_COLUMNS`` re-exported here), the resume state
+:mod:`mrpp_agents.rl.resume_state`'s and the progress bars :mod:`mrpp_agents.rl.progress`'s.
 """
 
 from __future__ import annotations
 
-import csv
-import math
 import os
-import time
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-import torch
 from stable_baselines3 import PPO
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
-from tqdm.auto import tqdm
 
 from mrpp_agents.checkpoint import BEST_FILE, LAST_FILE, read_run_config
-from mrpp_agents.evaluate import evaluation_layouts, run_on_layouts
 from mrpp_agents.nn import PolicyNet
-from mrpp_agents.policy import TorchPolicy
 from mrpp_agents.rl.config import (  # noqa: F401 (re-exported)
     ADVANTAGES,
     EVAL_FILE,
@@ -103,192 +102,19 @@ from mrpp_agents.rl.config import (  # noqa: F401 (re-exported)
     RESUMABLE,
     FinetuneConfig,
 )
-from mrpp_agents.rl.policy import (
-    TeamGNNPolicy,
-    export_policy_net,
-    load_bc_weights,
-)
-from mrpp_agents.rl.progress import _Ticking, _TrainingBar
+from mrpp_agents.rl.policy import TeamGNNPolicy, load_bc_weights
+from mrpp_agents.rl.progress import _Ticking, _TrainingBar  # noqa: F401 (re-exported)
 from mrpp_agents.rl.resume_state import _restore, _resume_state
 from mrpp_agents.rl.robot_ppo import RobotGNNPolicy, RobotPPO
-from mrpp_agents.rundir import ResumeError, RunDir, deterministic, resume_settings
-from mrpp_agents.safety import SafeSequentialPolicy
-from mrpp_env.metrics import summarize
-from mrpp_env.team_env import MRPPTeamEnv
-
-
-# --------------------------------------------------------------------------- callbacks
-class _Progress(BaseCallback):
-    """The training bar (:class:`_TrainingBar`), shared with the run's validations."""
-
-    def __init__(self, run: _Run, total: int) -> None:
-        super().__init__()
-        self.run, self.total = run, total
-
-    def _on_training_start(self) -> None:
-        self.run.training_bar = _TrainingBar(self.total, self.num_timesteps, self.run.progress)
-
-    def _on_step(self) -> bool:
-        self.run.training_bar.update(self.training_env.num_envs)
-        return True
-
-    def _on_training_end(self) -> None:
-        self.run.training_bar.close()
-        self.run.training_bar = None
-
-
-class _CriticWarmup(BaseCallback):
-    """Freeze the actor's parameters for the first ``rollouts`` updates."""
-
-    def __init__(self, rollouts: int, rollout_size: int) -> None:
-        super().__init__()
-        self.rollouts, self.rollout_size = rollouts, rollout_size
-
-    def _actor_parameters(self) -> list[torch.nn.Parameter]:
-        policy: TeamGNNPolicy = self.model.policy
-        extractor = policy.features_extractor
-        modules = [extractor.layers, policy.mlp_extractor.mapper]
-        if not extractor.freeze_encoder:
-            modules.append(extractor.encoder)
-        return [p for m in modules for p in m.parameters()]
-
-    def _on_rollout_end(self) -> None:
-        finished_updates = (self.num_timesteps - 1) // self.rollout_size  # this rollout's index
-        warm = finished_updates < self.rollouts
-        for p in self._actor_parameters():
-            p.requires_grad_(not warm)
-        self.logger.record("train/critic_warmup", float(warm))
-
-    def _on_step(self) -> bool:
-        return True
-
-
-class _Validation(BaseCallback):
-    """Closed-loop validation of the actor at the start of each due rollout."""
-
-    def __init__(self, run: _Run) -> None:
-        super().__init__()
-        self.run = run
-
-    def _on_rollout_start(self) -> None:
-        if self.num_timesteps >= self.run.next_eval:
-            self.run.validate(self.model)
-
-    def _on_step(self) -> bool:
-        return True
-
-
-# --------------------------------------------------------------------------- the run
-class _Run:
-    """Validation and bookkeeping of one fine-tuning run directory."""
-
-    def __init__(self, run: RunDir, config: FinetuneConfig, progress: bool, resumed: bool) -> None:
-        self.run, self.config, self.progress = run, config, progress
-        self.eval_config = config.env_config()
-        self.layouts = evaluation_layouts(self.eval_config, config.eval_maps, config.eval_seed)
-        state = run.read_json(PROGRESS_FILE, default={})
-        self.best: dict[str, Any] | None = state.get("best")
-        self.rows: list[dict[str, Any]] = state.get("evaluations", [])
-        self.next_eval: int = state.get("next_eval", 0)
-        self.training_bar: _TrainingBar | None = None
-        if resumed:  # drop an eval.csv row whose progress.json was never written
-            _write_csv(run.file(EVAL_FILE), self.rows)
-
-    def validate(self, model: PPO) -> dict[str, Any]:
-        if self.training_bar is None:
-            return self._validate(model)
-        with self.training_bar.paused():
-            return self._validate(model)
-
-    def _validate(self, model: PPO) -> dict[str, Any]:
-        cfg = self.config
-        net = export_policy_net(model.policy)
-        policy = TorchPolicy(net)
-        if cfg.safety:
-            policy = SafeSequentialPolicy(policy, self.eval_config)
-        t0 = time.perf_counter()
-        steps = self.eval_config.max_cycles
-        bar = tqdm(
-            total=len(self.layouts) * steps,
-            desc=f"validate @ {int(model.num_timesteps)}",
-            unit="step",
-            leave=False,
-            disable=not self.progress,
-        )
-        ticking = _Ticking(policy, bar, steps, len(self.layouts))
-        records = run_on_layouts(ticking, self.eval_config, self.layouts)
-        ticking.close()
-        bar.close()
-        summary = summarize(records, seed=cfg.eval_seed)
-        row: dict[str, Any] = {"timesteps": int(model.num_timesteps)}
-        logger = getattr(model, "_logger", None)
-        for name in EVAL_METRICS:
-            m = summary[name]
-            row.update(
-                {name: m["value"], f"{name}_ci_low": m["ci_low"], f"{name}_ci_high": m["ci_high"]}
-            )
-            if logger is not None:  # a model has none until it learns
-                logger.record(f"eval/{name}", m["value"])
-        row["seconds"] = round(time.perf_counter() - t0, 2)
-        row["best"] = self.best is None or _score(row) > _score(self.best)
-        if row["best"]:
-            self.best = row
-            self.run.save(BEST_FILE, net.state_dict())
-        self.rows.append(row)
-        _append_csv(self.run.file(EVAL_FILE), row)
-        self.next_eval = int(model.num_timesteps) + cfg.eval_every
-        self.run.save(LAST_FILE, _resume_state(model))
-        self.write_progress(model, finished=False)
-        if self.progress:
-            tqdm.write(
-                f"validation @ {row['timesteps']} steps: SR {row['success_rate']:.3f}, "
-                f"FT {100 * row['flowtime_increase_success']:.1f} %"
-                + (" (best)" if row["best"] else "")
-                + f" [{row['seconds']:.0f} s]"
-            )
-        return row
-
-    def write_progress(self, model: PPO, finished: bool) -> None:
-        self.run.write_json(
-            PROGRESS_FILE,
-            {
-                "timesteps": int(model.num_timesteps),
-                "next_eval": self.next_eval,
-                "best": self.best,
-                "evaluations": self.rows,
-                "finished": finished,
-            },
-        )
-
-
-def _score(row: dict[str, Any]) -> tuple[float, float]:
-    ft = row["flowtime_increase_success"]
-    return (row["success_rate"], -ft if math.isfinite(ft) else -math.inf)
-
-
-EVAL_COLUMNS: tuple[str, ...] = (
-    "timesteps",
-    *(f"{name}{end}" for name in EVAL_METRICS for end in ("", "_ci_low", "_ci_high")),
-    "seconds",
-    "best",
+from mrpp_agents.rl.validation import (  # noqa: F401 (EVAL_COLUMNS re-exported)
+    EVAL_COLUMNS,
+    _CriticWarmup,
+    _Progress,
+    _Run,
+    _Validation,
 )
-"""The columns of ``eval.csv``."""
-
-
-def _append_csv(path: Path, row: dict[str, Any]) -> None:
-    new = not path.is_file()
-    with path.open("a", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=EVAL_COLUMNS)
-        if new:
-            writer.writeheader()
-        writer.writerow(row)
-
-
-def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
-    if path.is_file():
-        path.unlink()
-    for row in rows:
-        _append_csv(path, row)
+from mrpp_agents.rundir import ResumeError, RunDir, deterministic, resume_settings
+from mrpp_env.team_env import MRPPTeamEnv
 
 
 def resolve_init(init: str | os.PathLike) -> tuple[Path, dict[str, Any]]:

@@ -79,6 +79,7 @@ MOVED: dict[str, dict[str, tuple[str, ...]]] = {
     "mrpp_agents.cli": {
         "mrpp_agents.cli_runs": ("DAGGER_FLAGS", "FINETUNE_FLAGS", "TRAIN_FLAGS"),
     },
+    "mrpp_agents.rl.finetune": {"mrpp_agents.rl.validation": ("EVAL_COLUMNS",)},
     "mrpp_agents.nn.layers": {
         "mrpp_agents.nn.interaction": ("INITS", "InteractionLayer"),
         "mrpp_agents.nn.geognn_layer": ("EDGE_BASES", "GeoGNNLayer"),
@@ -93,6 +94,11 @@ ALIASES: dict[str, dict[str, str]] = {
         "_EpochLoader": "mrpp_agents.train_steps.EpochLoader",
     },
     "mrpp_agents.evaluate": {"_Progress": "mrpp_agents.eval_workers.Progress"},
+    "mrpp_agents.rl.finetune": {
+        "_Run": "mrpp_agents.rl.validation._Run",
+        "_TrainingBar": "mrpp_agents.rl.progress._TrainingBar",
+        "_Ticking": "mrpp_agents.rl.progress._Ticking",
+    },
 }
 """Former private names that tests and benchmarks import from the original module."""
 
@@ -104,6 +110,8 @@ def _module_path(name: str) -> Path:
 def _needs_torch(module: str) -> None:
     if module.startswith("mrpp_agents"):
         pytest.importorskip("torch")
+    if module.startswith("mrpp_agents.rl"):
+        pytest.importorskip("stable_baselines3")  # the rl extra
 
 
 @pytest.mark.parametrize("old", sorted(MOVED))
