@@ -9,11 +9,13 @@
     while env.agents:
         actions = {a: infos[a]["expert_action"] for a in env.agents}
         observations, rewards, terminations, truncations, infos = env.step(actions)
+
+The per-agent action check and the AEC form's class (:class:`MRPPAECEnv`, built by
+:func:`env`) are :mod:`mrpp_env.aec`'s, re-exported here.
 """
 
 from __future__ import annotations
 
-import math
 import warnings
 from collections.abc import Mapping
 from typing import Any
@@ -21,9 +23,9 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
-from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
+from mrpp_env.aec import MRPPAECEnv, check_action
 from mrpp_env.config import STOP_ACTION, EnvConfig
 from mrpp_env.geometry import ACTION_DIRECTIONS, obstacle_segments, wall_segments
 from mrpp_env.graph import CommGraph, communication_graph
@@ -294,7 +296,7 @@ class MRPPParallelEnv(ParallelEnv):
             if not self._active[index]:
                 finished.append(agent)  # ignored whatever its value (class docstring)
                 continue
-            chosen[index] = _as_action(agent, value, n_actions)
+            chosen[index] = check_action(agent, value, n_actions)
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(
@@ -432,20 +434,6 @@ class MRPPParallelEnv(ParallelEnv):
             self._viewer = None
 
 
-def _as_action(agent: str, value: Any, n_actions: int) -> int:
-    """Validate one action value: an integer (Python, numpy, or 0-d integer array)."""
-    raw = value
-    if isinstance(value, np.ndarray) and value.ndim == 0:
-        value = value[()]
-    integer = isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
-    if not integer:
-        kind = "NaN" if isinstance(value, float) and math.isnan(value) else "not an integer"
-        raise ValueError(f"action for agent {agent!r} is {kind}: {raw!r}")
-    if not 0 <= int(value) < n_actions:
-        raise ValueError(f"action for agent {agent!r} out of range 0..{n_actions - 1}: {raw!r}")
-    return int(value)
-
-
 def _state_space(config: EnvConfig) -> spaces.Box:
     w = config.arena_size
     n, m = config.n_robots, config.n_obstacles
@@ -466,31 +454,6 @@ def parallel_env(
 ) -> MRPPParallelEnv:
     """The ``ParallelEnv``; keyword ``overrides`` are :class:`EnvConfig` fields."""
     return MRPPParallelEnv(config, render_mode=render_mode, **overrides)
-
-
-class MRPPAECEnv(parallel_to_aec_wrapper):
-    """The AEC form of :class:`MRPPParallelEnv`: PettingZoo's ``parallel_to_aec``
-    wrapper, except that each agent's action is validated at that agent's own ``step``.
-
-    The stock wrapper only collects actions and hands them to the parallel env when the
-    last agent of a cycle acts, so a bad action of ``robot_2`` would surface at
-    ``robot_4``'s turn, and, left in the collected actions, again at every later step
-    until ``reset``. Here a bad value raises ``ValueError`` naming the agent at once and
-    changes nothing (the agent may retry). A finished (dead) agent's only valid action is
-    ``None``; anything else raises ``ValueError`` too. Use :func:`env` to build it.
-    """
-
-    def step(self, action: Any) -> None:
-        agent = self.agent_selection
-        if self.terminations[agent] or self.truncations[agent]:
-            if action is not None:
-                raise ValueError(
-                    f"action for agent {agent!r} is {action!r}, but the agent has finished: "
-                    "its only valid action is None"
-                )
-        else:
-            _as_action(agent, action, self.env.config.n_actions)
-        super().step(action)
 
 
 def env(
