@@ -14,7 +14,8 @@ Every option of a configuration (``TrainConfig``, ``FinetuneConfig``, ``EnvConfi
 of a library function's parameter is derived from its field or parameter
 (:mod:`mrpp_env.cli` explains how): the defaults live in the code that uses them,
 ``--help`` shows them, and an option that is not given is not passed. The command
-functions below only turn the parsed options into one library call and print its result.
+functions (below and in :mod:`mrpp_agents.cli_runs`) only turn the parsed options into
+one library call and print its result.
 
 Modules: this module builds ``evaluate``, ``export`` and ``bench`` and holds
 :data:`AGENT_COMMANDS` and :func:`main`; the commands that write resumable run
