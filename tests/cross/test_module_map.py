@@ -37,7 +37,7 @@ MOVED: dict[str, dict[str, tuple[str, ...]]] = {
             "write_snapshot_shard",
         ),
     },
-    "mrpp_env.env": {"mrpp_env.aec": ("MRPPAECEnv",)},
+    "mrpp_env.env": {"mrpp_env.aec": ("MRPPAECEnv", "check_action")},
     "mrpp_env.render": {"mrpp_env.frames": ("HumanViewer", "save_gif")},
     "mrpp_env.speed.env": {
         "mrpp_env.speed.timing": (
