@@ -37,6 +37,8 @@ MOVED: dict[str, dict[str, tuple[str, ...]]] = {
             "write_snapshot_shard",
         ),
     },
+    "mrpp_env.env": {"mrpp_env.aec": ("MRPPAECEnv", "check_action")},
+    "mrpp_env.render": {"mrpp_env.frames": ("HumanViewer", "save_gif")},
     "mrpp_env.speed.env": {
         "mrpp_env.speed.timing": (
             "THREAD_VARIABLES",
@@ -75,6 +77,14 @@ MOVED: dict[str, dict[str, tuple[str, ...]]] = {
             "tensorboard_writer",
         ),
     },
+    "mrpp_agents.cli": {
+        "mrpp_agents.cli_runs": ("DAGGER_FLAGS", "FINETUNE_FLAGS", "TRAIN_FLAGS"),
+    },
+    "mrpp_agents.rl.finetune": {"mrpp_agents.rl.validation": ("EVAL_COLUMNS",)},
+    "mrpp_agents.nn.layers": {
+        "mrpp_agents.nn.interaction": ("INITS", "InteractionLayer"),
+        "mrpp_agents.nn.geognn_layer": ("EDGE_BASES", "GeoGNNLayer"),
+    },
 }
 """Original module -> new home -> the names that moved there."""
 
@@ -85,6 +95,11 @@ ALIASES: dict[str, dict[str, str]] = {
         "_EpochLoader": "mrpp_agents.train_steps.EpochLoader",
     },
     "mrpp_agents.evaluate": {"_Progress": "mrpp_agents.eval_workers.Progress"},
+    "mrpp_agents.rl.finetune": {
+        "_Run": "mrpp_agents.rl.validation._Run",
+        "_TrainingBar": "mrpp_agents.rl.progress._TrainingBar",
+        "_Ticking": "mrpp_agents.rl.progress._Ticking",
+    },
 }
 """Former private names that tests and benchmarks import from the original module."""
 
@@ -96,6 +111,8 @@ def _module_path(name: str) -> Path:
 def _needs_torch(module: str) -> None:
     if module.startswith("mrpp_agents"):
         pytest.importorskip("torch")
+    if module.startswith("mrpp_agents.rl"):
+        pytest.importorskip("stable_baselines3")  # the rl extra
 
 
 @pytest.mark.parametrize("old", sorted(MOVED))
