@@ -125,6 +125,7 @@ class TeamGraphExtractor(BaseFeaturesExtractor):
         self.encoder = net.encoder
         self.layers = net.layers
         self.encoder.requires_grad_(not self.freeze_encoder)
+        self.encoder.eval()  # from construction on, not only after SB3's first train(mode)
 
     def train(self, mode: bool = True) -> TeamGraphExtractor:
         super().train(mode)
