@@ -9,6 +9,7 @@ import numpy as np
 
 from mrpp_env._jit import njit
 from mrpp_env._segments import intersection_params
+from mrpp_env._spatial import BoxGrid, cell_index, row_cells, segment_rows
 from mrpp_env.geometry import inflated_polygons
 
 EPS_FREE: float = 1e-9
@@ -77,81 +78,160 @@ def _octagon_data(
 
 
 @njit
+def _octagon_cut(
+    m, ax, ay, dx, dy, length, xmin, xmax, ymin, ymax, normals, offsets, bbox, eps
+):  # pragma: no cover
+    """True if segment ``a + t·d`` (t in [0, 1], bounding box ``xmin..ymax``, length
+    ``length``) crosses the interior of octagon ``m`` shrunk by ``eps``: bounding-box and
+    bounding-circle culling, then Cyrus-Beck clipping."""
+    if (
+        xmax <= bbox[m, 0] + eps
+        or xmin >= bbox[m, 2] - eps
+        or ymax <= bbox[m, 1] + eps
+        or ymin >= bbox[m, 3] - eps
+    ):
+        return False
+    # Bounding circle against the segment's line.
+    if abs(dx * (bbox[m, 5] - ay) - dy * (bbox[m, 4] - ax)) >= bbox[m, 6] * length:
+        return False
+    t0 = 0.0
+    t1 = 1.0
+    for i in range(normals.shape[1]):
+        nx = normals[m, i, 0]
+        ny = normals[m, i, 1]
+        num = offsets[m, i] - eps - (nx * ax + ny * ay)
+        den = nx * dx + ny * dy
+        if den == 0.0:
+            if num <= 0.0:
+                return False
+        elif den > 0.0:
+            t = num / den
+            if t < t1:
+                t1 = t
+        else:
+            t = num / den
+            if t > t0:
+                t0 = t
+        if t0 >= t1:
+            return False
+    return True
+
+
+@njit
 def _segment_blocked(ax, ay, bx, by, normals, offsets, bbox, eps):  # pragma: no cover
-    """True if segment a-b crosses the interior of an octagon shrunk by ``eps``."""
+    """True if segment a-b crosses the interior of an octagon shrunk by ``eps`` (every
+    octagon tested: the reference of :func:`_segment_blocked_grid`)."""
+    dx = bx - ax
+    dy = by - ay
+    length = math.sqrt(dx * dx + dy * dy)
     xmin = min(ax, bx)
     xmax = max(ax, bx)
     ymin = min(ay, by)
     ymax = max(ay, by)
+    for m in range(normals.shape[0]):
+        if _octagon_cut(
+            m, ax, ay, dx, dy, length, xmin, xmax, ymin, ymax, normals, offsets, bbox, eps
+        ):
+            return True
+    return False
+
+
+@njit
+def _segment_blocker(
+    ax, ay, bx, by, normals, offsets, bbox, eps, gmeta, gstart, gitems, hint
+):  # pragma: no cover
+    """An octagon (shrunk by ``eps``) whose interior segment a-b crosses, -1 if none.
+
+    Tests octagon ``hint`` first when ``hint >= 0`` (the blocker of a nearby segment
+    often blocks this one too), then only the octagons of the grid cells the segment
+    passes through (:mod:`mrpp_env._spatial`), from ``a`` towards ``b``. Whether the
+    result is -1 is exactly :func:`_segment_blocked`'s answer."""
     dx = bx - ax
     dy = by - ay
     length = math.sqrt(dx * dx + dy * dy)
-    for m in range(normals.shape[0]):
-        if (
-            xmax <= bbox[m, 0] + eps
-            or xmin >= bbox[m, 2] - eps
-            or ymax <= bbox[m, 1] + eps
-            or ymin >= bbox[m, 3] - eps
-        ):
-            continue
-        # Bounding circle against the segment's line.
-        if abs(dx * (bbox[m, 5] - ay) - dy * (bbox[m, 4] - ax)) >= bbox[m, 6] * length:
-            continue
-        t0 = 0.0
-        t1 = 1.0
-        hit = True
-        for i in range(normals.shape[1]):
-            nx = normals[m, i, 0]
-            ny = normals[m, i, 1]
-            num = offsets[m, i] - eps - (nx * ax + ny * ay)
-            den = nx * dx + ny * dy
-            if den == 0.0:
-                if num <= 0.0:
-                    hit = False
-                    break
-            elif den > 0.0:
-                t = num / den
-                if t < t1:
-                    t1 = t
-            else:
-                t = num / den
-                if t > t0:
-                    t0 = t
-            if t0 >= t1:
-                hit = False
-                break
-        if hit:
-            return True
-    return False
+    xmin = min(ax, bx)
+    xmax = max(ax, bx)
+    ymin = min(ay, by)
+    ymax = max(ay, by)
+    if hint >= 0 and _octagon_cut(
+        hint, ax, ay, dx, dy, length, xmin, xmax, ymin, ymax, normals, offsets, bbox, eps
+    ):
+        return hint
+    nx = int(gmeta[3])
+    j_first, j_last, j_step = segment_rows(ay, by, gmeta)
+    for j in range(j_first, j_last + j_step, j_step):
+        i_first, i_last, i_step = row_cells(ax, ay, bx, by, j, gmeta)
+        for i in range(i_first, i_last + i_step, i_step):
+            c = j * nx + i
+            for p in range(gstart[c], gstart[c + 1]):
+                m = gitems[p]
+                if _octagon_cut(
+                    m, ax, ay, dx, dy, length, xmin, xmax, ymin, ymax, normals, offsets, bbox, eps
+                ):
+                    return m
+    return -1
+
+
+@njit
+def _segment_blocked_grid(
+    ax, ay, bx, by, normals, offsets, bbox, eps, gmeta, gstart, gitems
+):  # pragma: no cover
+    """:func:`_segment_blocked` through the grid (:func:`_segment_blocker`); same result."""
+    return (
+        _segment_blocker(ax, ay, bx, by, normals, offsets, bbox, eps, gmeta, gstart, gitems, -1)
+        >= 0
+    )
+
+
+@njit
+def _octagon_contains(m, x, y, normals, offsets, bbox, eps):  # pragma: no cover
+    """True if (x, y) is deeper than ``eps`` inside octagon ``m``."""
+    if x <= bbox[m, 0] or x >= bbox[m, 2] or y <= bbox[m, 1] or y >= bbox[m, 3]:
+        return False
+    for i in range(normals.shape[1]):
+        if normals[m, i, 0] * x + normals[m, i, 1] * y - offsets[m, i] >= -eps:
+            return False
+    return True
 
 
 @njit
 def _point_blocked(x, y, normals, offsets, bbox, eps):  # pragma: no cover
-    """True if (x, y) is deeper than ``eps`` inside some octagon."""
+    """True if (x, y) is deeper than ``eps`` inside some octagon (every octagon tested:
+    the reference of :func:`_point_blocked_grid`)."""
     for m in range(normals.shape[0]):
-        if x <= bbox[m, 0] or x >= bbox[m, 2] or y <= bbox[m, 1] or y >= bbox[m, 3]:
-            continue
-        inside = True
-        for i in range(normals.shape[1]):
-            if normals[m, i, 0] * x + normals[m, i, 1] * y - offsets[m, i] >= -eps:
-                inside = False
-                break
-        if inside:
+        if _octagon_contains(m, x, y, normals, offsets, bbox, eps):
             return True
     return False
 
 
 @njit
-def _points_blocked(points, lo, hi, normals, offsets, bbox, eps, out):  # pragma: no cover
+def _point_blocked_grid(
+    x, y, normals, offsets, bbox, eps, gmeta, gstart, gitems
+):  # pragma: no cover
+    """:func:`_point_blocked` testing only the octagons of the point's grid cell."""
+    inv = 1.0 / gmeta[2]
+    c = cell_index(y, gmeta[1], inv, int(gmeta[4])) * int(gmeta[3]) + cell_index(
+        x, gmeta[0], inv, int(gmeta[3])
+    )
+    for p in range(gstart[c], gstart[c + 1]):
+        if _octagon_contains(gitems[p], x, y, normals, offsets, bbox, eps):
+            return True
+    return False
+
+
+@njit
+def _points_blocked(
+    points, lo, hi, normals, offsets, bbox, eps, gmeta, gstart, gitems, out
+):  # pragma: no cover
     """Fill (K,) bool ``out``: outside the box [lo, hi]² (by more than eps) or strictly in
-    an octagon."""
+    an octagon (``gmeta, gstart, gitems``: the octagons' :class:`~mrpp_env._spatial.BoxGrid`)."""
     for k in range(points.shape[0]):
         x = points[k, 0]
         y = points[k, 1]
         if x < lo - eps or x > hi + eps or y < lo - eps or y > hi + eps:
             out[k] = True
         else:
-            out[k] = _point_blocked(x, y, normals, offsets, bbox, eps)
+            out[k] = _point_blocked_grid(x, y, normals, offsets, bbox, eps, gmeta, gstart, gitems)
 
 
 @njit
@@ -243,21 +323,23 @@ def _points_blocked_array(
     offsets: np.ndarray,
     bbox: np.ndarray,
     eps: float,
+    grid: BoxGrid,
 ) -> np.ndarray:
     """(K,) bool of :func:`_points_blocked` for (K, 2) points."""
     out = np.zeros(len(points), dtype=np.bool_)
-    _points_blocked(points, lo, hi, normals, offsets, bbox, eps, out)
+    _points_blocked(points, lo, hi, normals, offsets, bbox, eps, *grid, out)
     return out
 
 
 @njit
 def _project_free(
-    qx, qy, lo, hi, polys, normals, offsets, bbox, crossings, eps
+    qx, qy, lo, hi, polys, normals, offsets, bbox, crossings, eps, gmeta, gstart, gitems
 ):  # pragma: no cover
-    """Nearest free point to q: ``(x, y, distance)``; distance 0 if q is free, inf if none."""
+    """Nearest free point to q: ``(x, y, distance)``; distance 0 if q is free, inf if none
+    (``gmeta, gstart, gitems``: the octagons' :class:`~mrpp_env._spatial.BoxGrid`)."""
     cx = min(max(qx, lo), hi)
     cy = min(max(qy, lo), hi)
-    if not _point_blocked(cx, cy, normals, offsets, bbox, eps):
+    if not _point_blocked_grid(cx, cy, normals, offsets, bbox, eps, gmeta, gstart, gitems):
         return cx, cy, math.hypot(qx - cx, qy - cy)
     best = np.inf
     bx = cx
@@ -284,7 +366,7 @@ def _project_free(
                 continue
             if px < lo - eps or px > hi + eps or py < lo - eps or py > hi + eps:
                 continue
-            if _point_blocked(px, py, normals, offsets, bbox, eps):
+            if _point_blocked_grid(px, py, normals, offsets, bbox, eps, gmeta, gstart, gitems):
                 continue
             best = d
             bx = px
@@ -308,7 +390,9 @@ def _project_free(
         else:
             px, py = hi, hi
         d = math.hypot(qx - px, qy - py)
-        if d < best and not _point_blocked(px, py, normals, offsets, bbox, eps):
+        if d < best and not _point_blocked_grid(
+            px, py, normals, offsets, bbox, eps, gmeta, gstart, gitems
+        ):
             best = d
             bx = px
             by = py
@@ -324,14 +408,15 @@ def _project_free(
 
 @njit
 def _project_points_kernel(
-    points, lo, hi, polys, normals, offsets, bbox, crossings, eps, proj, dist
+    points, lo, hi, polys, normals, offsets, bbox, crossings, eps, gmeta, gstart, gitems, proj, dist
 ):  # pragma: no cover
     """Vectorised :func:`_project_free` into ``proj`` (K, 2) and ``dist`` (K,)."""
     k_count = points.shape[0]
     for k in range(k_count):
         x, y, d = _project_free(
-            points[k, 0], points[k, 1], lo, hi, polys, normals, offsets, bbox, crossings, eps
-        )
+            points[k, 0], points[k, 1], lo, hi, polys, normals, offsets, bbox, crossings, eps,
+            gmeta, gstart, gitems,
+        )  # fmt: skip
         proj[k, 0] = x
         proj[k, 1] = y
         dist[k] = d
@@ -347,11 +432,12 @@ def _project_points(
     bbox: np.ndarray,
     crossings: np.ndarray,
     eps: float,
+    grid: BoxGrid,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(K, 2) points -> (K, 2) nearest free points and (K,) projection distances."""
     proj = np.empty((len(points), 2))
     dist = np.empty(len(points))
     _project_points_kernel(
-        points, lo, hi, polys, normals, offsets, bbox, crossings, eps, proj, dist
+        points, lo, hi, polys, normals, offsets, bbox, crossings, eps, *grid, proj, dist
     )
     return proj, dist

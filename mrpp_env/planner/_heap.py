@@ -13,23 +13,52 @@ from mrpp_env._jit import njit
 
 @njit
 def sift_down(key, node, pos, i, size):  # pragma: no cover
-    """Restore the heap property below position ``i`` of ``key[:size]``."""
+    """Restore the heap property below position ``i`` of ``key[:size]``.
+
+    The moving entry is held aside and written once at its final place (a "hole"
+    sift): the same comparisons and the same final arrays as swapping at each level."""
     track = pos.shape[0] > 0
+    k = key[i]
+    item = node[i]
     while True:
         left = 2 * i + 1
         if left >= size:
-            return
+            break
         c = left
         if left + 1 < size and key[left + 1] < key[left]:
             c = left + 1
-        if key[i] <= key[c]:
-            return
-        key[c], key[i] = key[i], key[c]
-        node[c], node[i] = node[i], node[c]
+        if k <= key[c]:
+            break
+        key[i] = key[c]
+        node[i] = node[c]
         if track:
-            pos[node[c]] = c
             pos[node[i]] = i
         i = c
+    key[i] = k
+    node[i] = item
+    if track:
+        pos[item] = i
+
+
+@njit
+def _sift_up(key, node, pos, i):  # pragma: no cover
+    """Move entry ``i`` up to its place (a hole sift, as :func:`sift_down`)."""
+    track = pos.shape[0] > 0
+    k = key[i]
+    item = node[i]
+    while i > 0:
+        p = (i - 1) // 2
+        if key[p] <= k:
+            break
+        key[i] = key[p]
+        node[i] = node[p]
+        if track:
+            pos[node[i]] = i
+        i = p
+    key[i] = k
+    node[i] = item
+    if track:
+        pos[item] = i
 
 
 @njit
@@ -40,17 +69,8 @@ def heap_update(key, node, pos, size, item, value):  # pragma: no cover
         i = size
         size += 1
         node[i] = item
-        pos[item] = i
     key[i] = value
-    while i > 0:
-        p = (i - 1) // 2
-        if key[p] <= key[i]:
-            break
-        key[p], key[i] = key[i], key[p]
-        node[p], node[i] = node[i], node[p]
-        pos[node[p]] = p
-        pos[node[i]] = i
-        i = p
+    _sift_up(key, node, pos, i)
     return size
 
 
@@ -67,3 +87,24 @@ def heap_pop(key, node, pos, size):  # pragma: no cover
         pos[node[0]] = 0
         sift_down(key, node, pos, 0, size)
     return item, value, size
+
+
+@njit
+def heap_push(key, node, size, item, value):  # pragma: no cover
+    """Append ``item`` with ``value`` to a heap without position tracking (it must not be
+    in the heap yet); returns the new size."""
+    key[size] = value
+    node[size] = item
+    _sift_up(key, node, node[:0], size)
+    return size + 1
+
+
+@njit
+def heap_drop(key, node, size):  # pragma: no cover
+    """Remove the minimum of a heap without position tracking; returns the new size."""
+    size -= 1
+    if size > 0:
+        key[0] = key[size]
+        node[0] = node[size]
+        sift_down(key, node, node[:0], 0, size)
+    return size

@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from mrpp_env._jit import njit
+from mrpp_env._spatial import BoxGrid, box_grid, cell_index
 from mrpp_env.planner._free_space import (
     EPS_FREE,
     EPS_SEGMENT,
@@ -17,9 +18,10 @@ from mrpp_env.planner._free_space import (
     _points_blocked_array,
     _project_free,
     _project_points,
-    _segment_blocked,
+    _segment_blocked_grid,
+    _segment_blocker,
 )
-from mrpp_env.planner._heap import sift_down
+from mrpp_env.planner._heap import heap_drop, heap_pop, heap_push, heap_update, sift_down
 
 _NO_POSITIONS = np.empty(0, dtype=np.int64)
 
@@ -27,53 +29,128 @@ _NO_POSITIONS = np.empty(0, dtype=np.int64)
 
 
 @njit
-def _visibility_edges(verts, prev_v, next_v, normals, offsets, bbox, eps, w):  # pragma: no cover
-    """Fill ``w`` (V, V), all ``inf`` on entry, with the edge lengths of the tangent
-    visibility graph (inf where no edge)."""
+def _visibility_edges(
+    verts, prev_v, next_v, normals, offsets, bbox, eps, gmeta, gstart, gitems, near, eu, ev, ew
+):  # pragma: no cover
+    """The edges ``u < v`` of the tangent visibility graph with their lengths, written to
+    ``eu``, ``ev`` (int64) and ``ew`` (float64), each (E_cap,), while they have room;
+    returns their number E (call again with larger arrays when E > E_cap). ``near``
+    (V,) int64 orders the vertices by grid cell: each ``u`` visits the ``v`` in that
+    order, and the octagon that blocked the last segment is tested first."""
     n = verts.shape[0]
+    cap = eu.shape[0]
+    count = 0
     for u in range(n):
-        w[u, u] = 0.0
-    for u in range(n):
+        hint = -1
         ux = verts[u, 0]
         uy = verts[u, 1]
         pux = prev_v[u, 0] - ux
         puy = prev_v[u, 1] - uy
         nux = next_v[u, 0] - ux
         nuy = next_v[u, 1] - uy
-        for v in range(u + 1, n):
+        for r in range(n):
+            v = near[r]
+            if v <= u:
+                continue
             dx = verts[v, 0] - ux
             dy = verts[v, 1] - uy
-            length = math.hypot(dx, dy)
-            if length < 1e-12:
-                w[u, v] = 0.0
-                w[v, u] = 0.0
-                continue
-            tol = 1e-12 * length
             # Tangent at u: both polygon neighbours of u on the same side of the line.
             s1 = dx * puy - dy * pux
             s2 = dx * nuy - dy * nux
-            if (s1 > tol and s2 < -tol) or (s1 < -tol and s2 > tol):
+            # Cheap reject first (no hypot): |dx| + |dy| >= |d|, so ``wide`` exceeds the
+            # tolerance below (by a relative 1e-7, far above rounding), and wide > 2e-24
+            # means |d| > 1.4e-12 (the pair is not coincident).
+            wide = 1.0000001e-12 * (abs(dx) + abs(dy))
+            if wide > 2e-24 and ((s1 > wide and s2 < -wide) or (s1 < -wide and s2 > wide)):
                 continue
-            pvx = prev_v[v, 0] - verts[v, 0]
-            pvy = prev_v[v, 1] - verts[v, 1]
-            nvx = next_v[v, 0] - verts[v, 0]
-            nvy = next_v[v, 1] - verts[v, 1]
-            s1 = dx * pvy - dy * pvx
-            s2 = dx * nvy - dy * nvx
-            if (s1 > tol and s2 < -tol) or (s1 < -tol and s2 > tol):
-                continue
-            if _segment_blocked(ux, uy, verts[v, 0], verts[v, 1], normals, offsets, bbox, eps):
-                continue
-            w[u, v] = length
-            w[v, u] = length
+            length = math.hypot(dx, dy)
+            if length >= 1e-12:  # (coincident vertices are joined at length 0)
+                tol = 1e-12 * length
+                if (s1 > tol and s2 < -tol) or (s1 < -tol and s2 > tol):
+                    continue
+                pvx = prev_v[v, 0] - verts[v, 0]
+                pvy = prev_v[v, 1] - verts[v, 1]
+                nvx = next_v[v, 0] - verts[v, 0]
+                nvy = next_v[v, 1] - verts[v, 1]
+                s1 = dx * pvy - dy * pvx
+                s2 = dx * nvy - dy * nvx
+                if (s1 > tol and s2 < -tol) or (s1 < -tol and s2 > tol):
+                    continue
+                m = _segment_blocker(
+                    ux, uy, verts[v, 0], verts[v, 1], normals, offsets, bbox, eps,
+                    gmeta, gstart, gitems, hint,
+                )  # fmt: skip
+                if m >= 0:
+                    hint = m
+                    continue
+            else:
+                length = 0.0
+            if count < cap:
+                eu[count] = u
+                ev[count] = v
+                ew[count] = length
+            count += 1
+    return count
+
+
+def _edge_lists(
+    verts: np.ndarray,
+    prev_v: np.ndarray,
+    next_v: np.ndarray,
+    normals: np.ndarray,
+    offsets: np.ndarray,
+    bbox: np.ndarray,
+    grid: BoxGrid,
+    near: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(E,) int64 ``u``, (E,) int64 ``v > u`` and (E,) float64 lengths of the edges
+    (``near``: :func:`_visibility_edges`)."""
+    cap = 16 * len(verts) + 64
+    for _ in range(2):
+        eu = np.empty(cap, dtype=np.int64)
+        ev = np.empty(cap, dtype=np.int64)
+        ew = np.empty(cap)
+        count = _visibility_edges(
+            verts, prev_v, next_v, normals, offsets, bbox, EPS_SEGMENT, *grid, near, eu, ev, ew
+        )
+        if count <= cap:
+            break
+        cap = count  # the second pass has room for all
+    return eu[:count], ev[:count], ew[:count]
+
+
+def _csr(
+    n: int, eu: np.ndarray, ev: np.ndarray, ew: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Both directions of the edges in compressed-row form: ``start`` (n + 1,) int64,
+    ``target`` (2E,) int64 and ``weight`` (2E,) float64, the edges of vertex ``u`` being
+    ``start[u]:start[u + 1]`` (in increasing ``target`` order)."""
+    src = np.concatenate([eu, ev])
+    dst = np.concatenate([ev, eu])
+    weight = np.concatenate([ew, ew])
+    order = np.lexsort((dst, src))
+    start = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(src, minlength=n), out=start[1:])
+    return start, np.ascontiguousarray(dst[order]), np.ascontiguousarray(weight[order])
 
 
 @njit
 def _goal_vertex_distances(
-    goals, goal_extra, verts, w, normals, offsets, bbox, eps, out, done
-):  # pragma: no cover
+    goals, goal_extra, verts, start, target, weight, normals, offsets, bbox, eps,
+    gmeta, gstart, gitems, near, out, hkey, hnode, hpos,
+):  # pragma: no cover  # fmt: skip
     """Fill ``out`` (G, V), all ``inf`` on entry, with the geodesic distance from every
-    (projected) goal to every vertex (dense Dijkstra); ``done`` is (V,) bool work space."""
+    (projected) goal to every vertex: Dijkstra with a binary heap over the compressed
+    rows ``start``, ``target``, ``weight`` (:func:`_csr`), seeded with the vertices the
+    goal sees (tested in the grid-cell order ``near``, the last blocker first);
+    ``hkey`` (V,) float64, ``hnode`` and ``hpos`` (V,) int64 are the heap's work space.
+
+    The distances are those of a dense O(V²) Dijkstra on the same edges bit for bit:
+    the final ``d[v]`` of any Dijkstra is ``min(seed_v, min_u fl(d[u] + w_uv))`` over
+    all neighbours (a neighbour settled later has ``d[u] >= d[v]``, and
+    ``fl(a + w) >= a`` for ``w >= 0``), a system whose Dijkstra solution is unique,
+    whatever the order in which ties are settled.
+    """
     g_count = goals.shape[0]
     n = verts.shape[0]
     for g in range(g_count):
@@ -82,25 +159,63 @@ def _goal_vertex_distances(
         gx = goals[g, 0]
         gy = goals[g, 1]
         dist = out[g]
-        for v in range(n):
-            if not _segment_blocked(gx, gy, verts[v, 0], verts[v, 1], normals, offsets, bbox, eps):
-                dist[v] = math.hypot(verts[v, 0] - gx, verts[v, 1] - gy)
-        done[:] = False
-        for _ in range(n):
-            u = -1
-            best = np.inf
-            for v in range(n):
-                if not done[v] and dist[v] < best:
-                    best = dist[v]
-                    u = v
-            if u < 0:
-                break
-            done[u] = True
-            for v in range(n):
-                if not done[v]:
-                    nd = best + w[u, v]
-                    if nd < dist[v]:
-                        dist[v] = nd
+        hpos[:] = -1
+        size = 0
+        hint = -1
+        for r in range(n):
+            v = near[r]
+            m = _segment_blocker(
+                gx, gy, verts[v, 0], verts[v, 1], normals, offsets, bbox, eps,
+                gmeta, gstart, gitems, hint,
+            )  # fmt: skip
+            if m >= 0:
+                hint = m
+                continue
+            dist[v] = math.hypot(verts[v, 0] - gx, verts[v, 1] - gy)
+            size = heap_update(hkey, hnode, hpos, size, v, dist[v])
+        while size > 0:
+            u, best, size = heap_pop(hkey, hnode, hpos, size)
+            for e in range(start[u], start[u + 1]):
+                v = target[e]
+                if hpos[v] == -2:
+                    continue
+                nd = best + weight[e]
+                if nd < dist[v]:
+                    dist[v] = nd
+                    size = heap_update(hkey, hnode, hpos, size, v, nd)
+
+
+@njit
+def _cell_bounds(qx, qy, g, cut, cell_min, gmeta, ckey, cidx):  # pragma: no cover
+    """Heap (``ckey``, ``cidx``) of the cells whose lower bound on ``|q - v| + D_g(v)``
+    over their vertices, ``dist(q, cell) + min_v D_g(v)``, is at most ``cut``; returns its
+    size. The bound is lowered by 1e-9 m and a relative 1e-12 so that rounding of a
+    vertex's own bound can never put it below its cell's."""
+    ox = gmeta[0]
+    oy = gmeta[1]
+    c = gmeta[2]
+    nx = int(gmeta[3])
+    ny = int(gmeta[4])
+    size = 0
+    for j in range(ny):
+        y0 = oy + j * c
+        ey = max(y0 - qy, 0.0, qy - (y0 + c))
+        for i in range(nx):
+            dmin = cell_min[g, j * nx + i]
+            if dmin == np.inf:
+                continue
+            x0 = ox + i * c
+            ex = max(x0 - qx, 0.0, qx - (x0 + c))
+            lb = max(math.sqrt(ex * ex + ey * ey) - 1e-9, 0.0) + dmin
+            lb -= 1e-12 * lb
+            if lb > cut:
+                continue
+            ckey[size] = lb
+            cidx[size] = j * nx + i
+            size += 1
+    for i in range(size // 2 - 1, -1, -1):
+        sift_down(ckey, cidx, cidx[:0], i, size)
+    return size
 
 
 @njit
@@ -109,8 +224,10 @@ def _visibility_query(
     goal_ids,
     lo,
     hi,
-    goal_vertices,
-    goal_vertex_count,
+    vertex_data,
+    vertex_cell_start,
+    goal_distance,
+    cell_min,
     goals,
     goal_extra,
     polys,
@@ -120,24 +237,35 @@ def _visibility_query(
     crossings,
     eps_free,
     eps_seg,
+    gmeta,
+    gstart,
+    gitems,
     out,
     key,
     idx,
-    no_pos,
+    ckey,
+    cidx,
 ):  # pragma: no cover
     """Fill ``out`` (K,) with the geodesic distances of points (K, 2) to goals
-    ``goal_ids`` (K,); ``key`` (V,) float64 and ``idx`` (V,) int64 are the heap's work
-    space, ``no_pos`` an empty int64 array (the heap tracks no positions).
+    ``goal_ids`` (K,).
 
-    ``goal_vertices[g, j]`` = ``[x, y, prev_x, prev_y, next_x, next_y, D_g]`` of the
-    ``goal_vertex_count[g]`` vertices reachable from goal ``g``, sorted by ``D_g``.
-    Candidate vertices are those at which the segment from the query is tangent to the
-    vertex's octagon (the first bend of a shortest path is such a vertex); they are
-    popped from a min-heap of ``|q - v| + D_g(v)`` and the first visible one gives the
-    exact distance. When the previous query had the same goal and sees this one,
-    ``U = |q - q_prev| + d(q_prev)`` bounds the answer and vertices with a bound above
-    ``U`` are never scanned; this cannot change the result (the popped prefix of the
-    heap is the same), only the time.
+    The V vertices are grouped by cell of the octagons' grid (``gmeta``, ``gstart``,
+    ``gitems``: its :class:`~mrpp_env._spatial.BoxGrid`): those of cell ``c`` are rows
+    ``vertex_cell_start[c]:vertex_cell_start[c + 1]`` of ``vertex_data`` (V, 6)
+    ``[x, y, prev_x, prev_y, next_x, next_y]``, with ``goal_distance[g, row] = D_g``
+    (inf: unreachable) and ``cell_min[g, c]`` the least ``D_g`` of the cell. ``key``,
+    ``idx`` (V,) and ``ckey``, ``cidx`` (cells,) are heap work space.
+
+    The answer is ``min |q - v| + D_g(v)`` over the vertices ``v`` visible from ``q`` at
+    which the segment from ``q`` is tangent to ``v``'s octagon (the first bend of a
+    shortest path is such a vertex). Candidates are popped in increasing order of that
+    bound, and the first visible one gives the answer; a cell's vertices join the
+    candidate heap only when its lower bound (:func:`_cell_bounds`) comes up, so the
+    vertices far from any near-shortest path are never looked at. When the previous
+    query had the same goal and sees this one, ``U = |q - q_prev| + d(q_prev)`` bounds
+    the answer and cells and vertices above ``U`` are skipped. Neither changes the
+    result (the answer is the least bound of a visible candidate, whichever were
+    looked at), only the time.
     """
     k_count = points.shape[0]
     prev_g = -1
@@ -147,73 +275,113 @@ def _visibility_query(
     for k in range(k_count):
         g = goal_ids[k]
         qx, qy, extra = _project_free(
-            points[k, 0], points[k, 1], lo, hi, polys, normals, offsets, bbox, crossings, eps_free
-        )
+            points[k, 0], points[k, 1], lo, hi, polys, normals, offsets, bbox, crossings, eps_free,
+            gmeta, gstart, gitems,
+        )  # fmt: skip
         gx = goals[g, 0]
         gy = goals[g, 1]
         inner = np.inf
         if not math.isfinite(extra + goal_extra[g]):
             pass
-        elif not _segment_blocked(qx, qy, gx, gy, normals, offsets, bbox, eps_seg):
+        elif not _segment_blocked_grid(
+            qx, qy, gx, gy, normals, offsets, bbox, eps_seg, gmeta, gstart, gitems
+        ):
             inner = math.hypot(gx - qx, gy - qy)
         else:
             upper = np.inf
             if prev_g == g and prev_inner < np.inf:
                 step = math.hypot(qx - prev_x, qy - prev_y)
-                if step < 1.0 and not _segment_blocked(
-                    qx, qy, prev_x, prev_y, normals, offsets, bbox, eps_seg
+                if step < 1.0 and not _segment_blocked_grid(
+                    qx, qy, prev_x, prev_y, normals, offsets, bbox, eps_seg, gmeta, gstart, gitems
                 ):
                     upper = step + prev_inner
             cut = upper * (1.0 + 1e-9) + 1e-12
+            n_cells = _cell_bounds(qx, qy, g, cut, cell_min, gmeta, ckey, cidx)
             size = 0
-            for j in range(goal_vertex_count[g]):
-                dv = goal_vertices[g, j, 6]
-                if dv > cut:
-                    break
-                vx = goal_vertices[g, j, 0]
-                vy = goal_vertices[g, j, 1]
-                dx = vx - qx
-                dy = vy - qy
-                if max(abs(dx), abs(dy)) + dv > cut:
-                    continue
-                s1 = dx * (goal_vertices[g, j, 3] - vy) - dy * (goal_vertices[g, j, 2] - vx)
-                s2 = dx * (goal_vertices[g, j, 5] - vy) - dy * (goal_vertices[g, j, 4] - vx)
-                if s1 * s2 < 0.0:  # both octagon neighbours strictly on opposite sides
-                    tol = 1e-9 * (abs(dx) + abs(dy))
-                    if (s1 > tol and s2 < -tol) or (s1 < -tol and s2 > tol):
-                        continue
-                bound = math.sqrt(dx * dx + dy * dy) + dv
-                if bound > cut:
-                    continue
-                key[size] = bound
-                idx[size] = j
-                size += 1
-            for i in range(size // 2 - 1, -1, -1):
-                sift_down(key, idx, no_pos, i, size)
             inner = upper  # fallback, reached only through rounding
-            while size > 0:
-                j = idx[0]
-                if not _segment_blocked(
-                    qx,
-                    qy,
-                    goal_vertices[g, j, 0],
-                    goal_vertices[g, j, 1],
-                    normals,
-                    offsets,
-                    bbox,
-                    eps_seg,
-                ):
-                    inner = key[0]
-                    break
-                size -= 1
-                key[0] = key[size]
-                idx[0] = idx[size]
-                sift_down(key, idx, no_pos, 0, size)
+            while size > 0 or n_cells > 0:
+                if size > 0 and (n_cells == 0 or key[0] <= ckey[0]):
+                    j = idx[0]
+                    if not _segment_blocked_grid(
+                        qx, qy, vertex_data[j, 0], vertex_data[j, 1], normals, offsets, bbox,
+                        eps_seg, gmeta, gstart, gitems,
+                    ):  # fmt: skip
+                        inner = key[0]
+                        break
+                    size = heap_drop(key, idx, size)
+                    continue
+                c = cidx[0]
+                n_cells = heap_drop(ckey, cidx, n_cells)
+                for j in range(vertex_cell_start[c], vertex_cell_start[c + 1]):
+                    dv = goal_distance[g, j]
+                    if dv > cut:
+                        continue
+                    vx = vertex_data[j, 0]
+                    vy = vertex_data[j, 1]
+                    dx = vx - qx
+                    dy = vy - qy
+                    if max(abs(dx), abs(dy)) + dv > cut:
+                        continue
+                    s1 = dx * (vertex_data[j, 3] - vy) - dy * (vertex_data[j, 2] - vx)
+                    s2 = dx * (vertex_data[j, 5] - vy) - dy * (vertex_data[j, 4] - vx)
+                    if s1 * s2 < 0.0:  # both octagon neighbours strictly on opposite sides
+                        tol = 1e-9 * (abs(dx) + abs(dy))
+                        if (s1 > tol and s2 < -tol) or (s1 < -tol and s2 > tol):
+                            continue
+                    bound = math.sqrt(dx * dx + dy * dy) + dv
+                    if bound > cut:
+                        continue
+                    size = heap_push(key, idx, size, j, bound)
         out[k] = inner + extra + goal_extra[g]
         prev_g = g
         prev_x = qx
         prev_y = qy
         prev_inner = inner
+
+
+def _vertex_cells(vertices: np.ndarray, grid: BoxGrid) -> np.ndarray:
+    """(V,) int64 grid cell of each vertex."""
+    meta = grid.meta
+    nx, ny = int(meta[3]), int(meta[4])
+    cells = np.empty(len(vertices), dtype=np.int64)
+    _cells_kernel(
+        np.ascontiguousarray(vertices, dtype=np.float64).reshape(-1, 2), meta, nx, ny, cells
+    )
+    return cells
+
+
+@njit
+def _cells_kernel(points, meta, nx, ny, out):  # pragma: no cover
+    inv = 1.0 / meta[2]
+    for k in range(points.shape[0]):
+        out[k] = cell_index(points[k, 1], meta[1], inv, ny) * nx + cell_index(
+            points[k, 0], meta[0], inv, nx
+        )
+
+
+def _vertices_by_cell(
+    vertices: np.ndarray,
+    prev_next: np.ndarray,
+    vertex_distance: np.ndarray,
+    grid: BoxGrid,
+    cells: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The query's vertex layout (:func:`_visibility_query`): ``vertex_data`` (V, 6)
+    sorted by grid cell (stable), ``cell_start`` (C + 1,) int64, ``goal_distance`` (G, V)
+    in that order and ``cell_min`` (G, C), each cell's least distance (inf: none);
+    ``cells`` (V,) is :func:`_vertex_cells`."""
+    nx, ny = int(grid.meta[3]), int(grid.meta[4])
+    order = np.argsort(cells, kind="stable")
+    counts = np.bincount(cells, minlength=nx * ny)
+    cell_start = np.zeros(nx * ny + 1, dtype=np.int64)
+    np.cumsum(counts, out=cell_start[1:])
+    goal_distance = np.ascontiguousarray(vertex_distance[:, order])
+    cell_min = np.full((len(vertex_distance), nx * ny), np.inf)
+    filled = np.flatnonzero(counts)
+    if len(order) and len(vertex_distance):
+        cell_min[:, filled] = np.minimum.reduceat(goal_distance, cell_start[filled], axis=1)
+    vertex_data = np.ascontiguousarray(np.concatenate([vertices, prev_next], axis=1)[order])
+    return vertex_data, cell_start, goal_distance, cell_min
 
 
 class VisibilityGraphPlanner:
@@ -227,7 +395,10 @@ class VisibilityGraphPlanner:
         inflation: obstacle inflation in metres (robot radius + margin).
         polygons: (M, 8, 2) inflated octagons, counter-clockwise.
         vertices: (V, 2) graph vertices (free octagon vertices inside the box).
-        edge_length: (V, V) edge lengths of the tangent visibility graph (inf: no edge).
+        edges: ``(start, target, weight)``, the tangent visibility graph in compressed
+            rows: the edges of vertex ``u`` go to ``target[start[u]:start[u + 1]]``
+            (int64) with lengths ``weight[...]`` (float64, metres); both directions.
+        grid: the octagons' :class:`~mrpp_env._spatial.BoxGrid` (visibility culling).
         vertex_distance: (G, V) geodesic distance from each goal to each vertex.
         projected_goals: (G, 2) goals moved onto free space (equal to ``goals`` unless a
             goal lies in an inflation zone), with ``goal_offset`` (G,) the move length.
@@ -245,8 +416,9 @@ class VisibilityGraphPlanner:
         bbox: np.ndarray,
         crossings: np.ndarray,
         vertices: np.ndarray,
-        goal_vertices: tuple[np.ndarray, np.ndarray],
-        edge_length: np.ndarray,
+        prev_next: np.ndarray,
+        edges: tuple[np.ndarray, np.ndarray, np.ndarray],
+        grid: BoxGrid,
         vertex_distance: np.ndarray,
         projected_goals: np.ndarray,
         goal_offset: np.ndarray,
@@ -260,13 +432,28 @@ class VisibilityGraphPlanner:
         self._bbox = bbox
         self._crossings = crossings
         self.vertices = vertices
-        self._goal_vertices, self._goal_vertex_count = goal_vertices
-        self.edge_length = edge_length
+        self._by_cell = _vertices_by_cell(
+            vertices, prev_next, vertex_distance, grid, _vertex_cells(vertices, grid)
+        )
+        self.edges = edges
+        self.grid = grid
         self.vertex_distance = vertex_distance
         self.projected_goals = projected_goals
         self.goal_offset = goal_offset
         self._lo = self.inflation
         self._hi = self.arena_size - self.inflation
+
+    @property
+    def edge_length(self) -> np.ndarray:
+        """(V, V) float64 edge lengths (``inf``: no edge, 0 on the diagonal), made from
+        :attr:`edges` on each access (O(V²) memory; for inspection and tests)."""
+        start, target, weight = self.edges
+        n = len(self.vertices)
+        dense = np.full((n, n), np.inf)
+        rows = np.repeat(np.arange(n), np.diff(start))
+        dense[rows, target] = weight
+        dense[np.arange(n), np.arange(n)] = 0.0
+        return dense
 
     @classmethod
     def build(
@@ -288,40 +475,38 @@ class VisibilityGraphPlanner:
         inflation = float(inflation)
         lo, hi = inflation, arena_size - inflation
         polys, normals, offsets, bbox = _octagon_data(obstacles, inflation)
+        grid = box_grid(bbox[:, :4])
         crossings = _boundary_crossings(polys, bbox, lo, hi, normals, offsets, EPS_FREE)
         flat = polys.reshape(-1, 2)
         prev_all = np.roll(polys, 1, axis=1).reshape(-1, 2)
         next_all = np.roll(polys, -1, axis=1).reshape(-1, 2)
-        keep = ~_points_blocked_array(flat, lo, hi, normals, offsets, bbox, EPS_FREE)
+        keep = ~_points_blocked_array(flat, lo, hi, normals, offsets, bbox, EPS_FREE, grid)
         verts = np.ascontiguousarray(flat[keep])
         prev_v = np.ascontiguousarray(prev_all[keep])
         next_v = np.ascontiguousarray(next_all[keep])
-        edge_length = np.full((len(verts), len(verts)), np.inf)
-        _visibility_edges(verts, prev_v, next_v, normals, offsets, bbox, EPS_SEGMENT, edge_length)
+        n = len(verts)
+        near = np.argsort(_vertex_cells(verts, grid), kind="stable")
+        edges = _csr(n, *_edge_lists(verts, prev_v, next_v, normals, offsets, bbox, grid, near))
         proj_goals, goal_offset = _project_points(
-            goals, lo, hi, polys, normals, offsets, bbox, crossings, EPS_FREE
+            goals, lo, hi, polys, normals, offsets, bbox, crossings, EPS_FREE, grid
         )
-        vertex_distance = np.full((len(goals), len(verts)), np.inf)
+        vertex_distance = np.full((len(goals), n), np.inf)
         _goal_vertex_distances(
             proj_goals,
             goal_offset,
             verts,
-            edge_length,
+            *edges,
             normals,
             offsets,
             bbox,
             EPS_SEGMENT,
+            *grid,
+            near,
             vertex_distance,
-            np.zeros(len(verts), dtype=np.bool_),
+            np.empty(n),
+            np.empty(n, dtype=np.int64),
+            np.empty(n, dtype=np.int64),
         )
-        # Per goal, the reachable vertices sorted by distance, packed for the query kernel.
-        order = np.argsort(vertex_distance, axis=1, kind="stable")
-        per_vertex = np.concatenate([verts, prev_v, next_v], axis=1)  # (V, 6)
-        goal_vertices = np.concatenate(
-            [per_vertex[order], np.take_along_axis(vertex_distance, order, axis=1)[..., None]],
-            axis=2,
-        )
-        goal_vertex_count = np.isfinite(vertex_distance).sum(axis=1).astype(np.int64)
         return cls(
             goals=goals,
             arena_size=arena_size,
@@ -332,8 +517,9 @@ class VisibilityGraphPlanner:
             bbox=bbox,
             crossings=crossings,
             vertices=verts,
-            goal_vertices=(np.ascontiguousarray(goal_vertices), goal_vertex_count),
-            edge_length=edge_length,
+            prev_next=np.concatenate([prev_v, next_v], axis=1),
+            edges=edges,
+            grid=grid,
             vertex_distance=vertex_distance,
             projected_goals=proj_goals,
             goal_offset=goal_offset,
@@ -351,14 +537,18 @@ class VisibilityGraphPlanner:
         """
         points, goal_ids = _check_query(points, goal_ids, len(self.goals))
         out = np.empty(len(points))
-        n_vertices = self._goal_vertices.shape[1]
+        vertex_data, cell_start, goal_distance, cell_min = self._by_cell
+        n_vertices = len(vertex_data)
+        n_cells = cell_min.shape[1]
         _visibility_query(
             points,
             goal_ids,
             self._lo,
             self._hi,
-            self._goal_vertices,
-            self._goal_vertex_count,
+            vertex_data,
+            cell_start,
+            goal_distance,
+            cell_min,
             self.projected_goals,
             self.goal_offset,
             self.polygons,
@@ -368,9 +558,11 @@ class VisibilityGraphPlanner:
             self._crossings,
             EPS_FREE,
             EPS_SEGMENT,
+            *self.grid,
             out,
             np.empty(n_vertices),
             np.empty(n_vertices, dtype=np.int64),
-            _NO_POSITIONS,
+            np.empty(n_cells),
+            np.empty(n_cells, dtype=np.int64),
         )
         return out
