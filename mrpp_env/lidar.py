@@ -29,6 +29,7 @@ import numpy as np
 
 from mrpp_env._jit import njit
 from mrpp_env._segments import intersection_params
+from mrpp_env._spatial import PAD, BoxGrid, box_grid, cell_index, row_cells, segment_rows
 
 _TWO_PI = 2.0 * math.pi
 
@@ -82,42 +83,78 @@ def _point_segment_distance(px, py, x0, y0, x1, y1):
 
 
 @njit
-def _scan_kernel(origin_ids, discs, disc_radius, segments, cos_t, sin_t, max_range, out):
+def _scan_segment(row, ox, oy, s, segments, cos_t, sin_t, max_range, out):
+    """Lower ``out[row]`` with segment ``s`` seen from (ox, oy): the rays of the angular
+    interval it covers (padded by one ray each side), if it comes within range."""
     n_rays = cos_t.shape[0]
     step = _TWO_PI / n_rays
+    x0 = segments[s, 0]
+    y0 = segments[s, 1]
+    x1 = segments[s, 2]
+    y1 = segments[s, 3]
+    if _point_segment_distance(ox, oy, x0, y0, x1, y1) > max_range:
+        return
+    a0 = math.atan2(y0 - oy, x0 - ox)
+    a1 = math.atan2(y1 - oy, x1 - ox)
+    span = a1 - a0
+    if span > math.pi:
+        span -= _TWO_PI
+    elif span < -math.pi:
+        span += _TWO_PI
+    start = a0
+    if span < 0.0:
+        start = a1
+        span = -span
+    k_lo = int(math.floor(start / step)) - 1
+    k_hi = int(math.ceil((start + span) / step)) + 1
+    ex = x1 - x0
+    ey = y1 - y0
+    for kk in range(k_lo, k_hi + 1):
+        k = kk % n_rays
+        t = _segment_hit(ox, oy, cos_t[k], sin_t[k], x0, y0, ex, ey)
+        if t < out[row, k]:
+            out[row, k] = t
+
+
+@njit
+def _scan_kernel(
+    origin_ids, discs, disc_radius, segments, cos_t, sin_t, max_range, gmeta, gstart, gitems,
+    stamp, out,
+):  # fmt: skip
+    """Fill ``out`` (K, R). With a non-empty grid (``gitems``; a
+    :class:`~mrpp_env._spatial.BoxGrid` of the segments' boxes) only the segments of the
+    cells within ``max_range`` of the sensor are looked at, each once (``stamp`` (S,)
+    int64, -1 on entry, marks them); else every segment. A ray's range is the least of
+    its hits whatever the order, so both give the same ranges."""
+    n_rays = cos_t.shape[0]
+    step = _TWO_PI / n_rays
+    use_grid = gitems.shape[0] > 0
+    inv = 1.0 / gmeta[2]
+    nx = int(gmeta[3])
+    ny = int(gmeta[4])
     for row in range(origin_ids.shape[0]):
         me = origin_ids[row]
         ox = discs[me, 0]
         oy = discs[me, 1]
         for k in range(n_rays):
             out[row, k] = max_range
-        for s in range(segments.shape[0]):
-            x0 = segments[s, 0]
-            y0 = segments[s, 1]
-            x1 = segments[s, 2]
-            y1 = segments[s, 3]
-            if _point_segment_distance(ox, oy, x0, y0, x1, y1) > max_range:
-                continue
-            a0 = math.atan2(y0 - oy, x0 - ox)
-            a1 = math.atan2(y1 - oy, x1 - ox)
-            span = a1 - a0
-            if span > math.pi:
-                span -= _TWO_PI
-            elif span < -math.pi:
-                span += _TWO_PI
-            start = a0
-            if span < 0.0:
-                start = a1
-                span = -span
-            k_lo = int(math.floor(start / step)) - 1
-            k_hi = int(math.ceil((start + span) / step)) + 1
-            ex = x1 - x0
-            ey = y1 - y0
-            for kk in range(k_lo, k_hi + 1):
-                k = kk % n_rays
-                t = _segment_hit(ox, oy, cos_t[k], sin_t[k], x0, y0, ex, ey)
-                if t < out[row, k]:
-                    out[row, k] = t
+        if use_grid:
+            i0 = cell_index(ox - max_range - PAD, gmeta[0], inv, nx)
+            i1 = cell_index(ox + max_range + PAD, gmeta[0], inv, nx)
+            j0 = cell_index(oy - max_range - PAD, gmeta[1], inv, ny)
+            j1 = cell_index(oy + max_range + PAD, gmeta[1], inv, ny)
+            for j in range(j0, j1 + 1):
+                for i in range(i0, i1 + 1):
+                    c = j * nx + i
+                    for p in range(gstart[c], gstart[c + 1]):
+                        s = gitems[p]
+                        if stamp[s] == row:
+                            continue
+                        stamp[s] = row
+                        _scan_segment(row, ox, oy, s, segments, cos_t, sin_t, max_range, out)
+        else:
+            for s in range(segments.shape[0]):
+                _scan_segment(row, ox, oy, s, segments, cos_t, sin_t, max_range, out)
         for j in range(discs.shape[0]):
             if j == me:
                 continue
@@ -137,6 +174,33 @@ def _scan_kernel(origin_ids, discs, disc_radius, segments, cos_t, sin_t, max_ran
                     out[row, k] = t
 
 
+GRID_MIN_SEGMENTS: int = 256
+"""From this many static segments on, scans and line-of-sight tests cull them with a
+uniform grid (:mod:`mrpp_env._spatial`); below it, testing all is as fast. Both paths
+give the same result."""
+
+_NO_GRID = BoxGrid(
+    np.array([0.0, 0.0, 1.0, 1.0, 1.0]), np.zeros(2, dtype=np.int64), np.zeros(0, dtype=np.int64)
+)
+
+
+def _segment_grid(segments: np.ndarray, use_grid: bool | None) -> BoxGrid:
+    """The grid of ``segments`` (S, 4) by their boxes, or the empty one (test all) when
+    ``use_grid`` is False, or ``None`` and there are fewer than :data:`GRID_MIN_SEGMENTS`."""
+    if use_grid is None:
+        use_grid = len(segments) >= GRID_MIN_SEGMENTS
+    if not use_grid or len(segments) == 0:
+        return _NO_GRID
+    boxes = np.concatenate(
+        [
+            np.minimum(segments[:, :2], segments[:, 2:]),
+            np.maximum(segments[:, :2], segments[:, 2:]),
+        ],
+        axis=1,
+    )
+    return box_grid(boxes)
+
+
 def lidar_scan(
     origin_ids: np.ndarray,
     discs: np.ndarray,
@@ -144,6 +208,7 @@ def lidar_scan(
     segments: np.ndarray,
     n_rays: int,
     max_range: float,
+    use_grid: bool | None = None,
 ) -> np.ndarray:
     """Compiled lidar scan for several robots at once.
 
@@ -155,20 +220,25 @@ def lidar_scan(
             walls), e.g. from :func:`mrpp_env.geometry.obstacle_segments`.
         n_rays: rays per scan.
         max_range: maximum range in metres.
+        use_grid: cull the segments with a uniform grid (``None``: from
+            :data:`GRID_MIN_SEGMENTS` segments on); the ranges are the same either way.
 
     Returns:
         (K, n_rays) float64 ranges in metres, ``max_range`` where nothing is hit.
     """
     cos_t, sin_t = ray_directions(n_rays)
     out = np.empty((len(origin_ids), n_rays), dtype=np.float64)
+    segments = np.ascontiguousarray(segments, dtype=np.float64).reshape(-1, 4)
     _scan_kernel(
         np.ascontiguousarray(origin_ids, dtype=np.int64),
         np.ascontiguousarray(discs, dtype=np.float64),
         float(disc_radius),
-        np.ascontiguousarray(segments, dtype=np.float64).reshape(-1, 4),
+        segments,
         cos_t,
         sin_t,
         float(max_range),
+        *_segment_grid(segments, use_grid),
+        np.full(len(segments), -1, dtype=np.int64),
         out,
     )
     return out
@@ -214,33 +284,61 @@ def lidar_scan_reference(
 
 
 @njit
-def _line_of_sight_kernel(points, pair_i, pair_j, segments, out):
+def _blocks_sight(ax, ay, bx, by, segments, s):
+    """True if static segment ``s`` crosses the segment a-b (endpoints included)."""
+    x0 = segments[s, 0]
+    y0 = segments[s, 1]
+    x1 = segments[s, 2]
+    y1 = segments[s, 3]
+    if max(x0, x1) < min(ax, bx) or min(x0, x1) > max(ax, bx):
+        return False
+    if max(y0, y1) < min(ay, by) or min(y0, y1) > max(ay, by):
+        return False
+    t, u = intersection_params(ax, ay, bx - ax, by - ay, x0, y0, x1 - x0, y1 - y0)
+    return t >= 0.0 and t <= 1.0 and u >= 0.0 and u <= 1.0
+
+
+@njit
+def _line_of_sight_kernel(points, pair_i, pair_j, segments, gmeta, gstart, gitems, out):
+    """Fill ``out`` (P,) bool. With a non-empty grid (``gitems``) only the segments of
+    the cells along each sight line are tested (:func:`mrpp_env._spatial.row_cells`),
+    else all; a line is clear when no tested segment crosses it, the same either way."""
+    use_grid = gitems.shape[0] > 0
+    nx = int(gmeta[3])
     for p in range(pair_i.shape[0]):
         ax = points[pair_i[p], 0]
         ay = points[pair_i[p], 1]
         bx = points[pair_j[p], 0]
         by = points[pair_j[p], 1]
-        dx = bx - ax
-        dy = by - ay
         clear = True
-        for s in range(segments.shape[0]):
-            x0 = segments[s, 0]
-            y0 = segments[s, 1]
-            x1 = segments[s, 2]
-            y1 = segments[s, 3]
-            if max(x0, x1) < min(ax, bx) or min(x0, x1) > max(ax, bx):
-                continue
-            if max(y0, y1) < min(ay, by) or min(y0, y1) > max(ay, by):
-                continue
-            t, u = intersection_params(ax, ay, dx, dy, x0, y0, x1 - x0, y1 - y0)
-            if t >= 0.0 and t <= 1.0 and u >= 0.0 and u <= 1.0:
-                clear = False
-                break
+        if use_grid:
+            j_first, j_last, j_step = segment_rows(ay, by, gmeta)
+            for j in range(j_first, j_last + j_step, j_step):
+                i_first, i_last, i_step = row_cells(ax, ay, bx, by, j, gmeta)
+                for i in range(i_first, i_last + i_step, i_step):
+                    c = j * nx + i
+                    for q in range(gstart[c], gstart[c + 1]):
+                        if _blocks_sight(ax, ay, bx, by, segments, gitems[q]):
+                            clear = False
+                            break
+                    if not clear:
+                        break
+                if not clear:
+                    break
+        else:
+            for s in range(segments.shape[0]):
+                if _blocks_sight(ax, ay, bx, by, segments, s):
+                    clear = False
+                    break
         out[p] = clear
 
 
 def line_of_sight(
-    points: np.ndarray, pair_i: np.ndarray, pair_j: np.ndarray, segments: np.ndarray
+    points: np.ndarray,
+    pair_i: np.ndarray,
+    pair_j: np.ndarray,
+    segments: np.ndarray,
+    use_grid: bool | None = None,
 ) -> np.ndarray:
     """Whether the straight segment ``points[i] → points[j]`` crosses no static segment.
 
@@ -249,16 +347,20 @@ def line_of_sight(
         pair_i, pair_j: (P,) int indices of the pairs to test.
         segments: (S, 4) occluding segments (obstacle edges; walls never occlude
             two points inside the arena).
+        use_grid: cull the segments with a uniform grid (``None``: from
+            :data:`GRID_MIN_SEGMENTS` segments on); the answer is the same either way.
 
     Returns:
         (P,) bool, True where the line of sight is clear.
     """
     out = np.empty(len(pair_i), dtype=np.bool_)
+    segments = np.ascontiguousarray(segments, dtype=np.float64).reshape(-1, 4)
     _line_of_sight_kernel(
         np.ascontiguousarray(points, dtype=np.float64),
         np.ascontiguousarray(pair_i, dtype=np.int64),
         np.ascontiguousarray(pair_j, dtype=np.int64),
-        np.ascontiguousarray(segments, dtype=np.float64).reshape(-1, 4),
+        segments,
+        *_segment_grid(segments, use_grid),
         out,
     )
     return out

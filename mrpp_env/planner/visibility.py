@@ -176,9 +176,7 @@ def _goal_vertex_distances(
         while size > 0:
             u, best, size = heap_pop(hkey, hnode, hpos, size)
             for e in range(start[u], start[u + 1]):
-                v = target[e]
-                if hpos[v] == -2:
-                    continue
+                v = target[e]  # (a settled v has dist[v] <= best <= nd: no update)
                 nd = best + weight[e]
                 if nd < dist[v]:
                     dist[v] = nd
@@ -299,15 +297,18 @@ def _visibility_query(
             n_cells = _cell_bounds(qx, qy, g, cut, cell_min, gmeta, ckey, cidx)
             size = 0
             inner = upper  # fallback, reached only through rounding
+            hint = -1  # the octagon that blocked the last candidate, tested first
             while size > 0 or n_cells > 0:
                 if size > 0 and (n_cells == 0 or key[0] <= ckey[0]):
                     j = idx[0]
-                    if not _segment_blocked_grid(
+                    m = _segment_blocker(
                         qx, qy, vertex_data[j, 0], vertex_data[j, 1], normals, offsets, bbox,
-                        eps_seg, gmeta, gstart, gitems,
-                    ):  # fmt: skip
+                        eps_seg, gmeta, gstart, gitems, hint,
+                    )  # fmt: skip
+                    if m < 0:
                         inner = key[0]
                         break
+                    hint = m
                     size = heap_drop(key, idx, size)
                     continue
                 c = cidx[0]
