@@ -83,52 +83,17 @@ def _point_segment_distance(px, py, x0, y0, x1, y1):
 
 
 @njit
-def _scan_segment(row, ox, oy, s, segments, cos_t, sin_t, max_range, out):
-    """Lower ``out[row]`` with segment ``s`` seen from (ox, oy): the rays of the angular
-    interval it covers (padded by one ray each side), if it comes within range."""
-    n_rays = cos_t.shape[0]
-    step = _TWO_PI / n_rays
-    x0 = segments[s, 0]
-    y0 = segments[s, 1]
-    x1 = segments[s, 2]
-    y1 = segments[s, 3]
-    if _point_segment_distance(ox, oy, x0, y0, x1, y1) > max_range:
-        return
-    a0 = math.atan2(y0 - oy, x0 - ox)
-    a1 = math.atan2(y1 - oy, x1 - ox)
-    span = a1 - a0
-    if span > math.pi:
-        span -= _TWO_PI
-    elif span < -math.pi:
-        span += _TWO_PI
-    start = a0
-    if span < 0.0:
-        start = a1
-        span = -span
-    k_lo = int(math.floor(start / step)) - 1
-    k_hi = int(math.ceil((start + span) / step)) + 1
-    ex = x1 - x0
-    ey = y1 - y0
-    for kk in range(k_lo, k_hi + 1):
-        k = kk % n_rays
-        t = _segment_hit(ox, oy, cos_t[k], sin_t[k], x0, y0, ex, ey)
-        if t < out[row, k]:
-            out[row, k] = t
-
-
-@njit
 def _scan_kernel(
     origin_ids, discs, disc_radius, segments, cos_t, sin_t, max_range, gmeta, gstart, gitems,
     stamp, out,
 ):  # fmt: skip
-    """Fill ``out`` (K, R). With a non-empty grid (``gitems``; a
-    :class:`~mrpp_env._spatial.BoxGrid` of the segments' boxes) only the segments of the
-    cells within ``max_range`` of the sensor are looked at, each once (``stamp`` (S,)
-    int64, -1 on entry, marks them); else every segment. A ray's range is the least of
-    its hits whatever the order, so both give the same ranges."""
+    """Fill ``out`` (K, R). Only the segments of the cells of the grid ``gmeta, gstart,
+    gitems`` (a :class:`~mrpp_env._spatial.BoxGrid` of the segments' boxes) within
+    ``max_range`` of the sensor are looked at, each once (``stamp`` (S,) int64, -1 on
+    entry, marks them); a one-cell grid looks at all. A ray's range is the least of its
+    hits whatever the order, so any grid gives the same ranges."""
     n_rays = cos_t.shape[0]
     step = _TWO_PI / n_rays
-    use_grid = gitems.shape[0] > 0
     inv = 1.0 / gmeta[2]
     nx = int(gmeta[3])
     ny = int(gmeta[4])
@@ -138,23 +103,44 @@ def _scan_kernel(
         oy = discs[me, 1]
         for k in range(n_rays):
             out[row, k] = max_range
-        if use_grid:
-            i0 = cell_index(ox - max_range - PAD, gmeta[0], inv, nx)
-            i1 = cell_index(ox + max_range + PAD, gmeta[0], inv, nx)
-            j0 = cell_index(oy - max_range - PAD, gmeta[1], inv, ny)
-            j1 = cell_index(oy + max_range + PAD, gmeta[1], inv, ny)
-            for j in range(j0, j1 + 1):
-                for i in range(i0, i1 + 1):
-                    c = j * nx + i
-                    for p in range(gstart[c], gstart[c + 1]):
-                        s = gitems[p]
-                        if stamp[s] == row:
-                            continue
-                        stamp[s] = row
-                        _scan_segment(row, ox, oy, s, segments, cos_t, sin_t, max_range, out)
-        else:
-            for s in range(segments.shape[0]):
-                _scan_segment(row, ox, oy, s, segments, cos_t, sin_t, max_range, out)
+        i0 = cell_index(ox - max_range - PAD, gmeta[0], inv, nx)
+        i1 = cell_index(ox + max_range + PAD, gmeta[0], inv, nx)
+        j0 = cell_index(oy - max_range - PAD, gmeta[1], inv, ny)
+        j1 = cell_index(oy + max_range + PAD, gmeta[1], inv, ny)
+        for cj in range(j0, j1 + 1):
+            for ci in range(i0, i1 + 1):
+                c = cj * nx + ci
+                for p in range(gstart[c], gstart[c + 1]):
+                    s = gitems[p]
+                    if stamp[s] == row:
+                        continue
+                    stamp[s] = row
+                    x0 = segments[s, 0]
+                    y0 = segments[s, 1]
+                    x1 = segments[s, 2]
+                    y1 = segments[s, 3]
+                    if _point_segment_distance(ox, oy, x0, y0, x1, y1) > max_range:
+                        continue
+                    a0 = math.atan2(y0 - oy, x0 - ox)
+                    a1 = math.atan2(y1 - oy, x1 - ox)
+                    span = a1 - a0
+                    if span > math.pi:
+                        span -= _TWO_PI
+                    elif span < -math.pi:
+                        span += _TWO_PI
+                    start = a0
+                    if span < 0.0:
+                        start = a1
+                        span = -span
+                    k_lo = int(math.floor(start / step)) - 1
+                    k_hi = int(math.ceil((start + span) / step)) + 1
+                    ex = x1 - x0
+                    ey = y1 - y0
+                    for kk in range(k_lo, k_hi + 1):
+                        k = kk % n_rays
+                        t = _segment_hit(ox, oy, cos_t[k], sin_t[k], x0, y0, ex, ey)
+                        if t < out[row, k]:
+                            out[row, k] = t
         for j in range(discs.shape[0]):
             if j == me:
                 continue
@@ -179,18 +165,12 @@ GRID_MIN_SEGMENTS: int = 256
 uniform grid (:mod:`mrpp_env._spatial`); below it, testing all is as fast. Both paths
 give the same result."""
 
-_NO_GRID = BoxGrid(
-    np.array([0.0, 0.0, 1.0, 1.0, 1.0]), np.zeros(2, dtype=np.int64), np.zeros(0, dtype=np.int64)
-)
-
 
 def _segment_grid(segments: np.ndarray, use_grid: bool | None) -> BoxGrid:
-    """The grid of ``segments`` (S, 4) by their boxes, or the empty one (test all) when
+    """The grid of ``segments`` (S, 4) by their boxes; one cell holding all when
     ``use_grid`` is False, or ``None`` and there are fewer than :data:`GRID_MIN_SEGMENTS`."""
     if use_grid is None:
         use_grid = len(segments) >= GRID_MIN_SEGMENTS
-    if not use_grid or len(segments) == 0:
-        return _NO_GRID
     boxes = np.concatenate(
         [
             np.minimum(segments[:, :2], segments[:, 2:]),
@@ -198,7 +178,7 @@ def _segment_grid(segments: np.ndarray, use_grid: bool | None) -> BoxGrid:
         ],
         axis=1,
     )
-    return box_grid(boxes)
+    return box_grid(boxes, cell=None if use_grid else 1e9)
 
 
 def lidar_scan(
@@ -284,52 +264,42 @@ def lidar_scan_reference(
 
 
 @njit
-def _blocks_sight(ax, ay, bx, by, segments, s):
-    """True if static segment ``s`` crosses the segment a-b (endpoints included)."""
-    x0 = segments[s, 0]
-    y0 = segments[s, 1]
-    x1 = segments[s, 2]
-    y1 = segments[s, 3]
-    if max(x0, x1) < min(ax, bx) or min(x0, x1) > max(ax, bx):
-        return False
-    if max(y0, y1) < min(ay, by) or min(y0, y1) > max(ay, by):
-        return False
-    t, u = intersection_params(ax, ay, bx - ax, by - ay, x0, y0, x1 - x0, y1 - y0)
-    return t >= 0.0 and t <= 1.0 and u >= 0.0 and u <= 1.0
-
-
-@njit
 def _line_of_sight_kernel(points, pair_i, pair_j, segments, gmeta, gstart, gitems, out):
-    """Fill ``out`` (P,) bool. With a non-empty grid (``gitems``) only the segments of
-    the cells along each sight line are tested (:func:`mrpp_env._spatial.row_cells`),
-    else all; a line is clear when no tested segment crosses it, the same either way."""
-    use_grid = gitems.shape[0] > 0
+    """Fill ``out`` (P,) bool: only the segments of the cells of the grid along each sight
+    line are tested (:func:`mrpp_env._spatial.row_cells`; a one-cell grid tests all); a
+    line is clear when no segment crosses it, the same with any grid."""
     nx = int(gmeta[3])
     for p in range(pair_i.shape[0]):
         ax = points[pair_i[p], 0]
         ay = points[pair_i[p], 1]
         bx = points[pair_j[p], 0]
         by = points[pair_j[p], 1]
+        dx = bx - ax
+        dy = by - ay
         clear = True
-        if use_grid:
-            j_first, j_last, j_step = segment_rows(ay, by, gmeta)
-            for j in range(j_first, j_last + j_step, j_step):
-                i_first, i_last, i_step = row_cells(ax, ay, bx, by, j, gmeta)
-                for i in range(i_first, i_last + i_step, i_step):
-                    c = j * nx + i
-                    for q in range(gstart[c], gstart[c + 1]):
-                        if _blocks_sight(ax, ay, bx, by, segments, gitems[q]):
-                            clear = False
-                            break
-                    if not clear:
+        j_first, j_last, j_step = segment_rows(ay, by, gmeta)
+        for j in range(j_first, j_last + j_step, j_step):
+            i_first, i_last, i_step = row_cells(ax, ay, bx, by, j, gmeta)
+            for i in range(i_first, i_last + i_step, i_step):
+                c = j * nx + i
+                for q in range(gstart[c], gstart[c + 1]):
+                    s = gitems[q]
+                    x0 = segments[s, 0]
+                    y0 = segments[s, 1]
+                    x1 = segments[s, 2]
+                    y1 = segments[s, 3]
+                    if max(x0, x1) < min(ax, bx) or min(x0, x1) > max(ax, bx):
+                        continue
+                    if max(y0, y1) < min(ay, by) or min(y0, y1) > max(ay, by):
+                        continue
+                    t, u = intersection_params(ax, ay, dx, dy, x0, y0, x1 - x0, y1 - y0)
+                    if t >= 0.0 and t <= 1.0 and u >= 0.0 and u <= 1.0:
+                        clear = False
                         break
                 if not clear:
                     break
-        else:
-            for s in range(segments.shape[0]):
-                if _blocks_sight(ax, ay, bx, by, segments, s):
-                    clear = False
-                    break
+            if not clear:
+                break
         out[p] = clear
 
 

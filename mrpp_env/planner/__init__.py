@@ -26,23 +26,30 @@ Configuration space
     lie on a shortest path; this prunes most pairs cheaply) and does not cross the
     interior of any octagon (Cyrus-Beck clipping against every octagon shrunk by
     ``1e-7`` m, after bounding-box culling). The box is convex, so segments between
-    in-box points stay in it.
+    in-box points stay in it. Segment and point tests look only at the octagons of the
+    cells of a uniform grid (:mod:`mrpp_env._spatial`) that the segment passes through
+    (a superset of those it can cross, so the answer is that of testing all), the
+    octagon that blocked the previous, nearby segment first.
 
-    Per goal, Dijkstra (dense, O(V²), V ≤ 8·M) runs from the goal over the graph, the
-    goal being joined to the vertices it sees: ``D_g(v)`` for every vertex. For 15
-    goals this is cheaper than the all-pairs vertex distances the design brief
-    mentions (15 single-source runs instead of V of them) and gives the same answers.
+    Per goal, Dijkstra (binary heap over the edges in compressed rows, O(E log V))
+    runs from the goal over the graph, the goal being joined to the vertices it sees:
+    ``D_g(v)`` for every vertex. For 15 goals this is cheaper than the all-pairs vertex
+    distances the design brief mentions (15 single-source runs instead of V of them)
+    and gives the same answers; its distances equal those of a dense O(V²) Dijkstra on
+    the same edges bit for bit (both solve ``d[v] = min(seed_v, min_u fl(d[u] + w))``).
 
     Query ``d(q, g)``: ``|q - g|`` if ``g`` is visible from ``q``, else
-    ``min_v |q - v| + D_g(v)`` over vertices ``v`` visible from ``q``. The bounds
-    ``|q - v| + D_g(v)`` are computed for all ``v`` and visibility is tested in
-    increasing order of the bound, stopping at the first visible vertex (its bound is
-    then exactly the minimum). Only vertices at which the segment from ``q`` is tangent
-    to their octagon are candidates (the first bend of a shortest path is such a
-    vertex), and when consecutive queries share a goal (the 9 candidate moves of one
-    robot) the previous answer plus the hop between them bounds the next one, so
-    vertices above that bound are never scanned; neither shortcut changes a result.
-    All queries of one call run in a single numba kernel (~1.3 µs per query).
+    ``min_v |q - v| + D_g(v)`` over vertices ``v`` visible from ``q``. Visibility is
+    tested in increasing order of the bound ``|q - v| + D_g(v)``, stopping at the first
+    visible vertex (its bound is then exactly the minimum). Only vertices at which the
+    segment from ``q`` is tangent to their octagon are candidates (the first bend of a
+    shortest path is such a vertex); the vertices are grouped by grid cell and a cell's
+    join the candidates only when its lower bound ``dist(q, cell) + min D_g`` comes up,
+    so vertices far from every near-shortest path are never looked at; and when
+    consecutive queries share a goal (the 9 candidate moves of one robot) the previous
+    answer plus the hop between them bounds the next one. None of these shortcuts
+    changes a result. All queries of one call run in a single numba kernel (~1.3 µs per
+    query at 30 obstacles, ~20 µs at 480 obstacles in an 80 m arena).
 
     Points in the inflation zone: robots may physically be closer to an obstacle than
     ``r + margin`` (a candidate move may also end there). Such a point, or one outside

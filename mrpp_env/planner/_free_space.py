@@ -14,6 +14,10 @@ from mrpp_env.geometry import inflated_polygons
 
 EPS_FREE: float = 1e-9
 """A point is blocked only when it is deeper than this (metres) inside an octagon."""
+GRID_MIN_OCTAGONS: int = 64
+"""From this many octagons on, the visibility planner culls its segment and point tests
+with a uniform grid (:mod:`mrpp_env._spatial`); below it, one cell holds them all (every
+octagon tested, as fast there). Both give the same answers."""
 EPS_SEGMENT: float = 1e-7
 """Octagons are shrunk by this (metres) for segment visibility tests (touching is free)."""
 
@@ -78,85 +82,74 @@ def _octagon_data(
 
 
 @njit
-def _octagon_cut(
-    m, ax, ay, dx, dy, length, xmin, xmax, ymin, ymax, normals, offsets, bbox, eps
-):  # pragma: no cover
-    """True if segment ``a + t·d`` (t in [0, 1], bounding box ``xmin..ymax``, length
-    ``length``) crosses the interior of octagon ``m`` shrunk by ``eps``: bounding-box and
-    bounding-circle culling, then Cyrus-Beck clipping."""
-    if (
-        xmax <= bbox[m, 0] + eps
-        or xmin >= bbox[m, 2] - eps
-        or ymax <= bbox[m, 1] + eps
-        or ymin >= bbox[m, 3] - eps
-    ):
-        return False
-    # Bounding circle against the segment's line.
-    if abs(dx * (bbox[m, 5] - ay) - dy * (bbox[m, 4] - ax)) >= bbox[m, 6] * length:
-        return False
-    t0 = 0.0
-    t1 = 1.0
-    for i in range(normals.shape[1]):
-        nx = normals[m, i, 0]
-        ny = normals[m, i, 1]
-        num = offsets[m, i] - eps - (nx * ax + ny * ay)
-        den = nx * dx + ny * dy
-        if den == 0.0:
-            if num <= 0.0:
-                return False
-        elif den > 0.0:
-            t = num / den
-            if t < t1:
-                t1 = t
-        else:
-            t = num / den
-            if t > t0:
-                t0 = t
-        if t0 >= t1:
-            return False
-    return True
-
-
-@njit
 def _segment_blocked(ax, ay, bx, by, normals, offsets, bbox, eps):  # pragma: no cover
     """True if segment a-b crosses the interior of an octagon shrunk by ``eps`` (every
-    octagon tested: the reference of :func:`_segment_blocked_grid`)."""
-    dx = bx - ax
-    dy = by - ay
-    length = math.sqrt(dx * dx + dy * dy)
+    octagon tested: the reference of :func:`_segment_blocked_grid`, and the fine-grid
+    reference search's test)."""
     xmin = min(ax, bx)
     xmax = max(ax, bx)
     ymin = min(ay, by)
     ymax = max(ay, by)
+    dx = bx - ax
+    dy = by - ay
+    length = math.sqrt(dx * dx + dy * dy)
     for m in range(normals.shape[0]):
-        if _octagon_cut(
-            m, ax, ay, dx, dy, length, xmin, xmax, ymin, ymax, normals, offsets, bbox, eps
+        if (
+            xmax <= bbox[m, 0] + eps
+            or xmin >= bbox[m, 2] - eps
+            or ymax <= bbox[m, 1] + eps
+            or ymin >= bbox[m, 3] - eps
         ):
+            continue
+        # Bounding circle against the segment's line.
+        if abs(dx * (bbox[m, 5] - ay) - dy * (bbox[m, 4] - ax)) >= bbox[m, 6] * length:
+            continue
+        t0 = 0.0
+        t1 = 1.0
+        hit = True
+        for i in range(normals.shape[1]):
+            nx = normals[m, i, 0]
+            ny = normals[m, i, 1]
+            num = offsets[m, i] - eps - (nx * ax + ny * ay)
+            den = nx * dx + ny * dy
+            if den == 0.0:
+                if num <= 0.0:
+                    hit = False
+                    break
+            elif den > 0.0:
+                t = num / den
+                if t < t1:
+                    t1 = t
+            else:
+                t = num / den
+                if t > t0:
+                    t0 = t
+            if t0 >= t1:
+                hit = False
+                break
+        if hit:
             return True
     return False
 
 
 @njit
-def _segment_blocker(
-    ax, ay, bx, by, normals, offsets, bbox, eps, gmeta, gstart, gitems, hint
+def _segment_blocked_grid(
+    ax, ay, bx, by, normals, offsets, bbox, eps, gmeta, gstart, gitems
 ):  # pragma: no cover
-    """An octagon (shrunk by ``eps``) whose interior segment a-b crosses, -1 if none.
-
-    Tests octagon ``hint`` first when ``hint >= 0`` (the blocker of a nearby segment
-    often blocks this one too), then only the octagons of the grid cells the segment
-    passes through (:mod:`mrpp_env._spatial`), from ``a`` towards ``b``. Whether the
-    result is -1 is exactly :func:`_segment_blocked`'s answer."""
-    dx = bx - ax
-    dy = by - ay
-    length = math.sqrt(dx * dx + dy * dy)
+    """True if segment a-b crosses the interior of an octagon shrunk by ``eps``, testing
+    only the octagons of the grid cells the segment passes through (a
+    :class:`~mrpp_env._spatial.BoxGrid`; :mod:`mrpp_env._spatial`), from ``a`` towards
+    ``b``: bounding-box and bounding-circle culling, then Cyrus-Beck clipping. The
+    cells hold every octagon the segment can cross, so the answer is that of testing
+    all (a one-cell grid, :func:`one_cell_grid`, tests all). The per-octagon test is
+    written out in the loop: a call per octagon costs several times the test."""
     xmin = min(ax, bx)
     xmax = max(ax, bx)
     ymin = min(ay, by)
     ymax = max(ay, by)
-    if hint >= 0 and _octagon_cut(
-        hint, ax, ay, dx, dy, length, xmin, xmax, ymin, ymax, normals, offsets, bbox, eps
-    ):
-        return hint
+    dx = bx - ax
+    dy = by - ay
+    length = math.sqrt(dx * dx + dy * dy)
     nx = int(gmeta[3])
     j_first, j_last, j_step = segment_rows(ay, by, gmeta)
     for j in range(j_first, j_last + j_step, j_step):
@@ -165,33 +158,42 @@ def _segment_blocker(
             c = j * nx + i
             for p in range(gstart[c], gstart[c + 1]):
                 m = gitems[p]
-                if _octagon_cut(
-                    m, ax, ay, dx, dy, length, xmin, xmax, ymin, ymax, normals, offsets, bbox, eps
+                if (
+                    xmax <= bbox[m, 0] + eps
+                    or xmin >= bbox[m, 2] - eps
+                    or ymax <= bbox[m, 1] + eps
+                    or ymin >= bbox[m, 3] - eps
                 ):
-                    return m
-    return -1
-
-
-@njit
-def _segment_blocked_grid(
-    ax, ay, bx, by, normals, offsets, bbox, eps, gmeta, gstart, gitems
-):  # pragma: no cover
-    """:func:`_segment_blocked` through the grid (:func:`_segment_blocker`); same result."""
-    return (
-        _segment_blocker(ax, ay, bx, by, normals, offsets, bbox, eps, gmeta, gstart, gitems, -1)
-        >= 0
-    )
-
-
-@njit
-def _octagon_contains(m, x, y, normals, offsets, bbox, eps):  # pragma: no cover
-    """True if (x, y) is deeper than ``eps`` inside octagon ``m``."""
-    if x <= bbox[m, 0] or x >= bbox[m, 2] or y <= bbox[m, 1] or y >= bbox[m, 3]:
-        return False
-    for i in range(normals.shape[1]):
-        if normals[m, i, 0] * x + normals[m, i, 1] * y - offsets[m, i] >= -eps:
-            return False
-    return True
+                    continue
+                # Bounding circle against the segment's line.
+                if abs(dx * (bbox[m, 5] - ay) - dy * (bbox[m, 4] - ax)) >= bbox[m, 6] * length:
+                    continue
+                t0 = 0.0
+                t1 = 1.0
+                hit = True
+                for e in range(normals.shape[1]):
+                    nx_ = normals[m, e, 0]
+                    ny_ = normals[m, e, 1]
+                    num = offsets[m, e] - eps - (nx_ * ax + ny_ * ay)
+                    den = nx_ * dx + ny_ * dy
+                    if den == 0.0:
+                        if num <= 0.0:
+                            hit = False
+                            break
+                    elif den > 0.0:
+                        t = num / den
+                        if t < t1:
+                            t1 = t
+                    else:
+                        t = num / den
+                        if t > t0:
+                            t0 = t
+                    if t0 >= t1:
+                        hit = False
+                        break
+                if hit:
+                    return True
+    return False
 
 
 @njit
@@ -199,7 +201,14 @@ def _point_blocked(x, y, normals, offsets, bbox, eps):  # pragma: no cover
     """True if (x, y) is deeper than ``eps`` inside some octagon (every octagon tested:
     the reference of :func:`_point_blocked_grid`)."""
     for m in range(normals.shape[0]):
-        if _octagon_contains(m, x, y, normals, offsets, bbox, eps):
+        if x <= bbox[m, 0] or x >= bbox[m, 2] or y <= bbox[m, 1] or y >= bbox[m, 3]:
+            continue
+        inside = True
+        for i in range(normals.shape[1]):
+            if normals[m, i, 0] * x + normals[m, i, 1] * y - offsets[m, i] >= -eps:
+                inside = False
+                break
+        if inside:
             return True
     return False
 
@@ -208,13 +217,21 @@ def _point_blocked(x, y, normals, offsets, bbox, eps):  # pragma: no cover
 def _point_blocked_grid(
     x, y, normals, offsets, bbox, eps, gmeta, gstart, gitems
 ):  # pragma: no cover
-    """:func:`_point_blocked` testing only the octagons of the point's grid cell."""
+    """:func:`_point_blocked` testing only the octagons of the point's cell of the grid
+    ``gmeta, gstart, gitems`` (a :class:`~mrpp_env._spatial.BoxGrid`)."""
     inv = 1.0 / gmeta[2]
-    c = cell_index(y, gmeta[1], inv, int(gmeta[4])) * int(gmeta[3]) + cell_index(
-        x, gmeta[0], inv, int(gmeta[3])
-    )
+    nx = int(gmeta[3])
+    c = cell_index(y, gmeta[1], inv, int(gmeta[4])) * nx + cell_index(x, gmeta[0], inv, nx)
     for p in range(gstart[c], gstart[c + 1]):
-        if _octagon_contains(gitems[p], x, y, normals, offsets, bbox, eps):
+        m = gitems[p]
+        if x <= bbox[m, 0] or x >= bbox[m, 2] or y <= bbox[m, 1] or y >= bbox[m, 3]:
+            continue
+        inside = True
+        for i in range(normals.shape[1]):
+            if normals[m, i, 0] * x + normals[m, i, 1] * y - offsets[m, i] >= -eps:
+                inside = False
+                break
+        if inside:
             return True
     return False
 

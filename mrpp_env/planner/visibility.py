@@ -8,6 +8,7 @@ import numpy as np
 
 from mrpp_env._jit import njit
 from mrpp_env._spatial import BoxGrid, box_grid, cell_index
+from mrpp_env.planner import _free_space
 from mrpp_env.planner._free_space import (
     EPS_FREE,
     EPS_SEGMENT,
@@ -19,7 +20,6 @@ from mrpp_env.planner._free_space import (
     _project_free,
     _project_points,
     _segment_blocked_grid,
-    _segment_blocker,
 )
 from mrpp_env.planner._heap import heap_drop, heap_pop, heap_push, heap_update, sift_down
 
@@ -30,28 +30,22 @@ _NO_POSITIONS = np.empty(0, dtype=np.int64)
 
 @njit
 def _visibility_edges(
-    verts, prev_v, next_v, normals, offsets, bbox, eps, gmeta, gstart, gitems, near, eu, ev, ew
+    verts, prev_v, next_v, normals, offsets, bbox, eps, gmeta, gstart, gitems, eu, ev, ew
 ):  # pragma: no cover
     """The edges ``u < v`` of the tangent visibility graph with their lengths, written to
     ``eu``, ``ev`` (int64) and ``ew`` (float64), each (E_cap,), while they have room;
-    returns their number E (call again with larger arrays when E > E_cap). ``near``
-    (V,) int64 orders the vertices by grid cell: each ``u`` visits the ``v`` in that
-    order, and the octagon that blocked the last segment is tested first."""
+    returns their number E (call again with larger arrays when E > E_cap)."""
     n = verts.shape[0]
     cap = eu.shape[0]
     count = 0
     for u in range(n):
-        hint = -1
         ux = verts[u, 0]
         uy = verts[u, 1]
         pux = prev_v[u, 0] - ux
         puy = prev_v[u, 1] - uy
         nux = next_v[u, 0] - ux
         nuy = next_v[u, 1] - uy
-        for r in range(n):
-            v = near[r]
-            if v <= u:
-                continue
+        for v in range(u + 1, n):
             dx = verts[v, 0] - ux
             dy = verts[v, 1] - uy
             # Tangent at u: both polygon neighbours of u on the same side of the line.
@@ -76,12 +70,10 @@ def _visibility_edges(
                 s2 = dx * nvy - dy * nvx
                 if (s1 > tol and s2 < -tol) or (s1 < -tol and s2 > tol):
                     continue
-                m = _segment_blocker(
+                if _segment_blocked_grid(
                     ux, uy, verts[v, 0], verts[v, 1], normals, offsets, bbox, eps,
-                    gmeta, gstart, gitems, hint,
-                )  # fmt: skip
-                if m >= 0:
-                    hint = m
+                    gmeta, gstart, gitems,
+                ):  # fmt: skip
                     continue
             else:
                 length = 0.0
@@ -101,17 +93,15 @@ def _edge_lists(
     offsets: np.ndarray,
     bbox: np.ndarray,
     grid: BoxGrid,
-    near: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(E,) int64 ``u``, (E,) int64 ``v > u`` and (E,) float64 lengths of the edges
-    (``near``: :func:`_visibility_edges`)."""
+    """(E,) int64 ``u``, (E,) int64 ``v > u`` and (E,) float64 lengths of the edges"""
     cap = 16 * len(verts) + 64
     for _ in range(2):
         eu = np.empty(cap, dtype=np.int64)
         ev = np.empty(cap, dtype=np.int64)
         ew = np.empty(cap)
         count = _visibility_edges(
-            verts, prev_v, next_v, normals, offsets, bbox, EPS_SEGMENT, *grid, near, eu, ev, ew
+            verts, prev_v, next_v, normals, offsets, bbox, EPS_SEGMENT, *grid, eu, ev, ew
         )
         if count <= cap:
             break
@@ -137,12 +127,12 @@ def _csr(
 @njit
 def _goal_vertex_distances(
     goals, goal_extra, verts, start, target, weight, normals, offsets, bbox, eps,
-    gmeta, gstart, gitems, near, out, hkey, hnode, hpos,
+    gmeta, gstart, gitems, out, hkey, hnode, hpos,
 ):  # pragma: no cover  # fmt: skip
     """Fill ``out`` (G, V), all ``inf`` on entry, with the geodesic distance from every
     (projected) goal to every vertex: Dijkstra with a binary heap over the compressed
     rows ``start``, ``target``, ``weight`` (:func:`_csr`), seeded with the vertices the
-    goal sees (tested in the grid-cell order ``near``, the last blocker first);
+    goal sees;
     ``hkey`` (V,) float64, ``hnode`` and ``hpos`` (V,) int64 are the heap's work space.
 
     The distances are those of a dense O(V²) Dijkstra on the same edges bit for bit:
@@ -161,15 +151,11 @@ def _goal_vertex_distances(
         dist = out[g]
         hpos[:] = -1
         size = 0
-        hint = -1
-        for r in range(n):
-            v = near[r]
-            m = _segment_blocker(
+        for v in range(n):
+            if _segment_blocked_grid(
                 gx, gy, verts[v, 0], verts[v, 1], normals, offsets, bbox, eps,
-                gmeta, gstart, gitems, hint,
-            )  # fmt: skip
-            if m >= 0:
-                hint = m
+                gmeta, gstart, gitems,
+            ):  # fmt: skip
                 continue
             dist[v] = math.hypot(verts[v, 0] - gx, verts[v, 1] - gy)
             size = heap_update(hkey, hnode, hpos, size, v, dist[v])
@@ -223,7 +209,9 @@ def _visibility_query(
     lo,
     hi,
     vertex_data,
+    layout,
     vertex_cell_start,
+    perm,
     goal_distance,
     cell_min,
     goals,
@@ -247,12 +235,13 @@ def _visibility_query(
     """Fill ``out`` (K,) with the geodesic distances of points (K, 2) to goals
     ``goal_ids`` (K,).
 
-    The V vertices are grouped by cell of the octagons' grid (``gmeta``, ``gstart``,
-    ``gitems``: its :class:`~mrpp_env._spatial.BoxGrid`): those of cell ``c`` are rows
-    ``vertex_cell_start[c]:vertex_cell_start[c + 1]`` of ``vertex_data`` (V, 6)
-    ``[x, y, prev_x, prev_y, next_x, next_y]``, with ``goal_distance[g, row] = D_g``
-    (inf: unreachable) and ``cell_min[g, c]`` the least ``D_g`` of the cell. ``key``,
-    ``idx`` (V,) and ``ckey``, ``cidx`` (cells,) are heap work space.
+    The V vertices ``vertex_data`` (V, 6) ``[x, y, prev_x, prev_y, next_x, next_y]``
+    are grouped by the cells of the grid ``layout`` (:func:`_vertices_by_cell`): for goal
+    ``g`` the vertices of cell ``c`` are ``perm[g, vertex_cell_start[c]:
+    vertex_cell_start[c + 1]]``, by increasing ``D_g`` (``goal_distance[g, ...]``, inf:
+    unreachable), and ``cell_min[g, c]`` is the least. ``gmeta``, ``gstart``,
+    ``gitems`` are the octagons' :class:`~mrpp_env._spatial.BoxGrid`. ``key``, ``idx``
+    (V,) and ``ckey``, ``cidx`` (cells,) are heap work space.
 
     The answer is ``min |q - v| + D_g(v)`` over the vertices ``v`` visible from ``q`` at
     which the segment from ``q`` is tangent to ``v``'s octagon (the first bend of a
@@ -294,29 +283,27 @@ def _visibility_query(
                 ):
                     upper = step + prev_inner
             cut = upper * (1.0 + 1e-9) + 1e-12
-            n_cells = _cell_bounds(qx, qy, g, cut, cell_min, gmeta, ckey, cidx)
+            n_cells = _cell_bounds(qx, qy, g, cut, cell_min, layout, ckey, cidx)
             size = 0
             inner = upper  # fallback, reached only through rounding
-            hint = -1  # the octagon that blocked the last candidate, tested first
             while size > 0 or n_cells > 0:
                 if size > 0 and (n_cells == 0 or key[0] <= ckey[0]):
                     j = idx[0]
-                    m = _segment_blocker(
+                    if not _segment_blocked_grid(
                         qx, qy, vertex_data[j, 0], vertex_data[j, 1], normals, offsets, bbox,
-                        eps_seg, gmeta, gstart, gitems, hint,
-                    )  # fmt: skip
-                    if m < 0:
+                        eps_seg, gmeta, gstart, gitems,
+                    ):  # fmt: skip
                         inner = key[0]
                         break
-                    hint = m
                     size = heap_drop(key, idx, size)
                     continue
                 c = cidx[0]
                 n_cells = heap_drop(ckey, cidx, n_cells)
-                for j in range(vertex_cell_start[c], vertex_cell_start[c + 1]):
-                    dv = goal_distance[g, j]
+                for jj in range(vertex_cell_start[c], vertex_cell_start[c + 1]):
+                    dv = goal_distance[g, jj]
                     if dv > cut:
-                        continue
+                        break  # (the cell's vertices are sorted by distance)
+                    j = perm[g, jj]
                     vx = vertex_data[j, 0]
                     vy = vertex_data[j, 1]
                     dx = vx - qx
@@ -340,17 +327,6 @@ def _visibility_query(
         prev_inner = inner
 
 
-def _vertex_cells(vertices: np.ndarray, grid: BoxGrid) -> np.ndarray:
-    """(V,) int64 grid cell of each vertex."""
-    meta = grid.meta
-    nx, ny = int(meta[3]), int(meta[4])
-    cells = np.empty(len(vertices), dtype=np.int64)
-    _cells_kernel(
-        np.ascontiguousarray(vertices, dtype=np.float64).reshape(-1, 2), meta, nx, ny, cells
-    )
-    return cells
-
-
 @njit
 def _cells_kernel(points, meta, nx, ny, out):  # pragma: no cover
     inv = 1.0 / meta[2]
@@ -360,29 +336,62 @@ def _cells_kernel(points, meta, nx, ny, out):  # pragma: no cover
         )
 
 
+VERTICES_PER_CELL: int = 24
+"""About this many vertices per cell of the query's vertex layout (a choice: fewer cells
+cost less to bound, smaller ones prune more; 1 cell below ~40 vertices)."""
+
+
 def _vertices_by_cell(
-    vertices: np.ndarray,
-    prev_next: np.ndarray,
-    vertex_distance: np.ndarray,
-    grid: BoxGrid,
-    cells: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The query's vertex layout (:func:`_visibility_query`): ``vertex_data`` (V, 6)
-    sorted by grid cell (stable), ``cell_start`` (C + 1,) int64, ``goal_distance`` (G, V)
-    in that order and ``cell_min`` (G, C), each cell's least distance (inf: none);
-    ``cells`` (V,) is :func:`_vertex_cells`."""
-    nx, ny = int(grid.meta[3]), int(grid.meta[4])
+    vertices: np.ndarray, prev_next: np.ndarray, vertex_distance: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The query's vertex layout (:func:`_visibility_query`) on a square grid of about
+    V / :data:`VERTICES_PER_CELL` cells over the vertices: ``vertex_data`` (V, 6)
+    ``[x, y, prev_x, prev_y, next_x, next_y]``, ``meta`` (5,) the grid (as
+    :class:`~mrpp_env._spatial.BoxGrid`'s), ``cell_start`` (C + 1,) int64, per goal
+    ``perm`` (G, V) int64 the vertices cell by cell and by increasing distance within a
+    cell, ``goal_distance`` (G, V) their distances in that order (inf: unreachable) and
+    ``cell_min`` (G, C) each cell's least distance (inf: none)."""
+    n = len(vertices)
+    vertex_data = np.ascontiguousarray(np.concatenate([vertices, prev_next], axis=1))
+    side = max(1, int(round(math.sqrt(n / VERTICES_PER_CELL))))
+    lo = vertices.min(axis=0) - 1e-6 if n else np.zeros(2)
+    extent = float(np.max(vertices.max(axis=0) + 1e-6 - lo)) if n else 1.0
+    meta = np.array([lo[0], lo[1], max(extent / side, 1e-6), float(side), float(side)])
+    cells = np.empty(n, dtype=np.int64)
+    _cells_kernel(vertex_data[:, :2], meta, side, side, cells)
     order = np.argsort(cells, kind="stable")
-    counts = np.bincount(cells, minlength=nx * ny)
-    cell_start = np.zeros(nx * ny + 1, dtype=np.int64)
-    np.cumsum(counts, out=cell_start[1:])
-    goal_distance = np.ascontiguousarray(vertex_distance[:, order])
-    cell_min = np.full((len(vertex_distance), nx * ny), np.inf)
-    filled = np.flatnonzero(counts)
-    if len(order) and len(vertex_distance):
-        cell_min[:, filled] = np.minimum.reduceat(goal_distance, cell_start[filled], axis=1)
-    vertex_data = np.ascontiguousarray(np.concatenate([vertices, prev_next], axis=1)[order])
-    return vertex_data, cell_start, goal_distance, cell_min
+    cell_start = np.zeros(side * side + 1, dtype=np.int64)
+    np.cumsum(np.bincount(cells, minlength=side * side), out=cell_start[1:])
+    g_count = len(vertex_distance)
+    perm = np.empty((g_count, n), dtype=np.int64)
+    goal_distance = np.empty((g_count, n))
+    cell_min = np.empty((g_count, side * side))
+    _sort_cells(order, cell_start, vertex_distance, perm, goal_distance, cell_min)
+    return vertex_data, meta, cell_start, perm, goal_distance, cell_min
+
+
+@njit
+def _sort_cells(
+    order, cell_start, vertex_distance, perm, goal_distance, cell_min
+):  # pragma: no cover
+    """Fill ``perm``, ``goal_distance``, ``cell_min`` (:func:`_vertices_by_cell`): per goal
+    and cell, the cell's vertices (``order[cell_start[c]:cell_start[c + 1]]``) by
+    increasing distance (insertion sort, stable)."""
+    for g in range(vertex_distance.shape[0]):
+        for c in range(cell_start.shape[0] - 1):
+            a = cell_start[c]
+            b = cell_start[c + 1]
+            for j in range(a, b):
+                v = order[j]
+                d = vertex_distance[g, v]
+                k = j
+                while k > a and goal_distance[g, k - 1] > d:
+                    perm[g, k] = perm[g, k - 1]
+                    goal_distance[g, k] = goal_distance[g, k - 1]
+                    k -= 1
+                perm[g, k] = v
+                goal_distance[g, k] = d
+            cell_min[g, c] = goal_distance[g, a] if b > a else np.inf
 
 
 class VisibilityGraphPlanner:
@@ -433,9 +442,7 @@ class VisibilityGraphPlanner:
         self._bbox = bbox
         self._crossings = crossings
         self.vertices = vertices
-        self._by_cell = _vertices_by_cell(
-            vertices, prev_next, vertex_distance, grid, _vertex_cells(vertices, grid)
-        )
+        self._by_cell = _vertices_by_cell(vertices, prev_next, vertex_distance)
         self.edges = edges
         self.grid = grid
         self.vertex_distance = vertex_distance
@@ -476,7 +483,9 @@ class VisibilityGraphPlanner:
         inflation = float(inflation)
         lo, hi = inflation, arena_size - inflation
         polys, normals, offsets, bbox = _octagon_data(obstacles, inflation)
-        grid = box_grid(bbox[:, :4])
+        # (below GRID_MIN_OCTAGONS, one cell holds every octagon)
+        cell = None if len(polys) >= _free_space.GRID_MIN_OCTAGONS else 1e9
+        grid = box_grid(bbox[:, :4], cell=cell)
         crossings = _boundary_crossings(polys, bbox, lo, hi, normals, offsets, EPS_FREE)
         flat = polys.reshape(-1, 2)
         prev_all = np.roll(polys, 1, axis=1).reshape(-1, 2)
@@ -486,8 +495,7 @@ class VisibilityGraphPlanner:
         prev_v = np.ascontiguousarray(prev_all[keep])
         next_v = np.ascontiguousarray(next_all[keep])
         n = len(verts)
-        near = np.argsort(_vertex_cells(verts, grid), kind="stable")
-        edges = _csr(n, *_edge_lists(verts, prev_v, next_v, normals, offsets, bbox, grid, near))
+        edges = _csr(n, *_edge_lists(verts, prev_v, next_v, normals, offsets, bbox, grid))
         proj_goals, goal_offset = _project_points(
             goals, lo, hi, polys, normals, offsets, bbox, crossings, EPS_FREE, grid
         )
@@ -502,7 +510,6 @@ class VisibilityGraphPlanner:
             bbox,
             EPS_SEGMENT,
             *grid,
-            near,
             vertex_distance,
             np.empty(n),
             np.empty(n, dtype=np.int64),
@@ -538,7 +545,7 @@ class VisibilityGraphPlanner:
         """
         points, goal_ids = _check_query(points, goal_ids, len(self.goals))
         out = np.empty(len(points))
-        vertex_data, cell_start, goal_distance, cell_min = self._by_cell
+        vertex_data, layout, cell_start, perm, goal_distance, cell_min = self._by_cell
         n_vertices = len(vertex_data)
         n_cells = cell_min.shape[1]
         _visibility_query(
@@ -547,7 +554,9 @@ class VisibilityGraphPlanner:
             self._lo,
             self._hi,
             vertex_data,
+            layout,
             cell_start,
+            perm,
             goal_distance,
             cell_min,
             self.projected_goals,

@@ -30,6 +30,15 @@ from mrpp_env.planner._heap import heap_drop, heap_push
 INFLATION = 0.3
 
 
+@pytest.fixture(params=["grid", "no grid"])
+def octagon_grid(request, monkeypatch) -> str:
+    """Run a planner test with the octagon grid forced on, then off."""
+    from mrpp_env.planner import _free_space
+
+    monkeypatch.setattr(_free_space, "GRID_MIN_OCTAGONS", 0 if request.param == "grid" else 10**9)
+    return request.param
+
+
 def _obstacles(rng: np.random.Generator, count: int, side: float, angles: str) -> np.ndarray:
     if angles == "simple":
         angle = rng.choice([0.0, math.pi / 2, math.pi], size=count)
@@ -179,12 +188,15 @@ def _reference_dijkstra(planner: VisibilityGraphPlanner, w, normals, offsets, bb
 
 
 @pytest.mark.parametrize("seed", [0, 1])
-def test_sparse_graph_and_heap_dijkstra_equal_the_dense_reference(seed: int) -> None:
+def test_sparse_graph_and_heap_dijkstra_equal_the_dense_reference(
+    seed: int, octagon_grid: str
+) -> None:
     rng = np.random.default_rng(seed)
     side = 10.0
     obstacles = _obstacles(rng, 14, side, "complex")
     goals = rng.uniform(0.5, side - 0.5, size=(4, 2))
     planner = VisibilityGraphPlanner.build(obstacles, goals, side, INFLATION)
+    assert (planner.grid.meta[3] * planner.grid.meta[4] > 1) == (octagon_grid == "grid")
     _, normals, offsets, bbox = _octagon_data(obstacles, INFLATION)
     w = _reference_graph(planner, normals, offsets, bbox)
     assert np.array_equal(planner.edge_length, w)
@@ -205,10 +217,10 @@ def _reference_query(
         # np.hypot is the C library's, as in the kernel (CPython's math.hypot rounds
         # differently in the last bit).
         return float(np.hypot(gx - q[0], gy - q[1])) + planner.goal_offset[g]
-    data, _, goal_distance, _ = planner._by_cell
+    data = planner._by_cell[0]  # (V, 6) [x, y, prev, next] in vertex order
     best = math.inf
     for j in range(len(data)):
-        dv = goal_distance[g, j]
+        dv = planner.vertex_distance[g, j]
         if not math.isfinite(dv):
             continue
         vx, vy, px, py, nx_, ny_ = data[j]
@@ -228,7 +240,7 @@ def _reference_query(
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_best_first_query_equals_the_full_scan(seed: int) -> None:
+def test_best_first_query_equals_the_full_scan(seed: int, octagon_grid: str) -> None:
     rng = np.random.default_rng(seed)
     side = 16.0
     obstacles = _obstacles(rng, 40, side, "simple" if seed % 2 else "complex")
