@@ -166,11 +166,20 @@ uniform grid (:mod:`mrpp_env._spatial`); below it, testing all is as fast. Both 
 give the same result."""
 
 
+_GRID_CACHE: list[tuple[np.ndarray, bool, BoxGrid]] = []
+"""The last grid built, with a copy of its segments: an env scans and tests sight lines
+against the same segments every step, and building a grid costs more than a small scan."""
+
+
 def _segment_grid(segments: np.ndarray, use_grid: bool | None) -> BoxGrid:
     """The grid of ``segments`` (S, 4) by their boxes; one cell holding all when
-    ``use_grid`` is False, or ``None`` and there are fewer than :data:`GRID_MIN_SEGMENTS`."""
+    ``use_grid`` is False, or ``None`` and there are fewer than :data:`GRID_MIN_SEGMENTS`.
+    The last one is reused when the segments are equal (compared exactly)."""
     if use_grid is None:
         use_grid = len(segments) >= GRID_MIN_SEGMENTS
+    for cached, flag, grid in _GRID_CACHE:
+        if flag == use_grid and cached.shape == segments.shape and np.array_equal(cached, segments):
+            return grid
     boxes = np.concatenate(
         [
             np.minimum(segments[:, :2], segments[:, 2:]),
@@ -178,7 +187,9 @@ def _segment_grid(segments: np.ndarray, use_grid: bool | None) -> BoxGrid:
         ],
         axis=1,
     )
-    return box_grid(boxes, cell=None if use_grid else 1e9)
+    grid = box_grid(boxes, cell=None if use_grid else 1e9)
+    _GRID_CACHE[:] = [(segments.copy(), use_grid, grid)] + _GRID_CACHE[:1]
+    return grid
 
 
 def lidar_scan(

@@ -296,3 +296,18 @@ def test_lidar_and_line_of_sight_grid_equal_the_full_scan(angles: str) -> None:
     full = line_of_sight(discs, pi, pj, occ, use_grid=False)
     assert np.array_equal(full, line_of_sight(discs, pi, pj, occ, use_grid=True))
     assert 0.05 < full.mean() < 0.95
+
+
+def test_segment_grid_cache_never_serves_other_segments() -> None:
+    rng = np.random.default_rng(4)
+    segments = np.concatenate(
+        [obstacle_segments(_obstacles(rng, 70, 20.0, "complex")), wall_segments(20.0)]
+    )
+    discs = rng.uniform(0.3, 19.7, size=(6, 2))
+    ids = np.arange(6)
+    lidar_scan(ids, discs, 0.2, segments, 90, 5.0)  # caches the grid of ``segments``
+    moved = segments.copy()
+    moved[:, [0, 2]] = 20.0 - moved[:, [0, 2]]  # same shape, mirrored world
+    got = lidar_scan(ids, discs, 0.2, moved, 90, 5.0)
+    assert np.array_equal(got, lidar_scan(ids, discs, 0.2, moved, 90, 5.0, use_grid=False))
+    assert np.allclose(got, lidar_scan_reference(ids, discs, 0.2, moved, 90, 5.0), atol=1e-6)
