@@ -90,10 +90,13 @@ def _scan_kernel(
     """Fill ``out`` (K, R). Only the segments of the cells of the grid ``gmeta, gstart,
     gitems`` (a :class:`~mrpp_env._spatial.BoxGrid` of the segments' boxes) within
     ``max_range`` of the sensor are looked at, each once (``stamp`` (S,) int64, -1 on
-    entry, marks them); a one-cell grid looks at all. A ray's range is the least of its
-    hits whatever the order, so any grid gives the same ranges."""
+    entry, marks them); a one-cell grid (``gstart`` of length 2, e.g. :data:`_ONE_CELL`)
+    means every segment in order, without the cell bookkeeping (``gitems`` and
+    ``stamp`` unused). A ray's range is the least of its hits whatever the order, so
+    any grid gives the same ranges."""
     n_rays = cos_t.shape[0]
     step = _TWO_PI / n_rays
+    plain = gstart.shape[0] == 2
     inv = 1.0 / gmeta[2]
     nx = int(gmeta[3])
     ny = int(gmeta[4])
@@ -103,18 +106,26 @@ def _scan_kernel(
         oy = discs[me, 1]
         for k in range(n_rays):
             out[row, k] = max_range
-        i0 = cell_index(ox - max_range - PAD, gmeta[0], inv, nx)
-        i1 = cell_index(ox + max_range + PAD, gmeta[0], inv, nx)
-        j0 = cell_index(oy - max_range - PAD, gmeta[1], inv, ny)
-        j1 = cell_index(oy + max_range + PAD, gmeta[1], inv, ny)
+        i0 = 0
+        i1 = 0
+        j0 = 0
+        j1 = 0
+        if not plain:
+            i0 = cell_index(ox - max_range - PAD, gmeta[0], inv, nx)
+            i1 = cell_index(ox + max_range + PAD, gmeta[0], inv, nx)
+            j0 = cell_index(oy - max_range - PAD, gmeta[1], inv, ny)
+            j1 = cell_index(oy + max_range + PAD, gmeta[1], inv, ny)
         for cj in range(j0, j1 + 1):
             for ci in range(i0, i1 + 1):
                 c = cj * nx + ci
-                for p in range(gstart[c], gstart[c + 1]):
-                    s = gitems[p]
-                    if stamp[s] == row:
-                        continue
-                    stamp[s] = row
+                p_end = segments.shape[0] if plain else gstart[c + 1]
+                for p in range(0 if plain else gstart[c], p_end):
+                    s = p
+                    if not plain:
+                        s = gitems[p]
+                        if stamp[s] == row:
+                            continue
+                        stamp[s] = row
                     x0 = segments[s, 0]
                     y0 = segments[s, 1]
                     x1 = segments[s, 2]
@@ -166,19 +177,27 @@ uniform grid (:mod:`mrpp_env._spatial`); below it, testing all is as fast. Both 
 give the same result."""
 
 
-_GRID_CACHE: list[tuple[np.ndarray, bool, BoxGrid]] = []
+_GRID_CACHE: list[tuple[np.ndarray, BoxGrid]] = []
 """The last grid built, with a copy of its segments: an env scans and tests sight lines
 against the same segments every step, and building a grid costs more than a small scan."""
 
 
+_ONE_CELL = BoxGrid(
+    np.array([0.0, 0.0, 1.0, 1.0, 1.0]), np.zeros(2, dtype=np.int64), np.zeros(0, dtype=np.int64)
+)
+"""The one-cell grid the kernels read as "every segment, in order" (nothing to build)."""
+
+
 def _segment_grid(segments: np.ndarray, use_grid: bool | None) -> BoxGrid:
-    """The grid of ``segments`` (S, 4) by their boxes; one cell holding all when
+    """The grid of ``segments`` (S, 4) by their boxes, or :data:`_ONE_CELL` when
     ``use_grid`` is False, or ``None`` and there are fewer than :data:`GRID_MIN_SEGMENTS`.
-    The last one is reused when the segments are equal (compared exactly)."""
+    The last grids are reused when the segments are equal (compared exactly)."""
     if use_grid is None:
         use_grid = len(segments) >= GRID_MIN_SEGMENTS
-    for cached, flag, grid in _GRID_CACHE:
-        if flag == use_grid and cached.shape == segments.shape and np.array_equal(cached, segments):
+    if not use_grid:
+        return _ONE_CELL
+    for cached, grid in _GRID_CACHE:
+        if cached.shape == segments.shape and np.array_equal(cached, segments):
             return grid
     boxes = np.concatenate(
         [
@@ -187,8 +206,8 @@ def _segment_grid(segments: np.ndarray, use_grid: bool | None) -> BoxGrid:
         ],
         axis=1,
     )
-    grid = box_grid(boxes, cell=None if use_grid else 1e9)
-    _GRID_CACHE[:] = [(segments.copy(), use_grid, grid)] + _GRID_CACHE[:1]
+    grid = box_grid(boxes)
+    _GRID_CACHE[:] = [(segments.copy(), grid)] + _GRID_CACHE[:1]
     return grid
 
 
@@ -220,6 +239,7 @@ def lidar_scan(
     cos_t, sin_t = ray_directions(n_rays)
     out = np.empty((len(origin_ids), n_rays), dtype=np.float64)
     segments = np.ascontiguousarray(segments, dtype=np.float64).reshape(-1, 4)
+    grid = _segment_grid(segments, use_grid)
     _scan_kernel(
         np.ascontiguousarray(origin_ids, dtype=np.int64),
         np.ascontiguousarray(discs, dtype=np.float64),
@@ -228,8 +248,8 @@ def lidar_scan(
         cos_t,
         sin_t,
         float(max_range),
-        *_segment_grid(segments, use_grid),
-        np.full(len(segments), -1, dtype=np.int64),
+        *grid,
+        np.full(len(segments) if grid is not _ONE_CELL else 0, -1, dtype=np.int64),
         out,
     )
     return out
@@ -275,19 +295,40 @@ def lidar_scan_reference(
 
 
 @njit
+def _crosses(ax, ay, bx, by, x0, y0, x1, y1):  # pragma: no cover
+    """True if segment a-b meets segment (x0, y0)-(x1, y1) (boxes first)."""
+    if max(x0, x1) < min(ax, bx) or min(x0, x1) > max(ax, bx):
+        return False
+    if max(y0, y1) < min(ay, by) or min(y0, y1) > max(ay, by):
+        return False
+    t, u = intersection_params(ax, ay, bx - ax, by - ay, x0, y0, x1 - x0, y1 - y0)
+    return t >= 0.0 and t <= 1.0 and u >= 0.0 and u <= 1.0
+
+
+@njit
 def _line_of_sight_kernel(points, pair_i, pair_j, segments, gmeta, gstart, gitems, out):
     """Fill ``out`` (P,) bool: only the segments of the cells of the grid along each sight
-    line are tested (:func:`mrpp_env._spatial.row_cells`; a one-cell grid tests all); a
-    line is clear when no segment crosses it, the same with any grid."""
+    line are tested (:func:`mrpp_env._spatial.row_cells`); a one-cell grid (``gstart`` of
+    length 2, e.g. :data:`_ONE_CELL`) means every segment in order, in a loop of its own
+    (the cell bookkeeping made it twice as slow at the default size). A line is clear
+    when no segment crosses it, the same with any grid."""
     nx = int(gmeta[3])
+    plain = gstart.shape[0] == 2
     for p in range(pair_i.shape[0]):
         ax = points[pair_i[p], 0]
         ay = points[pair_i[p], 1]
         bx = points[pair_j[p], 0]
         by = points[pair_j[p], 1]
-        dx = bx - ax
-        dy = by - ay
         clear = True
+        if plain:
+            for s in range(segments.shape[0]):
+                if _crosses(
+                    ax, ay, bx, by, segments[s, 0], segments[s, 1], segments[s, 2], segments[s, 3]
+                ):
+                    clear = False
+                    break
+            out[p] = clear
+            continue
         j_first, j_last, j_step = segment_rows(ay, by, gmeta)
         for j in range(j_first, j_last + j_step, j_step):
             i_first, i_last, i_step = row_cells(ax, ay, bx, by, j, gmeta)
@@ -295,16 +336,16 @@ def _line_of_sight_kernel(points, pair_i, pair_j, segments, gmeta, gstart, gitem
                 c = j * nx + i
                 for q in range(gstart[c], gstart[c + 1]):
                     s = gitems[q]
-                    x0 = segments[s, 0]
-                    y0 = segments[s, 1]
-                    x1 = segments[s, 2]
-                    y1 = segments[s, 3]
-                    if max(x0, x1) < min(ax, bx) or min(x0, x1) > max(ax, bx):
-                        continue
-                    if max(y0, y1) < min(ay, by) or min(y0, y1) > max(ay, by):
-                        continue
-                    t, u = intersection_params(ax, ay, dx, dy, x0, y0, x1 - x0, y1 - y0)
-                    if t >= 0.0 and t <= 1.0 and u >= 0.0 and u <= 1.0:
+                    if _crosses(
+                        ax,
+                        ay,
+                        bx,
+                        by,
+                        segments[s, 0],
+                        segments[s, 1],
+                        segments[s, 2],
+                        segments[s, 3],
+                    ):
                         clear = False
                         break
                 if not clear:

@@ -16,8 +16,9 @@ EPS_FREE: float = 1e-9
 """A point is blocked only when it is deeper than this (metres) inside an octagon."""
 GRID_MIN_OCTAGONS: int = 64
 """From this many octagons on, the visibility planner culls its segment and point tests
-with a uniform grid (:mod:`mrpp_env._spatial`); below it, one cell holds them all (every
-octagon tested, as fast there). Both give the same answers."""
+with a uniform grid (:mod:`mrpp_env._spatial`); below it, a one-cell grid, which the
+tests read as "every octagon, in the plain loop" (as at the default size before the
+grid). Both give the same answers."""
 EPS_SEGMENT: float = 1e-7
 """Octagons are shrunk by this (metres) for segment visibility tests (touching is free)."""
 
@@ -141,8 +142,13 @@ def _segment_blocked_grid(
     :class:`~mrpp_env._spatial.BoxGrid`; :mod:`mrpp_env._spatial`), from ``a`` towards
     ``b``: bounding-box and bounding-circle culling, then Cyrus-Beck clipping. The
     cells hold every octagon the segment can cross, so the answer is that of testing
-    all (a one-cell grid, :func:`one_cell_grid`, tests all). The per-octagon test is
-    written out in the loop: a call per octagon costs several times the test."""
+    all; a one-cell grid (``gstart`` of length 2) runs the plain loop of
+    :func:`_segment_blocked` instead. The per-octagon test is written out in the loop: a
+    call per octagon costs several times the test. (Hot kernels test ``plain`` once and
+    call :func:`_segment_blocked` themselves: even this call, with the grid's three
+    arrays as arguments, cost a measurable share of a default-size query.)"""
+    if gstart.shape[0] == 2:  # (one cell: the plain loop, without the cell bookkeeping)
+        return _segment_blocked(ax, ay, bx, by, normals, offsets, bbox, eps)
     xmin = min(ax, bx)
     xmax = max(ax, bx)
     ymin = min(ay, by)
@@ -219,6 +225,8 @@ def _point_blocked_grid(
 ):  # pragma: no cover
     """:func:`_point_blocked` testing only the octagons of the point's cell of the grid
     ``gmeta, gstart, gitems`` (a :class:`~mrpp_env._spatial.BoxGrid`)."""
+    if gstart.shape[0] == 2:  # (one cell: the plain loop)
+        return _point_blocked(x, y, normals, offsets, bbox, eps)
     inv = 1.0 / gmeta[2]
     nx = int(gmeta[3])
     c = cell_index(y, gmeta[1], inv, int(gmeta[4])) * nx + cell_index(x, gmeta[0], inv, nx)
@@ -354,9 +362,14 @@ def _project_free(
 ):  # pragma: no cover
     """Nearest free point to q: ``(x, y, distance)``; distance 0 if q is free, inf if none
     (``gmeta, gstart, gitems``: the octagons' :class:`~mrpp_env._spatial.BoxGrid`)."""
+    plain = gstart.shape[0] == 2
     cx = min(max(qx, lo), hi)
     cy = min(max(qy, lo), hi)
-    if not _point_blocked_grid(cx, cy, normals, offsets, bbox, eps, gmeta, gstart, gitems):
+    if not (
+        _point_blocked(cx, cy, normals, offsets, bbox, eps)
+        if plain
+        else _point_blocked_grid(cx, cy, normals, offsets, bbox, eps, gmeta, gstart, gitems)
+    ):
         return cx, cy, math.hypot(qx - cx, qy - cy)
     best = np.inf
     bx = cx
@@ -383,7 +396,11 @@ def _project_free(
                 continue
             if px < lo - eps or px > hi + eps or py < lo - eps or py > hi + eps:
                 continue
-            if _point_blocked_grid(px, py, normals, offsets, bbox, eps, gmeta, gstart, gitems):
+            if (
+                _point_blocked(px, py, normals, offsets, bbox, eps)
+                if plain
+                else _point_blocked_grid(px, py, normals, offsets, bbox, eps, gmeta, gstart, gitems)
+            ):
                 continue
             best = d
             bx = px
@@ -407,8 +424,10 @@ def _project_free(
         else:
             px, py = hi, hi
         d = math.hypot(qx - px, qy - py)
-        if d < best and not _point_blocked_grid(
-            px, py, normals, offsets, bbox, eps, gmeta, gstart, gitems
+        if d < best and not (
+            _point_blocked(px, py, normals, offsets, bbox, eps)
+            if plain
+            else _point_blocked_grid(px, py, normals, offsets, bbox, eps, gmeta, gstart, gitems)
         ):
             best = d
             bx = px

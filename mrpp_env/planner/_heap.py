@@ -108,3 +108,11 @@ def heap_drop(key, node, size):  # pragma: no cover
         node[0] = node[size]
         sift_down(key, node, node[:0], 0, size)
     return size
+
+
+@njit
+def heap_build(key, node, size):  # pragma: no cover
+    """Make ``key[:size]`` / ``node[:size]`` a heap without position tracking (bottom-up,
+    O(size))."""
+    for i in range(size // 2 - 1, -1, -1):
+        sift_down(key, node, node[:0], i, size)

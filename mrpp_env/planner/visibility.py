@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -19,9 +20,10 @@ from mrpp_env.planner._free_space import (
     _points_blocked_array,
     _project_free,
     _project_points,
+    _segment_blocked,
     _segment_blocked_grid,
 )
-from mrpp_env.planner._heap import heap_drop, heap_pop, heap_push, heap_update, sift_down
+from mrpp_env.planner._heap import heap_build, heap_drop, heap_pop, heap_push, heap_update
 
 _NO_POSITIONS = np.empty(0, dtype=np.int64)
 
@@ -197,8 +199,7 @@ def _cell_bounds(qx, qy, g, cut, cell_min, gmeta, ckey, cidx):  # pragma: no cov
             ckey[size] = lb
             cidx[size] = j * nx + i
             size += 1
-    for i in range(size // 2 - 1, -1, -1):
-        sift_down(ckey, cidx, cidx[:0], i, size)
+    heap_build(ckey, cidx, size)
     return size
 
 
@@ -208,6 +209,9 @@ def _visibility_query(
     goal_ids,
     lo,
     hi,
+    scan,
+    goal_vertices,
+    goal_vertex_count,
     vertex_data,
     layout,
     vertex_cell_start,
@@ -233,28 +237,39 @@ def _visibility_query(
     cidx,
 ):  # pragma: no cover
     """Fill ``out`` (K,) with the geodesic distances of points (K, 2) to goals
-    ``goal_ids`` (K,).
+    ``goal_ids`` (K,), through one of the two vertex layouts of :class:`QueryLayout`
+    (the other one's arrays are empty):
 
-    The V vertices ``vertex_data`` (V, 6) ``[x, y, prev_x, prev_y, next_x, next_y]``
-    are grouped by the cells of the grid ``layout`` (:func:`_vertices_by_cell`): for goal
-    ``g`` the vertices of cell ``c`` are ``perm[g, vertex_cell_start[c]:
-    vertex_cell_start[c + 1]]``, by increasing ``D_g`` (``goal_distance[g, ...]``, inf:
-    unreachable), and ``cell_min[g, c]`` is the least. ``gmeta``, ``gstart``,
-    ``gitems`` are the octagons' :class:`~mrpp_env._spatial.BoxGrid`. ``key``, ``idx``
-    (V,) and ``ckey``, ``cidx`` (cells,) are heap work space.
+    * ``scan`` (sorted scan): ``goal_vertices[g, j]`` = ``[x, y, prev_x, prev_y,
+      next_x, next_y, D_g]`` of the ``goal_vertex_count[g]`` vertices reachable from
+      goal ``g``, sorted by ``D_g``; every candidate up to the cut-off joins a heap at
+      once (heap entries: positions ``j`` in that list).
+    * cells (``scan`` False): the V vertices ``vertex_data`` (V, 6) ``[x, y, prev_x,
+      prev_y, next_x, next_y]`` grouped by the cells of the grid ``layout``: for goal
+      ``g`` the vertices of cell ``c`` are ``perm[g, vertex_cell_start[c]:
+      vertex_cell_start[c + 1]]``, by increasing ``D_g`` (``goal_distance[g, ...]``,
+      inf: unreachable), and ``cell_min[g, c]`` is the least; a cell's vertices join
+      the candidate heap only when its lower bound (:func:`_cell_bounds`) comes up, so
+      the vertices far from any near-shortest path are never looked at (heap entries:
+      vertex ids).
+
+    ``gmeta``, ``gstart``, ``gitems`` are the octagons' :class:`~mrpp_env._spatial.BoxGrid`
+    (one cell: the plain segment test of every octagon). ``key``, ``idx`` (V,) and
+    ``ckey``, ``cidx`` (cells,) are heap work space.
 
     The answer is ``min |q - v| + D_g(v)`` over the vertices ``v`` visible from ``q`` at
     which the segment from ``q`` is tangent to ``v``'s octagon (the first bend of a
-    shortest path is such a vertex). Candidates are popped in increasing order of that
-    bound, and the first visible one gives the answer; a cell's vertices join the
-    candidate heap only when its lower bound (:func:`_cell_bounds`) comes up, so the
-    vertices far from any near-shortest path are never looked at. When the previous
-    query had the same goal and sees this one, ``U = |q - q_prev| + d(q_prev)`` bounds
-    the answer and cells and vertices above ``U`` are skipped. Neither changes the
-    result (the answer is the least bound of a visible candidate, whichever were
-    looked at), only the time.
+    shortest path is such a vertex): candidates are popped in increasing order of that
+    bound, and the first visible one gives it. (The tangent test is written out in
+    both layouts' loops: as a compiled call, even of scalars only, or inlined by numba,
+    it cost 25-35 % of a query at the default size.) When the
+    previous query had the same goal and sees this one, ``U = |q - q_prev| + d(q_prev)``
+    bounds the answer and cells and vertices above ``U`` are skipped. Neither layout
+    nor the bound changes the result (the answer is the least bound of a visible
+    candidate, whichever were looked at), only the time.
     """
     k_count = points.shape[0]
+    plain = gstart.shape[0] == 2  # (one-cell octagon grid: the plain segment test)
     prev_g = -1
     prev_x = 0.0
     prev_y = 0.0
@@ -270,29 +285,82 @@ def _visibility_query(
         inner = np.inf
         if not math.isfinite(extra + goal_extra[g]):
             pass
-        elif not _segment_blocked_grid(
-            qx, qy, gx, gy, normals, offsets, bbox, eps_seg, gmeta, gstart, gitems
+        elif not (
+            _segment_blocked(qx, qy, gx, gy, normals, offsets, bbox, eps_seg)
+            if plain
+            else _segment_blocked_grid(
+                qx, qy, gx, gy, normals, offsets, bbox, eps_seg, gmeta, gstart, gitems
+            )
         ):
             inner = math.hypot(gx - qx, gy - qy)
         else:
             upper = np.inf
             if prev_g == g and prev_inner < np.inf:
                 step = math.hypot(qx - prev_x, qy - prev_y)
-                if step < 1.0 and not _segment_blocked_grid(
-                    qx, qy, prev_x, prev_y, normals, offsets, bbox, eps_seg, gmeta, gstart, gitems
+                if step < 1.0 and not (
+                    _segment_blocked(qx, qy, prev_x, prev_y, normals, offsets, bbox, eps_seg)
+                    if plain
+                    else _segment_blocked_grid(
+                        qx,
+                        qy,
+                        prev_x,
+                        prev_y,
+                        normals,
+                        offsets,
+                        bbox,
+                        eps_seg,
+                        gmeta,
+                        gstart,
+                        gitems,
+                    )
                 ):
                     upper = step + prev_inner
             cut = upper * (1.0 + 1e-9) + 1e-12
-            n_cells = _cell_bounds(qx, qy, g, cut, cell_min, layout, ckey, cidx)
             size = 0
+            n_cells = 0
+            if scan:
+                for j in range(goal_vertex_count[g]):
+                    dv = goal_vertices[g, j, 6]
+                    if dv > cut:
+                        break
+                    vx = goal_vertices[g, j, 0]
+                    vy = goal_vertices[g, j, 1]
+                    dx = vx - qx
+                    dy = vy - qy
+                    if max(abs(dx), abs(dy)) + dv > cut:
+                        continue
+                    s1 = dx * (goal_vertices[g, j, 3] - vy) - dy * (goal_vertices[g, j, 2] - vx)
+                    s2 = dx * (goal_vertices[g, j, 5] - vy) - dy * (goal_vertices[g, j, 4] - vx)
+                    if s1 * s2 < 0.0:  # (the tangent test, as below)
+                        tol = 1e-9 * (abs(dx) + abs(dy))
+                        if (s1 > tol and s2 < -tol) or (s1 < -tol and s2 > tol):
+                            continue
+                    bound = math.sqrt(dx * dx + dy * dy) + dv
+                    if bound > cut:
+                        continue
+                    key[size] = bound
+                    idx[size] = j
+                    size += 1
+                heap_build(key, idx, size)
+            else:
+                n_cells = _cell_bounds(qx, qy, g, cut, cell_min, layout, ckey, cidx)
             inner = upper  # fallback, reached only through rounding
             while size > 0 or n_cells > 0:
                 if size > 0 and (n_cells == 0 or key[0] <= ckey[0]):
                     j = idx[0]
-                    if not _segment_blocked_grid(
-                        qx, qy, vertex_data[j, 0], vertex_data[j, 1], normals, offsets, bbox,
-                        eps_seg, gmeta, gstart, gitems,
-                    ):  # fmt: skip
+                    if scan:
+                        vx = goal_vertices[g, j, 0]
+                        vy = goal_vertices[g, j, 1]
+                    else:
+                        vx = vertex_data[j, 0]
+                        vy = vertex_data[j, 1]
+                    if not (
+                        _segment_blocked(qx, qy, vx, vy, normals, offsets, bbox, eps_seg)
+                        if plain
+                        else _segment_blocked_grid(
+                            qx, qy, vx, vy, normals, offsets, bbox, eps_seg, gmeta, gstart, gitems
+                        )
+                    ):
                         inner = key[0]
                         break
                     size = heap_drop(key, idx, size)
@@ -337,22 +405,81 @@ def _cells_kernel(points, meta, nx, ny, out):  # pragma: no cover
 
 
 VERTICES_PER_CELL: int = 24
-"""About this many vertices per cell of the query's vertex layout (a choice: fewer cells
-cost less to bound, smaller ones prune more; 1 cell below ~40 vertices)."""
+"""About this many vertices per cell of the query's cell layout (a choice: fewer cells
+cost less to bound, smaller ones prune more)."""
+
+QUERY_CELLS_MIN_VERTICES: int = 400
+"""From this many graph vertices on, distance queries use the cell layout of
+:class:`QueryLayout`; below it, the sorted scan (measured: at 30-40 obstacles, 160-200
+vertices, the scan costs ~25 % less per query; at 120 obstacles, 700 vertices, the cells
+~20 % less). Both give the same distances bit for bit."""
 
 
-def _vertices_by_cell(
-    vertices: np.ndarray, prev_next: np.ndarray, vertex_distance: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The query's vertex layout (:func:`_visibility_query`) on a square grid of about
-    V / :data:`VERTICES_PER_CELL` cells over the vertices: ``vertex_data`` (V, 6)
-    ``[x, y, prev_x, prev_y, next_x, next_y]``, ``meta`` (5,) the grid (as
-    :class:`~mrpp_env._spatial.BoxGrid`'s), ``cell_start`` (C + 1,) int64, per goal
-    ``perm`` (G, V) int64 the vertices cell by cell and by increasing distance within a
-    cell, ``goal_distance`` (G, V) their distances in that order (inf: unreachable) and
-    ``cell_min`` (G, C) each cell's least distance (inf: none)."""
+class QueryLayout(NamedTuple):
+    """The per-goal vertex data of the distance query (:func:`_visibility_query`); the
+    arrays of the layout not in use are empty.
+
+    Attributes:
+        scan: True for the sorted scan, False for the cell layout.
+        goal_vertices: scan: (G, V, 7) float64 per goal the vertices ``[x, y, prev_x,
+            prev_y, next_x, next_y, D_g]`` by increasing ``D_g`` (metres).
+        goal_vertex_count: scan: (G,) int64 vertices reachable from each goal.
+        vertex_data: (V, 6) float64 ``[x, y, prev_x, prev_y, next_x, next_y]`` in vertex
+            order (both layouts).
+        meta: cells: (5,) the square grid over the vertices (as
+            :class:`~mrpp_env._spatial.BoxGrid`'s), about V / :data:`VERTICES_PER_CELL`
+            cells.
+        cell_start: cells: (C + 1,) int64 offsets of each cell's vertices.
+        perm: cells: (G, V) int64 per goal the vertices cell by cell and by increasing
+            distance within a cell.
+        goal_distance: cells: (G, V) float64 their distances in that order (inf:
+            unreachable).
+        cell_min: cells: (G, C) float64 each cell's least distance (inf: none).
+    """
+
+    scan: bool
+    goal_vertices: np.ndarray
+    goal_vertex_count: np.ndarray
+    vertex_data: np.ndarray
+    meta: np.ndarray
+    cell_start: np.ndarray
+    perm: np.ndarray
+    goal_distance: np.ndarray
+    cell_min: np.ndarray
+
+
+def _query_layout(
+    vertices: np.ndarray,
+    prev_next: np.ndarray,
+    vertex_distance: np.ndarray,
+    scan: bool | None = None,
+) -> QueryLayout:
+    """The :class:`QueryLayout` of (V, 2) ``vertices``, (V, 4) ``prev_next`` and (G, V)
+    ``vertex_distance``; ``scan`` ``None``: the sorted scan below
+    :data:`QUERY_CELLS_MIN_VERTICES` vertices."""
     n = len(vertices)
+    g_count = len(vertex_distance)
+    if scan is None:
+        scan = n < QUERY_CELLS_MIN_VERTICES
     vertex_data = np.ascontiguousarray(np.concatenate([vertices, prev_next], axis=1))
+    if scan:
+        order = np.argsort(vertex_distance, axis=1, kind="stable")
+        goal_vertices = np.ascontiguousarray(
+            np.concatenate(
+                [
+                    vertex_data[order],
+                    np.take_along_axis(vertex_distance, order, axis=1)[..., None],
+                ],
+                axis=2,
+            )
+        )
+        count = np.isfinite(vertex_distance).sum(axis=1).astype(np.int64)
+        no_int = np.zeros((g_count, 0), dtype=np.int64)
+        no_float = np.zeros((g_count, 0))
+        return QueryLayout(
+            True, goal_vertices, count, vertex_data, np.array([0.0, 0.0, 1.0, 1.0, 1.0]),
+            np.zeros(1, dtype=np.int64), no_int, no_float, no_float,
+        )  # fmt: skip
     side = max(1, int(round(math.sqrt(n / VERTICES_PER_CELL))))
     lo = vertices.min(axis=0) - 1e-6 if n else np.zeros(2)
     extent = float(np.max(vertices.max(axis=0) + 1e-6 - lo)) if n else 1.0
@@ -362,19 +489,21 @@ def _vertices_by_cell(
     order = np.argsort(cells, kind="stable")
     cell_start = np.zeros(side * side + 1, dtype=np.int64)
     np.cumsum(np.bincount(cells, minlength=side * side), out=cell_start[1:])
-    g_count = len(vertex_distance)
     perm = np.empty((g_count, n), dtype=np.int64)
     goal_distance = np.empty((g_count, n))
     cell_min = np.empty((g_count, side * side))
     _sort_cells(order, cell_start, vertex_distance, perm, goal_distance, cell_min)
-    return vertex_data, meta, cell_start, perm, goal_distance, cell_min
+    return QueryLayout(
+        False, np.zeros((g_count, 0, 7)), np.zeros(g_count, dtype=np.int64), vertex_data,
+        meta, cell_start, perm, goal_distance, cell_min,
+    )  # fmt: skip
 
 
 @njit
 def _sort_cells(
     order, cell_start, vertex_distance, perm, goal_distance, cell_min
 ):  # pragma: no cover
-    """Fill ``perm``, ``goal_distance``, ``cell_min`` (:func:`_vertices_by_cell`): per goal
+    """Fill ``perm``, ``goal_distance``, ``cell_min`` (:class:`QueryLayout`): per goal
     and cell, the cell's vertices (``order[cell_start[c]:cell_start[c + 1]]``) by
     increasing distance (insertion sort, stable)."""
     for g in range(vertex_distance.shape[0]):
@@ -409,6 +538,8 @@ class VisibilityGraphPlanner:
             rows: the edges of vertex ``u`` go to ``target[start[u]:start[u + 1]]``
             (int64) with lengths ``weight[...]`` (float64, metres); both directions.
         grid: the octagons' :class:`~mrpp_env._spatial.BoxGrid` (visibility culling).
+        query_layout: the distance query's :class:`QueryLayout` (sorted scan below
+            :data:`QUERY_CELLS_MIN_VERTICES` vertices, else cells).
         vertex_distance: (G, V) geodesic distance from each goal to each vertex.
         projected_goals: (G, 2) goals moved onto free space (equal to ``goals`` unless a
             goal lies in an inflation zone), with ``goal_offset`` (G,) the move length.
@@ -442,7 +573,7 @@ class VisibilityGraphPlanner:
         self._bbox = bbox
         self._crossings = crossings
         self.vertices = vertices
-        self._by_cell = _vertices_by_cell(vertices, prev_next, vertex_distance)
+        self.query_layout = _query_layout(vertices, prev_next, vertex_distance)
         self.edges = edges
         self.grid = grid
         self.vertex_distance = vertex_distance
@@ -545,20 +676,15 @@ class VisibilityGraphPlanner:
         """
         points, goal_ids = _check_query(points, goal_ids, len(self.goals))
         out = np.empty(len(points))
-        vertex_data, layout, cell_start, perm, goal_distance, cell_min = self._by_cell
-        n_vertices = len(vertex_data)
-        n_cells = cell_min.shape[1]
+        layout = self.query_layout
+        n_vertices = len(self.vertices)
+        n_cells = layout.cell_min.shape[1]
         _visibility_query(
             points,
             goal_ids,
             self._lo,
             self._hi,
-            vertex_data,
-            layout,
-            cell_start,
-            perm,
-            goal_distance,
-            cell_min,
+            *layout,
             self.projected_goals,
             self.goal_offset,
             self.polygons,

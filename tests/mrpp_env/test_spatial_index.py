@@ -14,7 +14,7 @@ import pytest
 
 from mrpp_env._spatial import box_grid
 from mrpp_env.geometry import obstacle_segments, wall_segments
-from mrpp_env.lidar import lidar_scan, lidar_scan_reference, line_of_sight
+from mrpp_env.lidar import _segment_grid, lidar_scan, lidar_scan_reference, line_of_sight
 from mrpp_env.planner import VisibilityGraphPlanner
 from mrpp_env.planner._free_space import (
     EPS_FREE,
@@ -25,7 +25,7 @@ from mrpp_env.planner._free_space import (
     _segment_blocked,
     _segment_blocked_grid,
 )
-from mrpp_env.planner._heap import heap_drop, heap_push
+from mrpp_env.planner._heap import heap_build, heap_drop, heap_push
 
 INFLATION = 0.3
 
@@ -36,6 +36,17 @@ def octagon_grid(request, monkeypatch) -> str:
     from mrpp_env.planner import _free_space
 
     monkeypatch.setattr(_free_space, "GRID_MIN_OCTAGONS", 0 if request.param == "grid" else 10**9)
+    return request.param
+
+
+@pytest.fixture(params=["scan", "cells"])
+def query_layout(request, monkeypatch) -> str:
+    """Run a query test with the sorted-scan layout forced, then the cell layout."""
+    from mrpp_env.planner import visibility
+
+    monkeypatch.setattr(
+        visibility, "QUERY_CELLS_MIN_VERTICES", 10**9 if request.param == "scan" else 0
+    )
     return request.param
 
 
@@ -62,6 +73,7 @@ def test_grid_segment_and_point_tests_equal_the_full_scan(seed: int, angles: str
     obstacles = _obstacles(rng, 24, side, angles)
     polys, normals, offsets, bbox = _octagon_data(obstacles, INFLATION)
     grid = box_grid(bbox[:, :4])
+    assert len(grid.start) > 2  # several cells (one cell is the plain loop itself)
     corners = polys.reshape(-1, 2)
     # Random segments (some leave the arena), corner-to-corner segments (touching
     # octagon edges), axis-aligned and zero-length ones.
@@ -117,6 +129,14 @@ def test_heap_push_and_drop_pop_in_order() -> None:
     for i, v in enumerate(values):
         size = heap_push(key, node, size, i, v)
     popped = []
+    while size:
+        popped.append(node[0])
+        size = heap_drop(key, node, size)
+    assert np.array_equal(values[popped], np.sort(values))
+    key[:] = values
+    node[:] = np.arange(200)
+    heap_build(key, node, 200)  # bottom-up, then the same pops
+    size, popped = 200, []
     while size:
         popped.append(node[0])
         size = heap_drop(key, node, size)
@@ -217,7 +237,7 @@ def _reference_query(
         # np.hypot is the C library's, as in the kernel (CPython's math.hypot rounds
         # differently in the last bit).
         return float(np.hypot(gx - q[0], gy - q[1])) + planner.goal_offset[g]
-    data = planner._by_cell[0]  # (V, 6) [x, y, prev, next] in vertex order
+    data = planner.query_layout.vertex_data  # (V, 6) [x, y, prev, next] in vertex order
     best = math.inf
     for j in range(len(data)):
         dv = planner.vertex_distance[g, j]
@@ -240,12 +260,17 @@ def _reference_query(
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_best_first_query_equals_the_full_scan(seed: int, octagon_grid: str) -> None:
+def test_best_first_query_equals_the_full_scan(
+    seed: int, octagon_grid: str, query_layout: str
+) -> None:
     rng = np.random.default_rng(seed)
     side = 16.0
     obstacles = _obstacles(rng, 40, side, "simple" if seed % 2 else "complex")
     goals = rng.uniform(0.5, side - 0.5, size=(5, 2))
     planner = VisibilityGraphPlanner.build(obstacles, goals, side, INFLATION)
+    assert planner.query_layout.scan == (query_layout == "scan")
+    if query_layout == "cells":
+        assert planner.query_layout.cell_min.shape[1] > 1
     _, normals, offsets, bbox = _octagon_data(obstacles, INFLATION)
     points = rng.uniform(INFLATION, side - INFLATION, size=(600, 2))
     points = points[
@@ -275,14 +300,32 @@ def test_best_first_query_equals_the_full_scan(seed: int, octagon_grid: str) -> 
     )
 
 
+def test_query_layout_switches_at_the_vertex_count() -> None:
+    from mrpp_env.planner import visibility
+
+    rng = np.random.default_rng(0)
+    obstacles = _obstacles(rng, 12, 10.0, "complex")
+    planner = VisibilityGraphPlanner.build(obstacles, rng.uniform(1, 9, (3, 2)), 10.0, INFLATION)
+    n = len(planner.vertices)
+    assert n < visibility.QUERY_CELLS_MIN_VERTICES and planner.query_layout.scan
+    args = (planner.vertices, planner.query_layout.vertex_data[:, 2:], planner.vertex_distance)
+    layout = visibility._query_layout(*args)
+    assert layout.scan and layout.perm.shape == (3, 0)
+    assert layout.goal_vertices.shape == (3, n, 7)
+    cells = visibility._query_layout(*args, scan=False)
+    assert not cells.scan and cells.perm.shape == (3, n) and cells.goal_vertices.shape[1] == 0
+
+
 @pytest.mark.parametrize("angles", ["simple", "complex"])
-def test_lidar_and_line_of_sight_grid_equal_the_full_scan(angles: str) -> None:
+@pytest.mark.parametrize("count", [70, 20])  # 284 segments (default: grid), 84 (no grid)
+def test_lidar_and_line_of_sight_grid_equal_the_full_scan(angles: str, count: int) -> None:
     rng = np.random.default_rng(3)
     side = 20.0
-    obstacles = _obstacles(rng, 70, side, angles)  # 284 segments: above GRID_MIN_SEGMENTS
+    obstacles = _obstacles(rng, count, side, angles)
     segments = np.concatenate([obstacle_segments(obstacles), wall_segments(side)])
     discs = rng.uniform(0.3, side - 0.3, size=(12, 2))
     ids = np.arange(12)
+    assert len(_segment_grid(segments, True).start) > 2  # the grid path has several cells
     for rays in (90, 361):
         full = lidar_scan(ids, discs, 0.2, segments, rays, 5.0, use_grid=False)
         fast = lidar_scan(ids, discs, 0.2, segments, rays, 5.0, use_grid=True)
@@ -295,6 +338,7 @@ def test_lidar_and_line_of_sight_grid_equal_the_full_scan(angles: str) -> None:
     pi, pj = rng.integers(0, 12, 300), rng.integers(0, 12, 300)
     full = line_of_sight(discs, pi, pj, occ, use_grid=False)
     assert np.array_equal(full, line_of_sight(discs, pi, pj, occ, use_grid=True))
+    assert np.array_equal(full, line_of_sight(discs, pi, pj, occ))  # default
     assert 0.05 < full.mean() < 0.95
 
 
