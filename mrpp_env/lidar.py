@@ -83,6 +83,33 @@ def _point_segment_distance(px, py, x0, y0, x1, y1):
 
 
 @njit
+def _scan_segment(ox, oy, x0, y0, x1, y1, cos_t, sin_t, step, out, row):  # pragma: no cover
+    """Lower ``out[row]`` to the hits of the rays from (ox, oy) on segment (x0, y0)-(x1, y1),
+    trying only the rays within the segment's angular span (plus one each side)."""
+    n_rays = cos_t.shape[0]
+    a0 = math.atan2(y0 - oy, x0 - ox)
+    a1 = math.atan2(y1 - oy, x1 - ox)
+    span = a1 - a0
+    if span > math.pi:
+        span -= _TWO_PI
+    elif span < -math.pi:
+        span += _TWO_PI
+    start = a0
+    if span < 0.0:
+        start = a1
+        span = -span
+    k_lo = int(math.floor(start / step)) - 1
+    k_hi = int(math.ceil((start + span) / step)) + 1
+    ex = x1 - x0
+    ey = y1 - y0
+    for kk in range(k_lo, k_hi + 1):
+        k = kk % n_rays
+        t = _segment_hit(ox, oy, cos_t[k], sin_t[k], x0, y0, ex, ey)
+        if t < out[row, k]:
+            out[row, k] = t
+
+
+@njit
 def _scan_kernel(
     origin_ids, discs, disc_radius, segments, cos_t, sin_t, max_range, gmeta, gstart, gitems,
     stamp, out,
@@ -92,8 +119,9 @@ def _scan_kernel(
     ``max_range`` of the sensor are looked at, each once (``stamp`` (S,) int64, -1 on
     entry, marks them); a one-cell grid (``gstart`` of length 2, e.g. :data:`_ONE_CELL`)
     means every segment in order, without the cell bookkeeping (``gitems`` and
-    ``stamp`` unused). A ray's range is the least of its hits whatever the order, so
-    any grid gives the same ranges."""
+    ``stamp`` unused), in a loop of its own: the cell bookkeeping in the same loop cost
+    7-10 % of a default-size scan. A ray's range is the least of its hits whatever the
+    order, so any grid gives the same ranges."""
     n_rays = cos_t.shape[0]
     step = _TWO_PI / n_rays
     plain = gstart.shape[0] == 2
@@ -106,52 +134,33 @@ def _scan_kernel(
         oy = discs[me, 1]
         for k in range(n_rays):
             out[row, k] = max_range
-        i0 = 0
-        i1 = 0
-        j0 = 0
-        j1 = 0
-        if not plain:
+        if plain:
+            for s in range(segments.shape[0]):
+                x0 = segments[s, 0]
+                y0 = segments[s, 1]
+                x1 = segments[s, 2]
+                y1 = segments[s, 3]
+                if _point_segment_distance(ox, oy, x0, y0, x1, y1) <= max_range:
+                    _scan_segment(ox, oy, x0, y0, x1, y1, cos_t, sin_t, step, out, row)
+        else:
             i0 = cell_index(ox - max_range - PAD, gmeta[0], inv, nx)
             i1 = cell_index(ox + max_range + PAD, gmeta[0], inv, nx)
             j0 = cell_index(oy - max_range - PAD, gmeta[1], inv, ny)
             j1 = cell_index(oy + max_range + PAD, gmeta[1], inv, ny)
-        for cj in range(j0, j1 + 1):
-            for ci in range(i0, i1 + 1):
-                c = cj * nx + ci
-                p_end = segments.shape[0] if plain else gstart[c + 1]
-                for p in range(0 if plain else gstart[c], p_end):
-                    s = p
-                    if not plain:
+            for cj in range(j0, j1 + 1):
+                for ci in range(i0, i1 + 1):
+                    c = cj * nx + ci
+                    for p in range(gstart[c], gstart[c + 1]):
                         s = gitems[p]
                         if stamp[s] == row:
                             continue
                         stamp[s] = row
-                    x0 = segments[s, 0]
-                    y0 = segments[s, 1]
-                    x1 = segments[s, 2]
-                    y1 = segments[s, 3]
-                    if _point_segment_distance(ox, oy, x0, y0, x1, y1) > max_range:
-                        continue
-                    a0 = math.atan2(y0 - oy, x0 - ox)
-                    a1 = math.atan2(y1 - oy, x1 - ox)
-                    span = a1 - a0
-                    if span > math.pi:
-                        span -= _TWO_PI
-                    elif span < -math.pi:
-                        span += _TWO_PI
-                    start = a0
-                    if span < 0.0:
-                        start = a1
-                        span = -span
-                    k_lo = int(math.floor(start / step)) - 1
-                    k_hi = int(math.ceil((start + span) / step)) + 1
-                    ex = x1 - x0
-                    ey = y1 - y0
-                    for kk in range(k_lo, k_hi + 1):
-                        k = kk % n_rays
-                        t = _segment_hit(ox, oy, cos_t[k], sin_t[k], x0, y0, ex, ey)
-                        if t < out[row, k]:
-                            out[row, k] = t
+                        x0 = segments[s, 0]
+                        y0 = segments[s, 1]
+                        x1 = segments[s, 2]
+                        y1 = segments[s, 3]
+                        if _point_segment_distance(ox, oy, x0, y0, x1, y1) <= max_range:
+                            _scan_segment(ox, oy, x0, y0, x1, y1, cos_t, sin_t, step, out, row)
         for j in range(discs.shape[0]):
             if j == me:
                 continue
@@ -186,6 +195,8 @@ _ONE_CELL = BoxGrid(
     np.array([0.0, 0.0, 1.0, 1.0, 1.0]), np.zeros(2, dtype=np.int64), np.zeros(0, dtype=np.int64)
 )
 """The one-cell grid the kernels read as "every segment, in order" (nothing to build)."""
+_NO_STAMP = np.zeros(0, dtype=np.int64)
+"""The scan's ``stamp`` with :data:`_ONE_CELL` (never read or written)."""
 
 
 def _segment_grid(segments: np.ndarray, use_grid: bool | None) -> BoxGrid:
@@ -249,7 +260,7 @@ def lidar_scan(
         sin_t,
         float(max_range),
         *grid,
-        np.full(len(segments) if grid is not _ONE_CELL else 0, -1, dtype=np.int64),
+        _NO_STAMP if grid is _ONE_CELL else np.full(len(segments), -1, dtype=np.int64),
         out,
     )
     return out

@@ -408,11 +408,12 @@ VERTICES_PER_CELL: int = 24
 """About this many vertices per cell of the query's cell layout (a choice: fewer cells
 cost less to bound, smaller ones prune more)."""
 
-QUERY_CELLS_MIN_VERTICES: int = 400
+QUERY_CELLS_MIN_VERTICES: int = 300
 """From this many graph vertices on, distance queries use the cell layout of
-:class:`QueryLayout`; below it, the sorted scan (measured: at 30-40 obstacles, 160-200
-vertices, the scan costs ~25 % less per query; at 120 obstacles, 700 vertices, the cells
-~20 % less). Both give the same distances bit for bit."""
+:class:`QueryLayout`; below it, the sorted scan. Measured in one process, the layouts
+alternating (9 moves per robot, 3 worlds): at 30-40 obstacles in 20 m (180-250
+vertices) the scan costs 6-9 % less per query, at 60 obstacles in 28 m (~360) the cells
+10 % less, at 480 in 80 m 28 % less. Both give the same distances bit for bit."""
 
 
 class QueryLayout(NamedTuple):
