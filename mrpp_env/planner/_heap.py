@@ -114,5 +114,6 @@ def heap_drop(key, node, size):  # pragma: no cover
 def heap_build(key, node, size):  # pragma: no cover
     """Make ``key[:size]`` / ``node[:size]`` a heap without position tracking (bottom-up,
     O(size))."""
+    no_pos = node[:0]  # (one empty view for all the sifts: a view per call costs)
     for i in range(size // 2 - 1, -1, -1):
-        sift_down(key, node, node[:0], i, size)
+        sift_down(key, node, no_pos, i, size)

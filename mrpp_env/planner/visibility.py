@@ -17,13 +17,22 @@ from mrpp_env.planner._free_space import (
     _check_inputs,
     _check_query,
     _octagon_data,
+    _point_blocked,
+    _point_blocked_grid,
     _points_blocked_array,
     _project_free,
     _project_points,
     _segment_blocked,
     _segment_blocked_grid,
 )
-from mrpp_env.planner._heap import heap_build, heap_drop, heap_pop, heap_push, heap_update
+from mrpp_env.planner._heap import (
+    heap_build,
+    heap_drop,
+    heap_pop,
+    heap_push,
+    heap_update,
+    sift_down,
+)
 
 _NO_POSITIONS = np.empty(0, dtype=np.int64)
 
@@ -270,16 +279,32 @@ def _visibility_query(
     """
     k_count = points.shape[0]
     plain = gstart.shape[0] == 2  # (one-cell octagon grid: the plain segment test)
+    no_pos = idx[:0]  # (the untracked heaps' empty positions, one view for the call)
     prev_g = -1
     prev_x = 0.0
     prev_y = 0.0
     prev_inner = np.inf
     for k in range(k_count):
         g = goal_ids[k]
-        qx, qy, extra = _project_free(
-            points[k, 0], points[k, 1], lo, hi, polys, normals, offsets, bbox, crossings, eps_free,
-            gmeta, gstart, gitems,
-        )  # fmt: skip
+        # A free point (the common case) is its own projection: :func:`_project_free`'s
+        # first test, written out (a call with its 13 arguments per query cost more).
+        px = points[k, 0]
+        py = points[k, 1]
+        qx = min(max(px, lo), hi)
+        qy = min(max(py, lo), hi)
+        if not (
+            _point_blocked(qx, qy, normals, offsets, bbox, eps_free)
+            if plain
+            else _point_blocked_grid(
+                qx, qy, normals, offsets, bbox, eps_free, gmeta, gstart, gitems
+            )
+        ):
+            extra = math.hypot(px - qx, py - qy)
+        else:
+            qx, qy, extra = _project_free(
+                px, py, lo, hi, polys, normals, offsets, bbox, crossings, eps_free,
+                gmeta, gstart, gitems,
+            )  # fmt: skip
         gx = goals[g, 0]
         gy = goals[g, 1]
         inner = np.inf
@@ -341,7 +366,8 @@ def _visibility_query(
                     key[size] = bound
                     idx[size] = j
                     size += 1
-                heap_build(key, idx, size)
+                for i in range(size // 2 - 1, -1, -1):  # (heapify, as heap_build)
+                    sift_down(key, idx, no_pos, i, size)
             else:
                 n_cells = _cell_bounds(qx, qy, g, cut, cell_min, layout, ckey, cidx)
             inner = upper  # fallback, reached only through rounding
@@ -363,7 +389,11 @@ def _visibility_query(
                     ):
                         inner = key[0]
                         break
-                    size = heap_drop(key, idx, size)
+                    size -= 1  # (heap_drop / heap_build written out: the calls cost ~8 %)
+                    if size > 0:
+                        key[0] = key[size]
+                        idx[0] = idx[size]
+                        sift_down(key, idx, no_pos, 0, size)
                     continue
                 c = cidx[0]
                 n_cells = heap_drop(ckey, cidx, n_cells)
