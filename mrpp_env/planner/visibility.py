@@ -271,7 +271,7 @@ def _visibility_query(
     shortest path is such a vertex): candidates are popped in increasing order of that
     bound, and the first visible one gives it. (The tangent test is written out in
     both layouts' loops: as a compiled call, even of scalars only, or inlined by numba,
-    it cost 25-35 % of a query at the default size.) When the
+    it cost 30-40 % of a query at the default size.) When the
     previous query had the same goal and sees this one, ``U = |q - q_prev| + d(q_prev)``
     bounds the answer and cells and vertices above ``U`` are skipped. Neither layout
     nor the bound changes the result (the answer is the least bound of a visible
