@@ -9,10 +9,16 @@ import numpy as np
 
 from mrpp_env._jit import njit
 from mrpp_env._segments import intersection_params
+from mrpp_env._spatial import BoxGrid, cell_index, row_cells, segment_rows
 from mrpp_env.geometry import inflated_polygons
 
 EPS_FREE: float = 1e-9
 """A point is blocked only when it is deeper than this (metres) inside an octagon."""
+GRID_MIN_OCTAGONS: int = 64
+"""From this many octagons on, the visibility planner culls its segment and point tests
+with a uniform grid (:mod:`mrpp_env._spatial`); below it, a one-cell grid, which the
+tests read as "every octagon, in the plain loop" (as at the default size before the
+grid). Both give the same answers."""
 EPS_SEGMENT: float = 1e-7
 """Octagons are shrunk by this (metres) for segment visibility tests (touching is free)."""
 
@@ -78,7 +84,9 @@ def _octagon_data(
 
 @njit
 def _segment_blocked(ax, ay, bx, by, normals, offsets, bbox, eps):  # pragma: no cover
-    """True if segment a-b crosses the interior of an octagon shrunk by ``eps``."""
+    """True if segment a-b crosses the interior of an octagon shrunk by ``eps`` (every
+    octagon tested: the reference of :func:`_segment_blocked_grid`, and the fine-grid
+    reference search's test)."""
     xmin = min(ax, bx)
     xmax = max(ax, bx)
     ymin = min(ay, by)
@@ -126,8 +134,78 @@ def _segment_blocked(ax, ay, bx, by, normals, offsets, bbox, eps):  # pragma: no
 
 
 @njit
+def _segment_blocked_grid(
+    ax, ay, bx, by, normals, offsets, bbox, eps, gmeta, gstart, gitems
+):  # pragma: no cover
+    """True if segment a-b crosses the interior of an octagon shrunk by ``eps``, testing
+    only the octagons of the grid cells the segment passes through (a
+    :class:`~mrpp_env._spatial.BoxGrid`; :mod:`mrpp_env._spatial`), from ``a`` towards
+    ``b``: bounding-box and bounding-circle culling, then Cyrus-Beck clipping. The
+    cells hold every octagon the segment can cross, so the answer is that of testing
+    all; a one-cell grid (``gstart`` of length 2) runs the plain loop of
+    :func:`_segment_blocked` instead. The per-octagon test is written out in the loop: a
+    call per octagon costs several times the test. (Hot kernels test ``plain`` once and
+    call :func:`_segment_blocked` themselves: even this call, with the grid's three
+    arrays as arguments, cost a measurable share of a default-size query.)"""
+    if gstart.shape[0] == 2:  # (one cell: the plain loop, without the cell bookkeeping)
+        return _segment_blocked(ax, ay, bx, by, normals, offsets, bbox, eps)
+    xmin = min(ax, bx)
+    xmax = max(ax, bx)
+    ymin = min(ay, by)
+    ymax = max(ay, by)
+    dx = bx - ax
+    dy = by - ay
+    length = math.sqrt(dx * dx + dy * dy)
+    nx = int(gmeta[3])
+    j_first, j_last, j_step = segment_rows(ay, by, gmeta)
+    for j in range(j_first, j_last + j_step, j_step):
+        i_first, i_last, i_step = row_cells(ax, ay, bx, by, j, gmeta)
+        for i in range(i_first, i_last + i_step, i_step):
+            c = j * nx + i
+            for p in range(gstart[c], gstart[c + 1]):
+                m = gitems[p]
+                if (
+                    xmax <= bbox[m, 0] + eps
+                    or xmin >= bbox[m, 2] - eps
+                    or ymax <= bbox[m, 1] + eps
+                    or ymin >= bbox[m, 3] - eps
+                ):
+                    continue
+                # Bounding circle against the segment's line.
+                if abs(dx * (bbox[m, 5] - ay) - dy * (bbox[m, 4] - ax)) >= bbox[m, 6] * length:
+                    continue
+                t0 = 0.0
+                t1 = 1.0
+                hit = True
+                for e in range(normals.shape[1]):
+                    nx_ = normals[m, e, 0]
+                    ny_ = normals[m, e, 1]
+                    num = offsets[m, e] - eps - (nx_ * ax + ny_ * ay)
+                    den = nx_ * dx + ny_ * dy
+                    if den == 0.0:
+                        if num <= 0.0:
+                            hit = False
+                            break
+                    elif den > 0.0:
+                        t = num / den
+                        if t < t1:
+                            t1 = t
+                    else:
+                        t = num / den
+                        if t > t0:
+                            t0 = t
+                    if t0 >= t1:
+                        hit = False
+                        break
+                if hit:
+                    return True
+    return False
+
+
+@njit
 def _point_blocked(x, y, normals, offsets, bbox, eps):  # pragma: no cover
-    """True if (x, y) is deeper than ``eps`` inside some octagon."""
+    """True if (x, y) is deeper than ``eps`` inside some octagon (every octagon tested:
+    the reference of :func:`_point_blocked_grid`)."""
     for m in range(normals.shape[0]):
         if x <= bbox[m, 0] or x >= bbox[m, 2] or y <= bbox[m, 1] or y >= bbox[m, 3]:
             continue
@@ -142,16 +220,43 @@ def _point_blocked(x, y, normals, offsets, bbox, eps):  # pragma: no cover
 
 
 @njit
-def _points_blocked(points, lo, hi, normals, offsets, bbox, eps, out):  # pragma: no cover
+def _point_blocked_grid(
+    x, y, normals, offsets, bbox, eps, gmeta, gstart, gitems
+):  # pragma: no cover
+    """:func:`_point_blocked` testing only the octagons of the point's cell of the grid
+    ``gmeta, gstart, gitems`` (a :class:`~mrpp_env._spatial.BoxGrid`)."""
+    if gstart.shape[0] == 2:  # (one cell: the plain loop)
+        return _point_blocked(x, y, normals, offsets, bbox, eps)
+    inv = 1.0 / gmeta[2]
+    nx = int(gmeta[3])
+    c = cell_index(y, gmeta[1], inv, int(gmeta[4])) * nx + cell_index(x, gmeta[0], inv, nx)
+    for p in range(gstart[c], gstart[c + 1]):
+        m = gitems[p]
+        if x <= bbox[m, 0] or x >= bbox[m, 2] or y <= bbox[m, 1] or y >= bbox[m, 3]:
+            continue
+        inside = True
+        for i in range(normals.shape[1]):
+            if normals[m, i, 0] * x + normals[m, i, 1] * y - offsets[m, i] >= -eps:
+                inside = False
+                break
+        if inside:
+            return True
+    return False
+
+
+@njit
+def _points_blocked(
+    points, lo, hi, normals, offsets, bbox, eps, gmeta, gstart, gitems, out
+):  # pragma: no cover
     """Fill (K,) bool ``out``: outside the box [lo, hi]² (by more than eps) or strictly in
-    an octagon."""
+    an octagon (``gmeta, gstart, gitems``: the octagons' :class:`~mrpp_env._spatial.BoxGrid`)."""
     for k in range(points.shape[0]):
         x = points[k, 0]
         y = points[k, 1]
         if x < lo - eps or x > hi + eps or y < lo - eps or y > hi + eps:
             out[k] = True
         else:
-            out[k] = _point_blocked(x, y, normals, offsets, bbox, eps)
+            out[k] = _point_blocked_grid(x, y, normals, offsets, bbox, eps, gmeta, gstart, gitems)
 
 
 @njit
@@ -243,21 +348,28 @@ def _points_blocked_array(
     offsets: np.ndarray,
     bbox: np.ndarray,
     eps: float,
+    grid: BoxGrid,
 ) -> np.ndarray:
     """(K,) bool of :func:`_points_blocked` for (K, 2) points."""
     out = np.zeros(len(points), dtype=np.bool_)
-    _points_blocked(points, lo, hi, normals, offsets, bbox, eps, out)
+    _points_blocked(points, lo, hi, normals, offsets, bbox, eps, *grid, out)
     return out
 
 
 @njit
 def _project_free(
-    qx, qy, lo, hi, polys, normals, offsets, bbox, crossings, eps
+    qx, qy, lo, hi, polys, normals, offsets, bbox, crossings, eps, gmeta, gstart, gitems
 ):  # pragma: no cover
-    """Nearest free point to q: ``(x, y, distance)``; distance 0 if q is free, inf if none."""
+    """Nearest free point to q: ``(x, y, distance)``; distance 0 if q is free, inf if none
+    (``gmeta, gstart, gitems``: the octagons' :class:`~mrpp_env._spatial.BoxGrid`)."""
+    plain = gstart.shape[0] == 2
     cx = min(max(qx, lo), hi)
     cy = min(max(qy, lo), hi)
-    if not _point_blocked(cx, cy, normals, offsets, bbox, eps):
+    if not (
+        _point_blocked(cx, cy, normals, offsets, bbox, eps)
+        if plain
+        else _point_blocked_grid(cx, cy, normals, offsets, bbox, eps, gmeta, gstart, gitems)
+    ):
         return cx, cy, math.hypot(qx - cx, qy - cy)
     best = np.inf
     bx = cx
@@ -284,7 +396,11 @@ def _project_free(
                 continue
             if px < lo - eps or px > hi + eps or py < lo - eps or py > hi + eps:
                 continue
-            if _point_blocked(px, py, normals, offsets, bbox, eps):
+            if (
+                _point_blocked(px, py, normals, offsets, bbox, eps)
+                if plain
+                else _point_blocked_grid(px, py, normals, offsets, bbox, eps, gmeta, gstart, gitems)
+            ):
                 continue
             best = d
             bx = px
@@ -308,7 +424,11 @@ def _project_free(
         else:
             px, py = hi, hi
         d = math.hypot(qx - px, qy - py)
-        if d < best and not _point_blocked(px, py, normals, offsets, bbox, eps):
+        if d < best and not (
+            _point_blocked(px, py, normals, offsets, bbox, eps)
+            if plain
+            else _point_blocked_grid(px, py, normals, offsets, bbox, eps, gmeta, gstart, gitems)
+        ):
             best = d
             bx = px
             by = py
@@ -324,14 +444,15 @@ def _project_free(
 
 @njit
 def _project_points_kernel(
-    points, lo, hi, polys, normals, offsets, bbox, crossings, eps, proj, dist
+    points, lo, hi, polys, normals, offsets, bbox, crossings, eps, gmeta, gstart, gitems, proj, dist
 ):  # pragma: no cover
     """Vectorised :func:`_project_free` into ``proj`` (K, 2) and ``dist`` (K,)."""
     k_count = points.shape[0]
     for k in range(k_count):
         x, y, d = _project_free(
-            points[k, 0], points[k, 1], lo, hi, polys, normals, offsets, bbox, crossings, eps
-        )
+            points[k, 0], points[k, 1], lo, hi, polys, normals, offsets, bbox, crossings, eps,
+            gmeta, gstart, gitems,
+        )  # fmt: skip
         proj[k, 0] = x
         proj[k, 1] = y
         dist[k] = d
@@ -347,11 +468,12 @@ def _project_points(
     bbox: np.ndarray,
     crossings: np.ndarray,
     eps: float,
+    grid: BoxGrid,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(K, 2) points -> (K, 2) nearest free points and (K,) projection distances."""
     proj = np.empty((len(points), 2))
     dist = np.empty(len(points))
     _project_points_kernel(
-        points, lo, hi, polys, normals, offsets, bbox, crossings, eps, proj, dist
+        points, lo, hi, polys, normals, offsets, bbox, crossings, eps, *grid, proj, dist
     )
     return proj, dist
