@@ -15,6 +15,18 @@
   the first ``reset()`` after an install does not sit silent for seconds. Nothing is
   logged when every kernel comes from the cache.
 
+* *Stale callees.* numba invalidates a cached kernel when *its own* source file
+  changes, not when a kernel it calls in another file does (a known numba limitation),
+  so after an edit or an in-place upgrade a cached caller could keep the old callee's
+  machine code. At import, :func:`refresh_cache` therefore fingerprints the ``.py``
+  files of ``mrpp_env`` that define kernels (SHA-256 of paths and contents, a few ms) and, when
+  the fingerprint differs from the one recorded in ``mrpp_env/__pycache__/
+  numba_sources.sha256``, deletes the package's cached kernels (``*.nbi`` / ``*.nbc``
+  under its ``__pycache__`` folders) before any is loaded; they are compiled once
+  again. Where the package directory is not writable (numba then caches in the
+  user-wide directory), nothing is deleted: set ``NUMBA_CACHE_DIR`` to a fresh
+  directory after an upgrade there.
+
 Kernels take their output and work arrays from the caller (no allocation inside a
 kernel): numba's array constructors pull in its error-message machinery, several
 seconds of compilation at the first reset, for arrays numpy allocates just as fast.
@@ -22,8 +34,11 @@ seconds of compilation at the first reset, for arrays numpy allocates just as fa
 
 from __future__ import annotations
 
+import hashlib
 import logging
+import os
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numba
@@ -68,6 +83,48 @@ class _CompileNotice(event.Listener):
 
 _NOTICE = _CompileNotice()
 event.register("numba:compile", _NOTICE)
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+FINGERPRINT_FILE = "numba_sources.sha256"
+"""Name of the file in ``<package>/__pycache__`` that records the sources' fingerprint."""
+
+
+def source_fingerprint(root: Path) -> str:
+    """SHA-256 (hex) over the relative path and bytes of every ``.py`` file under ``root``
+    that defines kernels (imports this module: ``_jit import``), so editing a file
+    without kernels recompiles nothing."""
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        source = path.read_bytes()
+        if b"_jit import" not in source:
+            continue
+        digest.update(path.relative_to(root).as_posix().encode())
+        digest.update(b"\0")
+        digest.update(source)
+    return digest.hexdigest()
+
+
+def refresh_cache(root: Path = PACKAGE_DIR) -> bool:
+    """Delete the numba cache files under ``root`` when its sources changed since the
+    fingerprint was recorded (module docstring, *Stale callees*). Returns whether it
+    deleted them; ``False`` (and nothing changed) where ``root`` is not writable."""
+    marker = root / "__pycache__" / FINGERPRINT_FILE
+    fingerprint = source_fingerprint(root)
+    try:
+        if marker.is_file() and marker.read_text().strip() == fingerprint:
+            return False
+        for cached in [*root.rglob("__pycache__/*.nbi"), *root.rglob("__pycache__/*.nbc")]:
+            cached.unlink(missing_ok=True)
+        marker.parent.mkdir(exist_ok=True)
+        tmp = marker.with_suffix(f".tmp{os.getpid()}")
+        tmp.write_text(fingerprint + "\n")
+        tmp.replace(marker)
+    except OSError:  # a read-only install: numba uses the user-wide cache instead
+        return False
+    return True
+
+
+refresh_cache()
 
 
 def njit(func: Callable[..., Any] | None = None, **options: Any) -> Any:

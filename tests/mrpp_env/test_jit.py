@@ -138,3 +138,27 @@ def test_kernels_give_the_reference_results_after_the_rewrite() -> None:
     n = _boundary_crossings_kernel(polys, bbox, 0.3, 19.7, normals, offsets, 1e-9, small)
     assert n == len(crossings)
     np.testing.assert_array_equal(small, crossings[:3])
+
+
+def test_cached_kernels_are_dropped_when_a_kernel_source_changes(tmp_path) -> None:
+    """numba does not invalidate a cached caller when a callee in another file changes;
+    refresh_cache drops the package's caches whenever any kernel source changed."""
+    from mrpp_env._jit import FINGERPRINT_FILE, refresh_cache
+
+    kernels = tmp_path / "kernels.py"
+    kernels.write_text("from mrpp_env._jit import njit\n")
+    (tmp_path / "plain.py").write_text("X = 1\n")
+    cache = tmp_path / "sub" / "__pycache__"
+    cache.mkdir(parents=True)
+    stale = cache / "kernels.f-1.py311.nbi"
+    stale.write_text("old")
+    assert refresh_cache(tmp_path)  # no fingerprint yet: caches of unknown origin go
+    assert not stale.exists()
+    assert (tmp_path / "__pycache__" / FINGERPRINT_FILE).is_file()
+    fresh = cache / "kernels.f-1.py311.nbc"
+    fresh.write_text("new")
+    assert not refresh_cache(tmp_path) and fresh.exists()  # same sources: kept
+    (tmp_path / "plain.py").write_text("X = 2\n")  # a file without kernels
+    assert not refresh_cache(tmp_path) and fresh.exists()
+    kernels.write_text("from mrpp_env._jit import njit\n# edited\n")
+    assert refresh_cache(tmp_path) and not fresh.exists()
