@@ -101,11 +101,20 @@ def _segment_distance(points: np.ndarray, ends: np.ndarray) -> np.ndarray:
 
 
 def _origin_to_segments(starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
-    """Distance from the origin to each segment ``[starts[k], ends[k]]``; (K,) metres."""
+    """Distance from the origin to each segment ``[starts[...], ends[...]]``.
+
+    Args:
+        starts, ends: (..., 2) metres (broadcast against each other).
+
+    Returns:
+        (...) metres.
+    """
+    starts, ends = np.broadcast_arrays(starts, ends)
     d = ends - starts
-    length2 = np.einsum("kd,kd->k", d, d)
-    t = np.clip(-np.einsum("kd,kd->k", starts, d) / np.maximum(length2, 1e-300), 0.0, 1.0)
-    return np.hypot(*(starts + t[:, None] * d).T)
+    length2 = np.einsum("...d,...d->...", d, d)
+    t = np.clip(-np.einsum("...d,...d->...", starts, d) / np.maximum(length2, 1e-300), 0.0, 1.0)
+    closest = starts + t[..., None] * d
+    return np.hypot(closest[..., 0], closest[..., 1])
 
 
 def lidar_clear_moves(
@@ -280,9 +289,8 @@ class SafeSequentialPolicy(Policy):
         limit = (
             np.minimum(2.0 * cfg.robot_radius + self.dynamic_margin, np.hypot(*offsets.T)) - _EPS
         )
-        for a in range(STOP_ACTION):
-            ends = offsets + their - self._moves[a]
-            ok[a] = not (_origin_to_segments(offsets, ends) < limit).any()
+        ends = offsets[None] + their[None] - self._moves[:STOP_ACTION, None]  # (8, J, 2)
+        ok[:STOP_ACTION] = ~(_origin_to_segments(offsets[None], ends) < limit).any(axis=1)
         return ok
 
     def loop_free(self, agent: str) -> np.ndarray:
@@ -307,19 +315,50 @@ class SafeSequentialPolicy(Policy):
     ) -> dict[str, np.ndarray]:
         """Wrapped scores with every action ranked above the safe choice set to ``-inf``
         (so ``argmax`` is the safe action); advances the odometry by those choices."""
-        self._advance_odometry(observations, infos)
         raw = self.policy.scores(observations, graph, infos)
         index = {a: int(i) for a, i in zip(graph.agents, graph.node_ids)}
-        order = sorted(observations, key=lambda a: index.get(a, int(a.rsplit("_", 1)[-1])))
-        decided: dict[int, int] = {}
         out: dict[str, np.ndarray] = {}
-        self.last_fired = {}
-        for agent in order:
-            if agent not in raw:
-                raise ValueError(f"{self.policy!r}.scores returned no scores for {agent!r}")
-            obs = observations[agent]
+        for agent, (choice, _) in self.choose(observations, infos, raw, index).items():
             scores = check_scores(agent, raw[agent])
             rank = ranking(scores)
+            safe = scores.copy()
+            safe[rank[: int(np.flatnonzero(rank == choice)[0])]] = -np.inf
+            if safe[choice] == -np.inf:
+                safe[choice] = np.finfo(np.float64).min
+            out[agent] = safe
+        return out
+
+    def choose(
+        self,
+        observations: Mapping[str, dict],
+        infos: Mapping[str, dict],
+        scores: Mapping[str, np.ndarray],
+        index: Mapping[str, int] | None = None,
+    ) -> dict[str, tuple[int, np.ndarray]]:
+        """The rules applied to given ``scores`` (one executed env step).
+
+        Advances the odometry by the previous call's choices, then walks the robots in
+        priority order (``index[agent]``, default the number after the agent name's last
+        ``_``). Returns ``{agent: (action, allowed)}``: the safe action and the (9,) bool
+        mask of the actions that pass every enabled rule given the higher-priority
+        robots' choices. The action is the highest-ranked allowed one, so with scores
+        ``logits + Gumbel noise`` it is a sample of the categorical restricted to
+        ``allowed`` (what :mod:`mrpp_agents.rl.shield` trains on).
+        """
+        self._advance_odometry(observations, infos)
+        index = index or {}
+
+        def priority(agent: str) -> int:
+            return index.get(agent, int(agent.rsplit("_", 1)[-1]))
+
+        decided: dict[int, int] = {}
+        out: dict[str, tuple[int, np.ndarray]] = {}
+        self.last_fired = {}
+        for agent in sorted(observations, key=priority):
+            if agent not in scores:
+                raise ValueError(f"{self.policy!r}.scores returned no scores for {agent!r}")
+            obs = observations[agent]
+            rank = ranking(check_scores(agent, scores[agent]))
             allowed = np.ones(N_ACTIONS, dtype=bool)
             choice = int(rank[0])
             fired = []
@@ -338,13 +377,8 @@ class SafeSequentialPolicy(Policy):
                     choice = int(next(a for a in rank if allowed[a]))  # stop always allowed
             self.stats["decisions"] += 1
             self.last_fired[agent] = tuple(fired)
-            decided[index.get(agent, int(agent.rsplit("_", 1)[-1]))] = choice
+            decided[priority(agent)] = choice
             travelled = (infos.get(agent) or {}).get("path_length")
             self._pending[agent] = (choice, None if travelled is None else float(travelled))
-            safe = scores.copy()
-            above = rank[: int(np.flatnonzero(rank == choice)[0])]
-            safe[above] = -np.inf
-            if safe[choice] == -np.inf:
-                safe[choice] = np.finfo(np.float64).min
-            out[agent] = safe
+            out[agent] = (choice, allowed)
         return out

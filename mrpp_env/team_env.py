@@ -35,7 +35,8 @@ when ``max_cycles`` steps have passed with some robot still driving.
 
 **Info** — ``reached`` (robots at their goal, int), ``collisions`` (robots whose move a
 contact disturbed this step, int), ``expert_action`` ((N,) int64, -1 for finished
-robots; only with ``expert_labels``); after a step also ``robot_rewards`` ((N,) float64,
+robots; only with ``expert_labels``), ``path_length`` ((N,) float64, metres each robot
+has travelled this episode; the safe execution's odometry reads it); after a step also ``robot_rewards`` ((N,) float64,
 each robot's own reward, 0 for robots that did not act) and ``robot_acted`` ((N,) bool,
 the robots that were live during the step), for per-robot credit assignment; on the
 last step ``is_success`` (all robots reached; stable-baselines3 logs its mean) and
@@ -126,7 +127,9 @@ class MRPPTeamEnv(gym.Env):
         }
         self._obs["active"][:] = 1.0
         self._write_rows(observations)
-        return self._copy(), self._team_info(infos, done=False)
+        info = self._team_info(infos, done=False)
+        info["path_length"] = self._path_lengths(infos)
+        return self._copy(), info
 
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict]:
         if self._obs is None or not self.parallel_env.agents:
@@ -158,6 +161,7 @@ class MRPPTeamEnv(gym.Env):
         for agent, value in rewards.items():
             info["robot_rewards"][self._index[agent]] = value
             info["robot_acted"][self._index[agent]] = True
+        info["path_length"] = self._path_lengths(infos)
         return self._copy(), reward, terminated, truncated, info
 
     def render(self):
@@ -172,6 +176,14 @@ class MRPPTeamEnv(gym.Env):
             i = self._index[agent]
             for key in PER_ROBOT_KEYS:
                 self._obs[key][i] = obs[key]
+
+    def _path_lengths(self, infos: Mapping[str, Mapping[str, Any]]) -> np.ndarray:
+        """(N,) metres each robot has travelled this episode (0 for robots not in
+        ``infos``)."""
+        out = np.zeros(self.config.n_robots, dtype=np.float64)
+        for agent, agent_info in infos.items():
+            out[self._index[agent]] = agent_info.get("path_length", 0.0)
+        return out
 
     def _copy(self) -> dict[str, np.ndarray]:
         return {key: value.copy() for key, value in self._obs.items()}

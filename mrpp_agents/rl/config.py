@@ -40,7 +40,9 @@ class FinetuneConfig:
     minibatches of ``batch_size`` team steps, ``learning_rate``, ``gamma``,
     ``gae_lambda``, ``clip_range``, ``ent_coef``, ``vf_coef``, ``max_grad_norm``,
     ``target_kl`` (``None``: no early stop), ``advantages`` (:data:`ADVANTAGES`).
-    Policy: ``freeze_encoder``, ``value_hidden``, ``critic_warmup`` (rollouts). Env:
+    Policy: ``freeze_encoder``, ``value_hidden``, ``critic_warmup`` (rollouts).
+    ``shield_rollouts``: roll out inside the safe execution that validation and
+    evaluation use (:mod:`mrpp_agents.rl.shield`; needs ``advantages="robot"``). Env:
     ``map_type``, ``team_reward``, ``env_overrides`` (:class:`mrpp_env.EnvConfig`
     fields; given as a mapping or ``(key, value)`` pairs, stored immutably as pairs
     sorted by key, list values turned into tuples). Validation: every ``eval_every``
@@ -65,6 +67,7 @@ class FinetuneConfig:
     value_hidden: tuple[int, ...] = (256, 256)
     critic_warmup: int = 2
     advantages: str = "robot"
+    shield_rollouts: bool = False
     map_type: str = "complex"
     team_reward: str = "sum"
     env_overrides: tuple[tuple[str, Any], ...] = ()
@@ -99,6 +102,15 @@ class FinetuneConfig:
             self, "value_hidden", check_int_tuple(_OWNER, "value_hidden", self.value_hidden)
         )
         check_choice(_OWNER, "advantages", self.advantages, ADVANTAGES)
+        if not isinstance(self.shield_rollouts, bool):
+            raise ValueError(
+                f"FinetuneConfig.shield_rollouts must be a bool, got {self.shield_rollouts!r}"
+            )
+        if self.shield_rollouts and self.advantages != "robot":
+            raise ValueError(
+                "FinetuneConfig.shield_rollouts=True needs advantages='robot' (the shield's "
+                f"masks are per robot), got advantages={self.advantages!r}"
+            )
         check_choice(_OWNER, "team_reward", self.team_reward, TEAM_REWARDS)
         if self.device.startswith("cuda") and not torch.cuda.is_available():
             raise ValueError(f"FinetuneConfig.device={self.device!r} but CUDA is not available")

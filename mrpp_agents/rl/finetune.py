@@ -24,6 +24,8 @@ pretrained name), trains on :class:`mrpp_env.MRPPTeamEnv` (``n_envs`` teams in a
 ``checksums.json`` SHA-256 of ``best.pt`` and ``last.pt``, checked before each load
 ``eval.csv``       one row per validation: timesteps, metrics with 95 % intervals
 ``progress.json``  timesteps done, best validation row, the finished flag
+``episodes.csv``   one row per finished training episode (team env, ordinal, return,
+                   length, success): :mod:`mrpp_agents.rl.episodes`
 ``tensorboard/``   SB3's curves (``rollout/ep_rew_mean``, ``train/*``) and ``eval/*``
 =================  ===================================================================
 
@@ -43,8 +45,10 @@ Choices (the issue leaves them open):
   different stream.
 * **Validation protocol** = ``mrpp evaluate``'s: 15 robots (or the env overrides),
   inside :class:`~mrpp_agents.safety.SafeSequentialPolicy` when ``safety`` (default).
-  Training rollouts run the raw sampled actions (the safety layer would change the
-  executed action and so break PPO's likelihood ratio).
+  Training rollouts run the raw sampled actions by default; with ``shield_rollouts``
+  they run inside the same safe execution, sampling the categorical restricted to the
+  actions it allows so that the executed action keeps an exact likelihood
+  (:mod:`mrpp_agents.rl.shield`).
 * **Per-robot credit** (``advantages="robot"``, the default): :class:`~mrpp_agents.rl.
   robot_ppo.RobotPPO` gives each robot the advantage of its own reward with a per-robot
   critic; ``"team"`` is SB3's PPO on the summed team reward (one advantage for all
@@ -102,10 +106,12 @@ from mrpp_agents.rl.config import (  # noqa: F401 (re-exported)
     RESUMABLE,
     FinetuneConfig,
 )
+from mrpp_agents.rl.episodes import EPISODES_FILE, EpisodeLog
 from mrpp_agents.rl.policy import TeamGNNPolicy, load_bc_weights
 from mrpp_agents.rl.progress import _Ticking, _TrainingBar  # noqa: F401 (re-exported)
 from mrpp_agents.rl.resume_state import _restore, _resume_state
 from mrpp_agents.rl.robot_ppo import RobotGNNPolicy, RobotPPO
+from mrpp_agents.rl.shield import TeamShield
 from mrpp_agents.rl.validation import (  # noqa: F401 (EVAL_COLUMNS re-exported)
     EVAL_COLUMNS,
     _CriticWarmup,
@@ -147,6 +153,9 @@ def _build_model(
         (RobotPPO, RobotGNNPolicy) if config.advantages == "robot" else (PPO, TeamGNNPolicy)
     )
     tensorboard = run.tensorboard_dir()
+    extra: dict[str, Any] = {}
+    if config.shield_rollouts:
+        extra["shield"] = TeamShield(config.env_config(), config.n_envs)
     return algorithm(
         policy_class,
         venv,
@@ -169,6 +178,7 @@ def _build_model(
         tensorboard_log=None if tensorboard is None else str(tensorboard),
         seed=config.seed,
         device=config.device,
+        **extra,
     )
 
 
@@ -298,6 +308,10 @@ def _learn(
             _Progress(state, config.timesteps),
             _CriticWarmup(config.critic_warmup, rollout),
             _Validation(state),
+            EpisodeLog(
+                run.file(EPISODES_FILE),
+                resumed=0 if resumed is None else len(resumed.stored.get("resumes", [])) + 1,
+            ),
         ]
     )
 

@@ -38,6 +38,7 @@ from torch import Tensor, nn
 from torch.nn import functional as F
 
 from mrpp_agents.rl.policy import TeamGNNPolicy, tanh_mlp
+from mrpp_agents.rl.shield import TeamShield, gumbel_like, masked_logits
 
 
 class RobotGNNPolicy(TeamGNNPolicy):
@@ -74,7 +75,7 @@ class RobotGNNPolicy(TeamGNNPolicy):
 
     forward = evaluate_actions = predict_values = _team_value
 
-    def _heads(self, obs: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
+    def robot_heads(self, obs: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
         """Per-robot logits (B, N, A) and values (B, N)."""
         features = self.extract_features(obs, self.pi_features_extractor)
         heads = self.mlp_extractor
@@ -85,18 +86,25 @@ class RobotGNNPolicy(TeamGNNPolicy):
         return logits, values
 
     def robot_forward(self, obs, deterministic: bool = False) -> tuple[Tensor, Tensor, Tensor]:
-        logits, values = self._heads(obs)
+        logits, values = self.robot_heads(obs)
         dist = torch.distributions.Categorical(logits=logits)
         actions = logits.argmax(dim=-1) if deterministic else dist.sample()
         return actions, values, dist.log_prob(actions)
 
-    def robot_evaluate(self, obs, actions: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        logits, values = self._heads(obs)
+    def robot_evaluate(
+        self, obs, actions: Tensor, allowed: Tensor | None = None
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        """Values, log-probabilities and entropies (B, N) of ``actions``; with
+        ``allowed`` (B, N, A) bool, of the categorical restricted to it (the shielded
+        rollouts of :mod:`mrpp_agents.rl.shield`)."""
+        logits, values = self.robot_heads(obs)
+        if allowed is not None:
+            logits = masked_logits(logits, allowed)
         dist = torch.distributions.Categorical(logits=logits)
         return values, dist.log_prob(actions.long()), dist.entropy()
 
     def robot_values(self, obs) -> Tensor:
-        return self._heads(obs)[1]
+        return self.robot_heads(obs)[1]
 
 
 class RobotBatch(NamedTuple):
@@ -107,6 +115,7 @@ class RobotBatch(NamedTuple):
     advantages: Tensor  # (B, N)
     returns: Tensor  # (B, N)
     live: Tensor  # (B, N) float
+    allowed: Tensor  # (B, N, A) bool: the actions the rollout could sample
 
 
 class RobotRolloutBuffer(DictRolloutBuffer):
@@ -115,8 +124,8 @@ class RobotRolloutBuffer(DictRolloutBuffer):
     Arrays of shape (n_steps, n_envs, N); GAE runs per robot (see the module docstring).
     """
 
-    def __init__(self, *args: Any, n_robots: int, **kwargs: Any) -> None:
-        self.n_robots = n_robots
+    def __init__(self, *args: Any, n_robots: int, n_actions: int, **kwargs: Any) -> None:
+        self.n_robots, self.n_actions = n_robots, n_actions
         super().__init__(*args, **kwargs)
 
     def reset(self) -> None:
@@ -128,6 +137,7 @@ class RobotRolloutBuffer(DictRolloutBuffer):
         self.robot_returns = np.zeros(shape, dtype=np.float32)
         self.live = np.zeros(shape, dtype=np.float32)
         self.robot_ends = np.zeros(shape, dtype=np.float32)
+        self.allowed = np.ones((*shape, self.n_actions), dtype=bool)
 
     def add_robots(
         self,
@@ -138,9 +148,11 @@ class RobotRolloutBuffer(DictRolloutBuffer):
         log_probs: Tensor,
         live: np.ndarray,
         ends: np.ndarray,
+        allowed: np.ndarray | None = None,
     ) -> None:
         """One step: ``rewards``/``live``/``ends`` (n_envs, N); ``ends`` marks the last
-        step of each robot's trajectory (it reached, or the team episode ended)."""
+        step of each robot's trajectory (it reached, or the team episode ended);
+        ``allowed`` (n_envs, N, A) bool, the shield's masks (``None``: every action)."""
         p = self.pos
         for key in self.observations:
             self.observations[key][p] = np.array(obs[key])
@@ -150,6 +162,7 @@ class RobotRolloutBuffer(DictRolloutBuffer):
         self.robot_log_probs[p] = log_probs.detach().cpu().numpy()
         self.live[p] = live
         self.robot_ends[p] = ends
+        self.allowed[p] = True if allowed is None else allowed
         self.pos += 1
         if self.pos == self.buffer_size:
             self.full = True
@@ -182,19 +195,28 @@ class RobotRolloutBuffer(DictRolloutBuffer):
             flat(self.robot_returns),
             flat(self.live),
         ]
+        allowed = flat(self.allowed)
         for start in range(0, total, batch_size):
             idx = order[start : start + batch_size]
             yield RobotBatch(
                 {k: self.to_torch(v[idx]) for k, v in obs.items()},
                 *(self.to_torch(a[idx]) for a in arrays),
+                torch.as_tensor(allowed[idx], device=self.device),
             )
 
 
 class RobotPPO(PPO):
     """PPO over :class:`mrpp_env.MRPPTeamEnv` with per-robot advantages (module docstring).
 
-    Use with ``policy=RobotGNNPolicy``; every other argument is :class:`PPO`'s.
+    Use with ``policy=RobotGNNPolicy``. ``shield``: a :class:`~mrpp_agents.rl.shield.
+    TeamShield` to roll out inside the safe execution (its masked-categorical samples and
+    likelihoods), ``None`` for the raw sampled actions. Every other argument is
+    :class:`PPO`'s.
     """
+
+    def __init__(self, *args: Any, shield: TeamShield | None = None, **kwargs: Any) -> None:
+        self.shield = shield
+        super().__init__(*args, **kwargs)
 
     def _setup_model(self) -> None:
         super()._setup_model()
@@ -209,6 +231,7 @@ class RobotPPO(PPO):
             gae_lambda=self.gae_lambda,
             n_envs=self.n_envs,
             n_robots=self.policy.mlp_extractor.n_robots,
+            n_actions=self.policy.mlp_extractor.n_actions,
         )
 
     def collect_rollouts(
@@ -226,9 +249,10 @@ class RobotPPO(PPO):
         while n_steps < n_rollout_steps:
             with torch.no_grad():
                 obs_tensor = obs_as_tensor(self._last_obs, self.device)
-                actions, values, log_probs = self.policy.robot_forward(obs_tensor)
-            actions = actions.cpu().numpy()
+                actions, values, log_probs, allowed = self._sample(obs_tensor)
             new_obs, rewards, dones, infos = env.step(actions)
+            if self.shield is not None:
+                self.shield.observe(infos, dones)
             self.num_timesteps += env.num_envs
             callback.update_locals(locals())
             if not callback.on_step():
@@ -252,16 +276,37 @@ class RobotPPO(PPO):
                     still = np.asarray(terminal["active"], dtype=np.float32)
                     robot_rewards[idx] += self.gamma * term_values * still * live[idx]
             rollout_buffer.add_robots(
-                self._last_obs, actions, robot_rewards, values, log_probs, live, ends
+                self._last_obs, actions, robot_rewards, values, log_probs, live, ends, allowed
             )
             self._last_obs = new_obs
             self._last_episode_starts = dones
         with torch.no_grad():
             last_values = self.policy.robot_values(obs_as_tensor(new_obs, self.device))
         rollout_buffer.compute_robot_advantages(last_values)
+        if self.shield is not None:
+            for rule, rate in self.shield.pop_stats().items():
+                if rule != "decisions":
+                    self.logger.record(f"rollout/shield_{rule}", rate)
         callback.update_locals(locals())
         callback.on_rollout_end()
         return True
+
+    def _sample(
+        self, obs: dict[str, Tensor]
+    ) -> tuple[np.ndarray, Tensor, Tensor, np.ndarray | None]:
+        """Actions (n_envs, N) to execute, values, log-probs and the shield's masks
+        (``None`` without a shield)."""
+        if self.shield is None:
+            actions, values, log_probs = self.policy.robot_forward(obs)
+            return actions.cpu().numpy(), values, log_probs, None
+        logits, values = self.policy.robot_heads(obs)
+        actions, allowed = self.shield.sample(
+            self._last_obs, logits.cpu().numpy(), gumbel_like(logits).numpy()
+        )
+        mask = torch.as_tensor(allowed, device=logits.device)
+        dist = torch.distributions.Categorical(logits=masked_logits(logits, mask))
+        log_probs = dist.log_prob(torch.as_tensor(actions, device=logits.device))
+        return actions, values, log_probs, allowed
 
     def train(self) -> None:
         self.policy.set_training_mode(True)
@@ -275,7 +320,7 @@ class RobotPPO(PPO):
                 mask = batch.live
                 n_live = mask.sum().clamp(min=1.0)
                 values, log_prob, entropy = self.policy.robot_evaluate(
-                    batch.observations, batch.actions
+                    batch.observations, batch.actions, batch.allowed
                 )
                 adv = batch.advantages
                 if self.normalize_advantage:

@@ -86,6 +86,7 @@ def test_per_robot_gae_matches_a_hand_computation() -> None:
         gae_lambda=0.5,
         n_envs=1,
         n_robots=2,
+        n_actions=9,
     )
     buffer.reset()
     obs = {k: np.zeros((1, *s.shape), dtype=np.float32) for k, s in space.spaces.items()}
