@@ -1,21 +1,26 @@
-"""Does PPO fine-tuning improve a behaviour-cloned policy in closed loop?
+"""Does PPO fine-tuning improve a behaviour-cloned policy in closed loop? Paired, seeded.
 
-Command (the README's figures; about 40 minutes on a 2-core CPU)::
+Command (the README's figures)::
 
-    python benchmarks/finetune_gain.py --init geognn-pretrained --timesteps 8192 \\
-        --test-maps 50 --out bench/finetune
+    python benchmarks/finetune_gain.py --init geognn-pretrained --seeds 0 1 2 \\
+        --test-maps 200 --out bench/finetune_gain/geognn
 
-1. ``mrpp_agents.rl.finetune`` from ``--init`` for ``--timesteps`` team steps on
-   ``--map-type`` worlds (15 robots; :class:`~mrpp_agents.rl.FinetuneConfig` defaults
-   otherwise: validation on 20 worlds of seed 1 every 2048 steps, best checkpoint kept).
-   ``--lr``, ``--ent-coef`` and ``--advantages`` override those settings. Rerunning the
-   command resumes an unfinished run.
-2. Evaluates the BC policy and the fine-tuned run on the same ``--test-maps`` *test*
-   worlds (seed ``--test-seed``, default 0, never used for checkpoint selection), inside
-   the safe sequential execution, as ``mrpp evaluate`` does.
-3. Prints both rows with 95 % bootstrap intervals over maps, and the paired difference
-   (fine-tuned − BC, same maps in every resample: :func:`mrpp_env.metrics.
-   paired_bootstrap_ci`); writes ``finetune_gain.json`` into ``--out``.
+1. For each ``--seeds`` entry, :func:`mrpp_agents.rl.finetune` from ``--init`` for
+   ``--timesteps`` team steps on ``--map-type`` worlds, with the
+   :class:`~mrpp_agents.rl.FinetuneConfig` defaults except the flags given
+   (``--lr``, ``--ent-coef``, ``--advantages``, ``--shield-rollouts``,
+   ``--eval-every``, ``--eval-maps``). Validation (seed 1 worlds) picks ``best.pt``;
+   step 0 is BC, so a run that never beats BC on validation deploys BC.
+2. Evaluates BC once and every run's ``best.pt`` on the same ``--test-maps`` *test*
+   worlds (seed ``--test-seed``, default 0, never used for selection), inside the safe
+   sequential execution, as ``mrpp evaluate`` does. Evaluations are cached in
+   ``--out`` (``eval_*.json``) so a rerun only does what is missing; unfinished
+   fine-tuning runs resume.
+3. Prints, per seed, both rows' metrics and the paired difference fine-tuned − BC (same
+   maps in every resample: :func:`mrpp_env.metrics.paired_bootstrap_ci`), and the
+   *recipe's* gain: the mean over seeds of the paired difference, with a bootstrap over
+   test maps (each resample draws the same maps for BC and every seed). Writes
+   ``finetune_gain.json`` into ``--out``.
 """
 
 from __future__ import annotations
@@ -26,34 +31,47 @@ import platform
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from mrpp_agents.checkpoint import LAST_FILE
 from mrpp_agents.evaluate import evaluate
 from mrpp_agents.rl.finetune import PROGRESS_FILE, FinetuneConfig, finetune
-from mrpp_env.metrics import METRICS, paired_bootstrap_ci
+from mrpp_env.metrics import METRICS, EpisodeRecord, paired_bootstrap_ci
 
-REPORTED = ("success_rate", "flowtime_increase_success", "all_success_rate", "collisions_per_robot")
+REPORTED = ("success_rate", "all_success_rate", "flowtime_increase_success", "collisions_per_robot")
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--init", default="geognn-pretrained")
-    parser.add_argument("--timesteps", type=int, default=8192)
-    parser.add_argument("--map-type", choices=["simple", "complex"], default="complex")
-    parser.add_argument("--test-maps", type=int, default=50)
-    parser.add_argument("--test-seed", type=int, default=0)
-    parser.add_argument("--seed", type=int, default=0, help="fine-tuning seed")
-    parser.add_argument("--lr", type=float, default=FinetuneConfig.learning_rate)
-    parser.add_argument("--ent-coef", type=float, default=FinetuneConfig.ent_coef)
-    parser.add_argument(
-        "--advantages", choices=["robot", "team"], default=FinetuneConfig.advantages
+def _records(per_map: list[dict], max_cycles: int) -> list[EpisodeRecord]:
+    return [
+        EpisodeRecord(
+            reached=np.asarray(m["reached"], dtype=bool),
+            path_length=np.asarray(m["path_length"], dtype=np.float64),
+            expert_length=np.asarray(m["expert_length"], dtype=np.float64),
+            collisions=np.asarray(m["collisions"], dtype=np.int64),
+            reach_step=np.asarray(m["reach_step"], dtype=np.int64),
+            steps=int(m["steps"]),
+            max_cycles=max_cycles,
+        )
+        for m in per_map
+    ]
+
+
+def evaluated(spec: str | Path, path: Path, args: argparse.Namespace) -> dict:
+    """The cached evaluation of ``spec`` (``EvaluationResult.to_json``), run if missing."""
+    if path.is_file():
+        return json.loads(path.read_text())
+    result = evaluate(
+        spec, map_type=args.map_type, maps=args.test_maps, seed=args.test_seed, workers=args.workers
     )
-    parser.add_argument("--workers", type=int, default=2, help="evaluation processes")
-    parser.add_argument("--out", type=Path, default=Path("bench/finetune"))
-    args = parser.parse_args()
+    data = {**result.to_json(), "max_cycles": result.records[0].max_cycles}
+    path.write_text(json.dumps(data) + "\n")
+    return data
 
-    run_dir = args.out / "run"
+
+def finetuned(args: argparse.Namespace, seed: int) -> tuple[Path, float]:
+    """The run directory of ``seed`` (trained or resumed as needed) and its seconds."""
+    run_dir = args.out / f"run-s{seed}"
     state = run_dir / PROGRESS_FILE
     resume = state.is_file() and (run_dir / LAST_FILE).is_file()
     t0 = time.perf_counter()
@@ -61,74 +79,120 @@ def main() -> None:
         config = FinetuneConfig(
             timesteps=args.timesteps,
             map_type=args.map_type,
-            seed=args.seed,
+            seed=seed,
             learning_rate=args.lr,
             ent_coef=args.ent_coef,
             advantages=args.advantages,
+            shield_rollouts=args.shield_rollouts,
+            eval_every=args.eval_every,
+            eval_maps=args.eval_maps,
         )
-        # on resume the config is compared with the stored one: only --timesteps may change
-        finetune(args.init, run_dir, config, resume=resume)
-    train_seconds = time.perf_counter() - t0
+        finetune(args.init, run_dir, None if resume else config, resume=resume)
+    return run_dir, time.perf_counter() - t0
 
-    results = {}
-    for name, spec in (("bc", args.init), ("finetuned", run_dir)):
-        results[name] = evaluate(
-            spec,
-            map_type=args.map_type,
-            maps=args.test_maps,
-            seed=args.test_seed,
-            workers=args.workers,
+
+def recipe_gain(
+    bc: list[EpisodeRecord], runs: list[list[EpisodeRecord]], metric: str, samples: int = 1000
+) -> tuple[float, float, float]:
+    """Mean over seeds of ``metric(run) − metric(bc)`` and its 95 % interval, resampling
+    test maps (the same maps for BC and every run)."""
+    fn = METRICS[metric]
+    value = float(np.mean([fn(r) - fn(bc) for r in runs]))
+    rng = np.random.default_rng(0)
+    boot = []
+    for _ in range(samples):
+        idx = rng.integers(0, len(bc), len(bc))
+        base = fn([bc[i] for i in idx])
+        boot.append(np.mean([fn([r[i] for i in idx]) - base for r in runs]))
+    boot = np.asarray(boot)
+    lo, hi = np.quantile(boot[np.isfinite(boot)], [0.025, 0.975])
+    return value, float(lo), float(hi)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--init", default="geognn-pretrained")
+    parser.add_argument("--timesteps", type=int, default=FinetuneConfig.timesteps)
+    parser.add_argument("--map-type", choices=["simple", "complex"], default="complex")
+    parser.add_argument("--test-maps", type=int, default=200)
+    parser.add_argument("--test-seed", type=int, default=0)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--lr", type=float, default=FinetuneConfig.learning_rate)
+    parser.add_argument("--ent-coef", type=float, default=FinetuneConfig.ent_coef)
+    parser.add_argument(
+        "--advantages", choices=["robot", "team"], default=FinetuneConfig.advantages
+    )
+    parser.add_argument(
+        "--shield-rollouts",
+        choices=["on", "off"],
+        default="on" if FinetuneConfig.shield_rollouts else "off",
+    )
+    parser.add_argument("--eval-every", type=int, default=FinetuneConfig.eval_every)
+    parser.add_argument("--eval-maps", type=int, default=FinetuneConfig.eval_maps)
+    parser.add_argument("--workers", type=int, default=2, help="evaluation processes")
+    parser.add_argument("--out", type=Path, default=Path("bench/finetune_gain"))
+    args = parser.parse_args()
+    args.shield_rollouts = args.shield_rollouts == "on"
+    args.out.mkdir(parents=True, exist_ok=True)
+
+    bc = evaluated(args.init, args.out / "eval_bc.json", args)
+    bc_records = _records(bc["per_map"], bc["max_cycles"])
+    seeds = []
+    for seed in args.seeds:
+        run_dir, seconds = finetuned(args, seed)
+        ft = evaluated(run_dir, args.out / f"eval_s{seed}.json", args)
+        progress = json.loads((run_dir / PROGRESS_FILE).read_text())
+        records = _records(ft["per_map"], ft["max_cycles"])
+        paired = {
+            m: paired_bootstrap_ci(bc_records, records, METRICS[m], seed=args.test_seed)
+            for m in REPORTED
+        }
+        seeds.append(
+            {
+                "seed": seed,
+                "run_dir": str(run_dir),
+                "seconds_this_call": round(seconds, 1),
+                "best": progress.get("best"),
+                "finetuned": ft["summary"],
+                "paired_difference": {m: list(v) for m, v in paired.items()},
+                "_records": records,
+            }
         )
-    paired = {
-        metric: paired_bootstrap_ci(
-            results["bc"].records,
-            results["finetuned"].records,
-            METRICS[metric],
-            seed=args.test_seed,
-        )
-        for metric in REPORTED
-    }
+    recipe = {m: recipe_gain(bc_records, [s["_records"] for s in seeds], m) for m in REPORTED}
+    for s in seeds:
+        del s["_records"]
     report = {
         "init": str(args.init),
-        "timesteps": args.timesteps,
-        "map_type": args.map_type,
-        "test_maps": args.test_maps,
-        "test_seed": args.test_seed,
-        "seed": args.seed,
-        "learning_rate": args.lr,
-        "ent_coef": args.ent_coef,
-        "advantages": args.advantages,
-        "train_seconds": round(train_seconds, 1),
+        "settings": {k: v for k, v in vars(args).items() if k not in ("out", "workers")},
         "hardware": f"{platform.machine()}, {torch.get_num_threads()} torch threads",
         "versions": {"torch": torch.__version__, "python": platform.python_version()},
-        "bc": results["bc"].summary,
-        "finetuned": results["finetuned"].summary,
-        "paired_difference": {
-            m: {"value": d, "ci_low": lo, "ci_high": hi} for m, (d, lo, hi) in paired.items()
-        },
+        "bc": bc["summary"],
+        "seeds": seeds,
+        "recipe_gain": {m: list(v) for m, v in recipe.items()},
     }
-    args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "finetune_gain.json").write_text(json.dumps(report, indent=1) + "\n")
 
-    def cell(m: dict, scale: float) -> str:
-        return f"{scale * m['value']:.3f} [{scale * m['ci_low']:.3f}, {scale * m['ci_high']:.3f}]"
+    def scaled(metric: str) -> float:
+        return 100.0 if metric.startswith("flowtime") else 1.0
+
+    def interval(triple, metric: str) -> str:
+        k = scaled(metric)
+        return f"{k * triple[0]:+.3f} [{k * triple[1]:+.3f}, {k * triple[2]:+.3f}]"
 
     print(
-        f"\n{args.init} → PPO {args.timesteps} team steps, lr {args.lr:g} "
-        f"({train_seconds / 60:.1f} min), "
-        f"{args.test_maps} {args.map_type} test worlds (seed {args.test_seed})\n"
+        f"\n{args.init} → PPO {args.timesteps} team steps (shield_rollouts="
+        f"{args.shield_rollouts}), {args.test_maps} {args.map_type} test worlds "
+        f"(seed {args.test_seed}); BC: "
+        + ", ".join(f"{m} {bc['summary'][m]['value']:.3f}" for m in REPORTED)
     )
-    print("| metric | BC | fine-tuned | fine-tuned − BC (paired) |")
-    print("|---|---|---|---|")
-    for metric in REPORTED:
-        scale = 100.0 if metric.startswith("flowtime") else 1.0
-        label = metric + (" (%)" if scale == 100.0 else "")
-        d, lo, hi = paired[metric]
-        print(
-            f"| {label} | {cell(results['bc'].summary[metric], scale)} | "
-            f"{cell(results['finetuned'].summary[metric], scale)} | "
-            f"{scale * d:+.3f} [{scale * lo:+.3f}, {scale * hi:+.3f}] |"
-        )
+    print("\n| seed | best at step | " + " | ".join(f"Δ {m}" for m in REPORTED) + " |")
+    print("|---" * (len(REPORTED) + 2) + "|")
+    for s in seeds:
+        best = (s["best"] or {}).get("timesteps", "—")
+        cells = " | ".join(interval(s["paired_difference"][m], m) for m in REPORTED)
+        print(f"| {s['seed']} | {best} | {cells} |")
+    cells = " | ".join(interval(recipe[m], m) for m in REPORTED)
+    print(f"| mean of {len(seeds)} seeds | | {cells} |")
     print(f"\nwrote {args.out / 'finetune_gain.json'}")
 
 

@@ -16,7 +16,8 @@ table       candidate − baseline
 table1      every network − ``greedy-safe``; every GNN − CNN; every GNN (no edges) −
             the same GNN (the edge-drop ablation)
 table1      frozen-encoder presets, each GeoGNN head variant ``v``: ``geognn-v`` −
-            GeoGNN, − CNN, and − ``geognn-none`` (``v`` ≠ ``none``)
+            GeoGNN, − CNN, and − ``geognn-none`` (``v`` ≠ ``none``); GeoGNN − every
+            other GNN
 table2      the same three families, in closed loop, per evaluation column, for the
             preset's closed-loop models; with a ``dagger`` config also every DAgger run −
             its BC init
@@ -131,11 +132,18 @@ class CompareRecord(CellRecord):
             return out
 
         def variant_pairs() -> list[tuple[str, str]]:
-            """Frozen-encoder heads: each GeoGNN variant − GeoGNN, − CNN and − ``none``."""
+            """Frozen-encoder heads: each GeoGNN variant − GeoGNN, − CNN and − ``none``;
+            GeoGNN − every other GNN (all heads read the same features)."""
             out = []
             cnn = subject("cnn", preset.hops[0]) if "cnn" in preset.models else None
             for hops in preset.hops:
                 full = subject("geognn", hops)
+                if preset.head_variants and "geognn" in preset.models:
+                    out += [
+                        (full, subject(m, hops))
+                        for m in preset.models
+                        if m not in ("cnn", "geognn")
+                    ]
                 for v in preset.head_variants:
                     out.append((subject(f"geognn-{v}", hops), full))
                     if cnn is not None:

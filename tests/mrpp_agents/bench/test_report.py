@@ -273,11 +273,13 @@ def test_unreadable_records_are_listed_not_fatal():
     assert "preset `?`" in render_markdown({})
 
 
-def test_checked_in_quick_report_is_current(tmp_path):
-    """results/quick/tables.md is what the current report renders from its results.json
-    (an old-format file): re-rendering changes nothing."""
-    main([str(QUICK / "results.json"), str(tmp_path)])
-    assert (tmp_path / "tables.md").read_text() == (QUICK / "tables.md").read_text()
+@pytest.mark.parametrize("preset", ["quick", "cpu"])
+def test_checked_in_reports_are_current(tmp_path, preset):
+    """results/<preset>/tables.md is what the current report renders from its
+    results.json: re-rendering changes nothing (the README quotes these files)."""
+    folder = QUICK.parent / preset
+    main([str(folder / "results.json"), str(tmp_path)])
+    assert (tmp_path / "tables.md").read_text() == (folder / "tables.md").read_text()
 
 
 def test_main_cli(tmp_path, capsys):
