@@ -120,6 +120,7 @@ def build_train(parser: argparse.ArgumentParser, options: Options) -> Handler:
 FINETUNE_FLAGS: dict[str, Flag] = {
     "timesteps": Flag(help="team steps in all (with --resume: a new total)"),
     "n_envs": Flag(help="teams per rollout"),
+    "vec_env": Flag(help="step the teams in this process (dummy) or one process each"),
     "n_steps": Flag(help="steps per team per rollout"),
     "batch_size": Flag(help="team steps per minibatch"),
     "n_epochs": Flag(names=("--epochs", "--n-epochs"), help="PPO epochs per rollout"),
@@ -187,6 +188,7 @@ def build_finetune(parser: argparse.ArgumentParser, options: Options) -> Handler
     cls = finetune_module.FinetuneConfig
     choices = {
         "advantages": finetune_module.ADVANTAGES,
+        "vec_env": finetune_module.VEC_ENVS,
         "team_reward": TEAM_REWARDS,
         "map_type": MAP_TYPES,
     }

@@ -13,6 +13,11 @@ import mrpp_env
 from mrpp_env.team_env import TEAM_REWARDS
 from mrpp_env.validation import check_choice, check_float, check_int, check_int_tuple
 
+VEC_ENVS: tuple[str, ...] = ("dummy", "subproc")
+"""``"dummy"``: the ``n_envs`` team envs step in this process (SB3's ``DummyVecEnv``);
+``"subproc"``: one process each (``SubprocVecEnv``, ``forkserver``), which pays off
+when the env, not the policy, is the cost (many cores, a GPU policy)."""
+
 ADVANTAGES: tuple[str, ...] = ("robot", "team")
 """``"robot"``: :class:`~mrpp_agents.rl.robot_ppo.RobotPPO` (each robot's own reward,
 per-robot critic and GAE); ``"team"``: SB3's PPO on the team reward."""
@@ -39,7 +44,8 @@ class FinetuneConfig:
     PPO: ``n_envs`` teams × ``n_steps`` steps per rollout, ``n_epochs`` passes of
     minibatches of ``batch_size`` team steps, ``learning_rate``, ``gamma``,
     ``gae_lambda``, ``clip_range``, ``ent_coef``, ``vf_coef``, ``max_grad_norm``,
-    ``target_kl`` (``None``: no early stop), ``advantages`` (:data:`ADVANTAGES`).
+    ``target_kl`` (``None``: no early stop), ``advantages`` (:data:`ADVANTAGES`),
+    ``vec_env`` (:data:`VEC_ENVS`; the same seed gives the same run with either).
     Policy: ``freeze_encoder``, ``value_hidden``, ``critic_warmup`` (rollouts).
     ``shield_rollouts``: roll out inside the safe execution that validation and
     evaluation use (:mod:`mrpp_agents.rl.shield`; needs ``advantages="robot"``). Env:
@@ -52,6 +58,7 @@ class FinetuneConfig:
 
     timesteps: int = 20_000
     n_envs: int = 4
+    vec_env: str = "dummy"
     n_steps: int = 128
     batch_size: int = 64
     n_epochs: int = 4
@@ -102,6 +109,7 @@ class FinetuneConfig:
             self, "value_hidden", check_int_tuple(_OWNER, "value_hidden", self.value_hidden)
         )
         check_choice(_OWNER, "advantages", self.advantages, ADVANTAGES)
+        check_choice(_OWNER, "vec_env", self.vec_env, VEC_ENVS)
         if not isinstance(self.shield_rollouts, bool):
             raise ValueError(
                 f"FinetuneConfig.shield_rollouts must be a bool, got {self.shield_rollouts!r}"
@@ -166,6 +174,7 @@ def _override_pairs(overrides: Any) -> tuple[tuple[str, Any], ...]:
 
 
 RESUMABLE: dict[str, str] = {
+    "vec_env": "how the team envs are stepped (same episodes either way)",
     "timesteps": "a new total budget of team steps (extends or shortens the run)",
     "device": "where the resumed run computes (recorded; not bit-reproducible across devices)",
 }

@@ -94,7 +94,7 @@ from typing import Any
 
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import CallbackList
-from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
 from mrpp_agents.checkpoint import BEST_FILE, LAST_FILE, read_run_config
 from mrpp_agents.nn import PolicyNet
@@ -104,6 +104,7 @@ from mrpp_agents.rl.config import (  # noqa: F401 (re-exported)
     EVAL_METRICS,
     PROGRESS_FILE,
     RESUMABLE,
+    VEC_ENVS,
     FinetuneConfig,
 )
 from mrpp_agents.rl.episodes import EPISODES_FILE, EpisodeLog
@@ -141,7 +142,12 @@ def _make_venv(config: FinetuneConfig) -> VecMonitor:
     def make() -> MRPPTeamEnv:
         return MRPPTeamEnv(env_config, team_reward=config.team_reward)
 
-    return VecMonitor(DummyVecEnv([make] * config.n_envs), info_keywords=("success_rate",))
+    makers = [make] * config.n_envs
+    if config.vec_env == "subproc":
+        venv = SubprocVecEnv(makers, start_method="forkserver")
+    else:
+        venv = DummyVecEnv(makers)
+    return VecMonitor(venv, info_keywords=("success_rate",))
 
 
 def _build_model(

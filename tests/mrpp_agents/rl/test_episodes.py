@@ -73,3 +73,33 @@ def test_finetune_writes_one_row_per_finished_episode(tmp_path) -> None:
     for r in rows:
         assert 1 <= int(r["length"]) <= 10
         assert int(r["all_home"]) == (float(r["success_rate"]) == 1.0)
+
+
+def test_subprocess_envs_give_the_same_run(tmp_path) -> None:
+    """vec_env="subproc" steps the same worlds with the same actions as "dummy"."""
+    import torch
+
+    common = dict(
+        timesteps=24,
+        n_envs=2,
+        n_steps=6,
+        batch_size=4,
+        n_epochs=1,
+        critic_warmup=0,
+        eval_every=24,
+        eval_maps=1,
+        env_overrides=TINY,
+    )
+    for vec_env in ("dummy", "subproc"):
+        config = FinetuneConfig(vec_env=vec_env, **common)
+        finetune("geognn-pretrained", tmp_path / vec_env, config, progress=False)
+    episodes = [(tmp_path / v / EPISODES_FILE).read_text() for v in ("dummy", "subproc")]
+    assert episodes[0] == episodes[1] and episodes[0].count("\n") >= 3
+    models = [
+        torch.load(tmp_path / v / "last.pt", weights_only=True)["model"]
+        for v in ("dummy", "subproc")
+    ]
+    for key in models[0]:
+        torch.testing.assert_close(models[0][key], models[1][key], rtol=0, atol=0)
+    with pytest.raises(ValueError, match="vec_env"):
+        FinetuneConfig(vec_env="threads")
