@@ -8,6 +8,30 @@ draws its worlds from its own generator (seed ``seed + k``), independently of th
 policy, so episode ``j`` of env ``k`` is the *same world* in two runs of the same seed,
 and two arms can be compared per world (``benchmarks/rl_return_control.py``).
 
+**Why the training return "fell"** (the first release's README: ≈ 172 → 126–145 in every
+run). Measured with ``benchmarks/rl_return_control.py`` (``results/rl_control/``,
+``geognn-pretrained``, 6,144 team steps, seeds 0 and 1, each learning arm against a
+frozen control, ``learning_rate=1e-12``, on the same worlds):
+
+* It is the curve, not the learning. SB3's first ``ep_rew_mean`` is the mean of the
+  first four episodes, one world per team env (seeds ``seed … seed + 3``; every earlier
+  run used seed 0, so all started on the same four worlds). A team's return is mostly
+  its world: ≈ 220–240 when every robot arrives, ≈ 90–100 for a time-out. The frozen
+  control's curve moves as much as the learner's: 120.4 → 99.3 (learner → 103.7) at
+  seed 0, 116.8 → 111.6 (learner → 110.1) at seed 1, and inside the safe execution
+  248.9 → 272.6 for the frozen policy at seed 1, i.e. up. Per world, learner − control
+  over the second half of the run: +2.8 [−11.7, +16.6] and −2.9 [−21.0, +15.5] (raw
+  rollouts), +1.5 [−4.1, +6.9] and +2.0 [−4.3, +8.4] (shielded): no effect of learning
+  on the return either way at this budget (PPO's approximate KL per update stays at
+  0.001–0.011, 10 actor updates).
+* What the return does show: the raw sampled actions are a much worse system than the
+  one deployed. The same frozen policy inside the safe execution returns 273–277
+  instead of 99–112 per episode, brings 90–91 % of the robots home instead of 83 %, and
+  every robot in 32–33 % of training episodes instead of 7–10 %; the shield replaces 19–29 % of the sampled actions (static rule), 11–18 %
+  (loops) and 1–4 % (dynamic). Raw rollouts thus spend PPO's signal on collisions that
+  evaluation never lets happen: the reason for ``shield_rollouts``
+  (:mod:`mrpp_agents.rl.shield`).
+
 Columns: ``timesteps`` (team steps when the episode ended), ``env``, ``episode`` (the
 ordinal within that env since the run started or resumed; a resume reseeds the envs,
 so ordinals restart and ``resumed`` counts the resumes), ``return`` (team return),
