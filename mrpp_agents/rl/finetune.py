@@ -2,8 +2,8 @@
 
 ``finetune(init, out)`` starts PPO from the weights of a BC run directory (or a shipped
 pretrained name), trains on :class:`mrpp_env.MRPPTeamEnv` (``n_envs`` teams in a
-``DummyVecEnv``, or one process each with ``vec_env="subproc"``) and evaluates the actor in closed loop on fixed held-out worlds every
-``eval_every`` team steps. The output directory is a run directory that
+``DummyVecEnv``, or one process each with ``vec_env="subproc"``) and evaluates the
+actor in closed loop on fixed held-out worlds every ``eval_every`` team steps. The output directory is a run directory that
 ``mrpp evaluate --policy OUT`` and :func:`mrpp_agents.registry.load_policy` load:
 
 =================  ===================================================================
