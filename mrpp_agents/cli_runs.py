@@ -136,7 +136,10 @@ FINETUNE_FLAGS: dict[str, Flag] = {
     "value_hidden": Flag(help="critic MLP widths"),
     "critic_warmup": Flag(help="critic-only rollouts before the actor trains"),
     "advantages": Flag(help="per-robot credit (RobotPPO) or the team reward (PPO)"),
-    "shield_rollouts": Flag(help="roll out inside the safe execution that validation uses"),
+    "shield_rollouts": Flag(
+        help="roll out inside the safe execution that validation uses",
+        shown_default="on with --advantages robot, off with team",
+    ),
     "map_type": Flag(help="obstacle angles of the training worlds"),
     "team_reward": Flag(help="how robot rewards make the team reward"),
     "env_overrides": Flag(

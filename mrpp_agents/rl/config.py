@@ -48,7 +48,9 @@ class FinetuneConfig:
     ``vec_env`` (:data:`VEC_ENVS`; the same seed gives the same run with either).
     Policy: ``freeze_encoder``, ``value_hidden``, ``critic_warmup`` (rollouts).
     ``shield_rollouts``: roll out inside the safe execution that validation and
-    evaluation use (:mod:`mrpp_agents.rl.shield`; needs ``advantages="robot"``). Env:
+    evaluation use (:mod:`mrpp_agents.rl.shield`; needs ``advantages="robot"``);
+    ``None`` (default) means on with ``advantages="robot"`` and off with ``"team"``,
+    resolved when the config is made (``config.json`` stores the bool). Env:
     ``map_type``, ``team_reward``, ``env_overrides`` (:class:`mrpp_env.EnvConfig`
     fields; given as a mapping or ``(key, value)`` pairs, stored immutably as pairs
     sorted by key, list values turned into tuples). Validation: every ``eval_every``
@@ -74,7 +76,7 @@ class FinetuneConfig:
     value_hidden: tuple[int, ...] = (256, 256)
     critic_warmup: int = 2
     advantages: str = "robot"
-    shield_rollouts: bool = False
+    shield_rollouts: bool | None = None
     map_type: str = "complex"
     team_reward: str = "sum"
     env_overrides: tuple[tuple[str, Any], ...] = ()
@@ -110,9 +112,12 @@ class FinetuneConfig:
         )
         check_choice(_OWNER, "advantages", self.advantages, ADVANTAGES)
         check_choice(_OWNER, "vec_env", self.vec_env, VEC_ENVS)
+        if self.shield_rollouts is None:
+            object.__setattr__(self, "shield_rollouts", self.advantages == "robot")
         if not isinstance(self.shield_rollouts, bool):
             raise ValueError(
-                f"FinetuneConfig.shield_rollouts must be a bool, got {self.shield_rollouts!r}"
+                "FinetuneConfig.shield_rollouts must be a bool or None, got "
+                f"{self.shield_rollouts!r}"
             )
         if self.shield_rollouts and self.advantages != "robot":
             raise ValueError(
@@ -141,7 +146,8 @@ class FinetuneConfig:
         unknown = sorted(set(data) - {f.name for f in fields(cls)})
         if unknown:
             raise ValueError(f"FinetuneConfig has no field(s) {unknown}")
-        return cls(**data)
+        # runs written before the option existed trained on raw rollouts
+        return cls(**{"shield_rollouts": False, **data})
 
 
 def _frozen(value: Any) -> Any:

@@ -45,10 +45,12 @@ Choices (the issue leaves them open):
   different stream.
 * **Validation protocol** = ``mrpp evaluate``'s: 15 robots (or the env overrides),
   inside :class:`~mrpp_agents.safety.SafeSequentialPolicy` when ``safety`` (default).
-  Training rollouts run the raw sampled actions by default; with ``shield_rollouts``
-  they run inside the same safe execution, sampling the categorical restricted to the
-  actions it allows so that the executed action keeps an exact likelihood
-  (:mod:`mrpp_agents.rl.shield`).
+  Training rollouts run inside the same safe execution (``shield_rollouts``, the
+  default with per-robot credit), sampling the categorical restricted to the actions it
+  allows so that the executed action keeps an exact likelihood
+  (:mod:`mrpp_agents.rl.shield`); ``shield_rollouts=False`` (and ``advantages="team"``)
+  run the raw sampled actions. Measured in the README ("RL fine-tuning, measured"):
+  from ``geognn-pretrained`` shielded rollouts gain on SR where raw ones do not.
 * **Per-robot credit** (``advantages="robot"``, the default): :class:`~mrpp_agents.rl.
   robot_ppo.RobotPPO` gives each robot the advantage of its own reward with a per-robot
   critic; ``"team"`` is SB3's PPO on the summed team reward (one advantage for all

@@ -93,8 +93,17 @@ def test_subprocess_envs_give_the_same_run(tmp_path) -> None:
     for vec_env in ("dummy", "subproc"):
         config = FinetuneConfig(vec_env=vec_env, **common)
         finetune("geognn-pretrained", tmp_path / vec_env, config, progress=False)
-    episodes = [(tmp_path / v / EPISODES_FILE).read_text() for v in ("dummy", "subproc")]
-    assert episodes[0] == episodes[1] and episodes[0].count("\n") >= 3
+    episodes = []
+    for v in ("dummy", "subproc"):
+        with (tmp_path / v / EPISODES_FILE).open() as f:
+            episodes.append(list(csv.DictReader(f)))
+    assert len(episodes[0]) == len(episodes[1]) >= 2
+    for a, b in zip(*episodes):
+        # SB3's DummyVecEnv keeps rewards in float32, SubprocVecEnv in float64: the
+        # monitor's summed return may differ in the 7th digit; RobotPPO itself reads the
+        # float64 per-robot rewards from the infos
+        assert float(a.pop("return")) == pytest.approx(float(b.pop("return")), rel=1e-6)
+        assert a == b
     models = [
         torch.load(tmp_path / v / "last.pt", weights_only=True)["model"]
         for v in ("dummy", "subproc")

@@ -172,3 +172,13 @@ def test_finetune_with_shielded_rollouts(tmp_path) -> None:
         FinetuneConfig(shield_rollouts=True, advantages="team")
     with pytest.raises(ValueError, match="shield_rollouts must be a bool"):
         FinetuneConfig(shield_rollouts=1)
+
+
+def test_shielded_rollouts_are_the_default_with_per_robot_credit() -> None:
+    assert FinetuneConfig().shield_rollouts is True
+    assert FinetuneConfig(advantages="team").shield_rollouts is False
+    # config.json of a run made before the option existed: it trained on raw rollouts
+    stored = FinetuneConfig().to_json()
+    del stored["shield_rollouts"]
+    assert FinetuneConfig.from_json(stored).shield_rollouts is False
+    assert FinetuneConfig.from_json(FinetuneConfig().to_json()).shield_rollouts is True
