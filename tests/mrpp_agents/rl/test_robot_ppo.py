@@ -22,14 +22,6 @@ from mrpp_env.team_env import MRPPTeamEnv, team_observation_space  # noqa: E402
 TINY = {"n_robots": 4, "n_obstacles": 5, "max_cycles": 6, "expert_labels": False}
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
-
-
 def _model(n_steps=8, seed=0, **env) -> RobotPPO:
     net = load_network(pretrained_path("geognn-pretrained"))
     config = mrpp_env.EnvConfig(**{**TINY, **env})

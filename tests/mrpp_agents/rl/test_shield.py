@@ -12,9 +12,7 @@ from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv  # noqa: E402
 
 import mrpp_env  # noqa: E402
-from mrpp_agents.checkpoint import load_network  # noqa: E402
 from mrpp_agents.policy import TorchPolicy  # noqa: E402
-from mrpp_agents.pretrained import pretrained_path  # noqa: E402
 from mrpp_agents.rl import FinetuneConfig, finetune, load_bc_weights  # noqa: E402
 from mrpp_agents.rl.robot_ppo import RobotGNNPolicy, RobotPPO  # noqa: E402
 from mrpp_agents.rl.shield import TeamShield  # noqa: E402
@@ -23,19 +21,6 @@ from mrpp_env.team_env import MRPPTeamEnv  # noqa: E402
 
 # crowded: 8 robots among many obstacles, so every rule has work to do
 CROWDED = {"n_robots": 8, "n_obstacles": 25, "max_cycles": 12, "expert_labels": False}
-
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
-
-
-@pytest.fixture(scope="module")
-def net():
-    return load_network(pretrained_path("geognn-pretrained"))
 
 
 def _model(net, config: mrpp_env.EnvConfig, n_steps: int = 8) -> RobotPPO:
@@ -58,12 +43,12 @@ def _batch(team: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     return {k: v[None] for k, v in team.items()}
 
 
-def test_noise_free_shield_runs_what_evaluation_deploys(net) -> None:
+def test_noise_free_shield_runs_what_evaluation_deploys(bc_net) -> None:
     """Zero noise: the shield's actions are SafeSequentialPolicy(TorchPolicy)'s, step by
     step, odometry included, on the same world."""
     config = mrpp_env.EnvConfig(**CROWDED)
-    model = _model(net, config)
-    deployed = SafeSequentialPolicy(TorchPolicy(net), config)
+    model = _model(bc_net, config)
+    deployed = SafeSequentialPolicy(TorchPolicy(bc_net), config)
     shield = TeamShield(config, 1)
     penv, tenv = mrpp_env.parallel_env(config), MRPPTeamEnv(config)
     obs, infos = penv.reset(seed=4)
@@ -90,7 +75,7 @@ def test_noise_free_shield_runs_what_evaluation_deploys(net) -> None:
     assert deployed.stats["static"] + deployed.stats["dynamic"] + deployed.stats["loops"] > 0
 
 
-def test_gumbel_choice_samples_the_categorical_restricted_to_the_allowed_actions(net) -> None:
+def test_gumbel_choice_samples_the_categorical_restricted_to_the_allowed_actions() -> None:
     config = mrpp_env.EnvConfig(n_robots=3, n_obstacles=40, expert_labels=False)
     env = MRPPTeamEnv(config)
     # a start where some robot has blocked moves
@@ -122,9 +107,9 @@ def test_gumbel_choice_samples_the_categorical_restricted_to_the_allowed_actions
     np.testing.assert_array_less(np.abs(counts / draws - expected), 4 * sigma + 1e-9)
 
 
-def test_shielded_rollout_stores_masks_and_reproduces_its_likelihoods(net) -> None:
+def test_shielded_rollout_stores_masks_and_reproduces_its_likelihoods(bc_net) -> None:
     config = mrpp_env.EnvConfig(**CROWDED)
-    model = _model(net, config, n_steps=16)  # max_cycles 12: an episode ends inside
+    model = _model(bc_net, config, n_steps=16)  # max_cycles 12: an episode ends inside
     model._setup_learn(model.n_steps, None)
 
     class NoOp(BaseCallback):
