@@ -9,7 +9,8 @@ Command (the README's figures)::
    ``--timesteps`` team steps on ``--map-type`` worlds, with the
    :class:`~mrpp_agents.rl.FinetuneConfig` defaults except the flags given
    (``--lr``, ``--ent-coef``, ``--advantages``, ``--shield-rollouts``,
-   ``--eval-every``, ``--eval-maps``). Validation (seed 1 worlds) picks ``best.pt``;
+   ``--eval-every``, ``--eval-maps``, and any field as ``--set FIELD=JSON``, e.g.
+   ``--set clip_range=0.2 n_epochs=10``). Validation (seed 1 worlds) picks ``best.pt``;
    step 0 is BC, so a run that never beats BC on validation deploys BC.
 2. Evaluates BC once and every run's ``best.pt`` on the same ``--test-maps`` *test*
    worlds (seed ``--test-seed``, default 0, never used for selection), inside the safe
@@ -29,6 +30,7 @@ import argparse
 import json
 import platform
 import time
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
@@ -86,9 +88,37 @@ def finetuned(args: argparse.Namespace, seed: int) -> tuple[Path, float]:
             shield_rollouts=args.shield_rollouts,
             eval_every=args.eval_every,
             eval_maps=args.eval_maps,
+            **args.set,
         )
         finetune(args.init, run_dir, None if resume else config, resume=resume)
     return run_dir, time.perf_counter() - t0
+
+
+FLAGGED_FIELDS = frozenset(
+    {"timesteps", "map_type", "seed", "learning_rate", "ent_coef", "advantages"}
+    | {"shield_rollouts", "eval_every", "eval_maps"}
+)
+
+
+def config_overrides(items: list[str]) -> dict:
+    """``FIELD=JSON`` strings as a dict (e.g. ``["n_epochs=10", "target_kl=null"]``);
+    unknown fields and bad values fail in :class:`FinetuneConfig` with its own message."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise SystemExit(f"--set needs FIELD=JSON, got {item!r}")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError as err:
+            raise SystemExit(f"--set {key}: {value!r} is not JSON ({err})") from None
+    unknown = sorted(set(out) - {f.name for f in fields(FinetuneConfig)})
+    if unknown:
+        raise SystemExit(f"--set: FinetuneConfig has no field(s) {unknown}")
+    flagged = sorted(set(out) & FLAGGED_FIELDS)
+    if flagged:
+        raise SystemExit(f"--set: {flagged} have their own flags (or are set per seed)")
+    return out
 
 
 def recipe_gain(
@@ -129,10 +159,18 @@ def main() -> None:
     )
     parser.add_argument("--eval-every", type=int, default=FinetuneConfig.eval_every)
     parser.add_argument("--eval-maps", type=int, default=FinetuneConfig.eval_maps)
+    parser.add_argument(
+        "--set",
+        nargs="*",
+        default=[],
+        metavar="FIELD=JSON",
+        help="other FinetuneConfig fields, e.g. clip_range=0.2 target_kl=null",
+    )
     parser.add_argument("--workers", type=int, default=2, help="evaluation processes")
     parser.add_argument("--out", type=Path, default=Path("bench/finetune_gain"))
     args = parser.parse_args()
     args.shield_rollouts = args.shield_rollouts == "on"
+    args.set = config_overrides(args.set)
     args.out.mkdir(parents=True, exist_ok=True)
 
     bc = evaluated(args.init, args.out / "eval_bc.json", args)
