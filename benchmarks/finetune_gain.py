@@ -154,8 +154,9 @@ def main() -> None:
     )
     parser.add_argument(
         "--shield-rollouts",
-        choices=["on", "off"],
-        default="on" if FinetuneConfig.shield_rollouts else "off",
+        choices=["auto", "on", "off"],
+        default="auto",
+        help="auto: FinetuneConfig's default (on with robot advantages)",
     )
     parser.add_argument("--eval-every", type=int, default=FinetuneConfig.eval_every)
     parser.add_argument("--eval-maps", type=int, default=FinetuneConfig.eval_maps)
@@ -169,7 +170,11 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2, help="evaluation processes")
     parser.add_argument("--out", type=Path, default=Path("bench/finetune_gain"))
     args = parser.parse_args()
-    args.shield_rollouts = args.shield_rollouts == "on"
+    shield = {"auto": None, "on": True, "off": False}[args.shield_rollouts]
+    # (resolved as the run's config.json will store it)
+    args.shield_rollouts = FinetuneConfig(
+        advantages=args.advantages, shield_rollouts=shield
+    ).shield_rollouts
     args.set = config_overrides(args.set)
     args.out.mkdir(parents=True, exist_ok=True)
 
