@@ -94,6 +94,9 @@ class EnvConfig:
         terminated and parks. ``max_cycles`` steps, then truncation.
         ``physics_substeps`` pymunk substeps per step, then ``settle_substeps`` with all
         velocities zero that push out residual contact penetration.
+        ``physics_fast_path``: a step in which no robot can touch anything skips pymunk
+        (same positions bit for bit; after later contacts, equal to ~1e-6 m, not bit
+        for bit: :mod:`mrpp_env.physics`, *Fast path*); ``False`` always steps pymunk.
     Sensing
         ``lidar_rays`` rays evenly over 360 degrees (ray k at angle 2 pi k / rays from +x,
         counter-clockwise) up to ``lidar_range``; the field of view ``r_fov`` bounds the
@@ -161,6 +164,7 @@ class EnvConfig:
     expert_labels: bool = True
     physics_substeps: int = 20
     settle_substeps: int = 3
+    physics_fast_path: bool = True
     max_world_attempts: int = 100
     reward: RewardConfig = field(default_factory=RewardConfig)
 
@@ -199,6 +203,7 @@ class EnvConfig:
         check_bool(o, "expert_labels", self.expert_labels)
         check_int(o, "physics_substeps", self.physics_substeps, 1)
         check_int(o, "settle_substeps", self.settle_substeps, 0)
+        check_bool(o, "physics_fast_path", self.physics_fast_path)
         check_int(o, "max_world_attempts", self.max_world_attempts, 1)
         if not isinstance(self.reward, RewardConfig):
             fail(o, "reward", "a RewardConfig", self.reward)

@@ -208,6 +208,7 @@ class MRPPParallelEnv(ParallelEnv):
             layout.starts,
             cfg.physics_substeps,
             cfg.settle_substeps,
+            cfg.physics_fast_path,
         )
         edges = obstacle_segments(layout.obstacles)
         self._observer = ObservationBuilder(

@@ -16,6 +16,22 @@ Step
     positions before detecting contacts, so one substep's travel can overlap). Velocities
     are zeroed at the end of the step: nothing carries momentum across env steps.
 
+Fast path
+    Before stepping pymunk, :func:`mrpp_env._sweep.team_move_clear` checks whether every
+    robot's straight move keeps more than :data:`GLIDE_MARGIN` from every obstacle, the
+    border and every other (moving or parked) robot for the whole step. If so, no contact
+    can occur, and the step is done without pymunk's 23 substeps: each centre advances by
+    the same ``substeps`` additions of ``velocity * dt`` that pymunk's integrator makes
+    (so the positions are pymunk's bit for bit), the bodies are moved there, and, after
+    a step that may have left contact records, ``collision_persistence + 1`` empty
+    pymunk steps expire them as pymunk's own substeps would. What can differ from
+    always stepping pymunk is the internal order of its broad-phase tree (bodies are
+    placed instead of swept), hence the order in which a *later* contact's impulses are
+    solved, and its iterative solver's answer depends on that order: positions after a
+    later contact agree to the solver's tolerance (measured: first difference 4e-8 m,
+    at most 3e-6 m over 1,800 random-walk steps; tested to 1e-4 m), not bit for bit.
+    ``fast_path=False`` always steps pymunk.
+
 Parking
     :meth:`PhysicsWorld.park` turns a robot's body static: it stays in the world as an
     obstacle and can no longer be pushed.
@@ -33,10 +49,15 @@ from __future__ import annotations
 import numpy as np
 import pymunk
 
+from mrpp_env._sweep import glide, team_move_clear
 from mrpp_env.geometry import rectangle_corners
 
 COLLISION_TOLERANCE: float = 1e-3
 """Metres of deviation from the commanded move that count as a collision."""
+
+GLIDE_MARGIN: float = 1e-3
+"""Metres of clearance beyond contact that every robot must keep throughout a step for
+:class:`PhysicsWorld` to take the contact-free path (module docstring, *Fast path*)."""
 
 _WALL_THICKNESS = 1.0
 
@@ -51,6 +72,10 @@ class PhysicsWorld:
         starts: (N, 2) initial robot centres.
         substeps: pymunk steps with motion per env step.
         settle_substeps: extra zero-velocity steps per env step.
+        fast_path: take the contact-free path when a step allows it (module docstring).
+
+    ``steps`` and ``fast_steps`` count the env steps taken and those that took the fast
+    path.
     """
 
     def __init__(
@@ -61,10 +86,21 @@ class PhysicsWorld:
         starts: np.ndarray,
         substeps: int = 20,
         settle_substeps: int = 3,
+        fast_path: bool = True,
     ) -> None:
         self.substeps = int(substeps)
         self.settle_substeps = int(settle_substeps)
+        self.fast_path = bool(fast_path)
+        self.fast_steps = 0
+        self.steps = 0
         self._dt = 1.0 / self.substeps
+        self._arena = float(arena_size)
+        self._radius = float(robot_radius)
+        self._corners = np.ascontiguousarray(rectangle_corners(obstacles))
+        self._boxes = np.concatenate(
+            [self._corners.min(axis=1), self._corners.max(axis=1)], axis=1
+        ).reshape(-1, 4)
+        self._contact_records = False
         space = pymunk.Space()
         space.iterations = 10
         space.collision_slop = 1e-4
@@ -119,11 +155,25 @@ class PhysicsWorld:
             ``(positions, collided)``: (N, 2) float64 centres after the step and (N,) bool.
         """
         before = self._positions
+        commanded = np.where(self._parked[:, None], 0.0, np.asarray(displacements, np.float64))
+        self.steps += 1
+        if self.fast_path and team_move_clear(
+            before, commanded, self._radius, GLIDE_MARGIN, self._corners, self._boxes,
+            self._arena,
+        ):  # fmt: skip
+            after = self._glide(before, commanded)
+            self.fast_steps += 1
+        else:
+            after = self._simulate(commanded)
+        self._positions = after
+        error = np.hypot(*(after - before - commanded).T)
+        return after, error > COLLISION_TOLERANCE
+
+    def _simulate(self, commanded: np.ndarray) -> np.ndarray:
+        """pymunk's ``substeps + settle_substeps`` steps (module docstring, *Step*)."""
         moving = [
             (body, float(dx), float(dy))
-            for body, (dx, dy), parked in zip(
-                self._bodies, np.asarray(displacements, dtype=np.float64), self._parked
-            )
+            for body, (dx, dy), parked in zip(self._bodies, commanded, self._parked)
             if not parked
         ]
         for body, dx, dy in moving:
@@ -138,11 +188,21 @@ class PhysicsWorld:
             space_step(dt)
         for body, _, _ in moving:
             body.velocity = (0.0, 0.0)
-        after = self.positions
-        self._positions = after
-        commanded = np.where(self._parked[:, None], 0.0, displacements)
-        error = np.hypot(*(after - before - commanded).T)
-        return after, error > COLLISION_TOLERANCE
+        self._contact_records = True
+        return self.positions
+
+    def _glide(self, before: np.ndarray, commanded: np.ndarray) -> np.ndarray:
+        """The contact-free step (module docstring, *Fast path*): pymunk's position
+        integration ``p += v * dt`` repeated ``substeps`` times, written out."""
+        after = np.empty_like(before)
+        glide(before, commanded * self._dt, self.substeps, after)
+        for i in np.flatnonzero(commanded.any(axis=1)):
+            self._bodies[i].position = (float(after[i, 0]), float(after[i, 1]))
+        if self._contact_records:
+            for _ in range(self._space.collision_persistence + 1):
+                self._space.step(self._dt)  # (every velocity is 0: nothing moves)
+            self._contact_records = False
+        return after
 
     def park(self, index: int) -> None:
         """Make robot ``index`` a static obstacle for the rest of the episode."""

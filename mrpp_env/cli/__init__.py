@@ -92,6 +92,7 @@ ENV_FLAGS: dict[str, Flag] = {
     "expert_labels": Flag(help="compute the expert action of every robot each step"),
     "physics_substeps": Flag(help="pymunk substeps per step"),
     "settle_substeps": Flag(help="zero-velocity substeps that resolve contacts"),
+    "physics_fast_path": Flag(help="skip pymunk in steps where no robot can touch anything"),
     "max_world_attempts": Flag(help="tries to draw a world with a valid placement"),
     "reward": Flag(help="RewardConfig weight KEY=VALUE, e.g. goal=5 (repeatable)"),
 }

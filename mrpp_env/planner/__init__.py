@@ -32,8 +32,10 @@ Configuration space
     octagon that blocked the previous, nearby segment first.
 
     Per goal, Dijkstra (binary heap over the edges in compressed rows, O(E log V))
-    runs from the goal over the graph, the goal being joined to the vertices it sees:
-    ``D_g(v)`` for every vertex. For 15 goals this is cheaper than the all-pairs vertex
+    runs from the goal over the graph, the goal being joined to the vertices it sees
+    at which the segment is tangent to their octagon (the last bend of a shortest path
+    is such a vertex; the others are never candidates of a query's minimum):
+    ``D_g(v)`` for every vertex, exact at every vertex a shortest path can bend at. For 15 goals this is cheaper than the all-pairs vertex
     distances the design brief mentions (15 single-source runs instead of V of them)
     and gives the same answers; its distances equal those of a dense O(V²) Dijkstra on
     the same edges bit for bit (both solve ``d[v] = min(seed_v, min_u fl(d[u] + w))``).

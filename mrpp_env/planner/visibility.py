@@ -137,16 +137,27 @@ def _csr(
 
 @njit
 def _goal_vertex_distances(
-    goals, goal_extra, verts, start, target, weight, normals, offsets, bbox, eps,
-    gmeta, gstart, gitems, out, hkey, hnode, hpos,
+    goals, goal_extra, verts, prev_v, next_v, start, target, weight, normals, offsets,
+    bbox, eps, gmeta, gstart, gitems, out, hkey, hnode, hpos,
 ):  # pragma: no cover  # fmt: skip
-    """Fill ``out`` (G, V), all ``inf`` on entry, with the geodesic distance from every
-    (projected) goal to every vertex: Dijkstra with a binary heap over the compressed
-    rows ``start``, ``target``, ``weight`` (:func:`_csr`), seeded with the vertices the
-    goal sees;
+    """Fill ``out`` (G, V), all ``inf`` on entry, with the distance from every (projected)
+    goal to every vertex along the tangent visibility graph: Dijkstra with a binary heap
+    over the compressed rows ``start``, ``target``, ``weight`` (:func:`_csr`), seeded
+    with the vertices the goal sees *at which the segment from the goal is tangent to
+    their octagon* (``prev_v``, ``next_v`` (V, 2): each vertex's polygon neighbours; the
+    test and tolerance of :func:`_visibility_edges`);
     ``hkey`` (V,) float64, ``hnode`` and ``hpos`` (V,) int64 are the heap's work space.
 
-    The distances are those of a dense O(V²) Dijkstra on the same edges bit for bit:
+    Why only tangent seeds: the last bend of a shortest path before the goal is a vertex
+    where the segment to the goal is tangent, so every vertex that can start a shortest
+    path (the tangent-from-the-query candidates of :func:`_visibility_query`) gets its
+    exact geodesic distance; a non-tangent vertex may get a longer value (or ``inf``),
+    which the query's minimum never picks. The tangent test is a few multiplications
+    and rejects most vertices (2 of an octagon's 8 are tangent from afar) before the
+    line-of-sight test, which was 60 % of a 480-obstacle reset.
+
+    The distances are those of a dense O(V²) Dijkstra on the same edges and seeds bit
+    for bit:
     the final ``d[v]`` of any Dijkstra is ``min(seed_v, min_u fl(d[u] + w_uv))`` over
     all neighbours (a neighbour settled later has ``d[u] >= d[v]``, and
     ``fl(a + w) >= a`` for ``w >= 0``), a system whose Dijkstra solution is unique,
@@ -163,12 +174,20 @@ def _goal_vertex_distances(
         hpos[:] = -1
         size = 0
         for v in range(n):
+            dx = verts[v, 0] - gx
+            dy = verts[v, 1] - gy
+            length = math.hypot(dx, dy)
+            tol = 1e-12 * length
+            s1 = dx * (prev_v[v, 1] - verts[v, 1]) - dy * (prev_v[v, 0] - verts[v, 0])
+            s2 = dx * (next_v[v, 1] - verts[v, 1]) - dy * (next_v[v, 0] - verts[v, 0])
+            if (s1 > tol and s2 < -tol) or (s1 < -tol and s2 > tol):
+                continue  # not tangent: no shortest path bends here last
             if _segment_blocked_grid(
                 gx, gy, verts[v, 0], verts[v, 1], normals, offsets, bbox, eps,
                 gmeta, gstart, gitems,
             ):  # fmt: skip
                 continue
-            dist[v] = math.hypot(verts[v, 0] - gx, verts[v, 1] - gy)
+            dist[v] = length
             size = heap_update(hkey, hnode, hpos, size, v, dist[v])
         while size > 0:
             u, best, size = heap_pop(hkey, hnode, hpos, size)
@@ -571,7 +590,9 @@ class VisibilityGraphPlanner:
         grid: the octagons' :class:`~mrpp_env._spatial.BoxGrid` (visibility culling).
         query_layout: the distance query's :class:`QueryLayout` (sorted scan below
             :data:`QUERY_CELLS_MIN_VERTICES` vertices, else cells).
-        vertex_distance: (G, V) geodesic distance from each goal to each vertex.
+        vertex_distance: (G, V) distance from each goal to each vertex along the graph
+            (geodesic at the vertices tangent from the goal or reached through them;
+            see :func:`_goal_vertex_distances`).
         projected_goals: (G, 2) goals moved onto free space (equal to ``goals`` unless a
             goal lies in an inflation zone), with ``goal_offset`` (G,) the move length.
     """
@@ -666,6 +687,8 @@ class VisibilityGraphPlanner:
             proj_goals,
             goal_offset,
             verts,
+            prev_v,
+            next_v,
             *edges,
             normals,
             offsets,

@@ -13,6 +13,14 @@ What the env figures mean
     over the timed steps / total step time. ``details`` also hold the mean, median, p99
     and max step time (to spot outliers from other processes) and ``reset ms`` (world
     generation, expert distance field, physics and first observation).
+``env, labels on, expert acting, N obstacles``
+    The same with every agent taking its ``expert_action`` (the data-generation
+    workload; robots move as a trained policy would, so they rarely touch), once with
+    the physics fast path (default) and once with ``physics_fast_path=False``: env-steps/s,
+    the share of steps that skipped pymunk, and the ratio of the two (side by side in
+    one run). Random walkers touch walls and each other in most steps, so the random
+    cases above rarely take the fast path (their ``fast_path_fraction`` is in
+    ``details``).
 ``lidar, N obstacles``
     :func:`mrpp_env.lidar.lidar_scan` of all robots of a generated world (one call =
     robots × rays against the obstacle edges, the walls and the other robots), cycling
@@ -210,6 +218,14 @@ def measure_env(
                     f"expert_labels={labels} ..."
                 )
             block[key] = time_env(settings.config(n_obs, labels), settings.steps, settings.seed)
+        for key, fast in (("expert_acting", True), ("expert_acting_pymunk", False)):
+            if log:
+                log(
+                    f"[{time.perf_counter() - start:6.1f}s] env {n_obs} obstacles, expert "
+                    f"acting, physics_fast_path={fast} ..."
+                )
+            config = settings.config(n_obs, True).replace(physics_fast_path=fast)
+            block[key] = time_env(config, settings.steps, settings.seed, actions="expert")
         cfg = settings.config(n_obs, False)
         if log:
             log(f"[{time.perf_counter() - start:6.1f}s] lidar + expert, {n_obs} obstacles ...")
@@ -250,6 +266,18 @@ def env_figures(details: dict[str, Any]) -> tuple[Figure, ...]:
                 Figure(subject, "env-steps/s", b[key]["env_steps_per_s"], Target(">=", target))
             )
             figures.append(Figure(subject, "agent-steps/s", b[key]["agent_steps_per_s"]))
+        if "expert_acting" in b:
+            fast, slow = b["expert_acting"], b["expert_acting_pymunk"]
+            subject = f"env, labels on, expert acting, {n} obstacles"
+            figures.append(Figure(subject, "env-steps/s", fast["env_steps_per_s"]))
+            figures.append(Figure(subject, "fast-path steps", fast["fast_path_fraction"]))
+            figures.append(
+                Figure(
+                    f"{subject}: fast path ÷ pymunk every step",
+                    "×",
+                    fast["env_steps_per_s"] / slow["env_steps_per_s"],
+                )
+            )
         figures.append(Figure(f"env reset, {n} obstacles", "ms", b["labels_on"]["reset_ms_mean"]))
         figures.append(Figure(f"lidar, {n} obstacles", "ms/call", b["lidar"]["ms_per_call"]))
         figures.append(

@@ -33,34 +33,59 @@ def pin_to_one_core() -> int | None:
     return cpu
 
 
-def time_env(config: EnvConfig, steps: int, seed: int, resets: int = 3) -> dict[str, Any]:
-    """Time ``steps`` ``env.step`` calls with random actions (what is timed:
-    :mod:`mrpp_env.speed.env`); when no episode ends within them, ``resets`` extra
-    resets are timed (the first reset is timed too, as ``first_reset_ms``)."""
+ACTION_SOURCES: tuple[str, ...] = ("random", "expert")
+"""What acts in :func:`time_env`: ``"random"``, every live agent samples its seeded action
+space (robots random-walk, pile up and touch a lot); ``"expert"``, every agent takes its
+``expert_action`` label (needs ``expert_labels``; the data-generation workload, robots
+move as a trained policy would)."""
+
+
+def time_env(
+    config: EnvConfig, steps: int, seed: int, resets: int = 3, actions: str = "random"
+) -> dict[str, Any]:
+    """Time ``steps`` ``env.step`` calls with ``actions`` (:data:`ACTION_SOURCES`; what is
+    timed: :mod:`mrpp_env.speed.env`); when no episode ends within them, ``resets`` extra
+    resets are timed (the first reset is timed too, as ``first_reset_ms``).
+    ``fast_path_fraction``: the share of steps the physics took without pymunk
+    (:mod:`mrpp_env.physics`, *Fast path*)."""
     from mrpp_env.env import parallel_env
 
+    if actions not in ACTION_SOURCES:
+        raise ValueError(f"time_env: actions must be one of {ACTION_SOURCES}, got {actions!r}")
+    if actions == "expert" and not config.expert_labels:
+        raise ValueError("time_env: actions='expert' needs config.expert_labels=True")
     env = parallel_env(config=config)
     t_first = time.perf_counter()
-    env.reset(seed=seed)
+    _, infos = env.reset(seed=seed)
     first_reset_ms = (time.perf_counter() - t_first) * 1e3
     for i, agent in enumerate(env.possible_agents):
         env.action_space(agent).seed(seed + i)
-    env.step({a: env.action_space(a).sample() for a in env.agents})  # numba warm-up
+
+    def act() -> dict[str, int]:
+        if actions == "expert":
+            return {a: infos[a]["expert_action"] for a in env.agents}
+        return {a: env.action_space(a).sample() for a in env.agents}
+
+    *_, infos = env.step(act())  # numba warm-up
     step_times: list[float] = []
     reset_times: list[float] = []
-    agent_steps = episodes = 0
+    agent_steps = episodes = fast = physics_steps = 0
     clock = time.perf_counter
     for _ in range(steps):
         if not env.agents:
             episodes += 1
+            fast += env._physics.fast_steps
+            physics_steps += env._physics.steps
             t0 = clock()
-            env.reset()
+            _, infos = env.reset()
             reset_times.append(clock() - t0)
-        actions = {a: env.action_space(a).sample() for a in env.agents}
-        agent_steps += len(actions)
+        chosen = act()
+        agent_steps += len(chosen)
         t0 = clock()
-        env.step(actions)
+        *_, infos = env.step(chosen)
         step_times.append(clock() - t0)
+    fast += env._physics.fast_steps
+    physics_steps += env._physics.steps
     if not reset_times:  # a short run: measure a few resets anyway
         for _ in range(resets):
             t0 = clock()
@@ -79,6 +104,8 @@ def time_env(config: EnvConfig, steps: int, seed: int, resets: int = 3) -> dict[
         "ms_per_step_p99": float(np.percentile(step_times, 99)) * 1e3,
         "ms_per_step_max": float(np.max(step_times)) * 1e3,
         "mean_live_agents": agent_steps / steps,
+        "actions": actions,
+        "fast_path_fraction": fast / max(physics_steps, 1),
         "reset_ms_mean": float(np.mean(reset_times or [first_reset_ms / 1e3])) * 1e3,
         "resets_timed": len(reset_times),
         "first_reset_ms": first_reset_ms,

@@ -143,10 +143,10 @@ def test_heap_push_and_drop_pop_in_order() -> None:
     assert np.array_equal(values[popped], np.sort(values))
 
 
-def _reference_graph(planner: VisibilityGraphPlanner, normals, offsets, bbox) -> np.ndarray:
-    """The former dense construction: (V, V) tangent visibility edge lengths."""
+def _tangent_test(planner: VisibilityGraphPlanner):
+    """``tangent(p, q, at)``: is the segment ``p``-``q`` tangent to vertex ``at``'s
+    octagon at it (both polygon neighbours on one side, tolerance 1e-12 × length)?"""
     verts = planner.vertices
-    n = len(verts)
     polys = planner.polygons
     flat = polys.reshape(-1, 2)
     prev_all = np.roll(polys, 1, axis=1).reshape(-1, 2)
@@ -154,8 +154,6 @@ def _reference_graph(planner: VisibilityGraphPlanner, normals, offsets, bbox) ->
     index = {tuple(p): k for k, p in enumerate(flat)}
     prev_v = np.array([prev_all[index[tuple(p)]] for p in verts]).reshape(-1, 2)
     next_v = np.array([next_all[index[tuple(p)]] for p in verts]).reshape(-1, 2)
-    w = np.full((n, n), np.inf)
-    np.fill_diagonal(w, 0.0)
 
     def tangent(p, q, at):
         d = q - p
@@ -166,6 +164,16 @@ def _reference_graph(planner: VisibilityGraphPlanner, normals, offsets, bbox) ->
         s2 = d[0] * nv[1] - d[1] * nv[0]
         return not ((s1 > tol and s2 < -tol) or (s1 < -tol and s2 > tol))
 
+    return tangent
+
+
+def _reference_graph(planner: VisibilityGraphPlanner, normals, offsets, bbox) -> np.ndarray:
+    """The former dense construction: (V, V) tangent visibility edge lengths."""
+    verts = planner.vertices
+    n = len(verts)
+    tangent = _tangent_test(planner)
+    w = np.full((n, n), np.inf)
+    np.fill_diagonal(w, 0.0)
     for u in range(n):
         for v in range(u + 1, n):
             d = verts[v] - verts[u]
@@ -182,16 +190,20 @@ def _reference_graph(planner: VisibilityGraphPlanner, normals, offsets, bbox) ->
 
 
 def _reference_dijkstra(planner: VisibilityGraphPlanner, w, normals, offsets, bbox) -> np.ndarray:
-    """The former dense O(V²) Dijkstra from every goal."""
+    """A dense O(V²) Dijkstra from every goal, seeded at the visible vertices tangent
+    from the goal."""
     verts = planner.vertices
     n = len(verts)
+    tangent = _tangent_test(planner)
     out = np.full((len(planner.goals), n), np.inf)
     for g, (gx, gy) in enumerate(planner.projected_goals):
         if not math.isfinite(planner.goal_offset[g]):
             continue
         dist = out[g]
         for v in range(n):
-            if not _segment_blocked(gx, gy, *verts[v], normals, offsets, bbox, EPS_SEGMENT):
+            if tangent(np.array([gx, gy]), verts[v], v) and not _segment_blocked(
+                gx, gy, *verts[v], normals, offsets, bbox, EPS_SEGMENT
+            ):
                 dist[v] = float(np.hypot(verts[v, 0] - gx, verts[v, 1] - gy))
         done = np.zeros(n, dtype=bool)
         for _ in range(n):
