@@ -46,7 +46,10 @@ class FinetuneConfig:
     ``gae_lambda``, ``clip_range``, ``ent_coef``, ``vf_coef``, ``max_grad_norm``,
     ``target_kl`` (``None``: no early stop), ``advantages`` (:data:`ADVANTAGES`),
     ``vec_env`` (:data:`VEC_ENVS`; the same seed gives the same run with either).
-    Policy: ``freeze_encoder``, ``value_hidden``, ``critic_warmup`` (rollouts).
+    Policy: ``freeze_encoder``, ``value_hidden``, ``critic_warmup`` (rollouts),
+    ``temperature`` (of the trained stochastic policy ``softmax(logits / τ)``; the
+    deployed argmax does not depend on it; needs ``advantages="robot"`` unless 1:
+    :class:`~mrpp_agents.rl.robot_ppo.RobotGNNPolicy`).
     ``shield_rollouts``: roll out inside the safe execution that validation and
     evaluation use (:mod:`mrpp_agents.rl.shield`; needs ``advantages="robot"``);
     ``None`` (default) means on with ``advantages="robot"`` and off with ``"team"``,
@@ -75,6 +78,7 @@ class FinetuneConfig:
     freeze_encoder: bool = True
     value_hidden: tuple[int, ...] = (256, 256)
     critic_warmup: int = 2
+    temperature: float = 1.0
     advantages: str = "robot"
     shield_rollouts: bool | None = None
     map_type: str = "complex"
@@ -93,7 +97,7 @@ class FinetuneConfig:
             check_int(_OWNER, name, getattr(self, name), 1)
         for name in ("critic_warmup", "seed", "eval_seed"):
             check_int(_OWNER, name, getattr(self, name), 0)
-        for name in ("learning_rate", "clip_range", "max_grad_norm"):
+        for name in ("learning_rate", "clip_range", "max_grad_norm", "temperature"):
             check_float(_OWNER, name, getattr(self, name))
         for name in ("ent_coef", "vf_coef"):
             check_float(_OWNER, name, getattr(self, name), strict=False)
@@ -123,6 +127,11 @@ class FinetuneConfig:
             raise ValueError(
                 "FinetuneConfig.shield_rollouts=True needs advantages='robot' (the shield's "
                 f"masks are per robot), got advantages={self.advantages!r}"
+            )
+        if self.temperature != 1.0 and self.advantages != "robot":
+            raise ValueError(
+                "FinetuneConfig.temperature != 1 needs advantages='robot', got "
+                f"temperature={self.temperature}, advantages={self.advantages!r}"
             )
         check_choice(_OWNER, "team_reward", self.team_reward, TEAM_REWARDS)
         if self.device.startswith("cuda") and not torch.cuda.is_available():

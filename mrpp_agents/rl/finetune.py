@@ -162,6 +162,13 @@ def _build_model(
     )
     tensorboard = run.tensorboard_dir()
     extra: dict[str, Any] = {}
+    policy_kwargs: dict[str, Any] = {
+        "net_config": net_config,
+        "freeze_encoder": config.freeze_encoder,
+        "value_hidden": config.value_hidden,
+    }
+    if config.advantages == "robot":
+        policy_kwargs["temperature"] = config.temperature
     if config.shield_rollouts:
         extra["shield"] = TeamShield(config.env_config(), config.n_envs)
     return algorithm(
@@ -178,11 +185,7 @@ def _build_model(
         vf_coef=config.vf_coef,
         max_grad_norm=config.max_grad_norm,
         target_kl=config.target_kl,
-        policy_kwargs={
-            "net_config": net_config,
-            "freeze_encoder": config.freeze_encoder,
-            "value_hidden": config.value_hidden,
-        },
+        policy_kwargs=policy_kwargs,
         tensorboard_log=None if tensorboard is None else str(tensorboard),
         seed=config.seed,
         device=config.device,

@@ -52,11 +52,27 @@ class RobotGNNPolicy(TeamGNNPolicy):
     optimizer state and no checkpoint entries; SB3's single-value methods
     (``forward``, ``evaluate_actions``, ``predict_values``) raise instead of using them.
 
+    ``temperature`` τ (> 0, default 1): the trained stochastic policy is
+    ``softmax(logits / τ)`` (rollout sampling, likelihoods, entropy). The deployed
+    policy is the argmax of the logits, which τ does not change; τ < 1 puts the rollouts
+    closer to it, so PPO improves the states deployment visits rather than those a
+    noisier sampler visits.
+
     Shapes (batch ``B`` of team observations, ``N`` robots):
         - :meth:`robot_forward`: actions (B, N) int64, values (B, N), log_probs (B, N)
         - :meth:`robot_evaluate`: values, log_probs, entropy, each (B, N)
         - :meth:`robot_values`: (B, N)
     """
+
+    def __init__(self, *args: Any, temperature: float = 1.0, **kwargs: Any) -> None:
+        temperature = float(temperature)
+        if not temperature > 0.0:
+            raise ValueError(f"RobotGNNPolicy.temperature must be > 0, got {temperature}")
+        self.temperature = temperature
+        super().__init__(*args, **kwargs)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        return {**super()._get_constructor_parameters(), "temperature": self.temperature}
 
     def _build(self, lr_schedule) -> None:
         super()._build(lr_schedule)
@@ -76,10 +92,13 @@ class RobotGNNPolicy(TeamGNNPolicy):
     forward = evaluate_actions = predict_values = _team_value
 
     def robot_heads(self, obs: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
-        """Per-robot logits (B, N, A) and values (B, N)."""
+        """Per-robot logits (B, N, A) of the trained policy (the network's divided by
+        ``temperature``) and values (B, N)."""
         features = self.extract_features(obs, self.pi_features_extractor)
         heads = self.mlp_extractor
         logits = heads.forward_actor(features).reshape(features.shape[0], heads.n_robots, -1)
+        if self.temperature != 1.0:
+            logits = logits / self.temperature
         h, live = heads.split(features.detach())
         team = heads.pool(h, live)[:, None, :].expand(-1, heads.n_robots, -1)
         values = self.robot_critic(torch.cat([h, team], dim=2)).squeeze(-1)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -175,3 +177,58 @@ def test_finetune_with_robot_and_team_advantages(tmp_path) -> None:
     assert resumed["timesteps"] == 48
     with pytest.raises(ValueError, match="advantages"):
         FinetuneConfig(advantages="agent")
+
+
+def test_temperature_tempers_the_trained_policy_but_not_the_deployed_argmax() -> None:
+    cold = _model()
+    cold.policy.temperature = 0.25
+    warm = _model()
+    team, _ = MRPPTeamEnv(mrpp_env.EnvConfig(**TINY)).reset(seed=2)
+    obs = warm.policy.obs_to_tensor(team)[0]
+    with torch.no_grad():
+        warm_logits, _ = warm.policy.robot_heads(obs)
+        cold_logits, _ = cold.policy.robot_heads(obs)
+        cold_actions, _, cold_logp = cold.policy.robot_forward(obs, deterministic=True)
+        warm_actions, _, warm_logp = warm.policy.robot_forward(obs, deterministic=True)
+    torch.testing.assert_close(cold_logits, warm_logits / 0.25)
+    assert torch.equal(cold_actions, warm_actions)  # argmax: what is deployed
+    assert (cold_logp > warm_logp).all()  # the sharper policy is surer of it
+    # sampled rollouts follow softmax(logits / τ), and their stored likelihoods are its
+    buffer = _collect(cold)
+    o = {k: torch.as_tensor(v[:, 0]) for k, v in buffer.observations.items()}
+    with torch.no_grad():
+        _, logp, _ = cold.policy.robot_evaluate(o, torch.as_tensor(buffer.actions[:, 0]))
+    live = buffer.live[:, 0] > 0
+    np.testing.assert_allclose(logp.numpy()[live], buffer.robot_log_probs[:, 0][live], atol=1e-5)
+
+
+def test_temperature_is_a_checked_config_field_that_reaches_the_policy(tmp_path) -> None:
+    with pytest.raises(ValueError, match="temperature"):
+        FinetuneConfig(temperature=0.0)
+    with pytest.raises(ValueError, match="temperature != 1 needs advantages='robot'"):
+        FinetuneConfig(temperature=0.5, advantages="team")
+    with pytest.raises(ValueError, match="RobotGNNPolicy.temperature"):
+        _model_with(temperature=-1.0)
+    # a run records it and its model samples from the tempered policy
+    config = FinetuneConfig(
+        timesteps=16, n_envs=1, n_steps=8, batch_size=4, n_epochs=1, critic_warmup=0,
+        eval_every=16, eval_maps=1, temperature=0.5,
+        env_overrides={"n_robots": 3, "n_obstacles": 4, "max_cycles": 20},
+    )  # fmt: skip
+    finetune("geognn-pretrained", tmp_path / "run", config, progress=False)
+    recorded = json.loads((tmp_path / "run" / "config.json").read_text())
+    stored = FinetuneConfig.from_json(recorded["training"]["finetune"])
+    assert stored.temperature == 0.5
+    # config.json of a run made before the field existed: the untempered policy
+    old = config.to_json()
+    del old["temperature"]
+    assert FinetuneConfig.from_json(old).temperature == 1.0
+
+
+def _model_with(**policy_kwargs) -> RobotPPO:
+    net = load_network(pretrained_path("geognn-pretrained"))
+    venv = DummyVecEnv([lambda: MRPPTeamEnv(mrpp_env.EnvConfig(**TINY))])
+    return RobotPPO(
+        RobotGNNPolicy, venv, n_steps=8, batch_size=4,
+        policy_kwargs={"net_config": net.config(), **policy_kwargs},
+    )  # fmt: skip
