@@ -15,10 +15,10 @@ What the env figures mean
     generation, expert distance field, physics and first observation).
 ``env, labels on, expert acting, N obstacles``
     The same with every agent taking its ``expert_action`` (the data-generation
-    workload; robots move as a trained policy would, so they rarely touch), once with
-    the physics fast path (default) and once with ``physics_fast_path=False``: env-steps/s,
-    the share of steps that skipped pymunk, and the ratio of the two (side by side in
-    one run). Random walkers touch walls and each other in most steps, so the random
+    workload; robots move as a trained policy would, so they rarely touch), with the
+    physics fast path (default) and with ``physics_fast_path=False``, the two envs
+    stepped in lockstep (:func:`time_envs`): env-steps/s, the share of steps that skipped
+    pymunk, and the ratio of the two. Random walkers touch walls and each other in most steps, so the random
     cases above rarely take the fast path (their ``fast_path_fraction`` is in
     ``details``).
 ``lidar, N obstacles``
@@ -79,6 +79,7 @@ from mrpp_env.speed.timing import (
     pin_to_one_core,
     profile_env,
     time_env,
+    time_envs,
     time_expert,
     time_lidar,
 )
@@ -107,6 +108,7 @@ __all__ = [
     "scale_config",
     "settings_from_args",
     "time_env",
+    "time_envs",
     "time_expert",
     "time_lidar",
 ]
@@ -218,14 +220,15 @@ def measure_env(
                     f"expert_labels={labels} ..."
                 )
             block[key] = time_env(settings.config(n_obs, labels), settings.steps, settings.seed)
-        for key, fast in (("expert_acting", True), ("expert_acting_pymunk", False)):
-            if log:
-                log(
-                    f"[{time.perf_counter() - start:6.1f}s] env {n_obs} obstacles, expert "
-                    f"acting, physics_fast_path={fast} ..."
-                )
-            config = settings.config(n_obs, True).replace(physics_fast_path=fast)
-            block[key] = time_env(config, settings.steps, settings.seed, actions="expert")
+        if log:
+            log(
+                f"[{time.perf_counter() - start:6.1f}s] env {n_obs} obstacles, expert acting, "
+                "physics_fast_path True and False interleaved ..."
+            )
+        labelled = settings.config(n_obs, True)
+        configs = [labelled, labelled.replace(physics_fast_path=False)]
+        timed = time_envs(configs, settings.steps, settings.seed, actions="expert")
+        block["expert_acting"], block["expert_acting_pymunk"] = timed
         cfg = settings.config(n_obs, False)
         if log:
             log(f"[{time.perf_counter() - start:6.1f}s] lidar + expert, {n_obs} obstacles ...")

@@ -1,6 +1,7 @@
 """The timers of the env benchmark (no torch), each on one config in this process.
 
-:func:`time_env` (``env.step`` with random actions, and resets), :func:`time_lidar`
+:func:`time_env` (``env.step`` with random or expert actions, and resets; several
+configs interleaved: :func:`time_envs`), :func:`time_lidar`
 (``lidar_scan`` of a team), :func:`time_expert` (the expert's distance-field build),
 :func:`profile_env` (cProfile of env steps); :func:`machine_meta` (versions and machine
 for a report) and :func:`pin_to_one_core` / :data:`THREAD_VARIABLES` (single-core
@@ -48,69 +49,98 @@ def time_env(
     resets are timed (the first reset is timed too, as ``first_reset_ms``).
     ``fast_path_fraction``: the share of steps the physics took without pymunk
     (:mod:`mrpp_env.physics`, *Fast path*)."""
-    from mrpp_env.env import parallel_env
+    return time_envs([config], steps, seed, resets, actions)[0]
 
+
+def time_envs(
+    configs: list[EnvConfig], steps: int, seed: int, resets: int = 3, actions: str = "random"
+) -> list[dict[str, Any]]:
+    """:func:`time_env` of several configs *interleaved*: one env per config, all with
+    ``seed``, stepped in lockstep (step ``t`` of every env, in rotating order, before step
+    ``t + 1`` of any), so that a load change on a shared machine hits every config alike
+    and their ratio is a side-by-side measurement. One result per config, in order."""
     if actions not in ACTION_SOURCES:
         raise ValueError(f"time_env: actions must be one of {ACTION_SOURCES}, got {actions!r}")
-    if actions == "expert" and not config.expert_labels:
+    if actions == "expert" and not all(c.expert_labels for c in configs):
         raise ValueError("time_env: actions='expert' needs config.expert_labels=True")
-    env = parallel_env(config=config)
-    t_first = time.perf_counter()
-    _, infos = env.reset(seed=seed)
-    first_reset_ms = (time.perf_counter() - t_first) * 1e3
-    for i, agent in enumerate(env.possible_agents):
-        env.action_space(agent).seed(seed + i)
+    timers = [_EnvTimer(config, seed, actions) for config in configs]
+    for t in range(steps):
+        for k in range(len(timers)):
+            timers[(t + k) % len(timers)].step()
+    return [timer.result(resets) for timer in timers]
 
-    def act() -> dict[str, int]:
-        if actions == "expert":
-            return {a: infos[a]["expert_action"] for a in env.agents}
+
+class _EnvTimer:
+    """One env of :func:`time_envs`: its episodes, step and reset times."""
+
+    def __init__(self, config: EnvConfig, seed: int, actions: str) -> None:
+        from mrpp_env.env import parallel_env
+
+        self.config, self.actions = config, actions
+        self.env = env = parallel_env(config=config)
+        t_first = time.perf_counter()
+        _, self.infos = env.reset(seed=seed)
+        self.first_reset_ms = (time.perf_counter() - t_first) * 1e3
+        for i, agent in enumerate(env.possible_agents):
+            env.action_space(agent).seed(seed + i)
+        *_, self.infos = env.step(self._act())  # numba warm-up
+        self.step_times: list[float] = []
+        self.reset_times: list[float] = []
+        self.agent_steps = self.episodes = self.fast = self.physics_steps = 0
+
+    def _act(self) -> dict[str, int]:
+        env = self.env
+        if self.actions == "expert":
+            return {a: self.infos[a]["expert_action"] for a in env.agents}
         return {a: env.action_space(a).sample() for a in env.agents}
 
-    *_, infos = env.step(act())  # numba warm-up
-    step_times: list[float] = []
-    reset_times: list[float] = []
-    agent_steps = episodes = fast = physics_steps = 0
-    clock = time.perf_counter
-    for _ in range(steps):
-        if not env.agents:
-            episodes += 1
-            fast += env._physics.fast_steps
-            physics_steps += env._physics.steps
+    def _count_physics(self) -> None:
+        self.fast += self.env._physics.fast_steps
+        self.physics_steps += self.env._physics.steps
+
+    def step(self) -> None:
+        clock = time.perf_counter
+        if not self.env.agents:
+            self.episodes += 1
+            self._count_physics()
             t0 = clock()
-            _, infos = env.reset()
-            reset_times.append(clock() - t0)
-        chosen = act()
-        agent_steps += len(chosen)
+            _, self.infos = self.env.reset()
+            self.reset_times.append(clock() - t0)
+        chosen = self._act()
+        self.agent_steps += len(chosen)
         t0 = clock()
-        *_, infos = env.step(chosen)
-        step_times.append(clock() - t0)
-    fast += env._physics.fast_steps
-    physics_steps += env._physics.steps
-    if not reset_times:  # a short run: measure a few resets anyway
-        for _ in range(resets):
-            t0 = clock()
-            env.reset()
-            reset_times.append(clock() - t0)
-    env.close()
-    total = float(np.sum(step_times))
-    return {
-        "steps": steps,
-        "episodes_finished": episodes,
-        "step_time_s": total,
-        "env_steps_per_s": steps / total,
-        "agent_steps_per_s": agent_steps / total,
-        "ms_per_step": total / steps * 1e3,
-        "ms_per_step_median": float(np.median(step_times)) * 1e3,
-        "ms_per_step_p99": float(np.percentile(step_times, 99)) * 1e3,
-        "ms_per_step_max": float(np.max(step_times)) * 1e3,
-        "mean_live_agents": agent_steps / steps,
-        "actions": actions,
-        "fast_path_fraction": fast / max(physics_steps, 1),
-        "reset_ms_mean": float(np.mean(reset_times or [first_reset_ms / 1e3])) * 1e3,
-        "resets_timed": len(reset_times),
-        "first_reset_ms": first_reset_ms,
-        "config": config.to_dict(),
-    }
+        *_, self.infos = self.env.step(chosen)
+        self.step_times.append(clock() - t0)
+
+    def result(self, resets: int) -> dict[str, Any]:
+        self._count_physics()
+        clock = time.perf_counter
+        if not self.reset_times:  # a short run: measure a few resets anyway
+            for _ in range(resets):
+                t0 = clock()
+                self.env.reset()
+                self.reset_times.append(clock() - t0)
+        self.env.close()
+        step_times, steps = self.step_times, len(self.step_times)
+        total = float(np.sum(step_times))
+        return {
+            "steps": steps,
+            "episodes_finished": self.episodes,
+            "step_time_s": total,
+            "env_steps_per_s": steps / total,
+            "agent_steps_per_s": self.agent_steps / total,
+            "ms_per_step": total / steps * 1e3,
+            "ms_per_step_median": float(np.median(step_times)) * 1e3,
+            "ms_per_step_p99": float(np.percentile(step_times, 99)) * 1e3,
+            "ms_per_step_max": float(np.max(step_times)) * 1e3,
+            "mean_live_agents": self.agent_steps / steps,
+            "actions": self.actions,
+            "fast_path_fraction": self.fast / max(self.physics_steps, 1),
+            "reset_ms_mean": float(np.mean(self.reset_times)) * 1e3,
+            "resets_timed": len(self.reset_times),
+            "first_reset_ms": self.first_reset_ms,
+            "config": self.config.to_dict(),
+        }
 
 
 def time_lidar(config: EnvConfig, seed: int, calls: int, n_worlds: int = 5) -> dict[str, Any]:

@@ -78,13 +78,34 @@ def test_measure_env_tiny_scene() -> None:
     assert ("env, labels off, 4 obstacles", "env-steps/s") in names
     assert ("expert build, 4 obstacles", "ms") in names
     assert sum(f.target is not None for f in figures) == 3
-    assert all(f.value > 0 for f in figures)
+    assert all(f.value > 0 for f in figures if f.quantity != "fast-path steps")
+    acting = block["expert_acting"], block["expert_acting_pymunk"]
+    assert [b["config"]["physics_fast_path"] for b in acting] == [True, False]
+    assert acting[1]["fast_path_fraction"] == 0.0 and all(b["actions"] == "expert" for b in acting)
+    assert ("env, labels on, expert acting, 4 obstacles", "fast-path steps") in names
     # with a VMAS block the ratio figure appears, computed from the two rates
     rate = block["labels_off"]["env_steps_per_s"]
     details["vmas"] = {"single": {"num_envs": 1, "env_steps_per_s": rate / 50},
                        "batched": {"num_envs": 32, "env_steps_per_s": rate / 25}}  # fmt: skip
     ratio = env_figures(details)[-1]
     assert ratio.quantity == "×" and ratio.value == pytest.approx(50.0) and ratio.met
+
+
+def test_interleaved_timing_runs_each_config_on_the_same_episodes() -> None:
+    from mrpp_env import EnvConfig
+    from mrpp_env.speed.timing import time_envs
+
+    config = EnvConfig(n_robots=4, n_obstacles=6, lidar_rays=16, local_map_size=8,
+                       max_cycles=10)  # fmt: skip
+    a, b, c = time_envs([config, config, config.replace(physics_fast_path=False)], 25, 3,
+                        actions="expert")  # fmt: skip
+    assert a["steps"] == b["steps"] == c["steps"] == 25
+    assert a["episodes_finished"] == b["episodes_finished"] >= 2  # resets happened, alike
+    assert a["fast_path_fraction"] == b["fast_path_fraction"] > 0.0 == c["fast_path_fraction"]
+    with pytest.raises(ValueError, match="expert_labels=True"):
+        time_envs([config.replace(expert_labels=False)], 2, 0, actions="expert")
+    with pytest.raises(ValueError, match="actions must be one of"):
+        time_envs([config], 2, 0, actions="greedy")
 
 
 def test_measure_env_scaling_sizes(monkeypatch) -> None:
