@@ -58,7 +58,11 @@ def time_envs(
     """:func:`time_env` of several configs *interleaved*: one env per config, all with
     ``seed``, stepped in lockstep (step ``t`` of every env, in rotating order, before step
     ``t + 1`` of any), so that a load change on a shared machine hits every config alike
-    and their ratio is a side-by-side measurement. One result per config, in order."""
+    and their ratio is a side-by-side measurement. One result per config, in order.
+
+    Each env's step then starts with caches the other envs' steps filled, so use it for
+    configs of the same size (an option on / off): interleaved with a 240-robot env, a
+    15-robot env measured at less than half its speed alone."""
     if actions not in ACTION_SOURCES:
         raise ValueError(f"time_env: actions must be one of {ACTION_SOURCES}, got {actions!r}")
     if actions == "expert" and not all(c.expert_labels for c in configs):
