@@ -2,8 +2,9 @@
 
 :func:`evaluation_layouts` (map ``m`` of seed ``s``, never a training world),
 :func:`wrap_safety` / :func:`build_policy` (the safety layer, never around the expert),
-:func:`torch_threads` (torch's threads for a block) and :func:`run_on_layouts` (one
-episode per world, with per-step and per-episode callbacks). The choices are documented
+:func:`torch_threads` (torch's threads for a block), :func:`run_on_layouts` (one
+episode per world, with per-step and per-episode callbacks) and :func:`validation_score`
+(how fine-tuning and DAgger rank their validations). The choices are documented
 in :mod:`mrpp_agents.evaluate`, which re-exports these names; the worker processes that
 run them in parallel: :mod:`mrpp_agents.eval_workers`.
 """
@@ -11,6 +12,7 @@ run them in parallel: :mod:`mrpp_agents.eval_workers`.
 from __future__ import annotations
 
 import contextlib
+import math
 import sys
 from collections.abc import Callable, Iterator
 
@@ -21,6 +23,15 @@ from mrpp_agents.policy import ExpertPolicy, Policy
 from mrpp_agents.registry import PolicySpec, resolve_policy
 from mrpp_agents.safety import SafeSequentialPolicy
 from mrpp_env.metrics import EpisodeRecord
+
+
+def validation_score(success_rate: float, flowtime_increase: float) -> tuple[float, float]:
+    """The order in which closed-loop validations are ranked (larger is better): success
+    rate first, then lower flowtime increase (``nan``/``inf``, no robot succeeded: last).
+    RL fine-tuning and DAgger keep the checkpoint with the largest score as ``best.pt``."""
+    ft = flowtime_increase
+    return (success_rate, -ft if math.isfinite(ft) else -math.inf)
+
 
 EVAL_STREAM = 100
 """Second entropy word of every evaluation world's generator (data sets use 0..3)."""

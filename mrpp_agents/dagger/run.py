@@ -19,6 +19,7 @@ from mrpp_agents.checkpoint import BEST_FILE, LAST_FILE, load_network, load_stat
 from mrpp_agents.dagger.collect import collect_round, round_plan, state_sha256
 from mrpp_agents.dagger.config import RESUMABLE, DaggerConfig
 from mrpp_agents.data import MultiRootDataset, make_loader
+from mrpp_agents.eval_worlds import validation_score
 from mrpp_agents.evaluate import evaluate as closed_loop
 from mrpp_agents.nn import PolicyNet
 from mrpp_agents.policy import TorchPolicy
@@ -112,9 +113,8 @@ def _check_compatible(net: PolicyNet, init: str, config: EnvConfig, data: Path) 
 
 
 def _score(row: Mapping[str, Any]) -> tuple[float, float]:
-    """Closed-loop validation: success rate first, then lower flowtime increase."""
-    ft = row["val_flowtime_increase_success"]
-    return (row["val_success_rate"], -ft if math.isfinite(ft) else -math.inf)
+    """Closed-loop validation: :func:`~mrpp_agents.eval_worlds.validation_score`."""
+    return validation_score(row["val_success_rate"], row["val_flowtime_increase_success"])
 
 
 @dataclass(frozen=True)

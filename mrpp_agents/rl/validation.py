@@ -13,7 +13,6 @@ re-exported from :mod:`mrpp_agents.rl.finetune`, where tests patch
 from __future__ import annotations
 
 import csv
-import math
 import time
 from pathlib import Path
 from typing import Any
@@ -24,6 +23,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from tqdm.auto import tqdm
 
 from mrpp_agents.checkpoint import BEST_FILE, LAST_FILE
+from mrpp_agents.eval_worlds import validation_score
 from mrpp_agents.evaluate import evaluation_layouts, run_on_layouts
 from mrpp_agents.policy import TorchPolicy
 from mrpp_agents.rl.config import EVAL_FILE, EVAL_METRICS, PROGRESS_FILE, FinetuneConfig
@@ -182,8 +182,7 @@ class _Run:
 
 
 def _score(row: dict[str, Any]) -> tuple[float, float]:
-    ft = row["flowtime_increase_success"]
-    return (row["success_rate"], -ft if math.isfinite(ft) else -math.inf)
+    return validation_score(row["success_rate"], row["flowtime_increase_success"])
 
 
 EVAL_COLUMNS: tuple[str, ...] = (
