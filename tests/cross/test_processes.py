@@ -67,16 +67,15 @@ def test_pool_workers_exit_when_the_main_process_is_killed(job, tmp_path) -> Non
     main = subprocess.Popen([sys.executable, "-c", script], env=env)
     workers: set[int] = set()
     try:
+        # armed: a worker runs its watchdog thread once its imports and initializer are
+        # done (under load that takes seconds). The children are listed afresh each
+        # time: the one-thread resource tracker can be a child before the second worker
+        # is (on a loaded machine), and must not stand in for it.
         deadline = time.monotonic() + 180
         while len(workers) < 2 and time.monotonic() < deadline and main.poll() is None:
             time.sleep(0.2)
-            workers = _children(main.pid)
-        assert len(workers) >= 2, "the pool did not start"
-        # armed: a worker runs its watchdog thread once its imports and initializer are
-        # done (under load that takes seconds; the resource tracker has one thread)
-        while sum(_threads(w) >= 2 for w in workers) < 2 and time.monotonic() < deadline:
-            time.sleep(0.2)
-        assert sum(_threads(w) >= 2 for w in workers) >= 2, "the workers never started"
+            workers = {w for w in _children(main.pid) if _threads(w) >= 2}
+        assert len(workers) >= 2, "the pool's workers did not start"
         time.sleep(1.0)  # inside their first task
         assert all(_alive(w) for w in workers)
         os.kill(main.pid, signal.SIGKILL)
