@@ -46,18 +46,27 @@ class RewardConfig:
           + goal * reached_now               # one-off bonus on the step the goal is reached
           - collision * collided             # contact that disturbed the commanded move
           - time                             # per-step cost while the robot is live
+          - revisit * revisited_now          # moved back onto a recent position
 
     ``d`` is the geodesic distance of :mod:`mrpp_env.planner` on the static map.
+    *revisited*: the robot moved in this step (by more than ``l_step / 2``) and ended
+    within ``l_step / 2`` of where it was 2 to ``revisit_window`` steps before — an
+    oscillation or a small circle. Progress alone pays such a robot ~0 whatever it does
+    (what the fine-tuning issue measured: 95–97 % of the robots that miss their goal
+    wander); ``revisit`` (default 0: off) makes it cost.
     """
 
     progress: float = 1.0
     goal: float = 10.0
     collision: float = 0.5
     time: float = 0.01
+    revisit: float = 0.0
+    revisit_window: int = 8
 
     def __post_init__(self) -> None:
-        for name in ("progress", "goal", "collision", "time"):
+        for name in ("progress", "goal", "collision", "time", "revisit"):
             check_float("RewardConfig", name, getattr(self, name), 0.0, strict=False)
+        check_int("RewardConfig", "revisit_window", self.revisit_window, 2)
 
     @classmethod
     def from_dict(cls, data: Any, owner: str = "EnvConfig", name: str = "reward") -> RewardConfig:

@@ -33,7 +33,7 @@ from mrpp_env.layout_check import validate_layout
 from mrpp_env.observation import ObservationBuilder, TeamObservation, observation_space
 from mrpp_env.physics import PhysicsWorld
 from mrpp_env.planner import DistanceField, build_distance_field, expert_actions
-from mrpp_env.rewards import shaped_rewards
+from mrpp_env.rewards import revisited, shaped_rewards
 from mrpp_env.world import WorldLayout, generate_world_with_field
 
 RENDER_MODES: tuple[str, ...] = ("human", "rgb_array")
@@ -261,8 +261,17 @@ class MRPPParallelEnv(ParallelEnv):
         self._active[live[reached_now]] = False
         self._update_expert(live)
 
+        revisits = None
+        if cfg.reward.revisit > 0.0:
+            window = cfg.reward.revisit_window
+            revisits = [revisited(self._trajectories[i], cfg.l_step, window) for i in live]
         reward = shaped_rewards(
-            cfg.reward, distance_before, self._distance[live], reached_now, self._collided[live]
+            cfg.reward,
+            distance_before,
+            self._distance[live],
+            reached_now,
+            self._collided[live],
+            revisits,
         )
         truncate = self.num_steps >= cfg.max_cycles
         names = [self.possible_agents[i] for i in live]

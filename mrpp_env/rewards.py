@@ -13,6 +13,7 @@ def shaped_rewards(
     distance_after: np.ndarray,
     reached: np.ndarray,
     collided: np.ndarray,
+    revisited: np.ndarray | None = None,
 ) -> np.ndarray:
     """Rewards of the robots that were live during a step.
 
@@ -22,6 +23,8 @@ def shaped_rewards(
         distance_after: (K,) the same after the step.
         reached: (K,) bool, the goal was reached in this step.
         collided: (K,) bool, a contact disturbed the commanded move.
+        revisited: (K,) bool, moved back onto a recent position (:func:`revisited`;
+            ``None``: none did).
 
     Returns:
         (K,) float64 rewards. Progress counts only where both distances are finite (a
@@ -36,4 +39,19 @@ def shaped_rewards(
         + weights.goal * np.asarray(reached, dtype=np.float64)
         - weights.collision * np.asarray(collided, dtype=np.float64)
         - weights.time
+        - weights.revisit * (0.0 if revisited is None else np.asarray(revisited, np.float64))
     )
+
+
+def revisited(trajectory: list[np.ndarray], step: float, window: int) -> bool:
+    """Did the robot of ``trajectory`` (its positions so far, the newest last, metres)
+    move in its last step and end within ``step / 2`` of its position 2 to ``window``
+    steps before? (:class:`~mrpp_env.config.RewardConfig`, ``revisit``)"""
+    if len(trajectory) < 3:
+        return False
+    now = trajectory[-1]
+    near = step / 2
+    if np.hypot(*(now - trajectory[-2])) <= near:
+        return False
+    earlier = np.asarray(trajectory[-1 - window : -2])
+    return bool((np.hypot(*(earlier - now).T) < near).any())

@@ -416,3 +416,24 @@ def test_aec_dead_agent_accepts_only_none() -> None:
     aec.step(None)
     assert aec.agent_selection == "robot_1"
     aec.step(8)
+
+
+def test_revisit_penalty_charges_moving_back_onto_a_recent_position() -> None:
+    from mrpp_env import RewardConfig
+
+    def rewards_of(moves, reward):
+        env = mrpp_env.parallel_env(n_robots=2, n_obstacles=0, max_cycles=20, reward=reward)
+        env.reset(options={"layout": _layout([[5, 5], [15, 15]], [[12, 5], [15, 10]])})
+        return [env.step({"robot_0": m, "robot_1": 8})[1]["robot_0"] for m in moves]
+
+    moves = [0, 4, 8, 0, 0, 0]  # east, back west, wait, east (back on t1's spot), east, east
+    plain = rewards_of(moves, RewardConfig())
+    charged = rewards_of(moves, RewardConfig(revisit=0.5))
+    extra = np.round(np.subtract(plain, charged), 9)
+    assert extra.tolist() == [0.0, 0.5, 0.0, 0.5, 0.0, 0.0]
+    # a window of 2 only looks two steps back: the return at step 4 (to step 1's spot,
+    # three steps earlier) is not a revisit then
+    short = rewards_of(moves, RewardConfig(revisit=0.5, revisit_window=2))
+    assert np.round(np.subtract(plain, short), 9).tolist() == [0.0, 0.5, 0.0, 0.0, 0.0, 0.0]
+    with pytest.raises(ValueError, match="RewardConfig.revisit_window"):
+        RewardConfig(revisit_window=1)
