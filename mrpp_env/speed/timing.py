@@ -64,9 +64,9 @@ def time_envs(
     configs of the same size (an option on / off): interleaved with a 240-robot env, a
     15-robot env measured at less than half its speed alone."""
     if actions not in ACTION_SOURCES:
-        raise ValueError(f"time_env: actions must be one of {ACTION_SOURCES}, got {actions!r}")
+        raise ValueError(f"time_envs: actions must be one of {ACTION_SOURCES}, got {actions!r}")
     if actions == "expert" and not all(c.expert_labels for c in configs):
-        raise ValueError("time_env: actions='expert' needs config.expert_labels=True")
+        raise ValueError("time_envs: actions='expert' needs config.expert_labels=True")
     timers = [_EnvTimer(config, seed, actions) for config in configs]
     for t in range(steps):
         for k in range(len(timers)):

@@ -24,7 +24,7 @@ from mrpp_env.team_env import MRPPTeamEnv, team_observation_space  # noqa: E402
 TINY = {"n_robots": 4, "n_obstacles": 5, "max_cycles": 6, "expert_labels": False}
 
 
-def _model(n_steps=8, seed=0, **env) -> RobotPPO:
+def _model(n_steps=8, seed=0, policy_kwargs=None, **env) -> RobotPPO:
     net = load_network(pretrained_path("geognn-pretrained"))
     config = mrpp_env.EnvConfig(**{**TINY, **env})
     venv = DummyVecEnv([lambda: MRPPTeamEnv(config)])
@@ -35,7 +35,7 @@ def _model(n_steps=8, seed=0, **env) -> RobotPPO:
         batch_size=4,
         n_epochs=1,
         seed=seed,
-        policy_kwargs={"net_config": net.config()},
+        policy_kwargs={"net_config": net.config(), **(policy_kwargs or {})},
     )
     load_bc_weights(model.policy, net.state_dict())
     return model
@@ -208,7 +208,7 @@ def test_temperature_is_a_checked_config_field_that_reaches_the_policy(tmp_path)
     with pytest.raises(ValueError, match="temperature != 1 needs advantages='robot'"):
         FinetuneConfig(temperature=0.5, advantages="team")
     with pytest.raises(ValueError, match="RobotGNNPolicy.temperature"):
-        _model_with(temperature=-1.0)
+        _model(policy_kwargs={"temperature": -1.0})
     # a run records it and its model samples from the tempered policy
     config = FinetuneConfig(
         timesteps=16, n_envs=1, n_steps=8, batch_size=4, n_epochs=1, critic_warmup=0,
@@ -223,12 +223,3 @@ def test_temperature_is_a_checked_config_field_that_reaches_the_policy(tmp_path)
     old = config.to_json()
     del old["temperature"]
     assert FinetuneConfig.from_json(old).temperature == 1.0
-
-
-def _model_with(**policy_kwargs) -> RobotPPO:
-    net = load_network(pretrained_path("geognn-pretrained"))
-    venv = DummyVecEnv([lambda: MRPPTeamEnv(mrpp_env.EnvConfig(**TINY))])
-    return RobotPPO(
-        RobotGNNPolicy, venv, n_steps=8, batch_size=4,
-        policy_kwargs={"net_config": net.config(), **policy_kwargs},
-    )  # fmt: skip
