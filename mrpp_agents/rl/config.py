@@ -49,7 +49,9 @@ class FinetuneConfig:
     Policy: ``freeze_encoder``, ``value_hidden``, ``critic_warmup`` (rollouts),
     ``temperature`` (of the trained stochastic policy ``softmax(logits / τ)``; the
     deployed argmax does not depend on it; needs ``advantages="robot"`` unless 1:
-    :class:`~mrpp_agents.rl.robot_ppo.RobotGNNPolicy`).
+    :class:`~mrpp_agents.rl.robot_ppo.RobotGNNPolicy`), ``bc_kl`` (weight of a
+    KL(π_BC ‖ π) term that anchors the actor to the init's BC policy, 0: off; needs
+    ``advantages="robot"``: :class:`~mrpp_agents.rl.robot_ppo.RobotPPO`).
     ``shield_rollouts``: roll out inside the safe execution that validation and
     evaluation use (:mod:`mrpp_agents.rl.shield`; needs ``advantages="robot"``);
     ``None`` (default) means on with ``advantages="robot"`` and off with ``"team"``,
@@ -79,6 +81,7 @@ class FinetuneConfig:
     value_hidden: tuple[int, ...] = (256, 256)
     critic_warmup: int = 2
     temperature: float = 1.0
+    bc_kl: float = 0.0
     advantages: str = "robot"
     shield_rollouts: bool | None = None
     map_type: str = "complex"
@@ -99,7 +102,7 @@ class FinetuneConfig:
             check_int(_OWNER, name, getattr(self, name), 0)
         for name in ("learning_rate", "clip_range", "max_grad_norm", "temperature"):
             check_float(_OWNER, name, getattr(self, name))
-        for name in ("ent_coef", "vf_coef"):
+        for name in ("ent_coef", "vf_coef", "bc_kl"):
             check_float(_OWNER, name, getattr(self, name), strict=False)
         for name in ("gamma", "gae_lambda"):
             check_float(_OWNER, name, getattr(self, name), high=1.0)
@@ -132,6 +135,11 @@ class FinetuneConfig:
             raise ValueError(
                 "FinetuneConfig.temperature != 1 needs advantages='robot', got "
                 f"temperature={self.temperature}, advantages={self.advantages!r}"
+            )
+        if self.bc_kl != 0.0 and self.advantages != "robot":
+            raise ValueError(
+                "FinetuneConfig.bc_kl != 0 needs advantages='robot', got "
+                f"bc_kl={self.bc_kl}, advantages={self.advantages!r}"
             )
         check_choice(_OWNER, "team_reward", self.team_reward, TEAM_REWARDS)
         if self.device.startswith("cuda") and not torch.cuda.is_available():

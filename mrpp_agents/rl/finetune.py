@@ -58,6 +58,11 @@ Choices (the issue leaves them open):
 * **Critic warm-up.** The value head starts untrained; for the first
   ``critic_warmup`` rollouts only the critic learns (the actor's parameters are
   frozen), so early advantages are not noise that drags the BC actor around.
+* **Anchor to BC** (``bc_kl``, default 0: off). With ``bc_kl > 0`` the loss adds
+  ``bc_kl · KL(π_BC ‖ π)`` over the live robots of each minibatch, where ``π_BC`` is a
+  frozen copy of the actor with the init's ``best.pt`` (read again on a resume, so a
+  resumed run keeps the same anchor); it lets larger steps move the states with a
+  clear advantage while the rest stay near BC.
 * **PPO settings** are the best of the four recipes measured in the README
   (``benchmarks/finetune_gain.py``): learning rate 2e-4, entropy bonus 0.01, clip 0.1,
   ``target_kl`` 0.02 early stopping, per-robot advantages. Even that recipe's gain over
@@ -169,6 +174,8 @@ def _build_model(
     }
     if config.advantages == "robot":
         policy_kwargs["temperature"] = config.temperature
+    if config.advantages == "robot":
+        extra["bc_kl"] = config.bc_kl
     if config.shield_rollouts:
         extra["shield"] = TeamShield(config.env_config(), config.n_envs)
     return algorithm(
@@ -290,8 +297,11 @@ def _learn(
     # ---------------------------------------------------------------- 1. envs, model
     venv = _make_venv(config)
     model = _build_model(config, init_config["model"], venv, run)
+    bc_weights = RunDir(init_dir).load(BEST_FILE, "cpu")
+    if config.bc_kl > 0:
+        model.anchor_to(bc_weights)  # the init's BC policy, on a resume too
     if resumed is None:
-        load_bc_weights(model.policy, RunDir(init_dir).load(BEST_FILE, "cpu"))
+        load_bc_weights(model.policy, bc_weights)
         # Only now, with a model that builds, does ``run`` become a (resumable) run.
         run.start(
             {

@@ -24,6 +24,7 @@ export_policy_net`. This is independent-learner PPO with a shared, communicating
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Generator
 from typing import Any, NamedTuple
 
@@ -37,7 +38,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from torch import Tensor, nn
 from torch.nn import functional as F
 
-from mrpp_agents.rl.policy import TeamGNNPolicy, tanh_mlp
+from mrpp_agents.rl.policy import TeamGNNPolicy, load_bc_weights, tanh_mlp
 from mrpp_agents.rl.shield import TeamShield, gumbel_like, masked_logits
 
 
@@ -117,13 +118,27 @@ class RobotGNNPolicy(TeamGNNPolicy):
         ``allowed`` (B, N, A) bool, of the categorical restricted to it (the shielded
         rollouts of :mod:`mrpp_agents.rl.shield`)."""
         logits, values = self.robot_heads(obs)
-        if allowed is not None:
-            logits = masked_logits(logits, allowed)
-        dist = torch.distributions.Categorical(logits=logits)
-        return values, dist.log_prob(actions.long()), dist.entropy()
+        return (values, *likelihoods(logits, actions, allowed))
 
     def robot_values(self, obs) -> Tensor:
         return self.robot_heads(obs)[1]
+
+
+def likelihoods(
+    logits: Tensor, actions: Tensor, allowed: Tensor | None = None
+) -> tuple[Tensor, Tensor]:
+    """Log-probabilities and entropies (B, N) of ``actions`` under ``logits`` (B, N, A),
+    restricted to ``allowed`` (B, N, A) bool when given."""
+    if allowed is not None:
+        logits = masked_logits(logits, allowed)
+    dist = torch.distributions.Categorical(logits=logits)
+    return dist.log_prob(actions.long()), dist.entropy()
+
+
+def kl_to(anchor_logits: Tensor, logits: Tensor) -> Tensor:
+    """KL(softmax(anchor_logits) || softmax(logits)) per robot, (B, N) from (B, N, A)."""
+    anchor = F.log_softmax(anchor_logits, dim=-1)
+    return (anchor.exp() * (anchor - F.log_softmax(logits, dim=-1))).sum(-1)
 
 
 class RobotBatch(NamedTuple):
@@ -229,13 +244,31 @@ class RobotPPO(PPO):
 
     Use with ``policy=RobotGNNPolicy``. ``shield``: a :class:`~mrpp_agents.rl.shield.
     TeamShield` to roll out inside the safe execution (its masked-categorical samples and
-    likelihoods), ``None`` for the raw sampled actions. Every other argument is
+    likelihoods), ``None`` for the raw sampled actions. ``bc_kl`` (≥ 0, default 0): the
+    weight of a KL(π_anchor ‖ π) term in the loss, a mean over live robots of the full
+    (unshielded, tempered) categoricals, where the anchor is a frozen copy of the actor
+    set by :meth:`anchor_to` (the BC policy); it holds the states the advantages say
+    little about near BC while larger steps move the others. Every other argument is
     :class:`PPO`'s.
     """
 
-    def __init__(self, *args: Any, shield: TeamShield | None = None, **kwargs: Any) -> None:
+    def __init__(
+        self, *args: Any, shield: TeamShield | None = None, bc_kl: float = 0.0, **kwargs: Any
+    ) -> None:
         self.shield = shield
+        self.bc_kl = float(bc_kl)
+        self.anchor: RobotGNNPolicy | None = None
         super().__init__(*args, **kwargs)
+
+    def anchor_to(self, state_dict: dict[str, Tensor]) -> None:
+        """Freeze a copy of the policy with the actor weights ``state_dict`` (a
+        :class:`~mrpp_agents.nn.PolicyNet` state dict) as the ``bc_kl`` anchor."""
+        anchor = copy.deepcopy(self.policy)
+        anchor.optimizer = None
+        load_bc_weights(anchor, state_dict)
+        anchor.requires_grad_(False)
+        anchor.set_training_mode(False)
+        self.anchor = anchor
 
     def _setup_model(self) -> None:
         super()._setup_model()
@@ -333,14 +366,16 @@ class RobotPPO(PPO):
         clip_range = self.clip_range(self._current_progress_remaining)
         buffer: RobotRolloutBuffer = self.rollout_buffer
         pg_losses, value_losses, entropy_losses, clip_fractions, kls = [], [], [], [], []
+        anchor_kls: list[float] = []
+        if self.bc_kl > 0 and self.anchor is None:
+            raise RuntimeError("RobotPPO.bc_kl > 0 needs an anchor: call anchor_to first")
         continue_training = True
         for _ in range(self.n_epochs):
             for batch in buffer.get_robots(self.batch_size):
                 mask = batch.live
                 n_live = mask.sum().clamp(min=1.0)
-                values, log_prob, entropy = self.policy.robot_evaluate(
-                    batch.observations, batch.actions, batch.allowed
-                )
+                logits, values = self.policy.robot_heads(batch.observations)
+                log_prob, entropy = likelihoods(logits, batch.actions, batch.allowed)
                 adv = batch.advantages
                 if self.normalize_advantage:
                     mean = (adv * mask).sum() / n_live
@@ -356,6 +391,12 @@ class RobotPPO(PPO):
                 value_loss = value_loss / n_live
                 entropy_loss = -(entropy * mask).sum() / n_live
                 loss = policy_loss + self.ent_coef * entropy_loss + self.vf_coef * value_loss
+                if self.bc_kl > 0:
+                    with torch.no_grad():
+                        anchor_logits = self.anchor.robot_heads(batch.observations)[0]
+                    anchor_kl = (kl_to(anchor_logits, logits) * mask).sum() / n_live
+                    loss = loss + self.bc_kl * anchor_kl
+                    anchor_kls.append(anchor_kl.item())
                 with torch.no_grad():
                     kl = (((ratio - 1) - log_ratio) * mask).sum() / n_live
                     clipped = ((ratio - 1).abs() > clip_range).float()
@@ -383,6 +424,8 @@ class RobotPPO(PPO):
         self.logger.record("train/entropy_loss", float(np.mean(entropy_losses)))
         self.logger.record("train/approx_kl", float(np.mean(kls)))
         self.logger.record("train/clip_fraction", float(np.mean(clip_fractions)))
+        if anchor_kls:
+            self.logger.record("train/bc_kl", float(np.mean(anchor_kls)))
         self.logger.record("train/explained_variance", float(ev))
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/clip_range", clip_range)

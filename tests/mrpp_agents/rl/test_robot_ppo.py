@@ -18,24 +18,27 @@ from mrpp_agents.checkpoint import load_network  # noqa: E402
 from mrpp_agents.policy import TorchPolicy  # noqa: E402
 from mrpp_agents.pretrained import pretrained_path  # noqa: E402
 from mrpp_agents.rl import FinetuneConfig, finetune, load_bc_weights  # noqa: E402
-from mrpp_agents.rl.robot_ppo import RobotGNNPolicy, RobotPPO, RobotRolloutBuffer  # noqa: E402
+from mrpp_agents.rl.robot_ppo import (  # noqa: E402
+    RobotGNNPolicy,
+    RobotPPO,
+    RobotRolloutBuffer,
+    kl_to,
+)
 from mrpp_env.team_env import MRPPTeamEnv, team_observation_space  # noqa: E402
 
 TINY = {"n_robots": 4, "n_obstacles": 5, "max_cycles": 6, "expert_labels": False}
 
 
-def _model(n_steps=8, seed=0, policy_kwargs=None, **env) -> RobotPPO:
+def _model(n_steps=8, seed=0, policy_kwargs=None, ppo_kwargs=None, **env) -> RobotPPO:
     net = load_network(pretrained_path("geognn-pretrained"))
     config = mrpp_env.EnvConfig(**{**TINY, **env})
     venv = DummyVecEnv([lambda: MRPPTeamEnv(config)])
+    ppo = {"n_steps": n_steps, "batch_size": 4, "n_epochs": 1, "seed": seed, **(ppo_kwargs or {})}
     model = RobotPPO(
         RobotGNNPolicy,
         venv,
-        n_steps=n_steps,
-        batch_size=4,
-        n_epochs=1,
-        seed=seed,
         policy_kwargs={"net_config": net.config(), **(policy_kwargs or {})},
+        **ppo,
     )
     load_bc_weights(model.policy, net.state_dict())
     return model
@@ -223,3 +226,67 @@ def test_temperature_is_a_checked_config_field_that_reaches_the_policy(tmp_path)
     old = config.to_json()
     del old["temperature"]
     assert FinetuneConfig.from_json(old).temperature == 1.0
+
+
+def test_kl_to_is_the_categorical_kl() -> None:
+    gen = torch.Generator().manual_seed(0)
+    p, q = torch.randn(3, 4, 9, generator=gen), torch.randn(3, 4, 9, generator=gen)
+    expected = torch.distributions.kl_divergence(
+        torch.distributions.Categorical(logits=p), torch.distributions.Categorical(logits=q)
+    )
+    torch.testing.assert_close(kl_to(p, q), expected)
+    torch.testing.assert_close(kl_to(p, p + 3.0), torch.zeros(3, 4))  # shift-invariant
+
+
+def _drift_from_bc(bc_kl: float) -> tuple[float, RobotPPO]:
+    """Mean KL(BC || policy) over a rollout's live robots after one big-step update."""
+    ppo = {"learning_rate": 3e-3, "n_epochs": 4, "bc_kl": bc_kl, "target_kl": None}
+    model = _model(n_steps=16, ppo_kwargs=ppo)
+    model.anchor_to(load_network(pretrained_path("geognn-pretrained")).state_dict())
+    buffer = _collect(model)
+    model.train()
+    obs = {
+        k: torch.as_tensor(buffer.to_torch(v.reshape(-1, *v.shape[2:])))
+        for k, v in buffer.observations.items()
+    }
+    with torch.no_grad():
+        kl = kl_to(model.anchor.robot_heads(obs)[0], model.policy.robot_heads(obs)[0])
+    live = torch.as_tensor(buffer.live.reshape(-1, buffer.n_robots)) > 0
+    return float(kl[live].mean()), model
+
+
+def test_bc_kl_keeps_the_actor_near_its_anchor() -> None:
+    free, _ = _drift_from_bc(0.0)
+    anchored, model = _drift_from_bc(10.0)
+    assert free > 1e-3  # the big steps do move the unanchored actor
+    assert anchored < 0.5 * free
+    assert model.logger.name_to_value["train/bc_kl"] > 0
+    # the anchor is frozen and is the BC policy, whatever the actor does
+    assert not any(p.requires_grad for p in model.anchor.parameters())
+    bc = load_network(pretrained_path("geognn-pretrained")).state_dict()
+    anchor = model.anchor.mlp_extractor.mapper.state_dict()
+    for key, value in anchor.items():
+        torch.testing.assert_close(value, bc[f"mapper.{key}"])
+    with pytest.raises(RuntimeError, match="needs an anchor"):
+        unset = _model(ppo_kwargs={"bc_kl": 1.0})
+        _collect(unset)
+        unset.train()
+
+
+def test_bc_kl_is_a_checked_config_field_and_survives_a_resume(tmp_path) -> None:
+    with pytest.raises(ValueError, match="bc_kl"):
+        FinetuneConfig(bc_kl=-0.1)
+    with pytest.raises(ValueError, match="bc_kl != 0 needs advantages='robot'"):
+        FinetuneConfig(bc_kl=0.5, advantages="team")
+    config = FinetuneConfig(
+        timesteps=16, n_envs=1, n_steps=8, batch_size=4, n_epochs=1, critic_warmup=0,
+        eval_every=16, eval_maps=1, bc_kl=0.5,
+        env_overrides={"n_robots": 3, "n_obstacles": 4, "max_cycles": 20},
+    )  # fmt: skip
+    finetune("geognn-pretrained", tmp_path / "run", config, progress=False)
+    finetune("geognn-pretrained", tmp_path / "run", resume=True, timesteps=24, progress=False)
+    recorded = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert FinetuneConfig.from_json(recorded["training"]["finetune"]).bc_kl == 0.5
+    old = config.to_json()
+    del old["bc_kl"]
+    assert FinetuneConfig.from_json(old).bc_kl == 0.0  # runs made before the field
