@@ -72,6 +72,7 @@ from tqdm.auto import tqdm
 
 from mrpp_agents.checkpoint import BEST_FILE, LAST_FILE, load_state, write_json_atomic
 from mrpp_agents.data import TeamSnapshotDataset, make_loader
+from mrpp_agents.eval_worlds import torch_threads
 from mrpp_agents.nn import PolicyNet
 from mrpp_agents.rundir import ResumeError, RunDir, deterministic, resume_settings
 from mrpp_agents.train_config import RESUMABLE, ModelSpec, TrainConfig
@@ -92,7 +93,6 @@ from mrpp_agents.train_steps import (
     evaluate,
     fit_epoch,
     forward,
-    run_threads,
     train_epoch,
 )
 
@@ -179,7 +179,7 @@ def train(
     with (
         deterministic(cfg.device),
         cudnn_benchmark(torch.device(cfg.device)),
-        run_threads(cfg.threads),
+        torch_threads(cfg.threads or None),  # 0: leave torch's setting
     ):
         return _train(spec, Path(data), run, cfg, resumed, progress)
 

@@ -1,8 +1,8 @@
 """The steps and epochs of behaviour cloning, and the offline metrics of a split.
 
 * :class:`StepRuntime` — how the optimizer steps run (memory format, ``torch.compile``,
-  autocast with a gradient scaler), :func:`run_threads` / :func:`cudnn_benchmark`
-  (run-wide torch settings, restored afterwards);
+  autocast with a gradient scaler), :func:`cudnn_benchmark` (a run-wide torch setting,
+  restored afterwards);
 * :func:`epoch_batches` / :class:`EpochLoader` — epoch ``e``'s batches, seeded by
   ``(seed, e)``, from a fresh loader or one persistent loader (the same batches);
 * :func:`fit_epoch` / :func:`train_epoch` — one epoch of cross-entropy steps;
@@ -35,7 +35,6 @@ __all__ = [
     "evaluate",
     "fit_epoch",
     "forward",
-    "run_threads",
     "train_epoch",
 ]
 
@@ -68,7 +67,8 @@ class StepRuntime:
     *Speed*): the network in its memory format (``net`` is converted in place), the
     (compiled) forward, autocast (float16 with a gradient scaler on CUDA, bfloat16
     elsewhere). ``benchmarks/policy_speed.py`` times its steps. ``cfg.threads`` is
-    applied by :func:`mrpp_agents.train.train` (:func:`run_threads`), not here."""
+    applied by :func:`mrpp_agents.train.train`
+    (:func:`mrpp_agents.eval_worlds.torch_threads`), not here."""
 
     def __init__(self, net: PolicyNet, cfg: TrainConfig, device: torch.device) -> None:
         self.device = device
@@ -97,18 +97,6 @@ class StepRuntime:
         self.scaler.scale(loss).backward()
         self.scaler.step(optimizer)
         self.scaler.update()
-
-
-@contextlib.contextmanager
-def run_threads(threads: int) -> Iterator[None]:
-    """``torch.set_num_threads(threads)`` for the block (nothing when 0), restored."""
-    previous = torch.get_num_threads()
-    if threads:
-        torch.set_num_threads(threads)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(previous)
 
 
 @contextlib.contextmanager
