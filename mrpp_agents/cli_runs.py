@@ -135,6 +135,8 @@ FINETUNE_FLAGS: dict[str, Flag] = {
     "freeze_encoder": Flag(help="keep the CNN encoder fixed (see also --train-encoder)"),
     "value_hidden": Flag(help="critic MLP widths"),
     "critic_warmup": Flag(help="critic-only rollouts before the actor trains"),
+    "temperature": Flag(help="PPO trains softmax(logits / T); the deployed argmax is the same"),
+    "bc_kl": Flag(help="weight of KL(BC policy || policy) in the loss (0: off)"),
     "advantages": Flag(help="per-robot credit (RobotPPO) or the team reward (PPO)"),
     "shield_rollouts": Flag(
         help="roll out inside the safe execution that validation uses",
