@@ -14,6 +14,13 @@ covered under ``--stall`` of it (default 0.2: it stopped early, blocked or parke
 safety layer), and the median expert path length of failed and of successful robots
 (long routes fail more). A report written without ``max_cycles`` is read with the
 default env's 100 steps of 0.5 m.
+
+*By detour* (the second table): the failure rate of robots grouped by their route's
+detour, ``expert_length / |goal − start|`` (1: the goal is in a straight line; > 1: the
+shortest path bends round obstacles). The starts and goals are regenerated from the
+report's ``map_type``, ``seed`` and ``maps`` with the default env otherwise
+(:func:`mrpp_agents.eval_worlds.evaluation_layouts`, what ``mrpp evaluate`` and
+``benchmarks/finetune_gain.py`` run); a report of another team size is refused.
 """
 
 from __future__ import annotations
@@ -24,7 +31,11 @@ from pathlib import Path
 
 import numpy as np
 
+from mrpp_agents.eval_worlds import evaluation_layouts
 from mrpp_env import EnvConfig
+
+DETOUR_BINS: tuple[float, ...] = (1.0, 1.02, 1.1, 1.3, float("inf"))
+"""Edges of the detour groups of :func:`failure_by_detour`."""
 
 
 def failure_modes(report: dict, wander: float, stall: float) -> dict[str, float]:
@@ -48,6 +59,45 @@ def failure_modes(report: dict, wander: float, stall: float) -> dict[str, float]
     }
 
 
+def straight_distances(report: dict) -> np.ndarray:
+    """(robots,) start-to-goal distances, metres, of the report's worlds in its order."""
+    config = EnvConfig(map_type=report["map_type"])
+    layouts = evaluation_layouts(config, len(report["per_map"]), report.get("seed", 0))
+    for k, (layout, row) in enumerate(zip(layouts, report["per_map"])):
+        if len(layout.starts) != len(row["reached"]):
+            raise ValueError(
+                f"failure_modes: map {k} of the report has {len(row['reached'])} robots, the "
+                f"default env {len(layout.starts)}: the worlds cannot be regenerated"
+            )
+    return np.concatenate([np.hypot(*(lay.goals - lay.starts).T) for lay in layouts])
+
+
+def failure_by_detour(
+    report: dict, straight: np.ndarray, bins: tuple[float, ...] = DETOUR_BINS
+) -> list[dict[str, float]]:
+    """Per detour group ``[bins[j], bins[j+1])``: robots, failure rate and share of all
+    failures (``straight``: :func:`straight_distances`)."""
+    rows = report["per_map"]
+    reached = np.concatenate([np.asarray(m["reached"], dtype=bool) for m in rows])
+    expert = np.concatenate([np.asarray(m["expert_length"], dtype=float) for m in rows])
+    detour = expert / np.maximum(straight, 1e-9)
+    failed = ~reached
+    groups = []
+    for low, high in zip(bins[:-1], bins[1:]):
+        member = (detour >= low) & (detour < high)
+        n = int(member.sum())
+        groups.append(
+            {
+                "low": low,
+                "high": high,
+                "robots": n,
+                "failure_rate": float(failed[member].mean()) if n else float("nan"),
+                "share_of_failures": float(failed[member].sum() / max(failed.sum(), 1)),
+            }
+        )
+    return groups
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("reports", nargs="+", type=Path, help="evaluation JSON files")
@@ -59,12 +109,27 @@ def main() -> None:
         f"stalled (< {args.stall:g} ×) | median expert m, failed / succeeded |"
     )
     print("|---|---|---|---|---|---|")
-    for path in args.reports:
-        r = failure_modes(json.loads(path.read_text()), args.wander, args.stall)
+    reports = {path: json.loads(path.read_text()) for path in args.reports}
+    for path, report in reports.items():
+        r = failure_modes(report, args.wander, args.stall)
         print(
             f"| {path} | {r['robots']} | {r['failed']} | {r['wandered']:.1%} | "
             f"{r['stalled']:.1%} | {r['expert_m_failed']:.1f} / {r['expert_m_succeeded']:.1f} |"
         )
+    groups = [f"[{lo:g}, {hi:g})" for lo, hi in zip(DETOUR_BINS[:-1], DETOUR_BINS[1:])]
+    print("\nFailure rate (share of all failures) by detour = expert path / straight line:\n")
+    print("| report | " + " | ".join(groups) + " |")
+    print("|---|" + "---|" * len(groups))
+    straight: dict[tuple, np.ndarray] = {}
+    for path, report in reports.items():
+        key = (report["map_type"], report.get("seed", 0), len(report["per_map"]))
+        if key not in straight:
+            straight[key] = straight_distances(report)
+        cells = [
+            f"{g['failure_rate']:.1%} ({g['share_of_failures']:.0%}, n={g['robots']})"
+            for g in failure_by_detour(report, straight[key])
+        ]
+        print(f"| {path} | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":
