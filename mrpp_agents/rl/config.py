@@ -70,7 +70,7 @@ class FinetuneConfig:
     batch_size: int = 64
     n_epochs: int = 4
     learning_rate: float = 2e-4
-    gamma: float = 0.99
+    gamma: float = 0.9
     gae_lambda: float = 0.95
     clip_range: float = 0.1
     ent_coef: float = 0.01

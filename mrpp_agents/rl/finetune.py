@@ -63,10 +63,14 @@ Choices (the issue leaves them open):
   frozen copy of the actor with the init's ``best.pt`` (read again on a resume, so a
   resumed run keeps the same anchor); it lets larger steps move the states with a
   clear advantage while the rest stay near BC.
-* **PPO settings** are the best of the four recipes measured in the README
-  (``benchmarks/finetune_gain.py``): learning rate 2e-4, entropy bonus 0.01, clip 0.1,
-  ``target_kl`` 0.02 early stopping, per-robot advantages. Even that recipe's gain over
-  BC was small and only borderline significant at 12k team steps.
+* **PPO settings** are the best measured in the README (``benchmarks/finetune_gain.py``,
+  200 test worlds, 3 seeds per init): learning rate 2e-4, entropy bonus 0.01, clip 0.1,
+  ``target_kl`` 0.02 early stopping, per-robot advantages, shielded rollouts and the
+  discount ``gamma`` = 0.9 (a short horizon: a robot's advantage is mostly its own next
+  few steps of geodesic progress). With γ = 0.9 both inits gain in flowtime (intervals
+  excluding 0) and ``geognn-pretrained`` in SR; the CNN's SR gain (+0.5 points) is not
+  shown. Runs made with the earlier default (γ = 0.99) keep it (``config.json`` stores
+  every field).
 * **Timesteps are team steps** (one env step of the whole team); SB3 rounds the budget
   up to whole rollouts of ``n_envs · n_steps``.
 * **Progress.** The ``finetune`` bar counts training steps only: its rate and ETA
