@@ -178,7 +178,6 @@ def _build_model(
     }
     if config.advantages == "robot":
         policy_kwargs["temperature"] = config.temperature
-    if config.advantages == "robot":
         extra["bc_kl"] = config.bc_kl
     if config.shield_rollouts:
         extra["shield"] = TeamShield(config.env_config(), config.n_envs)
