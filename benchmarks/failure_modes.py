@@ -38,14 +38,18 @@ DETOUR_BINS: tuple[float, ...] = (1.0, 1.02, 1.1, 1.3, float("inf"))
 """Edges of the detour groups of :func:`failure_by_detour`."""
 
 
+def robot_column(report: dict, key: str, dtype: type) -> np.ndarray:
+    """(robots,) values of the per-map field ``key``, every map's robots in order."""
+    return np.concatenate([np.asarray(m[key], dtype=dtype) for m in report["per_map"]])
+
+
 def failure_modes(report: dict, wander: float, stall: float) -> dict[str, float]:
     """The shares of failed robots that wandered / stalled, and median expert lengths."""
     default = EnvConfig()
     longest = report.get("max_cycles", default.max_cycles) * default.l_step
-    rows = report["per_map"]
-    reached = np.concatenate([np.asarray(m["reached"], dtype=bool) for m in rows])
-    path = np.concatenate([np.asarray(m["path_length"], dtype=float) for m in rows])
-    expert = np.concatenate([np.asarray(m["expert_length"], dtype=float) for m in rows])
+    reached = robot_column(report, "reached", bool)
+    path = robot_column(report, "path_length", float)
+    expert = robot_column(report, "expert_length", float)
     failed = ~reached
     n_failed = int(failed.sum())
     share = (lambda mask: float(mask[failed].mean())) if n_failed else (lambda mask: float("nan"))
@@ -77,9 +81,8 @@ def failure_by_detour(
 ) -> list[dict[str, float]]:
     """Per detour group ``[bins[j], bins[j+1])``: robots, failure rate and share of all
     failures (``straight``: :func:`straight_distances`)."""
-    rows = report["per_map"]
-    reached = np.concatenate([np.asarray(m["reached"], dtype=bool) for m in rows])
-    expert = np.concatenate([np.asarray(m["expert_length"], dtype=float) for m in rows])
+    reached = robot_column(report, "reached", bool)
+    expert = robot_column(report, "expert_length", float)
     detour = expert / np.maximum(straight, 1e-9)
     failed = ~reached
     groups = []
