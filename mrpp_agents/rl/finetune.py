@@ -300,7 +300,8 @@ def _learn(
     # ---------------------------------------------------------------- 1. envs, model
     venv = _make_venv(config)
     model = _build_model(config, init_config["model"], venv, run)
-    bc_weights = RunDir(init_dir).load(BEST_FILE, "cpu")
+    needs_bc = resumed is None or config.bc_kl > 0
+    bc_weights = RunDir(init_dir).load(BEST_FILE, "cpu") if needs_bc else None
     if config.bc_kl > 0:
         model.anchor_to(bc_weights)  # the init's BC policy, on a resume too
     if resumed is None:
