@@ -92,14 +92,23 @@ class RobotGNNPolicy(TeamGNNPolicy):
 
     forward = evaluate_actions = predict_values = _team_value
 
-    def robot_heads(self, obs: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
-        """Per-robot logits (B, N, A) of the trained policy (the network's divided by
-        ``temperature``) and values (B, N)."""
+    def _features_and_logits(self, obs: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
         features = self.extract_features(obs, self.pi_features_extractor)
         heads = self.mlp_extractor
         logits = heads.forward_actor(features).reshape(features.shape[0], heads.n_robots, -1)
         if self.temperature != 1.0:
             logits = logits / self.temperature
+        return features, logits
+
+    def robot_logits(self, obs: dict[str, Tensor]) -> Tensor:
+        """Per-robot logits (B, N, A) of the trained policy (the network's divided by
+        ``temperature``), without running the critic."""
+        return self._features_and_logits(obs)[1]
+
+    def robot_heads(self, obs: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
+        """Per-robot logits (B, N, A), as :meth:`robot_logits`, and values (B, N)."""
+        features, logits = self._features_and_logits(obs)
+        heads = self.mlp_extractor
         h, live = heads.split(features.detach())
         team = heads.pool(h, live)[:, None, :].expand(-1, heads.n_robots, -1)
         values = self.robot_critic(torch.cat([h, team], dim=2)).squeeze(-1)
@@ -393,7 +402,7 @@ class RobotPPO(PPO):
                 loss = policy_loss + self.ent_coef * entropy_loss + self.vf_coef * value_loss
                 if self.bc_kl > 0:
                     with torch.no_grad():
-                        anchor_logits = self.anchor.robot_heads(batch.observations)[0]
+                        anchor_logits = self.anchor.robot_logits(batch.observations)
                     anchor_kl = (kl_to(anchor_logits, logits) * mask).sum() / n_live
                     loss = loss + self.bc_kl * anchor_kl
                     anchor_kls.append(anchor_kl.item())
