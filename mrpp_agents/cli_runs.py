@@ -132,11 +132,14 @@ FINETUNE_FLAGS: dict[str, Flag] = {
     "vf_coef": Flag(help="value loss weight"),
     "max_grad_norm": Flag(help="gradient clipping norm"),
     "target_kl": Flag(help="early stop of an update at this KL (none: never)"),
-    "freeze_encoder": Flag(help="keep the CNN encoder fixed (see also --train-encoder)"),
+    "freeze_encoder": Flag(help="keep the CNN encoder fixed (on: only the GNN and head train)"),
     "value_hidden": Flag(help="critic MLP widths"),
     "critic_warmup": Flag(help="critic-only rollouts before the actor trains"),
     "temperature": Flag(help="PPO trains softmax(logits / T); the deployed argmax is the same"),
-    "bc_kl": Flag(help="weight of KL(BC policy || policy) in the loss (0: off)"),
+    "bc_kl": Flag(
+        help="weight of KL(BC policy || policy) in the loss (0: off)",
+        shown_default="1 with --advantages robot, 0 with team",
+    ),
     "advantages": Flag(help="per-robot credit (RobotPPO) or the team reward (PPO)"),
     "shield_rollouts": Flag(
         help="roll out inside the safe execution that validation uses",
@@ -206,7 +209,11 @@ def build_finetune(parser: argparse.ArgumentParser, options: Options) -> Handler
         options.add_param(
             group,
             Param(cls.__name__, "freeze_encoder", bool, True),
-            Flag(names=("--train-encoder",), switch=False, help="also train the CNN encoder"),
+            Flag(
+                names=("--train-encoder",),
+                switch=False,
+                help="train the CNN encoder too (the default; same as --freeze-encoder off)",
+            ),
         )
     options.alias_owner("EnvConfig", "--env")
 

@@ -34,6 +34,10 @@ EVAL_METRICS: tuple[str, ...] = (
 """Validation metrics written to ``eval.csv`` and TensorBoard (``eval/<name>``)."""
 
 
+BC_KL = 1.0
+"""The default ``FinetuneConfig.bc_kl`` with per-robot advantages (measured in the
+README, "RL fine-tuning, measured")."""
+
 _OWNER = "FinetuneConfig"
 
 
@@ -46,12 +50,15 @@ class FinetuneConfig:
     ``gae_lambda``, ``clip_range``, ``ent_coef``, ``vf_coef``, ``max_grad_norm``,
     ``target_kl`` (``None``: no early stop), ``advantages`` (:data:`ADVANTAGES`),
     ``vec_env`` (:data:`VEC_ENVS`; the same seed gives the same run with either).
-    Policy: ``freeze_encoder``, ``value_hidden``, ``critic_warmup`` (rollouts),
+    Policy: ``freeze_encoder`` (default ``False``: the CNN encoder trains too, held by
+    the ``bc_kl`` anchor), ``value_hidden``, ``critic_warmup`` (rollouts),
     ``temperature`` (of the trained stochastic policy ``softmax(logits / τ)``; the
     deployed argmax does not depend on it; needs ``advantages="robot"`` unless 1:
     :class:`~mrpp_agents.rl.robot_ppo.RobotGNNPolicy`), ``bc_kl`` (weight of a
     KL(π_BC ‖ π) term that anchors the actor to the init's BC policy, 0: off; needs
-    ``advantages="robot"``: :class:`~mrpp_agents.rl.robot_ppo.RobotPPO`).
+    ``advantages="robot"``: :class:`~mrpp_agents.rl.robot_ppo.RobotPPO`; ``None``
+    (default) means :data:`BC_KL` with ``advantages="robot"`` and 0 with ``"team"``,
+    resolved when the config is made; configs stored before the field read as 0).
     ``shield_rollouts``: roll out inside the safe execution that validation and
     evaluation use (:mod:`mrpp_agents.rl.shield`; needs ``advantages="robot"``);
     ``None`` (default) means on with ``advantages="robot"`` and off with ``"team"``,
@@ -63,7 +70,7 @@ class FinetuneConfig:
     ``config.json`` stores :meth:`to_json` (``env_overrides`` as a JSON object).
     """
 
-    timesteps: int = 20_000
+    timesteps: int = 12_288
     n_envs: int = 4
     vec_env: str = "dummy"
     n_steps: int = 128
@@ -77,11 +84,11 @@ class FinetuneConfig:
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
     target_kl: float | None = 0.02
-    freeze_encoder: bool = True
+    freeze_encoder: bool = False
     value_hidden: tuple[int, ...] = (256, 256)
     critic_warmup: int = 2
     temperature: float = 1.0
-    bc_kl: float = 0.0
+    bc_kl: float | None = None
     advantages: str = "robot"
     shield_rollouts: bool | None = None
     map_type: str = "complex"
@@ -95,6 +102,8 @@ class FinetuneConfig:
     device: str = "cpu"
 
     def __post_init__(self) -> None:
+        if self.bc_kl is None:
+            object.__setattr__(self, "bc_kl", BC_KL if self.advantages == "robot" else 0.0)
         positive = ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs")
         for name in (*positive, "eval_every", "eval_maps"):
             check_int(_OWNER, name, getattr(self, name), 1)
@@ -163,8 +172,8 @@ class FinetuneConfig:
         unknown = sorted(set(data) - {f.name for f in fields(cls)})
         if unknown:
             raise ValueError(f"FinetuneConfig has no field(s) {unknown}")
-        # runs written before the option existed trained on raw rollouts
-        return cls(**{"shield_rollouts": False, **data})
+        # runs written before these options existed trained on raw rollouts, unanchored
+        return cls(**{"shield_rollouts": False, "bc_kl": 0.0, **data})
 
 
 def _frozen(value: Any) -> Any:

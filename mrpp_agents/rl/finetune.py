@@ -58,19 +58,22 @@ Choices (the issue leaves them open):
 * **Critic warm-up.** The value head starts untrained; for the first
   ``critic_warmup`` rollouts only the critic learns (the actor's parameters are
   frozen), so early advantages are not noise that drags the BC actor around.
-* **Anchor to BC** (``bc_kl``, default 0: off). With ``bc_kl > 0`` the loss adds
-  ``bc_kl · KL(π_BC ‖ π)`` over the live robots of each minibatch, where ``π_BC`` is a
-  frozen copy of the actor with the init's ``best.pt`` (read again on a resume, so a
-  resumed run keeps the same anchor); it lets larger steps move the states with a
-  clear advantage while the rest stay near BC.
+* **Anchor to BC** (``bc_kl``, default :data:`~mrpp_agents.rl.config.BC_KL` = 1 with
+  per-robot credit, 0 with ``"team"``). The loss adds ``bc_kl · KL(π_BC ‖ π)`` over the
+  live robots of each minibatch, where ``π_BC`` is a frozen copy of the actor with the
+  init's ``best.pt`` (read again on a resume, so a resumed run keeps the same anchor).
+  It holds the states whose advantages say little near BC while the rest move; with it
+  the CNN encoder can train too (``freeze_encoder=False``, the default): without the
+  anchor that collapsed validation SR (0.89 → 0.71 after the first actor update).
 * **PPO settings** are the best measured in the README (``benchmarks/finetune_gain.py``,
-  200 test worlds, 3 seeds per init): learning rate 2e-4, entropy bonus 0.01, clip 0.1,
-  ``target_kl`` 0.02 early stopping, per-robot advantages, shielded rollouts and the
-  discount ``gamma`` = 0.9 (a short horizon: a robot's advantage is mostly its own next
-  few steps of geodesic progress). With γ = 0.9 both inits gain in flowtime (intervals
-  excluding 0) and ``geognn-pretrained`` in SR; the CNN's SR gain (+0.5 points) is not
-  shown. Runs made with the earlier default (γ = 0.99) keep it (``config.json`` stores
-  every field).
+  200 test worlds, 3 seeds per init, 12,288 team steps = the default ``timesteps``):
+  learning rate 2e-4, entropy bonus 0.01, clip 0.1, ``target_kl`` 0.02 early stopping,
+  per-robot advantages, shielded rollouts, the discount ``gamma`` = 0.9 (a short
+  horizon: a robot's advantage is mostly its own next few steps of geodesic progress),
+  and the whole network trained under the BC anchor. From ``geognn-pretrained`` that
+  gains SR and flowtime (intervals excluding 0 at every seed); from ``cnn-pretrained``
+  flowtime, with an SR gain whose interval reaches 0 on the selection worlds. Runs made
+  with earlier defaults keep theirs (``config.json`` stores every field).
 * **Timesteps are team steps** (one env step of the whole team); SB3 rounds the budget
   up to whole rollouts of ``n_envs · n_steps``.
 * **Progress.** The ``finetune`` bar counts training steps only: its rate and ETA

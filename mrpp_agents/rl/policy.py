@@ -31,10 +31,12 @@ Choices, named:
 * **BatchNorm frozen.** The encoder always runs in ``eval()`` mode (BC running
   statistics): PPO minibatches are not the BC batches, and with it the PPO policy equals
   the BC policy before any update.
-* **``freeze_encoder``** (default ``True``): the CNN encoder's weights stay at their BC
-  values and run under ``no_grad`` — on a 2-core CPU an update is about 3x cheaper
+* **``freeze_encoder``** (``True`` here; ``FinetuneConfig`` defaults to ``False``, held
+  by its BC anchor): the CNN encoder's weights stay at their BC values and run under
+  ``no_grad`` — on a 2-core CPU an update is about 3x cheaper
   (``benchmarks/finetune_update_speed.py``: 1.0–1.3 s against 3.1–3.2 s for 128 team
-  steps x 2 epochs, 15 robots), and only the communication and decision layers adapt. ``False`` trains everything.
+  steps x 2 epochs, 15 robots), and only the communication and decision layers adapt.
+  ``False`` trains everything.
 * Only live robots are encoded (finished robots' rows are zeros and never enter the
   network); edges join live robots flagged in each other's ``neighbor_mask``, with
   ``(r, theta)`` from ``neighbor_offset`` as in :func:`mrpp_env.graph_from_observations`.

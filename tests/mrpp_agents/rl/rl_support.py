@@ -215,7 +215,7 @@ def runs(tmp_path_factory) -> dict[str, Path]:
         "seed0": _tiny(),
         "seed0-again": _tiny(),
         "seed1": _tiny(seed=1),
-        "train-encoder": _tiny(freeze_encoder=False),
+        "frozen-encoder": _tiny(freeze_encoder=True),
     }
     out = {}
     for name, config in configs.items():

@@ -140,12 +140,12 @@ def test_same_seed_same_run_other_seed_other_run(runs) -> None:
 
 
 def test_freeze_encoder(runs, bc_state) -> None:
-    frozen = _final_net_state(runs["seed0"])
+    frozen = _final_net_state(runs["frozen-encoder"])
     assert _states_equal(frozen, bc_state, "encoder.")  # weights and BatchNorm statistics
     assert not _states_equal(frozen, bc_state, "layers.")
     assert not _states_equal(frozen, bc_state, "mapper.")
 
-    trained = _final_net_state(runs["train-encoder"])
+    trained = _final_net_state(runs["seed0"])  # the default trains the encoder too
     assert not _states_equal(trained, bc_state, "encoder.")
     buffers = [k for k in bc_state if "running_" in k or "num_batches" in k]
     assert buffers and all(torch.equal(trained[k], bc_state[k]) for k in buffers)

@@ -18,6 +18,7 @@ from mrpp_agents.checkpoint import load_network  # noqa: E402
 from mrpp_agents.policy import TorchPolicy  # noqa: E402
 from mrpp_agents.pretrained import pretrained_path  # noqa: E402
 from mrpp_agents.rl import FinetuneConfig, finetune, load_bc_weights  # noqa: E402
+from mrpp_agents.rl.config import BC_KL  # noqa: E402
 from mrpp_agents.rl.robot_ppo import (  # noqa: E402
     RobotGNNPolicy,
     RobotPPO,
@@ -290,3 +291,12 @@ def test_bc_kl_is_a_checked_config_field_and_survives_a_resume(tmp_path) -> None
     old = config.to_json()
     del old["bc_kl"]
     assert FinetuneConfig.from_json(old).bc_kl == 0.0  # runs made before the field
+
+
+def test_bc_kl_defaults_to_the_anchor_with_per_robot_credit_only() -> None:
+    assert FinetuneConfig().bc_kl == BC_KL > 0
+    assert FinetuneConfig(advantages="team").bc_kl == 0.0  # team PPO has no anchor
+    assert FinetuneConfig(bc_kl=0).bc_kl == 0  # off on request
+    stored = FinetuneConfig().to_json()
+    assert stored["bc_kl"] == BC_KL  # config.json stores the resolved weight
+    assert FinetuneConfig.from_json(stored) == FinetuneConfig()
