@@ -45,7 +45,7 @@ from mrpp_env.metrics import METRICS, EpisodeRecord, paired_bootstrap_ci
 REPORTED = ("success_rate", "all_success_rate", "flowtime_increase_success", "collisions_per_robot")
 
 
-def _records(per_map: list[dict], max_cycles: int) -> list[EpisodeRecord]:
+def episode_records(per_map: list[dict], max_cycles: int) -> list[EpisodeRecord]:
     return [
         EpisodeRecord(
             reached=np.asarray(m["reached"], dtype=bool),
@@ -180,7 +180,7 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
 
     bc = evaluated(args.init, args.out / "eval_bc.json", args)
-    bc_records = _records(bc["per_map"], bc["max_cycles"])
+    bc_records = episode_records(bc["per_map"], bc["max_cycles"])
     seeds = []
     for seed in args.seeds:
         run_dir, seconds = finetuned(args, seed)
@@ -189,7 +189,7 @@ def main() -> None:
             ft = bc  # validation never beat step 0, so best.pt holds the BC weights
         else:
             ft = evaluated(run_dir, args.out / f"eval_s{seed}.json", args)
-        records = _records(ft["per_map"], ft["max_cycles"])
+        records = episode_records(ft["per_map"], ft["max_cycles"])
         paired = {
             m: paired_bootstrap_ci(bc_records, records, METRICS[m], seed=args.test_seed)
             for m in REPORTED
