@@ -67,6 +67,10 @@ class FinetuneConfig:
     fields; given as a mapping or ``(key, value)`` pairs, stored immutably as pairs
     sorted by key, list values turned into tuples). Validation: every ``eval_every``
     team steps on ``eval_maps`` worlds of ``eval_seed``, with ``safety``.
+    ``threads``: torch threads of the run (default 1, as ``mrpp evaluate``; 0 leaves
+    torch's setting). Runs are reproducible for a given thread count; another count
+    changes float rounding, and over a run the sampled episodes (run directories made
+    before the field read as 0, which is what they ran with).
     ``config.json`` stores :meth:`to_json` (``env_overrides`` as a JSON object).
     """
 
@@ -100,6 +104,7 @@ class FinetuneConfig:
     safety: bool = True
     seed: int = 0
     device: str = "cpu"
+    threads: int = 1
 
     def __post_init__(self) -> None:
         if self.bc_kl is None:
@@ -107,7 +112,7 @@ class FinetuneConfig:
         positive = ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs")
         for name in (*positive, "eval_every", "eval_maps"):
             check_int(_OWNER, name, getattr(self, name), 1)
-        for name in ("critic_warmup", "seed", "eval_seed"):
+        for name in ("critic_warmup", "seed", "eval_seed", "threads"):
             check_int(_OWNER, name, getattr(self, name), 0)
         for name in ("learning_rate", "clip_range", "max_grad_norm", "temperature"):
             check_float(_OWNER, name, getattr(self, name))
@@ -172,8 +177,9 @@ class FinetuneConfig:
         unknown = sorted(set(data) - {f.name for f in fields(cls)})
         if unknown:
             raise ValueError(f"FinetuneConfig has no field(s) {unknown}")
-        # runs written before these options existed trained on raw rollouts, unanchored
-        return cls(**{"shield_rollouts": False, "bc_kl": 0.0, **data})
+        # runs written before these options existed trained on raw rollouts, unanchored,
+        # with torch's own thread count
+        return cls(**{"shield_rollouts": False, "bc_kl": 0.0, "threads": 0, **data})
 
 
 def _frozen(value: Any) -> Any:
@@ -209,5 +215,6 @@ RESUMABLE: dict[str, str] = {
     "vec_env": "how the team envs are stepped (same episodes either way)",
     "timesteps": "a new total budget of team steps (extends or shortens the run)",
     "device": "where the resumed run computes (recorded; not bit-reproducible across devices)",
+    "threads": "torch threads of the resumed run (recorded; float rounding differs by count)",
 }
 """The :class:`FinetuneConfig` fields a resume may change, and what that means."""

@@ -85,8 +85,10 @@ Choices (the issue leaves them open):
   refuses any other change with :class:`~mrpp_agents.rundir.ResumeError` naming the
   setting. ``config.json``'s ``"training"`` always holds the settings the run
   continues with, and ``"resumes"`` lists every resume and what it changed.
-* **Determinism.** The same ``seed`` gives the same run on CPU (SB3 seeds torch, numpy
-  and the envs; ``torch.use_deterministic_algorithms`` is on for CPU runs). A resumed
+* **Determinism.** The same ``seed`` gives the same run on CPU with the same
+  ``threads`` (default 1; SB3 seeds torch, numpy and the envs;
+  ``torch.use_deterministic_algorithms`` is on for CPU runs). Another thread count
+  changes float rounding and so, over a run, the sampled actions. A resumed
   run continues from the saved model, optimizer and RNG states, with the team envs
   reseeded from ``seed`` and the timestep count (an episode in progress is not
   saved), so it is reproducible but not bit-identical to an uninterrupted run.
@@ -111,6 +113,7 @@ from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
 from mrpp_agents.checkpoint import BEST_FILE, LAST_FILE, read_run_config
+from mrpp_agents.eval_worlds import torch_threads
 from mrpp_agents.nn import PolicyNet
 from mrpp_agents.rl.config import (  # noqa: F401 (re-exported)
     ADVANTAGES,
@@ -279,7 +282,7 @@ def finetune(
         settings = FinetuneConfig(**given) if isinstance(given, Mapping) else given
         settings = settings or FinetuneConfig()
         resumed = None
-    with deterministic(settings.device):
+    with deterministic(settings.device), torch_threads(settings.threads or None):
         return _learn(str(init), init_dir, init_config, run, settings, resumed, progress)
 
 

@@ -395,3 +395,26 @@ def test_resuming_a_finished_run_is_a_no_op(warmup_run, tmp_path) -> None:
     assert result["timesteps"] == 32
     assert result["evaluations"] == before["evaluations"]
     assert main(["finetune", "--init", INIT, "--out", str(out), "--resume"]) == 0
+
+
+@pytest.mark.parametrize("threads", [1, 0])
+def test_the_run_uses_its_torch_threads_and_restores_them(monkeypatch, tmp_path, threads):
+    seen = []
+    monkeypatch.setattr(finetune_module, "_learn", lambda *a: seen.append(torch.get_num_threads()))
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        finetune(INIT, tmp_path / "ft", _tiny(threads=threads), progress=False)
+        assert seen == [1 if threads else 2]  # 0 leaves torch's setting
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
+
+
+def test_threads_is_a_checked_recorded_field() -> None:
+    with pytest.raises(ValueError, match="FinetuneConfig.threads"):
+        FinetuneConfig(threads=-1)
+    assert FinetuneConfig().threads == 1
+    old = FinetuneConfig().to_json()
+    del old["threads"]
+    assert FinetuneConfig.from_json(old).threads == 0  # what runs before the field used
