@@ -11,8 +11,8 @@ Command (the README's figures)::
    (``--lr``, ``--ent-coef``, ``--advantages``, ``--shield-rollouts``,
    ``--eval-every``, ``--eval-maps``, and any field as ``--set FIELD=JSON``, e.g.
    ``--set clip_range=0.2 n_epochs=10``). Validation (seed 1 worlds) picks ``best.pt``;
-   step 0 is BC, so a run that never beats BC on validation deploys BC (and reuses
-   BC's test evaluation instead of repeating it).
+   step 0 is BC, so a run that never beats BC on validation deploys BC (its
+   ``eval_s<seed>.json`` is then a copy of BC's, not a repeated evaluation).
 2. Evaluates BC once and every run's ``best.pt`` on the same ``--test-maps`` *test*
    worlds (seed ``--test-seed``, default 0, never used for selection), inside the safe
    sequential execution, as ``mrpp evaluate`` does. Evaluations are cached in
@@ -185,10 +185,11 @@ def main() -> None:
     for seed in args.seeds:
         run_dir, seconds = finetuned(args, seed)
         progress = json.loads((run_dir / PROGRESS_FILE).read_text())
-        if (progress.get("best") or {}).get("timesteps") == 0:
-            ft = bc  # validation never beat step 0, so best.pt holds the BC weights
-        else:
-            ft = evaluated(run_dir, args.out / f"eval_s{seed}.json", args)
+        cached = args.out / f"eval_s{seed}.json"
+        if (progress.get("best") or {}).get("timesteps") == 0 and not cached.is_file():
+            # validation never beat step 0, so best.pt holds the BC weights
+            cached.write_text(json.dumps(bc) + "\n")
+        ft = evaluated(run_dir, cached, args)
         records = episode_records(ft["per_map"], ft["max_cycles"])
         paired = {
             m: paired_bootstrap_ci(bc_records, records, METRICS[m], seed=args.test_seed)

@@ -36,12 +36,7 @@ def _load(path: Path) -> list:
 def test_set(out: Path, seeds: list[int], bc: Path | None) -> tuple[list, list[list]]:
     """(BC records, one record list per seed) of one ``finetune_gain.py`` directory."""
     bc_records = _load(bc if bc is not None else out / "eval_bc.json")
-    runs = []
-    for seed in seeds:
-        path = out / f"eval_s{seed}.json"
-        # a run that never beat BC on validation deploys BC (finetune_gain.py reuses it)
-        runs.append(_load(path) if path.is_file() else bc_records)
-    return bc_records, runs
+    return bc_records, [_load(out / f"eval_s{seed}.json") for seed in seeds]
 
 
 def main() -> None:

@@ -208,7 +208,7 @@ def build_finetune(parser: argparse.ArgumentParser, options: Options) -> Handler
     if any(p.name == "freeze_encoder" for p in dataclass_params(cls)):
         options.add_param(
             group,
-            Param(cls.__name__, "freeze_encoder", bool, True),
+            Param(cls.__name__, "freeze_encoder", bool, cls.freeze_encoder),
             Flag(
                 names=("--train-encoder",),
                 switch=False,
