@@ -54,10 +54,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import pickle
-import re
 import warnings
-import zipfile
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
@@ -65,6 +62,23 @@ from typing import Any
 import torch
 
 from mrpp_agents.nn import PolicyNet
+from mrpp_agents.untrusted import (
+    BEST_FACTOR,
+    LAST_FACTOR,
+    MAX_CHECKPOINT_BYTES,
+    Architecture,
+    CheckpointError,
+    check_finite,
+    check_state,
+    load_open,
+    open_checkpoint,
+    policy_architecture,
+    read_json_object,
+    sha256_open,
+)
+from mrpp_agents.untrusted import (
+    load_safely as load_safely,  # re-exported: the public reader of one file
+)
 
 CHECKPOINT_FORMAT = "mrpp-geognn-run-v1"
 CHECKSUM_FORMAT = "mrpp-geognn-checksums-v1"
@@ -72,12 +86,6 @@ CONFIG_FILE = "config.json"
 BEST_FILE = "best.pt"
 LAST_FILE = "last.pt"
 CHECKSUM_FILE = "checksums.json"
-_ZIP_MAGIC = b"PK\x03\x04"
-_PICKLE_PROTO = 0x80  # the first opcode of a pickle stream of protocol >= 2
-
-
-class CheckpointError(ValueError):
-    """A run directory or checkpoint file cannot be used."""
 
 
 class UnverifiedCheckpointWarning(UserWarning):
@@ -120,21 +128,14 @@ def write_json_atomic(data: Mapping[str, Any], path: str | os.PathLike) -> None:
 
 
 def read_json(path: str | os.PathLike, what: str = "JSON file") -> dict[str, Any]:
-    """A JSON object from ``path`` (plain ``json.loads``, no object hooks).
+    """A JSON object from ``path`` (plain ``json.loads``, no object hooks), read only
+    from a regular file of at most :data:`JSON_MAX_BYTES` (16 MiB).
 
     Raises:
-        CheckpointError: missing, not JSON, or not an object; naming the file.
+        CheckpointError: missing, not a regular file (a FIFO, ``/dev/zero``, ...), too
+            large, not JSON, or not an object; naming the file.
     """
-    path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError as error:
-        raise CheckpointError(f"{path}: no such {what}") from error
-    except (OSError, ValueError) as error:
-        raise CheckpointError(f"{path}: {what} is not valid JSON ({error})") from error
-    if not isinstance(data, dict):
-        raise CheckpointError(f"{path}: {what} must hold a JSON object, got {type(data).__name__}")
-    return data
+    return read_json_object(path, what)
 
 
 # --------------------------------------------------------------------------- checksums
@@ -214,7 +215,10 @@ def record_checksums(run_dir: str | os.PathLike, names: Iterable[str] | None = N
 
 
 def verify_checksum(
-    run_dir: str | os.PathLike, name: str, config: Mapping[str, Any] | None = None
+    run_dir: str | os.PathLike,
+    name: str,
+    config: Mapping[str, Any] | None = None,
+    digest: str | None = None,
 ) -> None:
     """Check ``run_dir / name`` against ``checksums.json`` (module docstring).
 
@@ -222,6 +226,9 @@ def verify_checksum(
         run_dir: the run directory.
         name: the checkpoint's file name.
         config: the run's ``config.json`` (read when not given).
+        digest: the file's SHA-256 when the caller hashed it (from the descriptor it
+            then loads); else the file is hashed here (a regular file of at most
+            :data:`~mrpp_agents.untrusted.MAX_CHECKPOINT_BYTES`).
 
     Raises:
         CheckpointError: the digest differs, the file is not listed, or the checksum
@@ -232,8 +239,9 @@ def verify_checksum(
     """
     run_dir = Path(run_dir)
     path = run_dir / name
-    if not path.is_file():
-        raise CheckpointError(f"{path}: no such checkpoint file")
+    if digest is None:
+        with open_checkpoint(path, MAX_CHECKPOINT_BYTES) as f:
+            digest = sha256_open(f)
     table = read_checksums(run_dir)
     if table is None:
         config = config if config is not None else read_run_config(run_dir)
@@ -257,7 +265,6 @@ def verify_checksum(
         raise CheckpointError(
             f"{path}: not listed in {run_dir / CHECKSUM_FILE} (not a file this run wrote); refused"
         )
-    digest = sha256_file(path)
     if digest not in accepted:
         recorded = table["sha256"].get(name) or table["pending"][name]
         raise CheckpointError(
@@ -268,66 +275,6 @@ def verify_checksum(
 
 
 # --------------------------------------------------------------------------- reading
-def _refusal_detail(error: BaseException) -> str:
-    """What the tensors-only unpickler objected to, without torch's retry advice."""
-    text = str(error)
-    found = re.search(r"GLOBAL ([\w.]+)", text)
-    if found:
-        return f"it references GLOBAL {found.group(1)}"
-    found = re.search(r"Unsupported operand (\d+)", text)
-    if found:
-        return f"pickle opcode {found.group(1)} is not allowed"
-    return "objects that are not tensors or plain containers"
-
-
-def _first_line(error: BaseException) -> str:
-    line = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
-    return type(error).__name__ if "weights_only" in line else line
-
-
-def load_safely(path: str | os.PathLike, device: str | torch.device = "cpu") -> Any:
-    """Read a torch checkpoint with tensors and plain containers only (module docs).
-
-    This function does not check a checksum (:func:`verify_checksum` does; a run
-    directory's loads go through :func:`load_checkpoint`).
-
-    Raises:
-        CheckpointError: naming the file — missing; a raw pickle stream (refused
-            without unpickling); not a torch zip archive (truncated, corrupted or
-            another kind of file); holding pickled objects other than tensors (refused,
-            nothing rebuilt); or unreadable.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"{path}: no such checkpoint file")
-    with open(path, "rb") as f:
-        head = f.read(4)
-    if head[:1] == bytes([_PICKLE_PROTO]):
-        protocol = head[1] if len(head) > 1 else "?"
-        raise CheckpointError(
-            f"{path}: refused — the file is a raw pickle stream (protocol {protocol}) of "
-            "pickled Python objects, not a torch checkpoint of tensors; it was not "
-            "unpickled (unpickling it could run code)"
-        )
-    if head != _ZIP_MAGIC:
-        raise CheckpointError(
-            f"{path}: not a readable torch checkpoint (not a torch zip archive: truncated, "
-            "corrupted or another kind of file)"
-        )
-    try:
-        return torch.load(path, map_location=device, weights_only=True)
-    except pickle.UnpicklingError as error:
-        raise CheckpointError(
-            f"{path}: refused — the file holds pickled objects other than tensors and plain "
-            f"containers ({_refusal_detail(error)}); loading them could run code, so nothing "
-            "was loaded"
-        ) from None  # torch's message advises weights_only=False: never show it
-    except (RuntimeError, EOFError, zipfile.BadZipFile, OSError, KeyError) as error:
-        raise CheckpointError(
-            f"{path}: not a readable torch checkpoint (corrupted?): {_first_line(error)}"
-        ) from None
-
-
 def read_run_config(run_dir: str | os.PathLike) -> dict[str, Any]:
     """The ``config.json`` of a run directory (validated format)."""
     path = Path(run_dir) / CONFIG_FILE
@@ -341,21 +288,94 @@ def read_run_config(run_dir: str | os.PathLike) -> dict[str, Any]:
     return config
 
 
+def checkpoint_limit(config: Mapping[str, Any], name: str) -> tuple[int, str]:
+    """The most bytes ``name`` of a run with ``config`` may hold (on disk and
+    uncompressed), and where that number comes from.
+
+    ``best.pt``: :data:`~mrpp_agents.untrusted.BEST_FACTOR` (2) x the tensor bytes of
+    ``config["model"]`` + pickle overheads; ``last.pt`` and any other name:
+    :data:`~mrpp_agents.untrusted.LAST_FACTOR` (16) x; a config that builds no network:
+    :data:`~mrpp_agents.untrusted.MAX_CHECKPOINT_BYTES`.
+    """
+    try:
+        arch = policy_architecture(config["model"])
+    except (KeyError, TypeError, ValueError):
+        return MAX_CHECKPOINT_BYTES, "allowed for a checkpoint of unknown architecture"
+    factor = BEST_FACTOR if name == BEST_FILE else LAST_FACTOR
+    return arch.max_bytes(factor), (
+        f"allowed for a {name} of the architecture {arch.name!r} ({factor} x its "
+        f"{arch.nbytes} tensor bytes + overheads)"
+    )
+
+
 def load_checkpoint(
     run_dir: str | os.PathLike,
     name: str,
     device: str | torch.device = "cpu",
     config: Mapping[str, Any] | None = None,
+    max_bytes: int | None = None,
 ) -> Any:
-    """:func:`verify_checksum`, then :func:`load_safely`, of ``run_dir / name``."""
-    verify_checksum(run_dir, name, config)
-    return load_safely(Path(run_dir) / name, device)
+    """``run_dir / name`` opened once, bounded, checksum-verified, read tensors only,
+    every floating tensor in it finite.
+
+    Args:
+        run_dir: the run directory.
+        name: the checkpoint's file name.
+        device: ``map_location`` of its tensors.
+        config: the run's ``config.json`` (read when not given).
+        max_bytes: the most bytes the file may hold (:func:`load_safely`); default
+            :func:`checkpoint_limit`, derived from the run's architecture.
+
+    Raises:
+        CheckpointError: as :func:`verify_checksum` and :func:`load_safely`, or a
+            non-finite tensor (named by its key path, e.g. ``optimizer.state.0.exp_avg``).
+    """
+    run_dir = Path(run_dir)
+    path = run_dir / name
+    config = config if config is not None else read_run_config(run_dir)
+    if max_bytes is None:
+        max_bytes, why = checkpoint_limit(config, name)
+    else:
+        why = "allowed"
+    with open_checkpoint(path, max_bytes) as f:
+        verify_checksum(run_dir, name, config, digest=sha256_open(f))
+        obj = load_open(f, path, device, max_bytes, why)
+    check_finite(obj, path)
+    return obj
+
+
+def _model_state(state: Any, which: str) -> Any:
+    """The network's state dict of a loaded ``best.pt`` or ``last.pt``."""
+    if isinstance(state, dict) and "model" in state and which == LAST_FILE:
+        return state["model"]
+    return state
+
+
+def load_weights(
+    run_dir: str | os.PathLike, which: str = BEST_FILE, device: str | torch.device = "cpu"
+) -> dict[str, torch.Tensor]:
+    """The network weights of a run directory as a state dict, proven to match the
+    architecture of its ``config.json`` (:func:`mrpp_agents.untrusted.check_state`),
+    without building the network in the caller's random stream.
+
+    ``which`` is ``best.pt`` or ``last.pt`` (its ``"model"`` entry).
+    """
+    run_dir = Path(run_dir)
+    config = read_run_config(run_dir)
+    try:
+        arch = policy_architecture(config["model"])
+    except (KeyError, TypeError, ValueError) as error:
+        raise CheckpointError(f"{run_dir / CONFIG_FILE}: bad model config ({error})") from error
+    max_bytes = arch.max_bytes(BEST_FACTOR if which == BEST_FILE else LAST_FACTOR)
+    state = load_checkpoint(run_dir, which, device, config, max_bytes)
+    return check_state(arch, _model_state(state, which), run_dir / which)
 
 
 def load_network(
     run_dir: str | os.PathLike, which: str = BEST_FILE, device: str | torch.device = "cpu"
 ) -> PolicyNet:
-    """Rebuild the network of a run directory and load its weights (eval mode).
+    """Rebuild the network of a run directory and load its weights (eval mode),
+    checked as :func:`load_state` checks them.
 
     ``which`` is ``best.pt`` or ``last.pt`` (whose ``"model"`` entry is the network).
     """
@@ -366,16 +386,19 @@ def load_network(
     except (KeyError, TypeError, ValueError) as error:
         raise CheckpointError(f"{run_dir / CONFIG_FILE}: bad model config ({error})") from error
     state = load_checkpoint(run_dir, which, device, config)
-    if isinstance(state, dict) and "model" in state and which == LAST_FILE:
-        state = state["model"]
-    load_state(net, state, run_dir / which)
+    load_state(net, _model_state(state, which), run_dir / which)
     return net.to(device).eval()
 
 
 def load_state(net: torch.nn.Module, state: Any, path: str | os.PathLike) -> None:
-    """``load_state_dict`` with an error naming the file when architectures differ."""
-    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
-        raise CheckpointError(f"{path}: not a state dict of tensors")
+    """``load_state_dict`` of a state dict proven to match ``net``: the same tensor
+    names, dtypes and shapes, finite, BatchNorm variances >= 0
+    (:func:`mrpp_agents.untrusted.check_state`).
+
+    Raises:
+        CheckpointError: naming ``path`` and the first tensor that does not match.
+    """
+    state = check_state(Architecture.of(net), state, path)
     try:
         net.load_state_dict(state, strict=True)
     except RuntimeError as error:

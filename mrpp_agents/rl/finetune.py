@@ -112,7 +112,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
-from mrpp_agents.checkpoint import BEST_FILE, LAST_FILE, read_run_config
+from mrpp_agents.checkpoint import BEST_FILE, LAST_FILE, load_weights, read_run_config
 from mrpp_agents.eval_worlds import torch_threads
 from mrpp_agents.nn import PolicyNet
 from mrpp_agents.rl.config import (  # noqa: F401 (re-exported)
@@ -307,7 +307,7 @@ def _learn(
     venv = _make_venv(config)
     model = _build_model(config, init_config["model"], venv, run)
     needs_bc = resumed is None or config.bc_kl > 0
-    bc_weights = RunDir(init_dir).load(BEST_FILE, "cpu") if needs_bc else None
+    bc_weights = load_weights(init_dir, BEST_FILE) if needs_bc else None
     if config.bc_kl > 0:
         model.anchor_to(bc_weights)  # the init's BC policy, on a resume too
     if resumed is None:

@@ -14,7 +14,7 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecMonitor
 
-from mrpp_agents.checkpoint import CheckpointError
+from mrpp_agents.checkpoint import CheckpointError, load_state
 from mrpp_agents.rl.policy import (
     actor_state_dict,
 )
@@ -85,7 +85,7 @@ def _restore(model: PPO, state: Any, path: Path, venv: VecMonitor, seed: int) ->
             raise ValueError(
                 f"it holds a {state['algorithm']} state, the config builds {type(model).__name__}"
             )
-        model.policy.load_state_dict(state["policy"])
+        load_state(model.policy, state["policy"], f"{path} ['policy']")
         model.policy.optimizer.load_state_dict(state["optimizer"])
         model.num_timesteps = int(state["num_timesteps"])
         model._n_updates = int(state["n_updates"])
@@ -94,6 +94,8 @@ def _restore(model: PPO, state: Any, path: Path, venv: VecMonitor, seed: int) ->
         model.ep_info_buffer = deque(state["ep_info_buffer"], maxlen=window)
         model.ep_success_buffer = deque(state["ep_success_buffer"], maxlen=window)
         _set_rng_state(state["rng"])
+    except CheckpointError:
+        raise  # names the file and the tensor already
     except (KeyError, TypeError, ValueError, RuntimeError) as error:
         raise CheckpointError(
             f"{path}: not a resume state of this run ({str(error).splitlines()[0]})"
