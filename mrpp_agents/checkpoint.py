@@ -26,14 +26,40 @@ Security model — every file the package reads, and how
       weights_only=True)`` (tensors and plain containers only: no object is rebuilt,
       so no code runs). A refusal says that the file holds pickled objects and was not
       loaded; it never repeats torch's advice to retry with ``weights_only=False``.
-    * Inside a run directory every checkpoint is first checked against the SHA-256
-      recorded in ``checksums.json`` (:func:`verify_checksum`): a corrupted,
-      truncated or replaced file raises :class:`CheckpointError` naming it before a
-      byte of it is unpickled. The checksums catch corruption, not an attacker who can
-      also rewrite ``checksums.json``; against that the tensors-only loader is the
-      defence.
-    * JSON files (``config.json``, ``progress.json``, ``checksums.json``, data set
-      manifests) are parsed with :func:`json.loads` and no object hooks.
+    * Inside a run directory every checkpoint is opened once (a regular file only) and
+      checked against the SHA-256 recorded in ``checksums.json`` (:func:`verify_checksum`)
+      from that open descriptor: a corrupted, truncated or replaced file raises
+      :class:`CheckpointError` naming it before a byte of it is unpickled.
+    * The checksums catch corruption, not an attacker who can also rewrite
+      ``checksums.json``. Against that attacker, whatever the checksums say
+      (:mod:`mrpp_agents.untrusted`):
+
+      - **bounded reads**: before anything is decompressed, the file's size on disk
+        and each zip record's uncompressed size (and their total) must be within a
+        limit derived from the run's architecture (:func:`checkpoint_limit`: 2x the
+        network's tensor bytes for ``best.pt``, 16x for ``last.pt``, plus pickle
+        overheads; 4 GiB when no architecture is known), so a small file that inflates
+        to gigabytes is refused with next to no memory used;
+      - **weights that match**: every load of weights into a network
+        (:func:`load_network`, :func:`load_weights`, :func:`load_state`: the evaluation,
+        export, resume of every trainer, the BC init of fine-tuning and DAgger, the
+        frozen heads' encoder) accepts exactly the architecture's tensor names, each of
+        the architecture's dtype and shape (non-float buffers included), every floating
+        tensor finite and every BatchNorm ``running_var`` >= 0;
+      - every floating tensor anywhere in a loaded checkpoint (optimizer moments of
+        ``last.pt`` included) is finite (:func:`load_checkpoint`);
+      - each refusal is a :class:`CheckpointError` naming the file and the tensor.
+
+      Still **not** guaranteed: that the weights are the run's. Finite, well-shaped
+      weights of the right dtypes can be any numbers (a policy that acts badly), and an
+      optimizer state of the right kind can hold any finite moments. Only the checksums,
+      kept where the attacker cannot write, bind the files to the run.
+    * JSON files (``config.json``, ``progress.json``, ``checksums.json``, other run
+      JSON via :func:`read_json`) are read only from regular files (a FIFO or
+      ``/dev/zero`` is refused without blocking or reading) of at most
+      :data:`~mrpp_agents.untrusted.JSON_MAX_BYTES` (16 MiB), and parsed with
+      :func:`json.loads` and no object hooks. Data set manifests are parsed the same
+      way (:mod:`mrpp_env.datasets`).
     * Data set shards: :mod:`mrpp_env.datasets.shards`, raw array bytes + a JSON header,
       never pickle.
     * stable-baselines3's ``.zip`` archives (``PPO.load``) unpickle the objects they

@@ -16,6 +16,11 @@ Bounded reads (:func:`open_regular`, :func:`read_bounded`, :func:`check_zip_boun
       limit, so a small file whose deflated records inflate to gigabytes is refused
       before torch reads a byte of them.
 
+Checkpoints (:func:`load_safely`)
+    ``torch.load(..., weights_only=True)`` of the bounded, opened file (a raw pickle
+    stream is refused unread; a refusal never repeats torch's ``weights_only=False``
+    advice): tensors and plain containers only, no object rebuilt, no code run.
+
 State dicts (:func:`check_state`, :func:`check_finite`)
     A state dict is accepted only with exactly the architecture's tensor names, and
     every tensor of the architecture's dtype and shape (strided, not meta): also the
@@ -177,8 +182,8 @@ def check_zip_bounds(f: IO[bytes], path: str | os.PathLike, max_bytes: int, why:
         if info.file_size > max_bytes or total > max_bytes:
             raise CheckpointError(
                 f"{path}: record {info.filename!r} is {info.file_size} bytes uncompressed "
-                f"({info.compress_size} compressed; {total} bytes so far), more than the "
-                f"{max_bytes} bytes {why}; refused before decompressing"
+                f"({info.compress_size} compressed; {total} bytes with the records before "
+                f"it), more than the {max_bytes} bytes {why}; refused before decompressing"
             )
 
 
@@ -211,6 +216,7 @@ def sha256_open(f: IO[bytes]) -> str:
 
 
 def open_checkpoint(path: Path, max_bytes: int) -> IO[bytes]:
+    """:func:`open_regular` of a checkpoint; a missing file is a :class:`CheckpointError`."""
     try:
         return open_regular(path, max_bytes, "checkpoint file")
     except FileNotFoundError:
@@ -220,7 +226,8 @@ def open_checkpoint(path: Path, max_bytes: int) -> IO[bytes]:
 def load_open(
     f: IO[bytes], path: Path, device: str | torch.device, max_bytes: int, why: str
 ) -> Any:
-    """:func:`load_safely` of a file already opened by :func:`_open_checkpoint`."""
+    """:func:`load_safely` of a file already opened by :func:`open_checkpoint` (and
+    perhaps hashed from that descriptor: what was hashed is what is loaded)."""
     head = f.read(4)
     f.seek(0)
     if head[:1] == bytes([_PICKLE_PROTO]):

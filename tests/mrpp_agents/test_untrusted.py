@@ -214,8 +214,9 @@ def test_a_huge_json_file_is_refused(tmp_path, net) -> None:
         load_network(run.path)
 
 
-def _in_thread(call, timeout: float = 10.0) -> BaseException | None:
-    """Run ``call`` in a daemon thread; the error it raised, or a failure if it hangs."""
+def _in_thread(call, timeout: float = 10.0) -> tuple[dict, threading.Thread]:
+    """Run ``call`` in a daemon thread for at most ``timeout`` s: ``{"error": what it
+    raised or None}`` (empty while it still runs) and the thread."""
     outcome: dict[str, BaseException | None] = {}
 
     def target() -> None:

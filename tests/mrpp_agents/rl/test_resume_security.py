@@ -15,6 +15,7 @@ import pytest
 import torch
 from rl_support import (
     INIT,
+    _tiny,
 )
 
 from mrpp_agents.checkpoint import CheckpointError, record_checksums
@@ -68,3 +69,37 @@ def test_resume_refuses_a_malicious_last_pt_and_runs_nothing(e2e_run, tmp_path) 
     with pytest.raises(CheckpointError, match=r"last.pt: refused — the file holds pickled"):
         finetune(INIT, out, resume=True, progress=False)
     assert not marker.exists()
+
+
+# --------------------------------------------------------------------------- weights that match
+def test_resume_refuses_policy_weights_of_another_dtype(e2e_run, tmp_path) -> None:
+    """Checksums rewritten too: a complex64 weight in ``last.pt``'s ``"policy"`` is named."""
+    out = tmp_path / "ft"
+    shutil.copytree(e2e_run[0], out)
+    state = torch.load(out / "last.pt", weights_only=True)
+    name = next(k for k, v in state["policy"].items() if v.is_floating_point() and v.dim() == 2)
+    state["policy"][name] = state["policy"][name].to(torch.complex64)
+    torch.save(state, out / "last.pt")
+    record_checksums(out, ["last.pt"])
+    with pytest.raises(CheckpointError) as error:
+        finetune(INIT, out, resume=True, progress=False)
+    message = str(error.value)
+    assert "last.pt ['policy']" in message and repr(name) in message, message
+    assert "torch.complex64" in message and "torch.float32" in message
+
+
+def test_finetune_refuses_a_bc_init_with_infinite_logits(tmp_path) -> None:
+    """The BC init's ``best.pt`` (checksums rewritten): −inf on actions 0-7 is refused."""
+    from mrpp_agents.pretrained import pretrained_path
+
+    init = tmp_path / "init"
+    shutil.copytree(pretrained_path(INIT), init)
+    state = torch.load(init / "best.pt", weights_only=True)
+    state["mapper.lin2.bias"][:8] = float("-inf")
+    torch.save(state, init / "best.pt")
+    record_checksums(init, ["best.pt"])
+    with pytest.raises(
+        CheckpointError, match=r"init/best.pt: tensor 'mapper.lin2.bias'.*non-finite"
+    ):
+        finetune(str(init), tmp_path / "ft", _tiny(), progress=False)
+    assert not (tmp_path / "ft" / "config.json").exists()
