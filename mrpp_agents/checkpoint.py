@@ -58,8 +58,9 @@ Security model — every file the package reads, and how
       JSON via :func:`read_json`) are read only from regular files (a FIFO or
       ``/dev/zero`` is refused without blocking or reading) of at most
       :data:`~mrpp_agents.untrusted.JSON_MAX_BYTES` (16 MiB), and parsed with
-      :func:`json.loads` and no object hooks. Data set manifests are parsed the same
-      way (:mod:`mrpp_env.datasets`).
+      :func:`json.loads` and no object hooks. Data set manifests
+      (:mod:`mrpp_env.datasets`) are parsed with :func:`json.loads` and no object hooks
+      too, but not size-capped.
     * Data set shards: :mod:`mrpp_env.datasets.shards`, raw array bytes + a JSON header,
       never pickle.
     * stable-baselines3's ``.zip`` archives (``PPO.load``) unpickle the objects they
