@@ -55,6 +55,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
+from mrpp_agents.augment import augmented
 from mrpp_agents.batching import NODE_FIELDS, TeamBatch, TeamSample, collate_teams
 from mrpp_env.config import EnvConfig
 from mrpp_env.datasets import DatasetReader
@@ -298,6 +299,7 @@ def make_loader(
     cache_shards: int = 4,
     persistent_workers: bool | None = None,
     prefetch_factor: int | None = None,
+    augment: str = "none",
     **kwargs: Any,
 ) -> DataLoader:
     """A ``DataLoader`` of :class:`TeamBatch` es over one split.
@@ -317,6 +319,9 @@ def make_loader(
         cache_shards: per-process LRU size of decoded shards (also the shuffle block).
         persistent_workers: keep workers between epochs (default: when num_workers > 0).
         prefetch_factor: batches prefetched per worker (torch default when None).
+        augment: ``"none"``, or ``"d4"``: each drawn snapshot transformed by a random
+            symmetry of the square, deterministic for ``seed``
+            (:mod:`mrpp_agents.augment`; for training loaders only).
         **kwargs: passed on to ``DataLoader``.
     """
     if isinstance(root, (TeamSnapshotDataset, MultiRootDataset)):
@@ -338,6 +343,7 @@ def make_loader(
         sampler = torch.utils.data.SequentialSampler(dataset)
     else:
         raise ValueError(f"shuffle must be True, False or 'uniform', got {shuffle!r}")
+    dataset, sampler = augmented(dataset, sampler, order, augment)
     if persistent_workers is None:
         persistent_workers = num_workers > 0
     if num_workers > 0 and prefetch_factor is not None:

@@ -13,9 +13,10 @@ from typing import Any
 
 import torch
 
+from mrpp_agents.augment import AUGMENTATIONS, Augment
 from mrpp_agents.nn import PolicyNet
 from mrpp_env.config import EnvConfig
-from mrpp_env.validation import check_bool, check_float, check_int, from_fields
+from mrpp_env.validation import check_bool, check_choice, check_float, check_int, from_fields
 
 __all__ = ["RESUMABLE", "ModelSpec", "TrainConfig"]
 
@@ -31,6 +32,10 @@ class TrainConfig:
     float rounding; ``channels_last`` (CPU BatchNorm's precision drops to ~1e-4) and
     ``amp`` (float16 autocast on CUDA, bfloat16 on CPU) trade precision for speed, so
     they are off by default.
+
+    ``augment="d4"`` trains on the training snapshots each transformed by a random
+    symmetry of the square (rotations by 90° and mirrors; per snapshot and per epoch,
+    seeded; :mod:`mrpp_agents.augment`); validation and test are never augmented.
     """
 
     epochs: int = 100
@@ -45,6 +50,7 @@ class TrainConfig:
     threads: int = 0
     compile: bool = False
     amp: bool = False
+    augment: Augment = "none"
 
     def __post_init__(self) -> None:
         for name in ("epochs", "iterations", "batch_size"):
@@ -56,6 +62,7 @@ class TrainConfig:
         check_int(_OWNER, "threads", self.threads, 0)
         for name in ("channels_last", "compile", "amp"):
             check_bool(_OWNER, name, getattr(self, name))
+        check_choice(_OWNER, "augment", self.augment, AUGMENTATIONS)
         if self.device.startswith("cuda") and not torch.cuda.is_available():
             raise ValueError(f"TrainConfig.device={self.device!r} but CUDA is not available")
 

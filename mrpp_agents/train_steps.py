@@ -164,6 +164,7 @@ def epoch_batches(dataset: TeamSnapshotDataset, cfg: TrainConfig, epoch: int):
         seed=_epoch_seed(cfg, epoch),
         persistent_workers=False,
         pin_memory=cfg.device.startswith("cuda"),
+        augment=cfg.augment,
     )
     return _cycle(loader, cfg.iterations)
 
@@ -182,6 +183,7 @@ class EpochLoader:
             num_workers=cfg.num_workers,
             seed=_epoch_seed(cfg, 0),
             pin_memory=cfg.device.startswith("cuda"),
+            augment=cfg.augment,
         )
 
     def epoch(self, epoch: int):

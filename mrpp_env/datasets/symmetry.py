@@ -60,7 +60,11 @@ a grid placement (lattice offsets such as 2 m are whole multiples of the 0.25 m 
 for lidar hits on the axis rays; :func:`transform_snapshot` reproduces the env's
 convention there (it is what training augmentation uses,
 ``mrpp_agents.augment``), while :func:`transform_observation` moves such a point into the
-neighbouring cell (``tests/mrpp_env/test_symmetry.py`` measures both).
+neighbouring cell (``tests/mrpp_env/test_symmetry.py`` measures both). Which of the two
+border cells a lattice teammate gets is decided by float rounding of the positions even
+in the env itself: recomputing the starts as ``c + (p - c)`` (1e-15 m away) moves 22 of
+526 teammate cells to a neighbouring cell (10 ``complex-grid`` worlds; 4 of 634 on
+``walls-grid``), so :meth:`Symmetry.points` leaves the identity's points untouched.
 """
 
 from __future__ import annotations
@@ -203,6 +207,8 @@ class Symmetry:
 
     def points(self, points: np.ndarray, arena_size: float) -> np.ndarray:
         """(…, 2) float64 world points ``p ↦ c + M (p - c)``, ``c = (W/2, W/2)``."""
+        if self.index == 0:  # exactly: c + (p - c) can differ from p in the last bit
+            return np.array(points, dtype=np.float64, copy=True)
         c = 0.5 * float(arena_size)
         return self.vectors(np.asarray(points, dtype=np.float64) - c) + c
 
@@ -299,12 +305,14 @@ def transform_snapshot(snapshot: Snapshot, g: Symmetry) -> Snapshot:
     """The stored team state of the transformed world: obstacles, starts, positions and
     goals about the arena centre, lidar rays re-indexed, ``visible`` / ``active`` /
     ``distance`` kept, labels and costs permuted. Its :meth:`~Snapshot.observations`
-    are re-assembled by the env's rasteriser (module docstring: they follow the env's
+    are re-assembled by the env's rasteriser; the identity returns ``snapshot`` (module docstring: they follow the env's
     cell-border convention) and its :meth:`~Snapshot.graph` from the mapped positions.
 
     Raises:
         ValueError: the config's ``lidar_rays`` is not a multiple of 4.
     """
+    if g.index == 0:
+        return snapshot
     w = snapshot.config.arena_size
     return replace(
         snapshot,
