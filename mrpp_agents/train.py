@@ -13,6 +13,8 @@ Epochs and data order
     restarts at the first unfinished epoch with exactly the data it would have seen,
     and the same seed gives the same run on CPU (``torch.use_deterministic_algorithms``
     is switched on for CPU runs and restored afterwards), whatever the number of loader workers.
+    ``augment="d4"`` turns each drawn training snapshot by a random symmetry of the
+    square, seeded with the order (:mod:`mrpp_agents.augment`); val and test never are.
 Accuracy
     Correct predictions / all live robots of a split (DESIGN.md §7), network in eval
     mode.

@@ -213,7 +213,7 @@ def train_epoch(
         data: a data set folder; a sequence of folders, whose training splits are
             trained on together, uniformly over all their snapshots
             (:class:`~mrpp_agents.data.MultiRootDataset`); or such a dataset object.
-        cfg: ``iterations``, ``batch_size``, ``seed``, ``num_workers``.
+        cfg: ``iterations``, ``batch_size``, ``seed``, ``num_workers``, ``augment``.
         epoch: the epoch number (the data order).
         device: where the batches go (the network's device).
         bar: optional tqdm bar, advanced once per step.
