@@ -3,14 +3,17 @@ tables against the geometry, and, on generated worlds, that transforming a store
 state gives the state of the transformed world (observations, graph, expert labels and
 costs).
 
-Measured exactness (these tests, 3 worlds × 8 elements × 15 robots): the snapshot
-transform equals the transformed world bit for bit on every observation key, lidar,
-costs and labels (0 mismatches; no robot excluded as a tie: the runner-up was always
-more than 1e-6 m behind); bearings agree to 1 float32 ulp. The pure array transform of
-the observations differs only by one-cell shifts of points on a cell border: on grid
-placement every teammate (lattice offsets are whole multiples of the 0.25 m cell, so
-6 of the 8 elements move all of channel 1 by a cell) and ~0.5 % of the obstacle cells
-(hits on the axis rays, whose ``sin``/``cos`` is 0 or ±1e-16).
+Measured exactness (40 worlds of complex-grid, simple-grid, walls-grid and walls-random
+× 8 elements, 4800 robot observations; these tests run 3 of those kinds of world): the
+snapshot transform equals the transformed world bit for bit on every observation key,
+lidar, visibility, costs and labels (0 mismatches; 0 robots excluded as ties: the
+runner-up was always more than 1e-6 m behind); bearings agree within 2.4e-7 rad (1
+float32 ulp). The pure array transform of the observations differs only by one-cell
+shifts of points on a cell border: on grid placement ~70 % of the teammate cells of
+channel 1 (lattice offsets are whole multiples of the 0.25 m cell; the identity and
+``flip_diag`` negate no axis and move none) and 0.04-0.24 % of the obstacle cells of
+channel 0 (hits on the axis rays, whose ``sin``/``cos`` is 0 or ±1e-16); the goal
+channel, lidar, goal and neighbour arrays are exact.
 """
 
 from __future__ import annotations
@@ -243,7 +246,7 @@ def test_observation_arrays_transform_exactly_up_to_points_on_cell_borders(world
                 assert _shifted_by_one_cell(a, b), (g.name, k, channel)
         marked += int((want.local_map[:, 0] > 0).sum())
         shifted += int((got.local_map[:, 0] != want.local_map[:, 0]).sum())
-    assert shifted <= 0.02 * marked  # hits on the 4 axis rays only (~0.5 % measured)
+    assert shifted <= 0.02 * marked  # hits on the axis rays (0.04-0.24 % measured)
     one = {key: getattr(obs, key)[0] for key in OBSERVATION_KEYS}  # one robot's dict
     g = by_name("rot90")
     np.testing.assert_array_equal(
