@@ -47,8 +47,8 @@ Choices (and why)
 
 Files of ``OUT``: ``config.json`` (model, ``training.dagger`` = the
 :class:`DaggerConfig`, ``training.init``, the data set), ``best.pt`` / ``last.pt``
-(``last.pt``: network, optimizer, torch RNG and every row after the last finished
-round), ``rounds.csv`` / ``progress.json`` (one row per round), ``tb/`` (TensorBoard
+(``last.pt``: network, optimizer, torch RNG, every row after the last finished
+round and each finished round folder's manifest SHA-256), ``rounds.csv`` / ``progress.json`` (one row per round), ``tb/`` (TensorBoard
 curves ``dagger/*`` when tensorboard is installed), ``data/round-*``. ``OUT`` is a
 run directory like a BC run's: ``mrpp evaluate --policy OUT`` loads ``best.pt``.
 
@@ -56,7 +56,9 @@ Resume (``resume=True``): a round is the unit; a killed run continues after its 
 finished round (the interrupted round's collected shards are kept when valid and the
 rest re-collected with the same worlds and weights, then trained with the same data
 order), so a resumed run equals an uninterrupted one. Only :data:`RESUMABLE` settings
-may change.
+may change. Every finished round's folder is verified against the run first (seed, round,
+run config hash, collecting weights, manifest and shard SHA-256:
+:mod:`mrpp_agents.dagger.provenance`); a folder of another run is refused, naming it.
 """
 
 from mrpp_agents.dagger.collect import DAGGER_STREAM, SOURCE, ExpertMixture, collect_round

@@ -32,7 +32,8 @@ Storage
     consecutive episodes; world ids are the episode numbers ``e``. The manifest records
     the plan — data set name, source, seed, env config — and ``"dagger"``: the round,
     episodes, beta, safety, stream, the init run, the SHA-256 of the collecting
-    policy's weights (:func:`state_sha256`) and the parent expert data set. A rerun
+    policy's weights (:func:`state_sha256`), the run's config hash (``run_sha256``,
+    :func:`mrpp_agents.dagger.provenance.run_sha256`) and the parent expert data set. A rerun
     keeps every valid shard written with the same plan and regenerates the others, so a
     round killed mid-collection resumes; a folder holding another plan is refused
     (:func:`mrpp_env.datasets.generate.open_dataset_folder`).

@@ -18,6 +18,7 @@ from tqdm.auto import tqdm
 from mrpp_agents.checkpoint import BEST_FILE, LAST_FILE, load_network, load_state
 from mrpp_agents.dagger.collect import collect_round, round_plan, state_sha256
 from mrpp_agents.dagger.config import RESUMABLE, DaggerConfig
+from mrpp_agents.dagger.provenance import round_records, run_sha256, verify_round
 from mrpp_agents.data import MultiRootDataset, make_loader
 from mrpp_agents.eval_worlds import validation_score
 from mrpp_agents.evaluate import evaluate as closed_loop
@@ -210,6 +211,7 @@ class _Loop:
         self.rows: list[dict[str, Any]] = []
         self.best: dict[str, Any] | None = None
         self.done = 0
+        self.betas = cfg.betas()
         if resumed is None:
             self.init = init
             run.start(now, self._state())
@@ -229,11 +231,11 @@ class _Loop:
                     f"{run.config_path}: rounds={cfg.rounds}, but {self.done} rounds are "
                     "already done; give a total of at least that many"
                 )
+            self._check_rounds(last.get("round_files"))
             training = {**stored["training"], "dagger": cfg.to_json()}
             run.record_resume(
                 {**stored, **now, "training": training}, {"round": self.done}, changed
             )
-        self.betas = cfg.betas()
         self.writer = tensorboard_writer(run)
         self._write_views(finished=False)
 
@@ -248,7 +250,41 @@ class _Loop:
             "rows": self.rows,
             "best": self.best,
             "torch_rng": torch.get_rng_state(),
+            "round_files": round_records([round_folder(self.run, k) for k in self._finished()]),
         }
+
+    def _finished(self) -> range:
+        return range(1, self.done + 1)
+
+    def _check_rounds(self, records: list[dict[str, str]] | None) -> None:
+        """Verify every finished round's folder against this run
+        (:func:`~mrpp_agents.dagger.provenance.verify_round`; ``records``: ``last.pt``'s
+        ``"round_files"``, ``None`` in an older ``last.pt``)."""
+        for k in self._finished():
+            record = records[k - 1] if records is not None and len(records) >= k else None
+            verify_round(round_folder(self.run, k), self._plan(k, None), record)
+
+    def _plan(self, k: int, policy_sha256: str | None) -> dict[str, Any]:
+        """Round ``k``'s manifest fields (collected by weights ``policy_sha256``;
+        ``None``: the plan without that field, for :meth:`_check_rounds`)."""
+        data = data_record(self.data)
+        provenance = {
+            "init": self.init,
+            "run_sha256": run_sha256(self.net.config(), self.init, data, self.cfg),
+            "parent": {key: v for key, v in data.items() if key != "root"},
+        }
+        if policy_sha256 is not None:
+            provenance["policy_sha256"] = policy_sha256
+        return round_plan(
+            self.env_config,
+            self.dataset,
+            self.cfg.seed,
+            k,
+            self.cfg.episodes_per_round,
+            self.betas[k - 1],
+            self.cfg.safety,
+            provenance,
+        )
 
     def _write_views(self, finished: bool) -> None:
         """``rounds.csv`` and ``progress.json``, rewritten from the rows of ``last.pt``."""
@@ -332,20 +368,7 @@ class _Loop:
         cfg = self.cfg
         started = time.perf_counter()
         # ------------------------------------------------------------ 1. collect
-        plan = round_plan(
-            self.env_config,
-            self.dataset,
-            cfg.seed,
-            k,
-            cfg.episodes_per_round,
-            self.betas[k - 1],
-            cfg.safety,
-            {
-                "init": self.init,
-                "policy_sha256": state_sha256(self.net.state_dict()),
-                "parent": {key: v for key, v in data_record(self.data).items() if key != "root"},
-            },
-        )
+        plan = self._plan(k, state_sha256(self.net.state_dict()))
         collected = collect_round(
             self.net, round_folder(self.run, k), plan, self.env_config, self.progress
         )

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -151,6 +152,49 @@ def test_resume_refuses_settings_it_cannot_honour(setup, tmp_path) -> None:
         dagger(bc, data, tmp_path / "run", {"beta": "0.5"}, resume=True, progress=False)
     with pytest.raises(ValueError, match="already holds|exists|resume"):
         dagger(bc, data, tmp_path / "run", TINY, progress=False)
+
+
+def test_resume_refuses_a_round_folder_that_is_not_this_runs(setup, tmp_path) -> None:
+    """Provenance: a finished round's folder is verified against the run on resume
+    (seed, round, run config hash, collecting weights, manifest and shard SHA-256)."""
+    data, bc = setup
+    one = DaggerConfig(**{**TINY.to_json(), "rounds": 1})
+    run, other = tmp_path / "run", tmp_path / "other"
+    dagger(bc, data, run, one, progress=False)
+    dagger(bc, data, other, DaggerConfig(**{**one.to_json(), "seed": 1}), progress=False)
+    mine = round_folder(run, 1)
+    shutil.move(mine, tmp_path / "mine")
+    shutil.copytree(round_folder(other, 1), mine)  # a valid round folder of seed 1's run
+    with pytest.raises(
+        ResumeError, match=r"round-001/manifest.json: seed 1, but this run's seed is 0"
+    ):
+        dagger(bc, data, run, {"rounds": 2}, resume=True, progress=False)
+    shutil.rmtree(mine)
+    shutil.copytree(tmp_path / "mine", mine)
+    manifest = mine / "manifest.json"
+    original = manifest.read_text()
+    # the collecting weights of another policy
+    edited = json.loads(original)
+    edited["dagger"]["policy_sha256"] = "0" * 64
+    manifest.write_text(json.dumps(edited))
+    with pytest.raises(ResumeError, match=r"round-001/manifest.json: dagger.policy_sha256 '0000"):
+        dagger(bc, data, run, {"rounds": 2}, resume=True, progress=False)
+    # every plan field kept, but not the manifest this run wrote
+    edited = json.loads(original)
+    edited["label_histogram"] = [0] * len(edited["label_histogram"])
+    manifest.write_text(json.dumps(edited))
+    with pytest.raises(ResumeError, match=r"round-001/manifest.json: SHA-256 .* last.pt"):
+        dagger(bc, data, run, {"rounds": 2}, resume=True, progress=False)
+    # a shard that is not the one its manifest lists
+    manifest.write_text(original)
+    shard = mine / "train-00000.shard"
+    shard.write_bytes((round_folder(other, 1) / "train-00000.shard").read_bytes())
+    with pytest.raises(ResumeError, match=r"train-00000.shard: SHA-256 differs from"):
+        dagger(bc, data, run, {"rounds": 2}, resume=True, progress=False)
+    shutil.rmtree(mine)
+    shutil.copytree(tmp_path / "mine", mine)
+    result = dagger(bc, data, run, {"rounds": 2}, resume=True, progress=False)
+    assert result["rounds"] == 2
 
 
 def test_collection_worlds_are_never_evaluation_or_data_set_worlds(setup, tmp_path) -> None:
