@@ -26,8 +26,9 @@ are :mod:`mrpp_agents.cli_runs`' (``TRAIN_FLAGS``, ``FINETUNE_FLAGS`` and
 
 Exit status: 0 success, 2 bad input (one line ``mrpp: error: ...`` naming the option and
 the value), 1 a missing optional dependency (one line naming the pip extra) or a real
-failure; ``bench`` exits 1 when a cell's record has status "failed" (a missed speed
-target is not a failure).
+failure; ``bench`` exits 1 when a planned cell failed in this run or its record has
+status "failed" (a missed speed target is not a failure), and 2 when another ``mrpp
+bench`` holds the ``--out`` folder (:mod:`mrpp_agents.bench.lock`).
 """
 
 from __future__ import annotations
@@ -184,7 +185,13 @@ def _build_bench(parser: argparse.ArgumentParser, options: Options) -> Handler:
         # summary are about the cells this run planned
         planned = set(results.get("run", {}).get("keys", ()))
         cells = [c for c in results["cells"] if not planned or c["key"] in planned]
+        # a cell that failed in this run counts even if the folder holds another record
+        # of it now
         failed = [c["key"] for c in cells if c.get("status") == "failed"]
+        failed += [k for k in results.get("run", {}).get("failed", ()) if k not in failed]
+        # a planned cell whose record does not prove itself is in "unreadable", not "cells"
+        listed = {c["key"] for c in results["cells"]}
+        failed += sorted(k for k in planned - listed if k not in failed)
         missed = [c["key"] for c in cells if c.get("target_met") is False]
         out = kwargs.get("out") or Path("bench") / results.get("preset", "smoke")
         print(

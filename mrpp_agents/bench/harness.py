@@ -9,7 +9,13 @@ Layout of ``--out`` (default ``bench/<preset>``)::
     results.json             every record in the folder, the preset, environment, versions
     tables.md, *.png         :mod:`mrpp_agents.bench.report`
 
-A cell whose record says "ok" is skipped on the next run (resume); a failed cell (its
+One writer per folder: a run holds ``OUT/.lock`` (:mod:`.lock`), and a second run on
+the same ``--out`` fails up front, naming the holder.
+
+A cell whose record says "ok" is skipped on the next run (resume) — provided the record
+proves itself (:mod:`mrpp_agents.bench.records.checks`: its values have their kind's
+types and ranges, and agree with its run's files); one that does not is rerun. A failed
+cell (its
 error, and the last lines of its traceback or command output, are recorded) is retried
 on the next run and never stops the others. Stages run in order because they depend on
 each other (Table II evaluates Table I's runs, Table III's closed-loop cells its own
@@ -33,6 +39,7 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
+from mrpp_agents.bench.lock import bench_lock
 from mrpp_agents.bench.presets import PRESETS, Preset
 from mrpp_agents.bench.records import (
     RECORD_KINDS,
@@ -42,6 +49,7 @@ from mrpp_agents.bench.records import (
     read_record,
 )
 from mrpp_agents.bench.records.base import error_line, tail_lines, traceback_tail
+from mrpp_agents.bench.records.checks import seal
 from mrpp_agents.bench.results import BenchResults, folder_records
 
 TABLES: tuple[str, ...] = ("table1", "table2", "table3", "speed")
@@ -64,11 +72,12 @@ def plan(preset: Preset, only: Iterable[str] = TABLES) -> list[list[CellRecord]]
 
 
 def run_cell(cell: CellRecord, preset_name: str, out: str) -> CellRecord:
-    """Run one cell in this process and return its record (never raises)."""
+    """Run one cell in this process and return its record (never raises); a finished
+    record is sealed with its run files' SHA-256 (:func:`~.records.checks.seal`)."""
     ctx = RunContext(PRESETS[preset_name], Path(out))
     started = time.perf_counter()
     try:
-        record = cell.run(ctx)
+        record = seal(cell.run(ctx), ctx)
     except Exception as error:  # a failed cell is recorded, the sweep goes on
         tail = getattr(error, "log_tail", None) or traceback_tail(error)
         record = cell.failure(error_line(error), tail)
@@ -192,12 +201,13 @@ def run_bench(
     (``"cells"``: each a record's JSON with ``"key"`` and ``"status"``), not only this
     run's; ``"run"`` lists this run's ``only`` and planned ``keys``. A cell's status is
     ``"failed"`` only when it could not run: a missed speed target is ``"ok"`` with
-    ``"target_met": false``.
+    ``"target_met": false``; ``"run"["failed"]`` lists the cells that failed in this run
+    (even if another record of the same key is in the folder now).
+
+    Raises:
+        BenchLockedError: another run holds ``out`` (:mod:`mrpp_agents.bench.lock`).
+        ValueError: ``out`` holds another preset's run; a bad preset or backend.
     """
-    from tqdm.auto import tqdm
-
-    from mrpp_agents.bench.report import write_report
-
     if preset not in PRESETS:
         raise ValueError(f"preset must be one of {sorted(PRESETS)}, got {preset!r}")
     if backend not in ("local", "ray"):
@@ -205,16 +215,36 @@ def run_bench(
     only = tuple(only)
     stages = plan(PRESETS[preset], only)
     root = Path(out or Path("bench") / preset)
-    _check_folder(root, preset)
-    root.mkdir(parents=True, exist_ok=True)
+    with bench_lock(root):
+        return _run_locked(PRESETS[preset], stages, only, root, backend, workers, ray_address,
+                           progress)  # fmt: skip
+
+
+def _run_locked(
+    preset: Preset,
+    stages: list[list[CellRecord]],
+    only: tuple[str, ...],
+    root: Path,
+    backend: str,
+    workers: int,
+    ray_address: str | None,
+    progress: bool,
+) -> dict[str, Any]:
+    """:func:`run_bench` once ``root``'s lock is held."""
+    from tqdm.auto import tqdm
+
+    from mrpp_agents.bench.report import write_report
+
+    _check_folder(root, preset.name)
     total = sum(len(s) for s in stages)
-    bar = tqdm(total=total, desc=f"bench {preset}", unit="cell", disable=not progress)
+    bar = tqdm(total=total, desc=f"bench {preset.name}", unit="cell", disable=not progress)
+    failed = []
     for stage in stages:
         todo = []
         for cell in stage:
             path = root / "cells" / f"{cell.key}.json"
             try:
-                done = path.is_file() and read_record(path).ok
+                done = path.is_file() and read_record(path, root, preset).ok
             except RecordError as error:
                 bar.write(f"cell {cell.key}: rerun, {error}")
                 done = False
@@ -222,20 +252,22 @@ def run_bench(
                 bar.update(1)
             else:
                 todo.append(cell)
-        for record in _execute(todo, preset, root, backend, workers, ray_address):
+        for record in _execute(todo, preset.name, root, backend, workers, ray_address):
             _save_record(root, record)
             bar.update(1)
             if record.failed:
+                failed.append(record.key)
                 bar.write(f"cell {record.key} failed: {record.error}")
     bar.close()
-    records, unreadable = folder_records(root)
+    records, unreadable = folder_records(root, preset)
     results = BenchResults(
-        preset=PRESETS[preset],
+        preset=preset,
         environment=tuple(environment().items()),
         records=records,
         unreadable=unreadable,
         only=only,
         planned=tuple(c.key for s in stages for c in s),
+        failed=tuple(failed),
     )
     payload = results.to_json()
     (root / "results.json").write_text(json.dumps(payload, indent=1) + "\n")

@@ -3,7 +3,7 @@
 ``results.json`` (format 2)::
 
     {"format": 2, "preset": name, "preset_config": Preset.to_json(), "seeds": [...],
-     "environment": {...}, "run": {"only": [...], "keys": [...]},
+     "environment": {...}, "run": {"only": [...], "keys": [...], "failed": [...]},
      "cells": [record.to_json(), ...], "unreadable": ["path: why", ...]}
 
 :meth:`BenchResults.from_json` also reads the format written before records were typed
@@ -45,6 +45,7 @@ class BenchResults:
         records: the cells' records, in plan order (unknown ones last, by key).
         unreadable: ``"where: why"`` for each record that could not be read.
         only, planned: the last run's ``--only`` tables and planned cell keys.
+        failed: the cells that failed in the last run (whatever the folder holds now).
         preset_name: the preset's name as recorded (also when ``preset`` is ``None``).
     """
 
@@ -55,6 +56,7 @@ class BenchResults:
     only: tuple[str, ...] = ()
     planned: tuple[str, ...] = ()
     preset_name: str | None = None
+    failed: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.preset_name is None and self.preset is not None:
@@ -75,7 +77,11 @@ class BenchResults:
             "preset_config": None if self.preset is None else self.preset.to_json(),
             "seeds": None if self.preset is None else list(self.preset.seeds),
             "environment": self.env,
-            "run": {"only": list(self.only), "keys": list(self.planned)},
+            "run": {
+                "only": list(self.only),
+                "keys": list(self.planned),
+                "failed": list(self.failed),
+            },
             "cells": [r.to_json() for r in self.records],
             "unreadable": list(self.unreadable),
         }
@@ -113,6 +119,7 @@ class BenchResults:
             only=tuple(run.get("only", ())),
             planned=tuple(run.get("keys", ())),
             preset_name=None if name is None else str(name),
+            failed=tuple(run.get("failed", ())),
         )
 
     @classmethod
@@ -137,12 +144,16 @@ def order_records(records: tuple[CellRecord, ...], preset: Preset | None) -> tup
     )
 
 
-def folder_records(root: str | os.PathLike) -> tuple[tuple[CellRecord, ...], tuple[str, ...]]:
-    """Every record under ``root/cells`` and ``"path: why"`` for those unreadable."""
+def folder_records(
+    root: str | os.PathLike, preset: Preset | None = None
+) -> tuple[tuple[CellRecord, ...], tuple[str, ...]]:
+    """Every record under ``root/cells`` that proves itself against its run's files
+    (:func:`~mrpp_agents.bench.records.read_record` with ``root`` and ``preset``), and
+    ``"path: why"`` for each one that does not (unreadable, bad values, disagreeing)."""
     records, unreadable = [], []
     for path in sorted((Path(root) / "cells").rglob("*.json")):
         try:
-            records.append(read_record(path))
+            records.append(read_record(path, root, preset))
         except RecordError as error:
             unreadable.append(str(error))
     return tuple(records), tuple(unreadable)

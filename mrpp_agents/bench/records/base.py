@@ -27,6 +27,12 @@ Status: a planned cell is ``"pending"``; a run cell is ``"ok"`` or ``"failed"`` 
 ``error`` is the exception's last line, ``log_tail`` the last lines of the command's
 output or of the traceback). A speed target that was missed is *not* a failure.
 
+Provenance (:mod:`.checks`): a finished record holds ``sources`` (the SHA-256 of each
+run file it summarises, relative to the bench folder) and ``preset_sha256`` (the preset
+it ran with); every record read is checked against its kind's :attr:`~CellRecord.results`
+rules, and one read from a bench folder against its run's files
+(:meth:`~CellRecord.from_sources`), so a record that disagrees with them is refused.
+
 Records written before records were typed (no ``"kind"`` key, ``"traceback"`` instead
 of ``"log_tail"``, raw speed ``"figures"``) are read by :func:`upgrade_legacy_record`,
 so old bench folders resume.
@@ -58,6 +64,9 @@ REPORT_SECTIONS: tuple[str, ...] = ("data", "accuracy", "rollout", "compare", "s
 
 RECORD_KINDS: dict[str, type[CellRecord]] = {}
 """``kind`` → record class; filled by defining a subclass."""
+
+RECORD_LIMIT = 64 << 20
+"""A cell record file larger than this many bytes is refused unread."""
 
 R = TypeVar("R", bound="CellRecord")
 
@@ -104,9 +113,10 @@ class RunContext:
         return self.root / "cells" / f"{key}.json"
 
     def load(self, key: str) -> CellRecord | None:
-        """The record of ``key`` in the folder, ``None`` if absent."""
+        """The record of ``key`` in the folder, ``None`` if absent (checked against its
+        run's files, :func:`read_record`)."""
         path = self.record_path(key)
-        return read_record(path) if path.is_file() else None
+        return read_record(path, self.root, self.preset) if path.is_file() else None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -120,6 +130,9 @@ class CellRecord:
         log_tail: the last lines of a failed cell's traceback or command output, or of a
             subprocess cell's output when it succeeded.
         seconds: wall time of the run.
+        preset_sha256: SHA-256 of the preset's settings the cell ran with.
+        sources: ``(path relative to the bench folder, SHA-256)`` of each run file the
+            record summarises (:meth:`source_files`), filled when it finished.
     """
 
     kind: ClassVar[str] = ""
@@ -127,12 +140,16 @@ class CellRecord:
     """Cells run in stages, lowest first (later stages read earlier results)."""
     report_as: ClassVar[str] = ""
     """One of :data:`REPORT_SECTIONS`: which report sections read this kind."""
+    results: ClassVar[dict[str, Any]] = {}
+    """Result field → :class:`~.checks.Rule`: what an ``"ok"`` record's field holds."""
 
     table: str
     status: str = "pending"
     error: str | None = None
     log_tail: tuple[str, ...] = ()
     seconds: float | None = None
+    preset_sha256: str | None = None
+    sources: tuple[tuple[str, str], ...] = ()
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -173,6 +190,16 @@ class CellRecord:
         """Run this cell; returns its ``"ok"`` record (via :meth:`finished`) or raises."""
         raise NotImplementedError
 
+    def source_files(self, ctx: RunContext) -> list[Path]:
+        """The run files this (finished) record summarises (none by default)."""
+        return []
+
+    def from_sources(self, root: Path) -> dict[str, tuple[Any, str]]:
+        """``{field: (value, file)}``: this record's numbers as its run files under
+        ``root`` say them (:func:`~.checks.read_sources`; files that are absent give
+        nothing). A summary field's value is ``{metric: value}``."""
+        return {}
+
     def finished(self: R, **results: Any) -> R:
         """This cell with status ``"ok"`` and ``results`` (result fields)."""
         return dataclasses.replace(self, status="ok", error=None, **results)
@@ -207,7 +234,7 @@ class CellRecord:
         kwargs = {}
         for name in names & set(data):
             value = data[name]
-            decode = cls._decoders.get(name)
+            decode = _decode_sources if name == "sources" else cls._decoders.get(name)
             if decode is not None and value is not None:
                 value = decode(value)
             elif isinstance(value, list):
@@ -217,6 +244,14 @@ class CellRecord:
             return cls(**kwargs)
         except TypeError as error:  # a missing identifying field
             raise RecordError(f"{cls.__name__} record: {error}") from error
+
+
+def _decode_sources(value: Any) -> tuple[tuple[str, str], ...]:
+    if not isinstance(value, list) or not all(
+        isinstance(p, list) and len(p) == 2 and all(isinstance(x, str) for x in p) for p in value
+    ):
+        raise RecordError(f"sources must be a list of [path, sha256] pairs, got {value!r}")
+    return tuple((p, h) for p, h in value)
 
 
 def _encode(value: Any) -> Any:
@@ -237,9 +272,12 @@ def record_from_json(data: Any) -> CellRecord:
     kind = data["kind"]
     if kind not in RECORD_KINDS:
         raise RecordError(f"record kind must be one of {sorted(RECORD_KINDS)}, got {kind!r}")
+    from mrpp_agents.bench.records.checks import check_values
+
     record = RECORD_KINDS[kind]._from_fields(data)
     if "key" in data and data["key"] != record.key:
         raise RecordError(f"record key {data['key']!r} does not match its fields ({record.key!r})")
+    check_values(record, f"record {record.key!r}")
     return record
 
 
@@ -271,10 +309,22 @@ def upgrade_legacy_record(data: dict[str, Any]) -> dict[str, Any]:
     return d
 
 
-def read_record(path: str | Path) -> CellRecord:
-    """The record stored at ``path`` (:class:`RecordError` naming the file if unreadable)."""
+def read_record(
+    path: str | Path, root: str | Path | None = None, preset: Preset | None = None
+) -> CellRecord:
+    """The record stored at ``path`` (:class:`RecordError` naming the file if unreadable
+    or if its values break its kind's rules). With ``root`` (the bench folder holding it)
+    it must also be bound to its run there (:func:`~.checks.check_sources`; ``preset``:
+    the running preset, whose hash the record must carry)."""
+    from mrpp_agents.bench.records.checks import check_sources
+
     path = Path(path)
     try:
-        return record_from_json(json.loads(path.read_text(encoding="utf-8")))
+        if path.stat().st_size > RECORD_LIMIT:
+            raise RecordError(f"{path.stat().st_size} bytes, over {RECORD_LIMIT}")
+        record = record_from_json(json.loads(path.read_text(encoding="utf-8")))
     except (OSError, ValueError, KeyError, TypeError) as error:
         raise RecordError(f"{path}: unreadable cell record ({error_line(error)})") from error
+    if root is not None:
+        check_sources(record, path, Path(root), preset)
+    return record

@@ -29,8 +29,10 @@ table3      end-to-end presets: every variant − ``none`` (the variant without 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, ClassVar
 
+from mrpp_agents.bench.records import checks
 from mrpp_agents.bench.records.base import CellRecord, RecordError, RunContext
 from mrpp_agents.bench.records.rollout import DAGGER, FIXED_POLICIES, NO_EDGES, RolloutRecord
 from mrpp_agents.bench.records.rule import RuleRecord
@@ -86,12 +88,18 @@ class CompareRecord(CellRecord):
     side, open loop) and ``maps`` (closed loop).
 
     In the report: the ``compare`` section (its row is the pair, its column the table).
+    Bound to (:mod:`.checks`): the SHA-256 of both sides' prediction or episode files.
     """
 
     kind: ClassVar[str] = "compare"
     stage: ClassVar[int] = 5
     report_as: ClassVar[str] = "compare"
     _decoders: ClassVar[dict] = {"diff": Summary.from_json}
+    results: ClassVar[dict] = {
+        "diff": checks.summary(difference=True),
+        "seeds": checks.integers(required=False),
+        "maps": checks.count(required=False),
+    }
 
     table: str
     where: str
@@ -239,6 +247,13 @@ class CompareRecord(CellRecord):
         if rec is None or not rec.ok or not path.is_file():
             raise RuntimeError(f"no finished closed-loop run of {name!r} on {self.where}")
         return path
+
+    def source_files(self, ctx: RunContext) -> list[Path]:
+        """Both sides' prediction files (open loop) or episode files (closed loop)."""
+        if self.open_loop:
+            return [f for s in (self.baseline, self.candidate)
+                    for f in self._open_loop_files(ctx, s)[0]]  # fmt: skip
+        return [self._episodes_file(ctx, s) for s in (self.baseline, self.candidate)]
 
     def run(self, ctx: RunContext) -> CompareRecord:
         from mrpp_agents.bench import paired

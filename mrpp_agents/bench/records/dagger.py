@@ -16,8 +16,10 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, ClassVar
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, ClassVar
 
+from mrpp_agents.bench.records import checks
 from mrpp_agents.bench.records.base import CellRecord, RunContext
 
 if TYPE_CHECKING:
@@ -31,12 +33,20 @@ class DaggerRecord(CellRecord):
 
     Key: ``dagger/{map_type}/{model}/h{hops}``. Results: ``run_dir`` (relative to the
     bench folder), ``init_run``, ``best_round``, ``init_val_success_rate`` and
-    ``best_val_success_rate`` (closed-loop validation, the rounds' own worlds).
+    ``best_val_success_rate`` (closed-loop validation, the rounds' own worlds). Bound to
+    (:mod:`.checks`): the run's ``progress.json`` (those three numbers) and ``best.pt``.
     """
 
     kind: ClassVar[str] = "dagger"
     stage: ClassVar[int] = 3
     report_as: ClassVar[str] = "data"
+    results: ClassVar[dict] = {
+        "run_dir": checks.text(),
+        "init_run": checks.text(),
+        "best_round": checks.count(),
+        "init_val_success_rate": checks.unit(),
+        "best_val_success_rate": checks.unit(),
+    }
 
     table: str = "table2"
     map_type: str
@@ -76,6 +86,28 @@ class DaggerRecord(CellRecord):
 
         return RolloutRecord(table="table2", map_type=self.map_type, model=self.model,
                              hops=self.hops, dataset=self.dataset)  # fmt: skip
+
+    def source_files(self, ctx: RunContext) -> list[Path]:
+        from mrpp_agents.checkpoint import BEST_FILE
+        from mrpp_agents.dagger import PROGRESS_FILE
+
+        if self.run_dir is None:
+            return []
+        return [ctx.root / self.run_dir / PROGRESS_FILE, ctx.root / self.run_dir / BEST_FILE]
+
+    def from_sources(self, root: Path) -> dict[str, tuple[Any, str]]:
+        from mrpp_agents.dagger import PROGRESS_FILE
+
+        def progress(path: Path) -> dict[str, Any]:
+            data = checks.json_file(path)
+            return {
+                "best_round": data["best"]["round"],
+                "init_val_success_rate": data["rows"][0]["val_success_rate"],
+                "best_val_success_rate": data["best"]["val_success_rate"],
+            }
+
+        files = [] if self.run_dir is None else [(f"{self.run_dir}/{PROGRESS_FILE}", progress)]
+        return checks.read_sources(root, files)
 
     def run(self, ctx: RunContext) -> DaggerRecord:
         from mrpp_agents.dagger import dagger

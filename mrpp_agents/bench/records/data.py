@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
+from mrpp_agents.bench.records import checks
 from mrpp_agents.bench.records.base import CellRecord, RecordError, RunContext
 from mrpp_agents.bench.records.summary import Summary
 
@@ -29,6 +31,15 @@ class Ceiling:
 
     def get(self, condition: str) -> Summary | None:
         return next((s for c, s in self.agreement if c == condition), None)
+
+    def problem(self) -> str | None:
+        """The first value that breaks :mod:`.checks`' summary rules, or ``None``."""
+        for condition, s in self.agreement:
+            problem = checks.summary_problem(s)
+            if problem:
+                return f"agreement.{condition}.{problem}"
+        problem = checks.summary_problem(self.headroom, difference=True)
+        return None if problem is None else f"headroom.{problem}"
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -58,12 +69,18 @@ class DataRecord(CellRecord):
     information ceiling on ``preset.ceiling_labels`` test robots.
 
     Results: ``snapshots`` generated, stored ``bytes_per_snapshot`` and ``ceiling``.
+    Bound to (:mod:`.checks`): the data set's ``manifest.json`` (``snapshots``).
     """
 
     kind: ClassVar[str] = "data"
     stage: ClassVar[int] = 0
     report_as: ClassVar[str] = "data"
     _decoders: ClassVar[dict] = {"ceiling": Ceiling.from_json}
+    results: ClassVar[dict] = {
+        "snapshots": checks.count(),
+        "bytes_per_snapshot": checks.number(low=0.0),
+        "ceiling": checks.Rule(lambda c: c.problem(), required=False),
+    }
 
     table: str = "data"
     dataset: str
@@ -84,6 +101,17 @@ class DataRecord(CellRecord):
         training = [*TrainRecord.plan(preset, only), *EncoderRecord.plan(preset, only)]
         needed = sorted({c.dataset for c in training})
         return [cls(dataset=ds) for ds in needed]
+
+    def _manifest(self) -> str:
+        return f"data/{self.dataset}/manifest.json"
+
+    def source_files(self, ctx: RunContext) -> list[Path]:
+        return [ctx.root / self._manifest()]
+
+    def from_sources(self, root: Path) -> dict[str, tuple[Any, str]]:
+        return checks.read_sources(
+            root, [(self._manifest(), lambda p: {"snapshots": checks.json_file(p)["snapshots"]})]
+        )
 
     def run(self, ctx: RunContext) -> DataRecord:
         from mrpp_env.datasets import generate_dataset

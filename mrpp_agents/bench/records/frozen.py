@@ -21,6 +21,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar
 
+from mrpp_agents.bench.records import checks
 from mrpp_agents.bench.records.base import RecordError, RunContext
 from mrpp_agents.bench.records.train import TrainRecord, score_predictions, score_run
 
@@ -42,6 +43,7 @@ class EncoderRecord(TrainRecord):
 
     kind: ClassVar[str] = "encoder"
     stage: ClassVar[int] = 1
+    results: ClassVar[dict] = {**TrainRecord.results, "cache_dir": checks.text()}
 
     model: str = "cnn"
     hops: int = 0

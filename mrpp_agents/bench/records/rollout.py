@@ -7,8 +7,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
+from mrpp_agents.bench.records import checks
 from mrpp_agents.bench.records.base import CellRecord, RecordError, RunContext
 from mrpp_agents.bench.records.summary import Estimate, Summary
 from mrpp_agents.bench.records.train import TrainRecord
@@ -43,12 +44,19 @@ class RolloutRecord(CellRecord):
     folder); the per-map records go to ``runs/<key>/episodes.npz`` for comparison cells.
 
     In the report: the ``rollout`` sections, row :attr:`row`, hops column :attr:`column`.
+    Bound to (:mod:`.checks`): ``runs/<key>/episodes.npz`` (``summary`` values and
+    ``maps``, recomputed from the per-map records).
     """
 
     kind: ClassVar[str] = "rollout"
     stage: ClassVar[int] = 4
     report_as: ClassVar[str] = "rollout"
     _decoders: ClassVar[dict] = {"summary": Summary.from_json}
+    results: ClassVar[dict] = {
+        "summary": checks.summary(),
+        "maps": checks.count(),
+        "run_dir": checks.text(required=False),
+    }
 
     map_type: str
     model: str
@@ -198,6 +206,22 @@ class RolloutRecord(CellRecord):
         from mrpp_env.datasets import dataset_config
 
         return dataset_config(EVAL_WORLDS[self.map_type], preset.env)
+
+    def _episodes(self) -> str:
+        from mrpp_agents.bench.paired import EPISODES_FILE
+
+        return f"runs/{self.key}/{EPISODES_FILE}"
+
+    def source_files(self, ctx: RunContext) -> list[Path]:
+        return [ctx.root / self._episodes()]
+
+    def from_sources(self, root: Path) -> dict[str, tuple[Any, str]]:
+        def episodes(path: Path) -> dict[str, Any]:
+            from mrpp_agents.bench.paired import load_episodes
+
+            return {"summary": checks.closed_loop_values(path), "maps": len(load_episodes(path))}
+
+        return checks.read_sources(root, [(self._episodes(), episodes)])
 
     def run(self, ctx: RunContext) -> RolloutRecord:
         from mrpp_agents.bench.paired import EPISODES_FILE, save_episodes

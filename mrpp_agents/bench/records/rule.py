@@ -5,8 +5,10 @@ scored open-loop on a data set's test split — the bar every trained model must
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, ClassVar
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, ClassVar
 
+from mrpp_agents.bench.records import checks
 from mrpp_agents.bench.records.base import CellRecord, RunContext
 from mrpp_agents.bench.records.summary import Summary
 from mrpp_env.validation import check_choice
@@ -26,12 +28,20 @@ class RuleRecord(CellRecord):
 
     In the report: the ``accuracy`` sections, row :attr:`rule`, in the 1-hop column (a
     rule, like the CNN, does not communicate); ``seed`` is 0 (a rule is deterministic).
+    Bound to (:mod:`.checks`): its saved test predictions (``test`` and
+    ``test_accuracy``, recomputed from them).
     """
 
     kind: ClassVar[str] = "rule"
     stage: ClassVar[int] = 1
     report_as: ClassVar[str] = "accuracy"
     _decoders: ClassVar[dict] = {"test": Summary.from_json}
+    results: ClassVar[dict] = {
+        "test_accuracy": checks.unit(),
+        "val_accuracy": checks.unit(required=False),
+        "test": checks.summary(required=False),
+        "run_dir": checks.text(),
+    }
 
     table: str = "table1"
     dataset: str
@@ -71,6 +81,22 @@ class RuleRecord(CellRecord):
         if not only & {"table1", "table2"}:
             return []
         return [cls(dataset=ds, rule=rule) for ds in preset.datasets for rule in preset.rules]
+
+    def _predictions(self) -> str | None:
+        from mrpp_agents.bench.paired import PREDICTIONS_FILE
+
+        return None if self.run_dir is None else f"{self.run_dir}/{PREDICTIONS_FILE}"
+
+    def source_files(self, ctx: RunContext) -> list[Path]:
+        return [] if self._predictions() is None else [ctx.root / self._predictions()]
+
+    def from_sources(self, root: Path) -> dict[str, tuple[Any, str]]:
+        def scores(path: Path) -> dict[str, Any]:
+            values = checks.open_loop_values(path)
+            return {"test": values, "test_accuracy": values["accuracy"]}
+
+        files = [] if self._predictions() is None else [(self._predictions(), scores)]
+        return checks.read_sources(root, files)
 
     def run(self, ctx: RunContext) -> RuleRecord:
         from mrpp_agents.bench.paired import PREDICTIONS_FILE, save_predictions

@@ -13,8 +13,16 @@ from typing import Any
 from mrpp_agents.bench.records.base import RecordError
 
 
-def _opt_float(x: Any) -> float | None:
-    return None if x is None else float(x)
+def _float(x: Any, where: str) -> float:
+    """A JSON number as a float (``RecordError`` naming ``where`` for anything else: a
+    string such as ``"0.9"`` or a boolean is not a number)."""
+    if not isinstance(x, (int, float)) or isinstance(x, bool):
+        raise RecordError(f"summary {where} must be a number, got {type(x).__name__} {x!r}")
+    return float(x)
+
+
+def _opt_float(x: Any, where: str) -> float | None:
+    return None if x is None else _float(x, where)
 
 
 @dataclass(frozen=True)
@@ -53,16 +61,19 @@ class Summary:
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> Summary:
-        """From ``{name: {"value", "ci_low", "ci_high"}}`` (a bare number: no interval)."""
+        """From ``{name: {"value", "ci_low", "ci_high"}}`` (a bare number: no interval);
+        every value must be a JSON number (the interval's may be null)."""
         if not isinstance(data, dict):
             raise RecordError(f"summary must be an object of metrics, got {data!r}")
         metrics = []
         for name, m in data.items():
             if isinstance(m, dict):
                 e = Estimate(
-                    float(m["value"]), _opt_float(m.get("ci_low")), _opt_float(m.get("ci_high"))
+                    _float(m.get("value"), f"{name}.value"),
+                    _opt_float(m.get("ci_low"), f"{name}.ci_low"),
+                    _opt_float(m.get("ci_high"), f"{name}.ci_high"),
                 )
             else:
-                e = Estimate(float(m))
+                e = Estimate(_float(m, str(name)))
             metrics.append((str(name), e))
         return cls(tuple(metrics))

@@ -6,8 +6,10 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, ClassVar
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, ClassVar
 
+from mrpp_agents.bench.records import checks
 from mrpp_agents.bench.records.base import CellRecord, RunContext
 from mrpp_agents.bench.records.summary import Summary
 from mrpp_env.validation import check_choice
@@ -36,6 +38,9 @@ class TrainRecord(CellRecord):
     resumed cell continues from the run's ``last.pt``.
 
     In the report: the ``accuracy`` sections, row :attr:`row`, hops column :attr:`column`.
+    Bound to (:mod:`.checks`): the run's ``test_metrics.json`` (``test_accuracy``,
+    ``best_val_accuracy``, ``parameters``) and its saved test predictions (``test``,
+    ``test_no_edges``, recomputed from them).
     """
 
     kind: ClassVar[str] = "train"
@@ -45,6 +50,15 @@ class TrainRecord(CellRecord):
         "test": Summary.from_json,
         "test_no_edges": Summary.from_json,
         "edge_drop": Summary.from_json,
+    }
+    results: ClassVar[dict] = {
+        "test_accuracy": checks.unit(),
+        "val_accuracy": checks.unit(),
+        "parameters": checks.count(),
+        "run_dir": checks.text(),
+        "test": checks.summary(required=False),
+        "test_no_edges": checks.summary(required=False),
+        "edge_drop": checks.summary(required=False, difference=True),
     }
 
     dataset: str
@@ -116,6 +130,36 @@ class TrainRecord(CellRecord):
                     for s in preset.seeds
                 ]
         return cells
+
+    def _run_files(self) -> dict[str, Any]:
+        """Run file (relative to the bench folder) → reader of the fields it gives."""
+        from mrpp_agents.bench.paired import PREDICTIONS_FILE, PREDICTIONS_NO_EDGES_FILE
+        from mrpp_agents.train import TEST_FILE
+
+        if self.run_dir is None:
+            return {}
+
+        def test_metrics(path: Path) -> dict[str, Any]:
+            metrics = checks.json_file(path)
+            return {
+                "test_accuracy": metrics["test_accuracy"],
+                "val_accuracy": metrics["best_val_accuracy"],
+                "parameters": metrics["parameters"],
+            }
+
+        return {
+            f"{self.run_dir}/{TEST_FILE}": test_metrics,
+            f"{self.run_dir}/{PREDICTIONS_FILE}": lambda p: {"test": checks.open_loop_values(p)},
+            f"{self.run_dir}/{PREDICTIONS_NO_EDGES_FILE}": (
+                lambda p: {"test_no_edges": checks.open_loop_values(p)}
+            ),
+        }
+
+    def source_files(self, ctx: RunContext) -> list[Path]:
+        return [ctx.root / f for f in self._run_files()]
+
+    def from_sources(self, root: Path) -> dict[str, tuple[Any, str]]:
+        return checks.read_sources(root, self._run_files().items())
 
     def run(self, ctx: RunContext) -> TrainRecord:
         from mrpp_agents.bench.presets import ABLATION_VARIANTS

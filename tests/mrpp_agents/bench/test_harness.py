@@ -18,7 +18,6 @@ from mrpp_agents.bench import (  # noqa: E402
 from mrpp_agents.bench.records import (  # noqa: E402
     RolloutRecord,
     SpeedRecord,
-    TrainRecord,
 )
 
 TABLES = ("table1", "table2", "table3")
@@ -117,15 +116,7 @@ def test_ray_backend_on_a_local_instance(tmp_path) -> None:
     assert sum(c["kind"] == "rollout" for c in results["cells"]) == 2
 
 
-def _fake(cell):
-    """A stand-in for ``harness.run_cell``: every cell finishes at once with made-up values."""
-    if isinstance(cell, TrainRecord):
-        return cell.finished(test_accuracy=0.5, val_accuracy=0.5, parameters=1,
-                             run_dir=f"runs/{cell.key}")  # fmt: skip
-    return cell.finished()
-
-
-def test_subset_run_reports_every_finished_cell(tmp_path, monkeypatch) -> None:
+def test_subset_run_reports_every_finished_cell(tmp_path, monkeypatch, fake_cell) -> None:
     """``--only table1`` into a folder with Table II cells keeps them in results.json and
     tables.md, and removes a plot that no longer has data. The folder's records are in
     the format written before records were typed: an old folder resumes."""
@@ -145,7 +136,7 @@ def test_subset_run_reports_every_finished_cell(tmp_path, monkeypatch) -> None:
         path.write_text(json.dumps({"key": key, **fields, "status": "ok", "error": None}))
     (tmp_path / "table3_ablation.png").write_bytes(b"stale")
     ran = []
-    monkeypatch.setattr(harness, "run_cell", lambda c, p, o: ran.append(c.key) or _fake(c))
+    monkeypatch.setattr(harness, "run_cell", lambda c, p, o: ran.append(c.key) or fake_cell(c))
     results = run_bench("smoke", only=["table1"], out=tmp_path, progress=False)
     table1 = ["table1/simple-random/cnn/h1/s0", "table1/simple-random/geognn/h1/s0",
               "table1/simple-random/greedy", "table1/simple-random/greedy-safe"]  # fmt: skip
