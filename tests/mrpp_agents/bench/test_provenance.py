@@ -200,3 +200,24 @@ def test_a_cell_that_failed_is_counted_even_if_its_record_was_replaced(
     out = capsys.readouterr().out
     assert ", 1 failed," in out and code == 1
     assert "  failed: table1/simple-random/cnn/h1/s0" in out
+
+
+def test_a_dagger_record_agrees_with_its_runs_progress(tmp_path) -> None:
+    from mrpp_agents.bench.records import DaggerRecord, RecordError, read_record
+    from mrpp_agents.bench.records.base import RunContext
+    from mrpp_agents.bench.records.checks import seal
+
+    cell = DaggerRecord(map_type="simple", model="geognn", hops=1, dataset="simple-random")
+    run = tmp_path / "runs" / cell.key
+    run.mkdir(parents=True)
+    rows = [{"round": 0, "val_success_rate": 0.4}, {"round": 1, "val_success_rate": 0.6}]
+    (run / "progress.json").write_text(json.dumps({"rows": rows, "best": rows[1]}))
+    (run / "best.pt").write_bytes(b"weights")
+    done = cell.finished(run_dir=f"runs/{cell.key}", init_run="runs/bc", best_round=1,
+                         init_val_success_rate=0.4, best_val_success_rate=0.6)  # fmt: skip
+    harness._save_record(tmp_path, seal(done, RunContext(PRESETS["smoke"], tmp_path)))
+    path = tmp_path / "cells" / f"{cell.key}.json"
+    assert read_record(path, tmp_path, PRESETS["smoke"]).best_round == 1
+    _edit(tmp_path, lambda d: d.update(best_val_success_rate=0.9), key=cell.key)
+    with pytest.raises(RecordError, match=r"best_val_success_rate 0\.9, but the run's .*progress"):
+        read_record(path, tmp_path, PRESETS["smoke"])
