@@ -11,6 +11,12 @@ Invalid values raise :class:`ValueError` naming the field and the value, e.g.::
     ...
     ValueError: EnvConfig.n_robots must be an integer >= 1, got 0
 
+A bound derived from other fields names them and their values, and says when the value
+refused is the field's default (``EnvConfig(arena_size=1.0)``: "EnvConfig.goal_tolerance
+must be a finite number > 0.0 and <= (arena_size - 2·(robot_radius +
+placement_clearance)) / 2 = 0.25 (arena_size = 1.0, robot_radius = 0.2,
+placement_clearance = 0.05), got 0.5 (its default)").
+
 Use :meth:`EnvConfig.replace` (or ``dataclasses.replace``) to derive variants; unknown
 field names are rejected rather than ignored.
 """
@@ -23,7 +29,14 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from mrpp_env.limits import check_memory
-from mrpp_env.validation import check_bool, check_choice, check_float, check_int, fail
+from mrpp_env.validation import (
+    check_bool,
+    check_choice,
+    check_float,
+    check_int,
+    derived,
+    fail,
+)
 
 MapType = Literal["simple", "complex"]
 Placement = Literal["random", "grid"]
@@ -190,14 +203,22 @@ class EnvConfig:
         check_choice(o, "map_type", self.map_type, MAP_TYPES)
         check_choice(o, "placement", self.placement, PLACEMENTS)
         check_int(o, "n_robots", self.n_robots, 1)
-        check_float(o, "robot_radius", self.robot_radius, 0.0, high=self.arena_size / 4)
-        check_float(o, "placement_clearance", self.placement_clearance, 0.0, strict=False)
-        check_float(o, "grid_spacing", self.grid_spacing, 2 * self.robot_radius)
-        check_float(o, "l_step", self.l_step, 0.0, high=self.arena_size / 2)
-        lo = self.robot_radius + self.placement_clearance
-        check_float(
-            o, "goal_tolerance", self.goal_tolerance, 0.0, high=(self.arena_size - 2 * lo) / 2
+        arena, radius, clearance = self.arena_size, self.robot_radius, self.placement_clearance
+        quarter = derived("arena_size / 4", arena / 4, arena_size=arena)
+        self._check_derived("robot_radius", high=quarter)
+        check_float(o, "placement_clearance", clearance, 0.0, strict=False)
+        self._check_derived(
+            "grid_spacing", low=derived("2·robot_radius", 2 * radius, robot_radius=radius)
         )
+        self._check_derived("l_step", high=derived("arena_size / 2", arena / 2, arena_size=arena))
+        box = derived(
+            "(arena_size - 2·(robot_radius + placement_clearance)) / 2",
+            (arena - 2 * (radius + clearance)) / 2,
+            arena_size=arena,
+            robot_radius=radius,
+            placement_clearance=clearance,
+        )
+        self._check_derived("goal_tolerance", high=box)
         check_int(o, "max_cycles", self.max_cycles, 1)
         check_int(o, "lidar_rays", self.lidar_rays, 1)
         check_float(o, "lidar_range", self.lidar_range, 0.0)
@@ -208,7 +229,7 @@ class EnvConfig:
         check_choice(o, "goal_observation", self.goal_observation, GOAL_OBSERVATIONS)
         check_choice(o, "planner", self.planner, PLANNERS)
         check_float(o, "planner_margin", self.planner_margin, 0.0, strict=False)
-        check_float(o, "grid_resolution", self.grid_resolution, 0.0, high=self.arena_size / 4)
+        self._check_derived("grid_resolution", high=quarter)
         check_bool(o, "expert_labels", self.expert_labels)
         check_int(o, "physics_substeps", self.physics_substeps, 1)
         check_int(o, "settle_substeps", self.settle_substeps, 0)
@@ -217,6 +238,13 @@ class EnvConfig:
         if not isinstance(self.reward, RewardConfig):
             fail(o, "reward", "a RewardConfig", self.reward)
         check_memory(self)
+
+    def _check_derived(self, name: str, low: Any = 0.0, high: Any = None) -> None:
+        """``check_float`` of field ``name`` against bounds derived from other fields
+        (:func:`mrpp_env.validation.derived`): the message names them and their values,
+        and says when the failing value is the field's default."""
+        default = next(f.default for f in dataclasses.fields(self) if f.name == name)
+        check_float("EnvConfig", name, getattr(self, name), low, high=high, default=default)
 
     @property
     def n_actions(self) -> int:

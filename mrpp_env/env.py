@@ -16,6 +16,7 @@ The per-agent action check and the AEC form's class (:class:`MRPPAECEnv`, built 
 
 from __future__ import annotations
 
+import reprlib
 import warnings
 from collections.abc import Mapping
 from typing import Any
@@ -93,8 +94,10 @@ class MRPPParallelEnv(ParallelEnv):
 
     **Bad input** — ``step`` raises ``ValueError`` naming the agent and the value for a
     live agent's action that is not an integer (bools, floats, NaN included) or out of
-    ``0..8``, for an action for an unknown agent, and for a live agent without an action.
-    Nothing is clipped. Reading the state (:attr:`positions`, :meth:`state`, ...) before
+    ``0..8``, for an action for an unknown agent, and for a live agent without an action;
+    ``reset`` raises ``ValueError`` for ``options`` that are not a mapping (or None) and
+    warns about (and ignores) a key it does not know (:data:`RESET_OPTIONS`). Nothing is
+    clipped. Reading the state (:attr:`positions`, :meth:`state`, ...) before
     the first ``reset()`` raises ``RuntimeError``.
 
     **Layouts** — ``reset(options={"layout": layout})`` runs a given
@@ -174,8 +177,17 @@ class MRPPParallelEnv(ParallelEnv):
     def reset(
         self, seed: int | None = None, options: Mapping[str, Any] | None = None
     ) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, dict[str, Any]]]:
-        """Start an episode on a new world (or ``options["layout"]``)."""
+        """Start an episode on a new world (or ``options["layout"]``).
+
+        ``options``: None or a mapping with keys from :data:`RESET_OPTIONS`; anything else
+        (a list, a string, a number) is a ``ValueError`` naming its type and value.
+        """
         cfg = self.config
+        if options is not None and not isinstance(options, Mapping):
+            raise ValueError(
+                "reset(options=...) must be a dict (or None), got "
+                f"{type(options).__name__} {reprlib.repr(options)}"
+            )
         options = dict(options or {})
         unknown = sorted(set(options) - set(RESET_OPTIONS))
         if unknown:  # a warning, not an error: PettingZoo's own checker passes extra keys

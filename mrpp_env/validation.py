@@ -9,8 +9,17 @@ Every check raises :class:`ValueError` with the same message shape, naming the o
     ValueError: EnvConfig.n_robots must be an integer >= 1, got 0
 
 ``bool`` is never accepted where a number is asked for (``True`` is an ``int`` in
-Python, but ``n_robots=True`` is a mistake). These helpers live in the light package
-(no torch) so that :class:`mrpp_env.EnvConfig`, ``mrpp_agents.train.TrainConfig`` and
+Python, but ``n_robots=True`` is a mistake).
+
+A bound computed from other fields is given as a :class:`Derived` (built by
+:func:`derived`), so that the message says where it comes from and the values it was
+computed from; a value that is the field's default says so (the user who set only
+``arena_size`` never typed it). ``EnvConfig(arena_size=0.8, robot_radius=0.1)`` raises::
+
+    ValueError: EnvConfig.l_step must be a finite number > 0.0 and <= arena_size / 2 = 0.4
+    (arena_size = 0.8), got 0.5 (its default)
+
+(one line). These helpers live in the light package (no torch) so that :class:`mrpp_env.EnvConfig`, ``mrpp_agents.train.TrainConfig`` and
 ``mrpp_agents.rl.FinetuneConfig`` all use them.
 """
 
@@ -19,14 +28,17 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Iterable
+from dataclasses import dataclass
 from typing import Any, NoReturn
 
 __all__ = [
+    "Derived",
     "check_bool",
     "check_choice",
     "check_float",
     "check_int",
     "check_int_tuple",
+    "derived",
     "fail",
     "from_fields",
     "is_integer",
@@ -34,9 +46,48 @@ __all__ = [
 ]
 
 
-def fail(owner: str, name: str, requirement: str, value: Any) -> NoReturn:
-    """Raise ``ValueError("{owner}.{name} must be {requirement}, got {value!r}")``."""
-    raise ValueError(f"{owner}.{name} must be {requirement}, got {value!r}")
+_NO_DEFAULT: Any = object()
+
+
+def fail(
+    owner: str, name: str, requirement: str, value: Any, default: Any = _NO_DEFAULT
+) -> NoReturn:
+    """Raise ``ValueError("{owner}.{name} must be {requirement}, got {value!r}")``,
+    followed by `` (its default)`` when ``value`` equals the given ``default``."""
+    note = ""
+    if default is not _NO_DEFAULT and type(value) is type(default) and value == default:
+        note = " (its default)"
+    raise ValueError(f"{owner}.{name} must be {requirement}, got {value!r}{note}")
+
+
+def _number(x: float) -> str:
+    """``x`` for a message: its repr, or 6 significant digits when that is long."""
+    text = repr(x)
+    return text if len(text) <= 10 else f"{x:.6g}"
+
+
+@dataclass(frozen=True)
+class Derived:
+    """A bound computed from other fields: compared as ``value``, shown in messages as
+    ``"{formula} = {value} ({field} = {its value}, ...)"`` (see :func:`derived`)."""
+
+    formula: str
+    value: float
+    fields: tuple[tuple[str, Any], ...]
+
+    def __str__(self) -> str:
+        given = ", ".join(f"{name} = {value!r}" for name, value in self.fields)
+        return f"{self.formula} = {_number(self.value)} ({given})"
+
+
+def derived(formula: str, value: float, **fields: Any) -> Derived:
+    """A bound ``value`` computed by ``formula`` from ``fields`` (name=value, in the order
+    the message lists them), e.g. ``derived("arena_size / 4", a / 4, arena_size=a)``."""
+    return Derived(formula, float(value), tuple(fields.items()))
+
+
+def _bound(bound: float | Derived) -> float:
+    return bound.value if isinstance(bound, Derived) else bound
 
 
 def is_integer(value: Any) -> bool:
@@ -61,19 +112,23 @@ def check_float(
     owner: str,
     name: str,
     value: Any,
-    low: float = 0.0,
+    low: float | Derived = 0.0,
     *,
     strict: bool = True,
-    high: float | None = None,
+    high: float | Derived | None = None,
+    default: Any = _NO_DEFAULT,
 ) -> None:
     """``value`` must be a finite number ``> low`` (``>= low`` when not ``strict``) and
-    ``<= high`` when ``high`` is given."""
-    ok = is_number(value) and math.isfinite(value) and (value > low if strict else value >= low)
+    ``<= high`` when ``high`` is given; either bound may be :class:`Derived` (the message
+    then shows its formula and the fields it comes from). ``default``: the field's
+    default, to say so in the message when ``value`` is it."""
+    lo = _bound(low)
+    ok = is_number(value) and math.isfinite(value) and (value > lo if strict else value >= lo)
     if ok and high is not None:
-        ok = value <= high
+        ok = value <= _bound(high)
     if not ok:
         bound = f"{'>' if strict else '>='} {low}" + ("" if high is None else f" and <= {high}")
-        fail(owner, name, f"a finite number {bound}", value)
+        fail(owner, name, f"a finite number {bound}", value, default)
 
 
 def check_choice(owner: str, name: str, value: Any, choices: Iterable[Any]) -> None:

@@ -36,6 +36,45 @@ def test_reward_override_as_dict_or_config() -> None:
     assert EnvConfig.from_dict(config.to_dict()) == config
 
 
+# ----------------------------------------------------------------- derived bounds
+
+DERIVED = [
+    # the case: the user set only arena_size; goal_tolerance keeps its default
+    (
+        {"arena_size": 1.0},
+        r"EnvConfig\.goal_tolerance must be a finite number > 0\.0 and <= \(arena_size - "
+        r"2·\(robot_radius \+ placement_clearance\)\) / 2 = 0\.25 \(arena_size = 1\.0, "
+        r"robot_radius = 0\.2, placement_clearance = 0\.05\), got 0\.5 \(its default\)$",
+    ),
+    (
+        {"robot_radius": 6.0},
+        r"EnvConfig\.robot_radius must be .* <= arena_size / 4 = 5\.0 \(arena_size = 20\.0\), "
+        r"got 6\.0$",
+    ),
+    (
+        {"robot_radius": 2.0},
+        r"EnvConfig\.grid_spacing must be a finite number > 2·robot_radius = 4\.0 "
+        r"\(robot_radius = 2\.0\), got 3\.0 \(its default\)$",
+    ),
+    (
+        {"arena_size": 0.8, "robot_radius": 0.1},
+        r"EnvConfig\.l_step must be .* <= arena_size / 2 = 0\.4 \(arena_size = 0\.8\), "
+        r"got 0\.5 \(its default\)$",
+    ),
+    (
+        {"grid_resolution": 6.0},
+        r"EnvConfig\.grid_resolution must be .* <= arena_size / 4 = 5\.0 "
+        r"\(arena_size = 20\.0\), got 6\.0$",
+    ),
+]
+
+
+@pytest.mark.parametrize(("overrides", "message"), DERIVED, ids=lambda v: str(v)[:40])
+def test_derived_bound_names_the_fields_it_derives_from(overrides, message) -> None:
+    with pytest.raises(ValueError, match=message):
+        EnvConfig(**overrides)
+
+
 # ----------------------------------------------------------------- infeasible / huge
 
 HUGE = [
@@ -50,7 +89,11 @@ HUGE = [
         {"arena_size": 80.0, "planner": "grid", "grid_resolution": 0.001},
         r"EnvConfig\.grid_resolution=0\.001 is too large.*grid planner",
     ),
-    ({"goal_tolerance": 1e6}, r"EnvConfig\.goal_tolerance must be .* <= 9\.75, got 1000000\.0"),
+    (
+        {"goal_tolerance": 1e6},
+        r"EnvConfig\.goal_tolerance must be .* <= .* = 9\.75 \(arena_size = 20\.0, .*\), "
+        r"got 1000000\.0",
+    ),
     ({"obstacle_lengths": (1.0, -2.0)}, r"EnvConfig\.obstacle_lengths\[1\] .* got -2\.0"),
 ]
 

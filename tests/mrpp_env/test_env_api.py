@@ -291,6 +291,30 @@ def test_bad_config_and_options() -> None:
         mrpp_env.parallel_env().step({})
 
 
+@pytest.mark.parametrize(
+    ("options", "shown"),
+    [
+        ([("layout", None)], r"list \[\('layout', None\)\]"),
+        ("layout", r"str 'layout'"),
+        (3, r"int 3"),
+        ([], r"list \[\]"),  # falsy, once silently taken for "no options"
+    ],
+)
+def test_reset_options_must_be_a_dict(options, shown) -> None:
+    message = r"reset\(options=\.\.\.\) must be a dict \(or None\), got " + shown
+    for env in (
+        mrpp_env.parallel_env(n_robots=2, n_obstacles=0),
+        mrpp_env.env(n_robots=2, n_obstacles=0),  # the AEC form forwards options
+        mrpp_env.MRPPTeamEnv(n_robots=2, n_obstacles=0),
+    ):
+        with pytest.raises(ValueError, match=message):
+            env.reset(seed=0, options=options)
+    env = mrpp_env.parallel_env(n_robots=2, n_obstacles=0)
+    first, _ = env.reset(seed=0, options=None)
+    again, _ = env.reset(seed=0, options=types.MappingProxyType({}))  # any Mapping
+    assert first["robot_0"]["goal"].tolist() == again["robot_0"]["goal"].tolist()
+
+
 def test_impossible_world_gives_clear_error() -> None:
     config = EnvConfig(n_obstacles=500, max_world_attempts=3)
     with pytest.raises(mrpp_env.WorldGenerationError, match="n_obstacles=500"):
