@@ -86,7 +86,9 @@ def _build_evaluate(parser: argparse.ArgumentParser, options: Options) -> Handle
     flags = {
         "policy": Flag(
             help=f"what to run: {policy_forms()} (a Policy, Policy class, factory or team "
-            "function; see the README)",
+            "function; see the README). FILE.py:ATTR imports and runs FILE.py, and "
+            "MODULE:ATTR imports MODULE, in this process and in every worker: use only "
+            "files you trust",
             metavar="POLICY",
         ),
         "map_type": Flag(choices=MAP_TYPES, help="obstacle angles of the worlds"),

@@ -20,6 +20,7 @@ import numpy as np
 
 import mrpp_env
 from mrpp_agents.policy import ExpertPolicy, Policy
+from mrpp_agents.policy_output import check_output, policy_label
 from mrpp_agents.registry import PolicySpec, resolve_policy
 from mrpp_agents.safety import SafeSequentialPolicy
 from mrpp_env.metrics import EpisodeRecord
@@ -92,16 +93,23 @@ def torch_threads(threads: int | None) -> Iterator[None]:
         torch.set_num_threads(before)
 
 
-class _Counted:
-    """Team-policy wrapper that reports every executed team step to ``on_step``."""
+class _Checked:
+    """Team-policy wrapper that checks every action dict the policy returns (against the
+    live agents: :func:`~mrpp_agents.policy_output.check_output`, naming the policy's
+    ``__call__``; it matters for a policy that overrides ``__call__`` or ``act``) and
+    reports every executed team step to ``on_step``."""
 
-    def __init__(self, policy: Policy, on_step: Callable[[], None]) -> None:
+    def __init__(self, policy: Policy, on_step: Callable[[], None] | None) -> None:
         self.policy = policy
         self.on_step = on_step
+        self.owner = f"{policy_label(policy)}.__call__()"
 
     def __call__(self, observations, infos):
-        actions = self.policy(observations, infos)
-        self.on_step()
+        actions = check_output(
+            self.policy(observations, infos), observations, self.owner, "actions"
+        )
+        if self.on_step is not None:
+            self.on_step()
         return actions
 
 
@@ -116,9 +124,13 @@ def run_on_layouts(
 
     ``on_step()`` is called after every team step and ``on_episode(record)`` after every
     episode (progress reporting; both optional).
+
+    Raises:
+        PolicyOutputError: the policy returned a bad action dict or bad scores
+            (:mod:`mrpp_agents.policy_output`), naming its class and method.
     """
     env = mrpp_env.parallel_env(config)
-    runner = policy if on_step is None else _Counted(policy, on_step)
+    runner = _Checked(policy, on_step)
     records = []
     for layout in layouts:
         policy.reset()

@@ -12,7 +12,11 @@ Policies
     pretrained name, a run directory, ``file.py:ATTR`` / ``module:ATTR``, a
     :class:`~mrpp_agents.policy.Policy` object (``scores(observations, graph, infos) ->
     {agent: (9,) scores}``) or a team function ``fn(observations, infos) -> {agent:
-    action}``. Each map starts with ``policy.reset()``.
+    action}``. Each map starts with ``policy.reset()``. A ``file.py:ATTR`` spec imports
+    and runs that file (in every worker too): evaluate only files you trust. Every
+    return of the policy is checked against the live agents
+    (:mod:`mrpp_agents.policy_output`); a bad one stops the evaluation with an error
+    naming the spec, the method, the agent and the value.
 Safety layer
     With ``safety=True`` (the default, as in the paper's experiments) the policy runs
     inside :class:`~mrpp_agents.safety.SafeSequentialPolicy`, except
@@ -62,10 +66,12 @@ Modules
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import pickle
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -88,6 +94,7 @@ from mrpp_agents.eval_worlds import (
     wrap_safety,
 )
 from mrpp_agents.policy import Policy
+from mrpp_agents.policy_output import PolicyOutputError
 from mrpp_agents.registry import PolicySpec, check_device, resolve_policy
 from mrpp_env.config import MAP_TYPES
 from mrpp_env.metrics import EpisodeRecord, summarize
@@ -214,6 +221,11 @@ def evaluate(
     Raises:
         ValueError: a bad argument, naming it (``evaluate.maps must be ...``), or a
             policy that cannot be resolved.
+        PolicyOutputError: (a ``ValueError``) the policy returned something the
+            protocol does not allow (:mod:`mrpp_agents.policy_output`: not a dict, a live
+            agent missing, an unknown agent, bad scores or actions); the message names
+            the spec (when ``policy`` is one), the policy's class and method, the agent
+            and the value.
     """
     check_choice(_OWNER, "map_type", map_type, MAP_TYPES)
     for name, value, low in (("maps", maps, 1), ("seed", seed, 0), ("workers", workers, 1)):
@@ -250,23 +262,24 @@ def evaluate(
         for k, first in enumerate(range(0, maps, size))
     ]
     bar = Progress(maps, config.max_cycles, label, progress)
-    try:
-        records = None
-        if used > 1 and len(blocks) > 1:
-            try:
-                records = run_pool(blocks, used, threads, bar)
-            except PolicyTransferError as error:
+    with _named_errors(policy):
+        try:
+            records = None
+            if used > 1 and len(blocks) > 1:
+                try:
+                    records = run_pool(blocks, used, threads, bar)
+                except PolicyTransferError as error:
+                    used = 1
+                    notes.append(_fallback_note(error))
+                    warnings.warn(notes[-1], RuntimeWarning, stacklevel=2)
+            if records is None:
                 used = 1
-                notes.append(_fallback_note(error))
-                warnings.warn(notes[-1], RuntimeWarning, stacklevel=2)
-        if records is None:
-            used = 1
-            layouts = evaluation_layouts(config, maps, seed)
-            with torch_threads(threads):
-                records = run_on_layouts(runner, config, layouts, bar.step, bar.episode)
-        bar.complete()
-    finally:
-        bar.close()
+                layouts = evaluation_layouts(config, maps, seed)
+                with torch_threads(threads):
+                    records = run_on_layouts(runner, config, layouts, bar.step, bar.episode)
+            bar.complete()
+        finally:
+            bar.close()
     result = EvaluationResult(
         policy=label,
         map_type=map_type,
@@ -286,9 +299,23 @@ def evaluate(
         out.mkdir(parents=True, exist_ok=True)
         (out / "evaluation.json").write_text(json.dumps(result.to_json(), indent=1) + "\n")
         if gif:
-            with torch_threads(threads):
+            with _named_errors(policy), torch_threads(threads):
                 _write_gifs(runner, config, seed, min(gif, maps), out)
     return result
+
+
+@contextlib.contextmanager
+def _named_errors(policy: PolicySpec) -> Iterator[None]:
+    """A :class:`PolicyOutputError` raised inside, prefixed with the spec the policy was
+    named by (``policy 'my.py:team': team function 'team' returned ...``); a policy
+    object's error already names its class, and passes unchanged."""
+    try:
+        yield
+    except PolicyOutputError as error:
+        if not isinstance(policy, (str, os.PathLike)):
+            raise
+        owner = f"policy {str(policy)!r}: {error.owner}"
+        raise PolicyOutputError(owner, error.problem) from error
 
 
 def _fallback_note(error: BaseException) -> str:

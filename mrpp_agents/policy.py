@@ -42,6 +42,15 @@ expert's labels into ``infos`` (they cost about a third of an env step): True fo
 
 Agent names are ``robot_0 … robot_{N-1}`` (the env's ``possible_agents``); ``N`` is read
 from the length of an observation's ``neighbor_mask``.
+
+What a policy returns is checked where it returns it (:mod:`mrpp_agents.policy_output`):
+:meth:`Policy.checked_scores` is how :meth:`Policy.act` and every wrapper here and in
+:mod:`mrpp_agents.safety` read a policy's scores, and a team function's return is checked
+by :class:`TeamFunctionPolicy`. A bad return (not a dict, a live agent missing, an
+unknown agent such as ``"robot_99"``, wrong-shaped or NaN / ``+inf`` / all ``-inf``
+scores, an action outside ``0..8``) is a
+:class:`~mrpp_agents.policy_output.PolicyOutputError` naming the policy, the method and
+the agent and value.
 """
 
 from __future__ import annotations
@@ -52,10 +61,29 @@ from typing import Any
 
 import numpy as np
 
+from mrpp_agents.policy_output import (
+    N_ACTIONS,
+    PolicyOutputError,
+    check_output,
+    check_scores,
+    policy_label,
+)
 from mrpp_env.graph import CommGraph, graph_from_observations
 
-N_ACTIONS: int = 9
-"""Actions per robot: 0..7 move along ``n·pi/4`` (world frame), 8 stop."""
+__all__ = [
+    "N_ACTIONS",
+    "STOP_ACTION",
+    "ExpertPolicy",
+    "FunctionPolicy",
+    "NoCommunication",
+    "Policy",
+    "PolicyOutputError",
+    "TeamFunctionPolicy",
+    "TorchPolicy",
+    "check_scores",
+    "possible_agents_from_observations",
+    "ranking",
+]
 
 STOP_ACTION: int = 8
 
@@ -67,21 +95,6 @@ def possible_agents_from_observations(observations: Mapping[str, Mapping[str, An
     first = next(iter(observations.values()))
     n = int(np.asarray(first["neighbor_mask"]).shape[0])
     return [f"robot_{i}" for i in range(n)]
-
-
-def check_scores(agent: str, value: Any) -> np.ndarray:
-    """Validate one robot's scores: returns a (9,) float64 copy; ``ValueError`` if bad.
-
-    ``-inf`` is allowed (an action the policy rules out); NaN is not.
-    """
-    scores = np.array(value, dtype=np.float64)
-    if scores.shape != (N_ACTIONS,):
-        raise ValueError(
-            f"scores for agent {agent!r} must have shape ({N_ACTIONS},), got {scores.shape}"
-        )
-    if np.isnan(scores).any():
-        raise ValueError(f"scores for agent {agent!r} contain NaN: {scores}")
-    return scores
 
 
 def ranking(scores: np.ndarray) -> np.ndarray:
@@ -131,8 +144,25 @@ class Policy(abc.ABC):
             infos: per live agent, the env's info dict.
 
         Returns:
-            ``{agent: (9,) float64}`` for every agent in ``observations``.
+            ``{agent: (9,) float64}`` for every agent in ``observations`` (read through
+            :meth:`checked_scores`, which holds it to that).
         """
+
+    def checked_scores(
+        self,
+        observations: Mapping[str, dict],
+        graph: CommGraph,
+        infos: Mapping[str, dict],
+    ) -> dict[str, np.ndarray]:
+        """:meth:`scores`, checked (:func:`~mrpp_agents.policy_output.check_output`): a
+        (9,) float64 copy per live agent, in the observations' order.
+
+        Raises:
+            PolicyOutputError: the return is not such a dict (the message names
+                ``Class.scores()``, the agent and the value).
+        """
+        out = self.scores(observations, graph, infos)
+        return check_output(out, observations, f"{policy_label(self)}.scores()")
 
     def act(
         self,
@@ -141,13 +171,8 @@ class Policy(abc.ABC):
         infos: Mapping[str, dict],
     ) -> dict[str, int]:
         """``{agent: argmax of its scores}`` (ties → lowest action index)."""
-        scores = self.scores(observations, graph, infos)
-        missing = [a for a in observations if a not in scores]
-        if missing:
-            raise ValueError(
-                f"{type(self).__name__}.scores returned no scores for agent(s) {missing}"
-            )
-        return {a: int(np.argmax(check_scores(a, scores[a]))) for a in observations}
+        scores = self.checked_scores(observations, graph, infos)
+        return {a: int(np.argmax(s)) for a, s in scores.items()}
 
     def __call__(
         self, observations: Mapping[str, dict], infos: Mapping[str, dict]
@@ -212,7 +237,8 @@ class FunctionPolicy(Policy):
         return f"FunctionPolicy({self.name})"
 
     def scores(self, observations, graph, infos) -> dict[str, np.ndarray]:
-        return {a: check_scores(a, self.fn(obs)) for a, obs in observations.items()}
+        owner = f"per-robot function {self.name!r} of FunctionPolicy"
+        return {a: check_scores(a, self.fn(obs), owner) for a, obs in observations.items()}
 
 
 class TeamFunctionPolicy(Policy):
@@ -253,29 +279,11 @@ class TeamFunctionPolicy(Policy):
             hook()
 
     def scores(self, observations, graph, infos) -> dict[str, np.ndarray]:
+        """The team function's return, checked (kind ``"either"`` of
+        :func:`~mrpp_agents.policy_output.check_output`): an action becomes one-hot
+        scores on it."""
         out = self.fn(observations, infos)
-        if not isinstance(out, Mapping):
-            raise ValueError(
-                f"team policy {self.name} must return a dict agent -> action or scores, "
-                f"got {type(out).__name__}"
-            )
-        scores = {}
-        for agent in observations:
-            if agent not in out:
-                raise ValueError(f"team policy {self.name} returned nothing for {agent!r}")
-            value = out[agent]
-            if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
-                if not 0 <= int(value) < N_ACTIONS:
-                    raise ValueError(
-                        f"team policy {self.name} chose action {value!r} for {agent!r}, "
-                        f"outside 0..{N_ACTIONS - 1}"
-                    )
-                one_hot = np.zeros(N_ACTIONS, dtype=np.float64)
-                one_hot[int(value)] = 1.0
-                scores[agent] = one_hot
-            else:
-                scores[agent] = check_scores(agent, value)
-        return scores
+        return check_output(out, observations, f"team function {self.name!r}", "either")
 
 
 class TorchPolicy(Policy):
@@ -367,7 +375,7 @@ class NoCommunication(Policy):
             edge_index=np.zeros((2, 0), dtype=np.int64),
             edge_attr=np.zeros((0, 2), dtype=np.float32),
         )
-        return self.policy.scores(observations, alone, infos)
+        return self.policy.checked_scores(observations, alone, infos)
 
 
 def _import_torch():

@@ -32,7 +32,9 @@ One resolution of "which policy" for every entry point
        directory: its trained network (:func:`resolve_run_dir`, :func:`load_policy`);
     4. ``path/to/file.py:ATTR`` or ``package.module:ATTR``: the object ``ATTR`` (dots
        allowed, ``module:Class.factory``) of that file or module, turned into a policy
-       by :func:`policy_from_object`.
+       by :func:`policy_from_object`. **This imports and runs the file** (or module),
+       with this process's rights, once per process (each evaluation worker imports it
+       again): name only files you trust.
 
     Anything else is a ``ValueError`` that lists these forms. :func:`resolve_run_dir`
     is the "pretrained name or run directory" part alone (what fine-tuning starts from).
@@ -147,6 +149,9 @@ def _is_import_spec(text: str) -> bool:
 
 def load_object(spec: str) -> Any:
     """The object named by ``"path/to/file.py:ATTR"`` or ``"package.module:ATTR"``.
+
+    Importing runs the file's or module's top-level code in this process: a spec is
+    code to execute, not data (``mrpp evaluate --help`` and the README say so).
 
     A file is imported as a fresh module (named after the file and its path, registered
     in ``sys.modules`` so that its classes pickle within this process). ``ATTR`` may be

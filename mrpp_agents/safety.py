@@ -72,6 +72,7 @@ from typing import Any
 import numpy as np
 
 from mrpp_agents.policy import N_ACTIONS, STOP_ACTION, Policy, check_scores, ranking
+from mrpp_agents.policy_output import PolicyOutputError, policy_label
 from mrpp_env.config import EnvConfig
 from mrpp_env.geometry import ACTION_DIRECTIONS
 from mrpp_env.graph import CommGraph
@@ -315,11 +316,11 @@ class SafeSequentialPolicy(Policy):
     ) -> dict[str, np.ndarray]:
         """Wrapped scores with every action ranked above the safe choice set to ``-inf``
         (so ``argmax`` is the safe action); advances the odometry by those choices."""
-        raw = self.policy.scores(observations, graph, infos)
+        raw = self.policy.checked_scores(observations, graph, infos)  # names the policy
         index = {a: int(i) for a, i in zip(graph.agents, graph.node_ids)}
         out: dict[str, np.ndarray] = {}
         for agent, (choice, _) in self.choose(observations, infos, raw, index).items():
-            scores = check_scores(agent, raw[agent])
+            scores = raw[agent]
             rank = ranking(scores)
             safe = scores.copy()
             safe[rank[: int(np.flatnonzero(rank == choice)[0])]] = -np.inf
@@ -354,11 +355,12 @@ class SafeSequentialPolicy(Policy):
         decided: dict[int, int] = {}
         out: dict[str, tuple[int, np.ndarray]] = {}
         self.last_fired = {}
+        owner = f"{policy_label(self.policy)} (scores given to SafeSequentialPolicy.choose())"
         for agent in sorted(observations, key=priority):
             if agent not in scores:
-                raise ValueError(f"{self.policy!r}.scores returned no scores for {agent!r}")
+                raise PolicyOutputError(owner, f"returned no scores for live agent {agent!r}")
             obs = observations[agent]
-            rank = ranking(check_scores(agent, scores[agent]))
+            rank = ranking(check_scores(agent, scores[agent], owner))
             allowed = np.ones(N_ACTIONS, dtype=bool)
             choice = int(rank[0])
             fired = []

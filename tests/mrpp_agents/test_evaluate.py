@@ -331,6 +331,67 @@ def test_cli_evaluates_a_policy_file_and_a_module_attribute(tmp_path, capsys) ->
     assert "argument --policy" in capsys.readouterr().err
 
 
+BAD_POLICY_FILE = """
+from mrpp_agents.policy import Policy
+
+def extra(observations, infos):
+    return {**{a: 8 for a in observations}, "robot_99": 3}
+
+class NoScores(Policy):
+    def scores(self, observations, graph, infos):
+        return None
+"""
+
+
+def test_cli_names_the_policy_and_method_on_a_bad_return(tmp_path, capsys) -> None:
+    pytest.importorskip("torch")
+    from mrpp_agents.cli import main
+
+    source = tmp_path / "bad_policy.py"
+    source.write_text(BAD_POLICY_FILE)
+    env = ["--env", "n_robots=3", "--env", "n_obstacles=0", "--maps", "1"]
+    out = tmp_path / "ev"
+    assert main(["evaluate", "--policy", f"{source}:extra", *env, "--out", str(out)]) == 2
+    line = capsys.readouterr().err.splitlines()[-1]  # one line, after the progress bar
+    assert line.startswith(f"mrpp: error: argument --policy: policy '{source}:extra': ")
+    assert "team function 'extra' returned an action (an int 0..8) or (9,) scores for " in line
+    assert "unknown agent(s) ['robot_99'] (the first: 3); the live agents are ['robot_0'," in line
+    assert not (out / "evaluation.json").exists()
+    for safety in ("on", "off"):  # on: through the safety layer, off: through Policy.act
+        assert main(["evaluate", "--policy", f"{source}:NoScores", *env, "--safety", safety]) == 2
+        line = capsys.readouterr().err.splitlines()[-1]
+        assert line.endswith(
+            f"policy '{source}:NoScores': NoScores.scores() returned None, "
+            "not a dict agent -> (9,) scores"
+        )
+
+
+def test_evaluate_checks_the_actions_of_a_policy_that_overrides_call() -> None:
+    pytest.importorskip("torch")
+    from mrpp_agents.evaluate import evaluate
+    from mrpp_agents.policy import Policy
+
+    class OwnCall(Policy):
+        def scores(self, observations, graph, infos):
+            raise AssertionError("never called")
+
+        def __call__(self, observations, infos):
+            return {**dict.fromkeys(observations, 8), "robot_99": 3}
+
+    with pytest.raises(ValueError, match=r"^OwnCall\.__call__\(\) returned an action \(an int"):
+        evaluate(OwnCall(), safety=False, **_small(maps=1))
+
+
+def test_evaluate_help_says_a_policy_file_is_run(capsys) -> None:
+    pytest.importorskip("torch")
+    from mrpp_agents.cli import main
+
+    assert main(["evaluate", "--help"]) == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert "FILE.py:ATTR imports and runs FILE.py" in text
+    assert "in every worker: use only files you trust" in text
+
+
 def test_progress_advances_every_team_step() -> None:
     pytest.importorskip("torch")
     import mrpp_env

@@ -11,6 +11,7 @@ import mrpp_env  # noqa: E402
 from mrpp_agents.policy import (  # noqa: E402
     ExpertPolicy,
     FunctionPolicy,
+    NoCommunication,
     Policy,
     TeamFunctionPolicy,
     TorchPolicy,
@@ -22,6 +23,7 @@ from mrpp_agents.registry import (  # noqa: E402
     resolve_policy,
     resolve_run_dir,
 )
+from mrpp_agents.safety import SafeSequentialPolicy  # noqa: E402
 from mrpp_env.episode import expert_policy  # noqa: E402
 from mrpp_env.geometry import ACTION_DIRECTIONS  # noqa: E402
 
@@ -123,17 +125,139 @@ def test_team_function_policy_accepts_actions_or_scores() -> None:
     out = scores.scores(obs, None, {})
     assert out["robot_0"].tolist() == np.eye(9)[3].tolist()
     assert out["robot_1"].tolist() == list(range(9))
-    with pytest.raises(ValueError, match="outside 0..8"):
+    with pytest.raises(ValueError, match=r"returned action 9 for agent 'robot_0', not .* 0\.\.8"):
         TeamFunctionPolicy(lambda o, i: {a: 9 for a in o}).scores(obs, None, {})
-    with pytest.raises(ValueError, match="returned nothing for 'robot_1'"):
+    with pytest.raises(ValueError, match=r"returned nothing for live agent\(s\) \['robot_1'\]"):
         TeamFunctionPolicy(lambda o, i: {"robot_0": 1}).scores(obs, None, {})
-    with pytest.raises(ValueError, match="must return a dict"):
+    with pytest.raises(ValueError, match=r"returned a list \(\[1, 2\]\), not a dict"):
         TeamFunctionPolicy(lambda o, i: [1, 2]).scores(obs, None, {})
+    with pytest.raises(ValueError, match=r"unknown agent\(s\) \['robot_2'\]"):  # no N known
+        TeamFunctionPolicy(lambda o, i: {"robot_0": 1, "robot_1": 1, "robot_2": 1}).scores(
+            obs, None, {}
+        )
+
+
+# --------------------------------------------------- returns checked against the live agents
+
+
+@pytest.fixture(scope="module")
+def live():
+    """Real observations and infos of three live robots (``neighbor_mask``: N = 3)."""
+    return mrpp_env.parallel_env(n_robots=3, n_obstacles=0).reset(seed=0)
+
+
+def _every(observations, value):
+    return dict.fromkeys(observations, value)
+
+
+LIVE = r"the live agents are \['robot_0', 'robot_1', 'robot_2'\]"
+
+BAD_TEAM_RETURNS = [
+    (
+        "extra",
+        lambda o: {**_every(o, 8), "robot_99": 3},
+        r"^team function 'extra' returned an action \(an int 0\.\.8\) or \(9,\) scores for "
+        rf"unknown agent\(s\) \['robot_99'\] \(the first: 3\); {LIVE}$",
+    ),
+    ("missing", lambda o: {"robot_0": 8}, r"returned nothing for live agent\(s\) \['robot_1', "),
+    ("none", lambda o: None, r"^team function 'none' returned None, not a dict agent -> an action"),
+    (
+        "nine",
+        lambda o: _every(o, 9),
+        r"returned action 9 for agent 'robot_0', not an int in 0\.\.8",
+    ),
+    ("floaty", lambda o: _every(o, 3.0), r"'floaty' returned action 3\.0 for agent 'robot_0', not"),
+    ("boolean", lambda o: _every(o, True), r"returned action True for agent 'robot_0', not an int"),
+    ("word", lambda o: _every(o, "up"), r"returned action 'up' for agent 'robot_0', not an int"),
+    ("short", lambda o: _every(o, np.zeros(8)), r"'short' returned scores of shape \(8,\) for "),
+    (
+        "nan",
+        lambda o: _every(o, np.full(9, np.nan)),
+        r"returned scores with NaN for agent 'robot_0'",
+    ),
+    (
+        "inf",
+        lambda o: _every(o, np.r_[np.inf, np.zeros(8)]),
+        r"scores with \+inf for agent 'robot_0'",
+    ),
+    ("ruled_out", lambda o: _every(o, np.full(9, -np.inf)), r"scores that are all -inf for agent"),
+]
+
+
+@pytest.mark.parametrize(("name", "body", "message"), BAD_TEAM_RETURNS, ids=lambda v: str(v)[:9])
+def test_team_function_returns_are_checked_against_the_live_agents(live, name, body, message):
+    observations, infos = live
+
+    def fn(observations, infos):
+        return body(observations)
+
+    fn.__name__ = name
+    policy = TeamFunctionPolicy(fn)
+    for run in (policy, SafeSequentialPolicy(policy), NoCommunication(policy)):
+        with pytest.raises(ValueError, match=message) as caught:
+            run(observations, infos)
+        assert type(caught.value).__name__ == "PolicyOutputError"
+
+
+class _Returns(Policy):
+    """A policy whose ``scores`` return ``body(observations)``."""
+
+    def __init__(self, body) -> None:
+        self.body = body
+
+    def scores(self, observations, graph, infos):
+        return self.body(observations)
+
+
+BAD_SCORES = [
+    (lambda o: None, r"^_Returns\.scores\(\) returned None, not a dict agent -> \(9,\) scores$"),
+    (
+        lambda o: {**_every(o, np.zeros(9)), "robot_99": np.ones(9)},
+        rf"^_Returns\.scores\(\) returned \(9,\) scores for unknown agent\(s\) \['robot_99'\] .*{LIVE}",
+    ),
+    (lambda o: {"robot_2": np.zeros(9)}, r"returned nothing for live agent\(s\) \['robot_0', "),
+    (lambda o: _every(o, np.zeros((3, 3))), r"scores\(\) returned scores of shape \(3, 3\) for"),
+    (
+        lambda o: _every(o, None),
+        r"scores\(\) returned scores of shape \(\) for agent 'robot_0' \(None\), not shape",
+    ),
+    (
+        lambda o: _every(o, {"up": 1}),
+        r"scores\(\) returned a dict \(\{'up': 1\}\) for agent 'robot_0', not \(9,\) scores",
+    ),
+    (lambda o: _every(o, ["a"] * 9), r"scores\(\) returned a list \(\['a', 'a', .*\) for agent"),
+    (lambda o: _every(o, np.r_[np.zeros(8), np.inf]), r"scores\(\) returned scores with \+inf"),
+]
+
+
+@pytest.mark.parametrize(("body", "message"), BAD_SCORES, ids=range(len(BAD_SCORES)))
+def test_policy_scores_are_checked_naming_the_policy_and_method(live, body, message):
+    observations, infos = live
+    policy = _Returns(body)
+    for run in (policy, SafeSequentialPolicy(policy), NoCommunication(policy)):
+        with pytest.raises(ValueError, match=message):
+            run(observations, infos)
+
+
+def test_entries_for_finished_robots_are_ignored_as_the_env_ignores_them(live):
+    observations, infos = live
+    still = {a: observations[a] for a in ("robot_0", "robot_2")}  # robot_1 has finished
+    team = TeamFunctionPolicy(lambda o, i: {"robot_0": 3, "robot_1": "anything", "robot_2": 8})
+    assert team(still, infos) == {"robot_0": 3, "robot_2": 8}
+    scores = _Returns(lambda o: {"robot_0": np.eye(9)[1], "robot_1": None, "robot_2": np.eye(9)[2]})
+    assert scores(still, infos) == {"robot_0": 1, "robot_2": 2}
+
+
+def test_policy_output_error_pickles_from_a_worker_process() -> None:
+    import pickle
+
+    from mrpp_agents.policy_output import PolicyOutputError
+
+    error = pickle.loads(pickle.dumps(PolicyOutputError("T.scores()", "returned None")))
+    assert isinstance(error, ValueError) and str(error) == "T.scores() returned None"
 
 
 def test_uses_expert_labels_follows_wrappers() -> None:
-    from mrpp_agents.safety import SafeSequentialPolicy
-
     assert ExpertPolicy().uses_expert_labels
     assert SafeSequentialPolicy(ExpertPolicy()).uses_expert_labels
     toward = FunctionPolicy(lambda obs: ACTION_DIRECTIONS @ obs["goal"])
