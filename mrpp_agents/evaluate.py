@@ -66,12 +66,10 @@ Modules
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import pickle
 import warnings
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -262,24 +260,27 @@ def evaluate(
         for k, first in enumerate(range(0, maps, size))
     ]
     bar = Progress(maps, config.max_cycles, label, progress)
-    with _named_errors(policy):
-        try:
-            records = None
-            if used > 1 and len(blocks) > 1:
-                try:
-                    records = run_pool(blocks, used, threads, bar)
-                except PolicyTransferError as error:
-                    used = 1
-                    notes.append(_fallback_note(error))
-                    warnings.warn(notes[-1], RuntimeWarning, stacklevel=2)
-            if records is None:
+    try:
+        records = None
+        if used > 1 and len(blocks) > 1:
+            try:
+                records = run_pool(blocks, used, threads, bar)
+            except PolicyTransferError as error:
                 used = 1
-                layouts = evaluation_layouts(config, maps, seed)
-                with torch_threads(threads):
-                    records = run_on_layouts(runner, config, layouts, bar.step, bar.episode)
-            bar.complete()
-        finally:
-            bar.close()
+                notes.append(_fallback_note(error))
+                warnings.warn(notes[-1], RuntimeWarning, stacklevel=2)
+        if records is None:
+            used = 1
+            layouts = evaluation_layouts(config, maps, seed)
+            with torch_threads(threads):
+                records = run_on_layouts(runner, config, layouts, bar.step, bar.episode)
+        bar.complete()
+    except PolicyOutputError as error:
+        if not isinstance(policy, (str, os.PathLike)):
+            raise  # a policy object's error already names its class
+        raise _named(error, str(policy)) from error
+    finally:
+        bar.close()
     result = EvaluationResult(
         policy=label,
         map_type=map_type,
@@ -299,23 +300,15 @@ def evaluate(
         out.mkdir(parents=True, exist_ok=True)
         (out / "evaluation.json").write_text(json.dumps(result.to_json(), indent=1) + "\n")
         if gif:
-            with _named_errors(policy), torch_threads(threads):
+            with torch_threads(threads):
                 _write_gifs(runner, config, seed, min(gif, maps), out)
     return result
 
 
-@contextlib.contextmanager
-def _named_errors(policy: PolicySpec) -> Iterator[None]:
-    """A :class:`PolicyOutputError` raised inside, prefixed with the spec the policy was
-    named by (``policy 'my.py:team': team function 'team' returned ...``); a policy
-    object's error already names its class, and passes unchanged."""
-    try:
-        yield
-    except PolicyOutputError as error:
-        if not isinstance(policy, (str, os.PathLike)):
-            raise
-        owner = f"policy {str(policy)!r}: {error.owner}"
-        raise PolicyOutputError(owner, error.problem) from error
+def _named(error: PolicyOutputError, spec: str) -> PolicyOutputError:
+    """``error`` prefixed with the spec the policy was named by (``policy 'my.py:team':
+    team function 'team' returned ...``)."""
+    return PolicyOutputError(f"policy {spec!r}: {error.owner}", error.problem)
 
 
 def _fallback_note(error: BaseException) -> str:

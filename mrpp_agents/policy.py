@@ -249,7 +249,11 @@ class TeamFunctionPolicy(Policy):
     integer 0..8) or ``(9,)`` scores. An action ``a`` becomes one-hot scores on ``a``, so
     under :class:`~mrpp_agents.safety.SafeSequentialPolicy` a replaced action falls back
     in action-index order, as for the expert; return graded scores if the fallback
-    matters.
+    matters. The return is checked (:mod:`mrpp_agents.policy_output`): a missing live
+    agent, an unknown one (``"robot_99"``), a bool, a float or an out-of-range action, or
+    bad scores raise :class:`~mrpp_agents.policy_output.PolicyOutputError` naming
+    ``team function 'NAME'``, the agent and the value; an entry for a robot that
+    finished is ignored, as the env ignores it.
 
     Args:
         fn: the team function. If it has a ``reset()`` method it is called by
