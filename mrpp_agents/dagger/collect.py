@@ -53,7 +53,7 @@ import torch
 
 import mrpp_env
 from mrpp_agents.evaluate import torch_threads
-from mrpp_agents.policy import N_ACTIONS, Policy, TorchPolicy, check_scores
+from mrpp_agents.policy import N_ACTIONS, Policy, TorchPolicy
 from mrpp_agents.safety import SafeSequentialPolicy
 from mrpp_env.config import EnvConfig
 from mrpp_env.datasets.generate import (
@@ -118,11 +118,11 @@ class ExpertMixture(Policy):
         self.learner.reset()
 
     def scores(self, observations, graph, infos) -> dict[str, np.ndarray]:
-        learned = self.learner.scores(observations, graph, infos)
+        learned = self.learner.checked_scores(observations, graph, infos)
         draws = self.rng.random(len(graph.agents))
         out, self.last_learner = {}, {}
         for agent, u in zip(graph.agents, draws):
-            scores = check_scores(agent, learned[agent])
+            scores = learned[agent]
             self.last_learner[agent] = int(np.argmax(scores))
             if u < self.beta:
                 scores = np.zeros(N_ACTIONS)
