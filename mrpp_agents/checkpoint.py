@@ -9,8 +9,13 @@ A run directory (its lifecycle: :class:`mrpp_agents.rundir.RunDir`) written by
                        {...}, "data": {...}, "resumes": [...]}``
 ``best.pt``            state dict of the network with the best validation accuracy
 ``last.pt``            training state for ``--resume``: network (``"model"``),
-                       optimizer, scheduler, epoch, best accuracy, torch RNG state
+                       optimizer, scheduler, epoch, best accuracy and epoch, torch
+                       RNG state, and ``"views"`` (what the files below say at its
+                       epoch): the commit point (:mod:`mrpp_agents.rundir`)
 ``checksums.json``     SHA-256 of every checkpoint (``.pt``) of the directory
+``progress.json``      epochs done, the best epoch and its accuracy, and
+                       ``best_sha256``: the ``best.pt`` it describes
+                       (:func:`verify_described`)
 ``metrics.csv``        one row per epoch (train loss/accuracy, val loss/accuracy, lr)
 ``test_metrics.json``  accuracy of ``best.pt`` on the test split
 ``tensorboard/``       the same curves as TensorBoard events (when tensorboard is
@@ -72,6 +77,9 @@ CONFIG_FILE = "config.json"
 BEST_FILE = "best.pt"
 LAST_FILE = "last.pt"
 CHECKSUM_FILE = "checksums.json"
+PROGRESS_FILE = "progress.json"
+BEST_SHA256_KEY = "best_sha256"
+"""The key of ``progress.json`` that binds ``best.pt`` (:func:`verify_described`)."""
 _ZIP_MAGIC = b"PK\x03\x04"
 _PICKLE_PROTO = 0x80  # the first opcode of a pickle stream of protocol >= 2
 
@@ -111,12 +119,21 @@ def save_atomic(obj: Any, path: str | os.PathLike) -> None:
     os.replace(tmp, path)
 
 
-def write_json_atomic(data: Mapping[str, Any], path: str | os.PathLike) -> None:
-    """JSON (sorted keys, indent 1) to a temporary name, then rename."""
+def write_text_atomic(text: str, path: str | os.PathLike) -> None:
+    """``text`` to a temporary name, fsync, then rename: a reader (or a process killed
+    at any point) sees the old file or the new one, never a part."""
     path = Path(path)
     tmp = _tmp(path)
-    tmp.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
+    with open(tmp, "w", newline="") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
     os.replace(tmp, path)
+
+
+def write_json_atomic(data: Mapping[str, Any], path: str | os.PathLike) -> None:
+    """JSON (sorted keys, indent 1) to a temporary name, then rename."""
+    write_text_atomic(json.dumps(data, indent=1, sort_keys=True) + "\n", path)
 
 
 def read_json(path: str | os.PathLike, what: str = "JSON file") -> dict[str, Any]:
@@ -341,14 +358,46 @@ def read_run_config(run_dir: str | os.PathLike) -> dict[str, Any]:
     return config
 
 
+def verify_described(run_dir: str | os.PathLike, name: str) -> None:
+    """Refuse a ``best.pt`` that the run's ``progress.json`` does not describe.
+
+    A run directory's ``progress.json`` names the best step and carries the SHA-256
+    of the ``best.pt`` it describes (``"best_sha256"``; the write order:
+    :mod:`mrpp_agents.rundir`). A run killed between writing a new ``best.pt`` and its
+    record holds a checkpoint its records do not describe; it is refused until a
+    resume repairs the folder. A folder without the key (older runs, the shipped
+    pretrained runs) is not checked; other files are not bound.
+
+    Raises:
+        CheckpointError: naming both files and both digests.
+    """
+    run_dir = Path(run_dir)
+    record = run_dir / PROGRESS_FILE
+    if name != BEST_FILE or not record.is_file():
+        return
+    described = read_json(record, "progress record").get(BEST_SHA256_KEY)
+    if described is None:
+        return
+    digest = sha256_file(run_dir / name)
+    if digest != described:
+        raise CheckpointError(
+            f"{run_dir / name}: not the checkpoint {record} describes (SHA-256 "
+            f"{digest[:16]}…, {record.name} names {str(described)[:16]}…): the run was "
+            "interrupted between writing the two; resume it to repair the folder. It was "
+            "not loaded"
+        )
+
+
 def load_checkpoint(
     run_dir: str | os.PathLike,
     name: str,
     device: str | torch.device = "cpu",
     config: Mapping[str, Any] | None = None,
 ) -> Any:
-    """:func:`verify_checksum`, then :func:`load_safely`, of ``run_dir / name``."""
+    """:func:`verify_checksum` and :func:`verify_described`, then :func:`load_safely`,
+    of ``run_dir / name``."""
     verify_checksum(run_dir, name, config)
+    verify_described(run_dir, name)
     return load_safely(Path(run_dir) / name, device)
 
 

@@ -11,6 +11,9 @@ A :class:`RunDir` is where one training run lives (the file table:
 2. **Checkpoints** (:meth:`RunDir.save` / :meth:`RunDir.load`) — atomic writes, a
    SHA-256 in ``checksums.json`` for each, verified before every load, which reads
    tensors only (:func:`mrpp_agents.checkpoint.load_safely`).
+2b. **Commits** (:meth:`RunDir.commit`) — how a trainer records a step, epoch or
+   round so that a kill at any point leaves the folder describing the checkpoint it
+   holds (below).
 3. **Resume** (:meth:`RunDir.check_resumable`, :func:`resume_settings`,
    :meth:`RunDir.record_resume`) — the stored settings are the run's; a resume may
    change only the settings the trainer can honour (its ``honoured`` table, documented
@@ -18,6 +21,56 @@ A :class:`RunDir` is where one training run lives (the file table:
    stored and the given value. Every resume is appended to ``config.json``'s
    ``"resumes"`` (where it resumed and what it changed), and ``"training"`` always
    holds the settings the run continues with.
+
+Atomic run folders: the invariant and the write order
+    Every file of a run is written to a temporary name and renamed
+    (:func:`~mrpp_agents.checkpoint.save_checkpoint`,
+    :func:`~mrpp_agents.checkpoint.write_text_atomic`, :func:`write_log`), so each file
+    is always a whole old or a whole new version. ``last.pt`` is the **state of
+    record**: besides the resume state it holds ``"views"``, everything the other
+    files must say at its point (the *point*: the step, epoch or round of ``last.pt``):
+
+    * ``"best"``: the ``best.pt`` state dict when this point is a new best, else
+      ``None`` (``best.pt`` is then the one written by an earlier commit);
+    * ``"logs"``: per CSV log (``eval.csv``, ``episodes.csv``, ``metrics.csv``,
+      ``rounds.csv``) an update ``{"columns", "point", "after", "rows"}``: the log is
+      its rows whose ``point`` column is ``<= after`` (the previous commit's point;
+      ``None``: none), then ``rows`` (:func:`log_update`);
+    * ``"json"``: whole JSON files (``progress.json``, a curve file).
+
+    :meth:`RunDir.commit` writes, in this order:
+
+    1. ``last.pt`` with its views (pending checksum, rename, checksum) — the commit;
+    2. the logs, each rewritten whole (:func:`write_log`);
+    3. ``best.pt`` when the views hold one;
+    4. the JSON files; ``progress.json`` gets ``"best_sha256"``, the SHA-256 of the
+       ``best.pt`` then on disk.
+
+    Every step is idempotent, and a resume repeats 2–4 from ``last.pt``
+    (:meth:`RunDir.restore_views`) before it continues: logs are cut back to the
+    resume point (rows of a discarded segment dropped) and rows written by the commit
+    but lost to the kill restored; a ``best.pt`` and ``progress.json`` cut off from
+    their commit rewritten. So whenever the process dies:
+
+    * every log's last row is at or before ``last.pt``'s point, and after the resume
+      each log holds exactly the rows of an uninterrupted run from that ``last.pt``;
+    * ``progress.json`` and ``best.pt`` agree — except between steps 3 and 4, where
+      ``best.pt`` is newer than its record: then ``progress.json``'s
+      ``"best_sha256"`` names another file and every load of ``best.pt``
+      (:func:`~mrpp_agents.checkpoint.load_checkpoint`, hence ``load_network``,
+      ``load_policy``, ``mrpp evaluate``) refuses it with a
+      :class:`~mrpp_agents.checkpoint.CheckpointError` naming both files, until a
+      resume rewrites the record. A checkpoint its records do not describe is never
+      loaded;
+    * ``checksums.json`` lists the digest of every ``.pt`` on disk (pending or
+      recorded).
+
+    Exempt: ``tensorboard/`` (event files are appended by TensorBoard's writer; a
+    resumed run may repeat the curve points of a discarded segment — ``metrics.csv``
+    and the other CSV logs hold the same numbers, truncated), ``config.json``'s
+    ``"resumes"`` (a record of every resume, including interrupted ones), and data
+    folders written by DAgger's collection (checked shard by shard on reuse:
+    :mod:`mrpp_agents.dagger.collect`).
 
 How a caller says "not given"
     ``given=None``: use the stored settings. A mapping ``{"epochs": 200}``: change
@@ -36,9 +89,11 @@ only for files you trust). The shipped pretrained runs were given theirs this wa
 from __future__ import annotations
 
 import argparse
+import csv
 import dataclasses
+import io
 import os
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, TypeVar
@@ -46,17 +101,22 @@ from typing import Any, TypeVar
 import torch
 
 from mrpp_agents.checkpoint import (
+    BEST_FILE,
+    BEST_SHA256_KEY,
     CHECKPOINT_FORMAT,
     CHECKSUM_FILE,
     CONFIG_FILE,
     LAST_FILE,
+    PROGRESS_FILE,
     CheckpointError,
     load_checkpoint,
     read_json,
     read_run_config,
     record_checksums,
     save_checkpoint,
+    sha256_file,
     write_json_atomic,
+    write_text_atomic,
 )
 
 LEGACY_RESUME_FILES: dict[str, str] = {
@@ -68,6 +128,81 @@ LEGACY_RESUME_FILES: dict[str, str] = {
 """Resume files of older versions that are refused (name → why)."""
 
 Config = TypeVar("Config")
+
+VIEWS_KEY = "views"
+"""The entry of ``last.pt`` that holds what the other files say (module docstring)."""
+
+
+def _plain(value: Any) -> Any:
+    """``value`` with numpy scalars as Python numbers and tuples as lists (what
+    ``last.pt``'s tensors-only loader reads back)."""
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if type(value).__module__ == "numpy" and hasattr(value, "item"):
+        return value.item()
+    return value
+
+
+# --------------------------------------------------------------------------- CSV logs
+def log_update(
+    columns: Sequence[str],
+    point: str,
+    rows: Sequence[Mapping[str, Any]],
+    after: float | None = None,
+) -> dict[str, Any]:
+    """A log's entry in a commit's views: the log becomes its rows whose ``point``
+    column is ``<= after`` (``None``: no rows), then ``rows`` (dicts over ``columns``;
+    plain values only, they are stored in ``last.pt``)."""
+    if point not in columns:
+        raise ValueError(f"point column {point!r} is not one of the columns {list(columns)}")
+    return {
+        "columns": list(columns),
+        "point": point,
+        "after": after,
+        "rows": [dict(row) for row in rows],
+    }
+
+
+def _kept_rows(path: Path, columns: list[str], point: str, after: float | None) -> list[list[str]]:
+    """The rows of the CSV ``path`` up to the first whose ``point`` exceeds ``after``."""
+    if after is None or not path.is_file():
+        return []
+    table = list(csv.reader(io.StringIO(path.read_text())))
+    if not table:
+        return []
+    if table[0] != columns:
+        raise CheckpointError(
+            f"{path}: columns {table[0]} are not this log's {columns}; it was not rewritten"
+        )
+    index, kept = columns.index(point), []
+    for row in table[1:]:
+        try:
+            if len(row) != len(columns) or float(row[index]) > after:
+                break
+        except ValueError:  # a torn row of a writer that appended in place
+            break
+        kept.append(row)
+    return kept
+
+
+def write_log(path: str | os.PathLike, update: Mapping[str, Any]) -> None:
+    """Apply a :func:`log_update` to the CSV ``path``, atomically (the whole file is
+    rewritten to a temporary name and renamed). Idempotent: applying it again gives
+    the same file, which is what a resume does.
+
+    Raises:
+        CheckpointError: ``path`` has other columns than the update's.
+    """
+    path = Path(path)
+    columns = list(update["columns"])
+    out = io.StringIO()
+    writer = csv.writer(out)
+    writer.writerow(columns)
+    writer.writerows(_kept_rows(path, columns, update["point"], update["after"]))
+    csv.DictWriter(out, fieldnames=columns).writerows(update["rows"])
+    write_text_atomic(out.getvalue(), path)
 
 
 class ResumeError(CheckpointError):
@@ -191,15 +326,59 @@ class RunDir:
         if not self.exists:
             raise CheckpointError(f"{self.config_path}: nothing to resume (no run config)")
 
-    def start(self, config: Mapping[str, Any], last: Any) -> None:
-        """Begin a new run: ``last.pt`` first, ``config.json`` last (module docstring)."""
+    def start(self, config: Mapping[str, Any], last: Mapping[str, Any]) -> None:
+        """Begin a new run: ``last.pt`` (with empty views: nothing committed yet)
+        first, ``config.json`` last (module docstring)."""
         self.check_new()
         self.path.mkdir(parents=True, exist_ok=True)
         for stale in (CHECKSUM_FILE, LAST_FILE):  # left by a start that died early
             if self.has(stale):
                 (self.path / stale).unlink()
-        self.save(LAST_FILE, last)
+        self.save(LAST_FILE, {**last, VIEWS_KEY: {}})
         self.write_config(config)
+
+    # ------------------------------------------------------------------ commits
+    def commit(self, last: Mapping[str, Any], views: Mapping[str, Any]) -> None:
+        """Record a point: ``last.pt`` holding ``views`` (the commit), then the views
+        (:meth:`write_views`), in the order of the module docstring.
+
+        Args:
+            last: the resume state (tensors and plain values only).
+            views: ``{"best": state dict or None, "logs": {name: log_update(...)},
+                "json": {name: dict}}`` (each key optional).
+        """
+        stored = {**{k: _plain(v) for k, v in views.items() if k != "best"}}
+        stored["best"] = views.get("best")
+        self.save(LAST_FILE, {**last, VIEWS_KEY: stored})
+        self.write_views(views)
+
+    def write_views(self, views: Mapping[str, Any]) -> None:
+        """The logs, then ``best.pt``, then the JSON files of ``views`` (idempotent);
+        ``progress.json`` gets the SHA-256 of the ``best.pt`` on disk."""
+        for name, update in (views.get("logs") or {}).items():
+            write_log(self.file(name), update)
+        if views.get("best") is not None:
+            self.save(BEST_FILE, views["best"])
+        for name, data in (views.get("json") or {}).items():
+            if name == PROGRESS_FILE:
+                best = self.file(BEST_FILE)
+                data = {**data, BEST_SHA256_KEY: sha256_file(best) if best.is_file() else None}
+            self.write_json(name, data)
+
+    def restore_views(self, last: Mapping[str, Any]) -> dict[str, Any] | None:
+        """On resume: write the views of ``last`` (a loaded ``last.pt``) again, which
+        cuts every log back to its point and repairs a commit cut short by a kill.
+
+        Returns:
+            The views, or ``None`` for a ``last.pt`` of an older version (without
+            views): the trainer then cuts its logs back by point
+            (:func:`log_update` with no rows).
+        """
+        views = last.get(VIEWS_KEY) if isinstance(last, Mapping) else None
+        if views is None:
+            return None
+        self.write_views(views)
+        return dict(views)
 
     def record_resume(
         self, config: Mapping[str, Any], at: Mapping[str, Any], changed: Mapping[str, Any]
@@ -265,7 +444,16 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["LEGACY_RESUME_FILES", "ResumeError", "RunDir", "deterministic", "resume_settings"]
+__all__ = [
+    "LEGACY_RESUME_FILES",
+    "VIEWS_KEY",
+    "ResumeError",
+    "RunDir",
+    "deterministic",
+    "log_update",
+    "resume_settings",
+    "write_log",
+]
 
 
 if __name__ == "__main__":

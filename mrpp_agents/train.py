@@ -70,19 +70,25 @@ from typing import Any, NamedTuple
 import torch
 from tqdm.auto import tqdm
 
-from mrpp_agents.checkpoint import BEST_FILE, LAST_FILE, load_state, write_json_atomic
+from mrpp_agents.checkpoint import (
+    BEST_FILE,
+    LAST_FILE,
+    PROGRESS_FILE,
+    load_state,
+    write_json_atomic,
+)
 from mrpp_agents.data import TeamSnapshotDataset, make_loader
 from mrpp_agents.eval_worlds import torch_threads
 from mrpp_agents.nn import PolicyNet
-from mrpp_agents.rundir import ResumeError, RunDir, deterministic, resume_settings
+from mrpp_agents.rundir import ResumeError, RunDir, deterministic, resume_settings, write_log
 from mrpp_agents.train_config import RESUMABLE, ModelSpec, TrainConfig
 from mrpp_agents.train_records import (
     METRIC_FIELDS,
     METRICS_FILE,
     TEST_FILE,
-    MetricsCsv,
     check_same_run,
     data_record,
+    metrics_log,
     tensorboard_writer,
 )
 from mrpp_agents.train_steps import (
@@ -206,7 +212,7 @@ def _train(
     )
     scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(optimizer)
 
-    def state(epoch: int, best: float) -> dict[str, Any]:
+    def state(epoch: int, best: float, best_epoch: int | None) -> dict[str, Any]:
         """``last.pt``: everything a resume needs (tensors and plain values only)."""
         return {
             "model": net.state_dict(),
@@ -214,12 +220,14 @@ def _train(
             "scheduler": scheduler.state_dict(),
             "epoch": epoch,
             "best_val_accuracy": best,
+            "best_epoch": best_epoch,
             "torch_rng": torch.get_rng_state(),
         }
 
     if resumed is None:
-        start_epoch, best_accuracy = 0, -1.0
-        run.start(run_config, state(0, best_accuracy))
+        start_epoch, best_accuracy, best_epoch = 0, -1.0, None
+        run.start(run_config, state(0, best_accuracy, best_epoch))
+        write_log(run.file(METRICS_FILE), metrics_log([], None))  # the header
     else:
         changed = {**resumed.changed, **check_same_run(resumed.stored, run_config, run)}
         last = run.load(LAST_FILE, device)
@@ -228,7 +236,10 @@ def _train(
         scheduler.load_state_dict(last["scheduler"])
         start_epoch = int(last["epoch"])
         best_accuracy = float(last["best_val_accuracy"])
+        best_epoch = last.get("best_epoch")
         torch.set_rng_state(last["torch_rng"])
+        if run.restore_views(last) is None:  # an older version's last.pt: cut the log
+            write_log(run.file(METRICS_FILE), metrics_log([], start_epoch))
         if cfg.epochs < start_epoch:
             raise ResumeError(
                 f"{run.config_path}: epochs={cfg.epochs}, but {start_epoch} epochs are already "
@@ -239,7 +250,6 @@ def _train(
     val_loader = make_loader(data, "val", batch_size=64, shuffle=False, pin_memory=pinned)
     epochs = EpochLoader(train_set, cfg)
     writer = tensorboard_writer(run)
-    metrics = MetricsCsv(run.file(METRICS_FILE), start_epoch)
 
     # ---------------------------------------------------------------- 3. the epochs
     bar = tqdm(
@@ -265,15 +275,26 @@ def _train(
             "seconds": time.perf_counter() - started,
         }
         bar.set_postfix(val_acc=f"{val['accuracy']:.3f}", loss=f"{row['train_loss']:.3f}")
-        metrics.append(row)
         if writer is not None:
             for key in ("lr", "train_loss", "train_accuracy", "val_loss", "val_accuracy"):
                 writer.add_scalar(key, row[key], row["step"])
             writer.flush()
-        if val["accuracy"] > best_accuracy:
-            best_accuracy = val["accuracy"]
-            run.save(BEST_FILE, net.state_dict())
-        run.save(LAST_FILE, state(epoch + 1, best_accuracy))
+        best = val["accuracy"] > best_accuracy
+        if best:
+            best_accuracy, best_epoch = val["accuracy"], epoch + 1
+        progress_record = {
+            "epoch": epoch + 1,
+            "best_epoch": best_epoch,
+            "best_val_accuracy": best_accuracy,
+        }
+        run.commit(  # last.pt, then metrics.csv, best.pt, progress.json (mrpp_agents.rundir)
+            state(epoch + 1, best_accuracy, best_epoch),
+            {
+                "best": net.state_dict() if best else None,
+                "logs": {METRICS_FILE: metrics_log([row], epoch)},
+                "json": {PROGRESS_FILE: progress_record},
+            },
+        )
     bar.close()
     if writer is not None:
         writer.close()

@@ -1,7 +1,7 @@
 """The records of a behaviour-cloning run directory (layout:
 :mod:`mrpp_agents.checkpoint`; lifecycle: :mod:`mrpp_agents.rundir`).
 
-``metrics.csv`` (:data:`METRIC_FIELDS`, one row per epoch, :class:`MetricsCsv`),
+``metrics.csv`` (:data:`METRIC_FIELDS`, one row per epoch, :func:`metrics_log`),
 ``test_metrics.json`` (:data:`TEST_FILE`), ``config.json``'s ``"data"``
 (:func:`data_record`), the resume check against the stored network and data set
 (:func:`check_same_run`) and the optional TensorBoard writer
@@ -11,18 +11,17 @@ re-exports these names) and by ``mrpp_agents.dagger``.
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 from typing import Any
 
 from mrpp_agents.checkpoint import sha256_file
-from mrpp_agents.rundir import ResumeError, RunDir
+from mrpp_agents.rundir import ResumeError, RunDir, log_update
 
 __all__ = [
     "METRICS_FILE",
     "METRIC_FIELDS",
     "TEST_FILE",
-    "MetricsCsv",
+    "metrics_log",
     "check_same_run",
     "data_record",
     "tensorboard_writer",
@@ -77,22 +76,11 @@ def check_same_run(
     return {"data.root": [old.get("root"), new["root"]]} if old.get("root") != new["root"] else {}
 
 
-class MetricsCsv:
-    """``metrics.csv``: a header for a new run; on resume, rows beyond the resumed
-    epoch (written by an epoch whose ``last.pt`` was never saved) are dropped."""
-
-    def __init__(self, path: Path, start_epoch: int) -> None:
-        self.path = path
-        rows: list[list[str]] = []
-        if start_epoch and path.is_file():
-            with path.open(newline="") as f:
-                rows = [r for r in list(csv.reader(f))[1:] if r and int(r[0]) <= start_epoch]
-        with path.open("w", newline="") as f:
-            csv.writer(f).writerows([METRIC_FIELDS, *rows])
-
-    def append(self, row: dict[str, Any]) -> None:
-        with self.path.open("a", newline="") as f:
-            csv.writer(f).writerow([row[k] for k in METRIC_FIELDS])
+def metrics_log(rows: list[dict[str, Any]], after: int | None) -> dict[str, Any]:
+    """``metrics.csv``'s update in a commit (:func:`mrpp_agents.rundir.log_update`):
+    the rows of epochs ``<= after``, then ``rows``. A resume re-applies the update of
+    ``last.pt``, so rows of epochs whose ``last.pt`` was never saved are dropped."""
+    return log_update(METRIC_FIELDS, "epoch", rows, after)
 
 
 def tensorboard_writer(run: RunDir):

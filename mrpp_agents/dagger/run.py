@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import math
 import os
 import sys
@@ -15,7 +14,7 @@ from typing import Any
 import torch
 from tqdm.auto import tqdm
 
-from mrpp_agents.checkpoint import BEST_FILE, LAST_FILE, load_network, load_state
+from mrpp_agents.checkpoint import BEST_FILE, LAST_FILE, PROGRESS_FILE, load_network, load_state
 from mrpp_agents.dagger.collect import collect_round, round_plan, state_sha256
 from mrpp_agents.dagger.config import RESUMABLE, DaggerConfig
 from mrpp_agents.data import MultiRootDataset, make_loader
@@ -24,7 +23,7 @@ from mrpp_agents.evaluate import evaluate as closed_loop
 from mrpp_agents.nn import PolicyNet
 from mrpp_agents.policy import TorchPolicy
 from mrpp_agents.registry import resolve_run_dir
-from mrpp_agents.rundir import ResumeError, RunDir, deterministic, resume_settings
+from mrpp_agents.rundir import ResumeError, RunDir, deterministic, log_update, resume_settings
 from mrpp_agents.train import (
     TrainConfig,
     check_same_run,
@@ -37,7 +36,6 @@ from mrpp_env.config import EnvConfig
 from mrpp_env.datasets import DatasetReader, ShardError
 
 ROUNDS_FILE = "rounds.csv"
-PROGRESS_FILE = "progress.json"
 DATA_DIR = "data"
 
 ROUND_COLUMNS: tuple[str, ...] = (
@@ -223,6 +221,7 @@ class _Loop:
             torch.set_rng_state(last["torch_rng"])
             self.done = int(last["round"])
             self.rows = [dict(r) for r in last["rows"]]
+            run.restore_views(last)  # a best.pt cut off from its commit
             self.best = dict(last["best"]) if last["best"] is not None else None
             if cfg.rounds < self.done:
                 raise ResumeError(
@@ -250,16 +249,24 @@ class _Loop:
             "torch_rng": torch.get_rng_state(),
         }
 
+    def _views(self, best: dict[str, Any] | None, finished: bool) -> dict[str, Any]:
+        """``best.pt`` (when this round is the best), ``rounds.csv`` and
+        ``progress.json``, from the rows of ``last.pt`` (:meth:`RunDir.commit`)."""
+        progress = {
+            "rounds_done": self.done,
+            "best": self.best,
+            "rows": self.rows,
+            "finished": finished,
+        }
+        return {
+            "best": best,
+            "logs": {ROUNDS_FILE: log_update(ROUND_COLUMNS, "round", self.rows)},
+            "json": {PROGRESS_FILE: progress},
+        }
+
     def _write_views(self, finished: bool) -> None:
         """``rounds.csv`` and ``progress.json``, rewritten from the rows of ``last.pt``."""
-        with self.run.file(ROUNDS_FILE).open("w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=ROUND_COLUMNS)
-            writer.writeheader()
-            writer.writerows(self.rows)
-        self.run.write_json(
-            PROGRESS_FILE,
-            {"rounds_done": self.done, "best": self.best, "rows": self.rows, "finished": finished},
-        )
+        self.run.write_views(self._views(None, finished))
 
     # ------------------------------------------------------------------ phases
     def _roots(self, through: int) -> list[Path]:
@@ -297,15 +304,15 @@ class _Loop:
         }
 
     def _finish_round(self, row: dict[str, Any]) -> None:
-        """Keep ``best.pt``, then ``last.pt`` (the state of record), then the views."""
+        """Commit the round: ``last.pt`` (the state of record), then ``rounds.csv``,
+        ``best.pt`` (a new best) and ``progress.json`` (:meth:`RunDir.commit`)."""
         row["best"] = self.best is None or _score(row) > _score(self.best)
         if row["best"]:
             self.best = row
-            self.run.save(BEST_FILE, self.net.state_dict())
         self.rows.append(row)
         self.done = int(row["round"])
-        self.run.save(LAST_FILE, self._state())
-        self._write_views(finished=False)
+        best = self.net.state_dict() if row["best"] else None
+        self.run.commit(self._state(), self._views(best, finished=False))
         if self.writer is not None:
             for name in CURVES:
                 self.writer.add_scalar(f"dagger/{name}", row[name], row["round"])

@@ -258,6 +258,7 @@ def _train_head(spec, cache, record, splits, run, cfg, stored, changed, progress
                     f"(stored {stored.get(key)!r}, now {run_config[key]!r})"
                 )
         last = run.load(LAST_FILE)
+        run.restore_views(last)  # a best.pt or curve cut off from its commit
         load_state(net, last["model"], run.file(LAST_FILE))
         optimizer.load_state_dict(last["optimizer"])
         step, best = int(last["step"]), float(last["best_val_accuracy"])
@@ -295,11 +296,15 @@ def _train_head(spec, cache, record, splits, run, cfg, stored, changed, progress
                          "val_accuracy": scores["accuracy"]})  # fmt: skip
             loss_sum, seen = 0.0, 0
             bar.set_postfix(val_acc=f"{scores['accuracy']:.3f}")
-            if scores["accuracy"] > best:
-                best = scores["accuracy"]
-                run.save(BEST_FILE, net.state_dict())
-            run.write_json(CURVE_FILE, {"rows": rows})
-            run.save(LAST_FILE, state(step, best))
+            improved = scores["accuracy"] > best
+            best = max(best, scores["accuracy"])
+            run.commit(  # last.pt, then best.pt and the curve (mrpp_agents.rundir)
+                state(step, best),
+                {
+                    "best": net.state_dict() if improved else None,
+                    "json": {CURVE_FILE: {"rows": rows}},
+                },
+            )
     bar.close()
 
     load_state(net, run.load(BEST_FILE), run.file(BEST_FILE))

@@ -41,9 +41,6 @@ robot arrived).
 
 from __future__ import annotations
 
-import csv
-from pathlib import Path
-
 from stable_baselines3.common.callbacks import BaseCallback
 
 EPISODES_FILE = "episodes.csv"
@@ -60,20 +57,23 @@ EPISODE_COLUMNS: tuple[str, ...] = (
 
 
 class EpisodeLog(BaseCallback):
-    """Appends a row to ``path`` (:data:`EPISODE_COLUMNS`) for every finished episode;
-    ``resumed`` is the number of resumes before this segment of the run."""
+    """Collects a row (:data:`EPISODE_COLUMNS`) for every finished episode; ``resumed``
+    is the number of resumes before this segment of the run.
 
-    def __init__(self, path: Path, resumed: int = 0) -> None:
+    It writes nothing itself: the rows wait (:meth:`take`) for the next validation,
+    which commits them with ``last.pt`` and then appends them to ``episodes.csv``
+    (:meth:`mrpp_agents.rundir.RunDir.commit`), so the log never runs ahead of the
+    checkpoint and a resume cuts it back to ``last.pt``'s step.
+    """
+
+    def __init__(self, resumed: int = 0) -> None:
         super().__init__()
-        self.path, self.resumed = Path(path), int(resumed)
+        self.resumed = int(resumed)
         self._ordinal: list[int] = []
         self._rows: list[dict] = []
 
     def _on_training_start(self) -> None:
         self._ordinal = [0] * self.training_env.num_envs
-        if not self.path.is_file():
-            with self.path.open("w", newline="") as f:
-                csv.writer(f).writerow(EPISODE_COLUMNS)
 
     def _on_step(self) -> bool:
         for k, (done, info) in enumerate(zip(self.locals["dones"], self.locals["infos"])):
@@ -95,16 +95,7 @@ class EpisodeLog(BaseCallback):
             self._ordinal[k] += 1
         return True
 
-    def _on_rollout_end(self) -> None:
-        self._flush()
-
-    def _on_training_end(self) -> None:
-        self._flush()
-
-    def _flush(self) -> None:
-        if not self._rows:
-            return
-        with self.path.open("a", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=EPISODE_COLUMNS)
-            writer.writerows(self._rows)
-        self._rows = []
+    def take(self) -> list[dict]:
+        """The rows collected since the last call (and forget them)."""
+        rows, self._rows = self._rows, []
+        return rows

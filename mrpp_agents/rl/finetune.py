@@ -19,11 +19,14 @@ actor in closed loop on fixed held-out worlds every ``eval_every`` team steps. T
                    :class:`PolicyNet` state dict), ``policy`` (the whole SB3 policy:
                    actor and critic), ``optimizer`` (Adam), ``num_timesteps``,
                    ``n_updates``, ``episode_num``, the episode statistics SB3 logs
-                   and the RNG states (torch, numpy, random); saved at the start and
-                   with every validation
+                   the RNG states (torch, numpy, random) and ``views`` (what the
+                   files below say at its step: :mod:`mrpp_agents.rundir`); saved at
+                   the start and with every validation, the commit point
 ``checksums.json`` SHA-256 of ``best.pt`` and ``last.pt``, checked before each load
 ``eval.csv``       one row per validation: timesteps, metrics with 95 % intervals
-``progress.json``  timesteps done, best validation row, the finished flag
+``progress.json``  timesteps done, best validation row, the finished flag and
+                   ``best_sha256`` (the ``best.pt`` it describes; a ``best.pt`` it
+                   does not describe is never loaded)
 ``episodes.csv``   one row per finished training episode (team env, ordinal, return,
                    length, success): :mod:`mrpp_agents.rl.episodes`
 ``tensorboard/``   SB3's curves (``rollout/ep_rew_mean``, ``train/*``) and ``eval/*``
@@ -124,7 +127,7 @@ from mrpp_agents.rl.config import (  # noqa: F401 (re-exported)
     VEC_ENVS,
     FinetuneConfig,
 )
-from mrpp_agents.rl.episodes import EPISODES_FILE, EpisodeLog
+from mrpp_agents.rl.episodes import EpisodeLog
 from mrpp_agents.rl.policy import TeamGNNPolicy, load_bc_weights
 from mrpp_agents.rl.progress import _Ticking, _TrainingBar  # noqa: F401 (re-exported)
 from mrpp_agents.rl.resume_state import _restore, _resume_state
@@ -321,8 +324,11 @@ def _learn(
             },
             _resume_state(model),
         )
+        views: dict[str, Any] | None = {}
     else:
-        _restore(model, run.load(LAST_FILE, config.device), run.file(LAST_FILE), venv, config.seed)
+        last = run.load(LAST_FILE, config.device)
+        _restore(model, last, run.file(LAST_FILE), venv, config.seed)
+        views = run.restore_views(last)  # logs cut back to last.pt, its commit completed
         stored = resumed.stored
         run.record_resume(
             {**stored, "training": {**stored["training"], "finetune": config.to_json()}},
@@ -331,7 +337,10 @@ def _learn(
         )
 
     # ---------------------------------------------------------------- 2. callbacks
-    state = _Run(run, config, progress, resumed=resumed is not None)
+    episodes = EpisodeLog(
+        resumed=0 if resumed is None else len(resumed.stored.get("resumes", [])) + 1
+    )
+    state = _Run(run, config, progress, views, int(model.num_timesteps), episodes)
     rollout = config.n_envs * config.n_steps
     remaining = max(0, config.timesteps - model.num_timesteps)
     callbacks = CallbackList(
@@ -339,10 +348,7 @@ def _learn(
             _Progress(state, config.timesteps),
             _CriticWarmup(config.critic_warmup, rollout),
             _Validation(state),
-            EpisodeLog(
-                run.file(EPISODES_FILE),
-                resumed=0 if resumed is None else len(resumed.stored.get("resumes", [])) + 1,
-            ),
+            episodes,
         ]
     )
 

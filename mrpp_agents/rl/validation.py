@@ -1,7 +1,9 @@
 """The validation and bookkeeping of one fine-tuning run directory
 (:mod:`mrpp_agents.rl.finetune`): :class:`_Run` validates the actor in closed loop on the
 run's fixed worlds, keeps ``best.pt`` (success rate, then lower flowtime increase),
-``last.pt``, ``eval.csv`` (:data:`EVAL_COLUMNS`) and ``progress.json``; the
+``last.pt``, ``eval.csv`` (:data:`EVAL_COLUMNS`), ``episodes.csv`` and ``progress.json``,
+each validation one commit (:meth:`mrpp_agents.rundir.RunDir.commit`: ``last.pt`` first,
+then the logs, ``best.pt`` and ``progress.json``; a resume cuts the logs back); the
 stable-baselines3 callbacks that drive it during ``model.learn`` (:class:`_Progress`, the
 training bar; :class:`_CriticWarmup`, the actor frozen for the first rollouts;
 :class:`_Validation`, a validation at the start of each due rollout). The names keep the
@@ -12,9 +14,7 @@ re-exported from :mod:`mrpp_agents.rl.finetune`, where tests patch
 
 from __future__ import annotations
 
-import csv
 import time
-from pathlib import Path
 from typing import Any
 
 import torch
@@ -22,15 +22,15 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from tqdm.auto import tqdm
 
-from mrpp_agents.checkpoint import BEST_FILE, LAST_FILE
 from mrpp_agents.eval_worlds import validation_score
 from mrpp_agents.evaluate import evaluation_layouts, run_on_layouts
 from mrpp_agents.policy import TorchPolicy
 from mrpp_agents.rl.config import EVAL_FILE, EVAL_METRICS, PROGRESS_FILE, FinetuneConfig
+from mrpp_agents.rl.episodes import EPISODE_COLUMNS, EPISODES_FILE, EpisodeLog
 from mrpp_agents.rl.policy import TeamGNNPolicy, export_policy_net
 from mrpp_agents.rl.progress import _Ticking, _TrainingBar
 from mrpp_agents.rl.resume_state import _resume_state
-from mrpp_agents.rundir import RunDir
+from mrpp_agents.rundir import RunDir, log_update, write_log
 from mrpp_agents.safety import SafeSequentialPolicy
 from mrpp_env.metrics import summarize
 
@@ -100,19 +100,49 @@ class _Validation(BaseCallback):
 
 # --------------------------------------------------------------------------- the run
 class _Run:
-    """Validation and bookkeeping of one fine-tuning run directory."""
+    """Validation and bookkeeping of one fine-tuning run directory.
 
-    def __init__(self, run: RunDir, config: FinetuneConfig, progress: bool, resumed: bool) -> None:
-        self.run, self.config, self.progress = run, config, progress
+    Args:
+        run: the run directory.
+        config: the run's settings.
+        progress: show the bars.
+        views: the views of ``last.pt`` (:meth:`RunDir.restore_views`; ``{}`` for a
+            new run), or ``None`` for a ``last.pt`` of an older version, whose
+            ``progress.json`` is read and whose logs are cut back to ``point``.
+        point: ``last.pt``'s timesteps.
+        episodes: the callback whose rows each validation commits.
+    """
+
+    def __init__(
+        self,
+        run: RunDir,
+        config: FinetuneConfig,
+        progress: bool,
+        views: dict[str, Any] | None,
+        point: int,
+        episodes: EpisodeLog,
+    ) -> None:
+        self.run, self.config, self.progress, self.episodes = run, config, progress, episodes
         self.eval_config = config.env_config()
         self.layouts = evaluation_layouts(self.eval_config, config.eval_maps, config.eval_seed)
-        state = run.read_json(PROGRESS_FILE, default={})
+        if views is None:  # an older version's run: its progress.json, logs cut to `point`
+            state = run.read_json(PROGRESS_FILE, default={})
+            self.committed: int | None = point
+            write_log(run.file(EVAL_FILE), self._eval_log(state.get("evaluations", []), None))
+            write_log(run.file(EPISODES_FILE), self._episode_log([]))
+        else:
+            state = views.get("json", {}).get(PROGRESS_FILE, {})
+            self.committed = state.get("timesteps")
         self.best: dict[str, Any] | None = state.get("best")
-        self.rows: list[dict[str, Any]] = state.get("evaluations", [])
+        self.rows: list[dict[str, Any]] = list(state.get("evaluations", []))
         self.next_eval: int = state.get("next_eval", 0)
         self.training_bar: _TrainingBar | None = None
-        if resumed:  # drop an eval.csv row whose progress.json was never written
-            _write_csv(run.file(EVAL_FILE), self.rows)
+
+    def _eval_log(self, rows: list[dict[str, Any]], after: int | None) -> dict[str, Any]:
+        return log_update(EVAL_COLUMNS, "timesteps", rows, after)
+
+    def _episode_log(self, rows: list[dict[str, Any]]) -> dict[str, Any]:
+        return log_update(EPISODE_COLUMNS, "timesteps", rows, self.committed)
 
     def validate(self, model: PPO) -> dict[str, Any]:
         if self.training_bar is None:
@@ -153,12 +183,18 @@ class _Run:
         row["best"] = self.best is None or _score(row) > _score(self.best)
         if row["best"]:
             self.best = row
-            self.run.save(BEST_FILE, net.state_dict())
         self.rows.append(row)
-        _append_csv(self.run.file(EVAL_FILE), row)
         self.next_eval = int(model.num_timesteps) + cfg.eval_every
-        self.run.save(LAST_FILE, _resume_state(model))
-        self.write_progress(model, finished=False)
+        views = {
+            "best": net.state_dict() if row["best"] else None,
+            "logs": {
+                EVAL_FILE: self._eval_log([row], self.committed),
+                EPISODES_FILE: self._episode_log(self.episodes.take()),
+            },
+            "json": {PROGRESS_FILE: self._progress(model, finished=False)},
+        }
+        self.run.commit(_resume_state(model), views)
+        self.committed = int(model.num_timesteps)
         if self.progress:
             tqdm.write(
                 f"validation @ {row['timesteps']} steps: SR {row['success_rate']:.3f}, "
@@ -168,17 +204,18 @@ class _Run:
             )
         return row
 
+    def _progress(self, model: PPO, finished: bool) -> dict[str, Any]:
+        """``progress.json`` (``best_sha256`` is added when it is written)."""
+        return {
+            "timesteps": int(model.num_timesteps),
+            "next_eval": self.next_eval,
+            "best": self.best,
+            "evaluations": self.rows,
+            "finished": finished,
+        }
+
     def write_progress(self, model: PPO, finished: bool) -> None:
-        self.run.write_json(
-            PROGRESS_FILE,
-            {
-                "timesteps": int(model.num_timesteps),
-                "next_eval": self.next_eval,
-                "best": self.best,
-                "evaluations": self.rows,
-                "finished": finished,
-            },
-        )
+        self.run.write_views({"json": {PROGRESS_FILE: self._progress(model, finished)}})
 
 
 def _score(row: dict[str, Any]) -> tuple[float, float]:
@@ -192,19 +229,3 @@ EVAL_COLUMNS: tuple[str, ...] = (
     "best",
 )
 """The columns of ``eval.csv``."""
-
-
-def _append_csv(path: Path, row: dict[str, Any]) -> None:
-    new = not path.is_file()
-    with path.open("a", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=EVAL_COLUMNS)
-        if new:
-            writer.writeheader()
-        writer.writerow(row)
-
-
-def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
-    if path.is_file():
-        path.unlink()
-    for row in rows:
-        _append_csv(path, row)

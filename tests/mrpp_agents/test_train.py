@@ -101,7 +101,10 @@ def test_unsafe_corrupted_and_mismatched_checkpoints_are_refused(data, tmp_path)
         pickle.dump({"weight": Boom()}, f)
     with pytest.raises(CheckpointError, match="best.pt: checksum mismatch"):
         load_policy(run)
-    record_checksums(run, ["best.pt"])  # past the checksum: the loader still refuses
+    record_checksums(run, ["best.pt"])  # past the checksum: progress.json's binding refuses
+    with pytest.raises(CheckpointError, match="best.pt: not the checkpoint .*progress.json"):
+        load_policy(run)
+    (run / "progress.json").unlink()  # past the records too: the loader still refuses
     with pytest.raises(CheckpointError, match="best.pt: refused .* pickled"):
         load_policy(run)
     torch.save({"weight": Boom()}, run / "best.pt")
