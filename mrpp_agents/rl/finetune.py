@@ -87,7 +87,11 @@ Choices (the issue leaves them open):
   ``timesteps`` total (extends or shortens the budget; recorded) and ``device``, and
   refuses any other change with :class:`~mrpp_agents.rundir.ResumeError` naming the
   setting. ``config.json``'s ``"training"`` always holds the settings the run
-  continues with, and ``"resumes"`` lists every resume and what it changed.
+  continues with, and ``"resumes"`` lists every resume and what it changed. Each
+  validation is one commit of ``last.pt`` and then the other files
+  (:mod:`mrpp_agents.rundir`), and a resume first re-applies ``last.pt``'s views: the
+  logs are cut back to its step (episodes of a discarded segment are dropped) and a
+  ``best.pt`` / ``progress.json`` cut off by a kill are rewritten.
 * **Determinism.** The same ``seed`` gives the same run on CPU with the same
   ``threads`` (default 1; SB3 seeds torch, numpy and the envs;
   ``torch.use_deterministic_algorithms`` is on for CPU runs). Another thread count
