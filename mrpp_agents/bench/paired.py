@@ -9,17 +9,23 @@ Artifacts (written into a cell's run directory, read by comparison cells):
   closed-loop evaluation (``M`` maps × ``N`` robots), map ``m`` being the same world for
   every policy evaluated with the same seed.
 
-Differences (candidate − baseline), each with a 95 % percentile interval:
+Differences (candidate − baseline), each with a 95 % percentile interval of the
+**two-level bootstrap** of :mod:`mrpp_agents.bench.bootstrap`: each side may have several
+training seeds (one network each); every resample draws the seeds of each side with
+replacement and the test worlds with replacement (shared by both sides), so the interval
+covers both the training seed and the test sample. With one seed per side it is the
+paired bootstrap over worlds.
 
 * :func:`open_loop_difference` — accuracy, accuracy within 2 cm and regret on the same
-  test robots. With several training seeds per side it is a **two-level bootstrap**:
-  each resample draws the seeds of each side (with replacement) and the test worlds
-  (shared by both sides), so the interval covers both the training seed and the test
-  sample. With one seed per side it is the paired bootstrap over worlds.
+  test robots.
 * :func:`closed_loop_difference` — success rate, all-robots-home rate, flowtime increase
   (over the robots each policy brought home, and over only the robots **both** brought
   home, so that a policy is not rewarded for failing hard cases), makespan and
-  collisions per robot, resampling the same maps for both.
+  collisions per robot, on the same maps.
+
+:func:`open_loop_resamples` and :func:`closed_loop_resamples` return the per-resample
+differences for given :class:`~mrpp_agents.bench.bootstrap.Draws` (the tests check them
+against a literal resampling).
 """
 
 from __future__ import annotations
@@ -30,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mrpp_agents.bench.bootstrap import SAMPLES, Draws, seed_mean, two_level_interval
 from mrpp_env import metrics as em
 from mrpp_env.action_metrics import METRICS as OPEN_LOOP_METRICS
 from mrpp_env.action_metrics import Predictions
@@ -42,9 +49,11 @@ __all__ = [
     "PREDICTIONS_FILE",
     "PREDICTIONS_NO_EDGES_FILE",
     "closed_loop_difference",
+    "closed_loop_resamples",
     "load_episodes",
     "load_predictions",
     "open_loop_difference",
+    "open_loop_resamples",
     "save_episodes",
     "save_predictions",
 ]
@@ -52,8 +61,6 @@ __all__ = [
 PREDICTIONS_FILE = "predictions-test.npz"
 PREDICTIONS_NO_EDGES_FILE = "predictions-test-no-edges.npz"
 EPISODES_FILE = "episodes.npz"
-SAMPLES = 1000
-LEVEL = 0.95
 
 _PRED_FIELDS = ("actions", "labels", "costs", "worlds")
 _EPISODE_FIELDS = ("reached", "path_length", "expert_length", "collisions", "reach_step")
@@ -112,15 +119,6 @@ def _save_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> None:
 # --------------------------------------------------------------------------- open loop
 
 
-def _interval(values: np.ndarray) -> tuple[float, float]:
-    values = values[np.isfinite(values)]
-    if not len(values):
-        return float("nan"), float("nan")
-    alpha = (1.0 - LEVEL) / 2.0
-    lo, hi = np.quantile(values, [alpha, 1.0 - alpha])
-    return float(lo), float(hi)
-
-
 def _per_world(predictions: Predictions, worlds: np.ndarray) -> dict[str, np.ndarray]:
     """Per-world sums of each open-loop metric, worlds in the order of ``worlds``."""
     index = np.searchsorted(worlds, predictions.worlds)
@@ -130,22 +128,10 @@ def _per_world(predictions: Predictions, worlds: np.ndarray) -> dict[str, np.nda
     }
 
 
-def open_loop_difference(
-    baseline: Sequence[Predictions],
-    candidate: Sequence[Predictions],
-    samples: int = SAMPLES,
-    seed: int = 0,
-) -> dict[str, dict[str, float]]:
-    """``mean over candidate seeds − mean over baseline seeds`` of each open-loop metric,
-    with the two-level bootstrap of the module docstring.
-
-    Args:
-        baseline, candidate: one :class:`Predictions` per training seed, all on the same
-            robots (same labels and worlds).
-
-    Returns:
-        ``{metric: {"value", "ci_low", "ci_high"}}``.
-    """
+def _open_loop_sums(
+    baseline: Sequence[Predictions], candidate: Sequence[Predictions]
+) -> tuple[np.ndarray, list[dict[str, np.ndarray]], list[dict[str, np.ndarray]]]:
+    """(robots per world (W,), per-world sums of each baseline / candidate seed)."""
     if not baseline or not candidate:
         raise ValueError("open_loop_difference needs at least one seed per side")
     reference = baseline[0]
@@ -156,23 +142,68 @@ def open_loop_difference(
         ):
             raise ValueError("paired predictions must score the same robots (labels and worlds)")
     worlds, counts = np.unique(reference.worlds, return_counts=True)
-    base = [_per_world(p, worlds) for p in baseline]
-    cand = [_per_world(p, worlds) for p in candidate]
-    rng = np.random.default_rng(seed)
-    w_picks = rng.integers(0, len(worlds), size=(samples, len(worlds)))
-    mult = np.stack([np.bincount(p, minlength=len(worlds)) for p in w_picks]).astype(float)
-    b_seed = rng.integers(0, len(base), size=(samples, len(base)))
-    c_seed = rng.integers(0, len(cand), size=(samples, len(cand)))
+    return (
+        counts,
+        [_per_world(p, worlds) for p in baseline],
+        [_per_world(p, worlds) for p in candidate],
+    )
+
+
+def _open_loop_boot(counts, base, cand, draws: Draws) -> dict[str, np.ndarray]:
+    # every seed scores the same robots, so the drawn worlds' robot count is shared and
+    # the mean over drawn seeds of (sum / count) is (mean of the sums) / count
+    mult = draws.multiplicity()
+    total = mult @ counts
     out = {}
     for name in OPEN_LOOP_METRICS:
         b = np.stack([x[name] for x in base])  # (Sb, W)
         c = np.stack([x[name] for x in cand])
+        b_boot = np.einsum("sw,sw->s", mult, b[draws.baseline].mean(1)) / total
+        c_boot = np.einsum("sw,sw->s", mult, c[draws.candidate].mean(1)) / total
+        out[name] = c_boot - b_boot
+    return out
+
+
+def open_loop_resamples(
+    baseline: Sequence[Predictions], candidate: Sequence[Predictions], draws: Draws
+) -> dict[str, np.ndarray]:
+    """``{metric: (B,) candidate − baseline}`` on each resample of ``draws`` (worlds in
+    sorted world-id order; see :mod:`mrpp_agents.bench.bootstrap`)."""
+    return _open_loop_boot(*_open_loop_sums(baseline, candidate), draws)
+
+
+def open_loop_difference(
+    baseline: Sequence[Predictions],
+    candidate: Sequence[Predictions],
+    samples: int = SAMPLES,
+    seed: int = 0,
+) -> dict[str, dict[str, float]]:
+    """``mean over candidate seeds − mean over baseline seeds`` of each open-loop metric
+    (pooled over the test robots), with the two-level bootstrap of
+    :mod:`mrpp_agents.bench.bootstrap` (the resampled unit: test worlds).
+
+    Args:
+        baseline, candidate: one :class:`Predictions` per training seed, all on the same
+            robots (same labels and worlds).
+
+    Returns:
+        ``{metric: {"value", "ci_low", "ci_high"}}``.
+    """
+    counts, base, cand = _open_loop_sums(baseline, candidate)
+    ci = two_level_interval(
+        lambda draws: _open_loop_boot(counts, base, cand, draws),
+        len(counts),
+        len(base),
+        len(cand),
+        samples,
+        seed,
+    )
+    out = {}
+    for name in OPEN_LOOP_METRICS:
+        b = np.stack([x[name] for x in base])
+        c = np.stack([x[name] for x in cand])
         value = c.mean(0).sum() / counts.sum() - b.mean(0).sum() / counts.sum()
-        total = mult @ counts
-        b_boot = np.einsum("sw,sw->s", mult, b[b_seed].mean(1)) / total
-        c_boot = np.einsum("sw,sw->s", mult, c[c_seed].mean(1)) / total
-        lo, hi = _interval(c_boot - b_boot)
-        out[name] = {"value": float(value), "ci_low": lo, "ci_high": hi}
+        out[name] = {"value": float(value), "ci_low": ci[name][0], "ci_high": ci[name][1]}
     return out
 
 
@@ -196,42 +227,179 @@ CLOSED_LOOP_METRICS: dict[str, Callable[..., float]] = {
 }
 """Closed-loop metrics of a paired comparison (plus ``flowtime_increase_common``)."""
 
+COMMON = "flowtime_increase_common"
+
+Seeds = Sequence[Sequence[EpisodeRecord]]
+"""One side of a closed-loop comparison: one per-map record list per training seed."""
+
+
+def _as_seeds(side: Sequence[EpisodeRecord] | Seeds) -> list[list[EpisodeRecord]]:
+    """``side`` as a list of seeds; a flat list of records is one seed (the old form)."""
+    side = list(side)
+    if side and isinstance(side[0], EpisodeRecord):
+        return [side]
+    return [list(s) for s in side]
+
+
+def _check_same_worlds(baseline: list[list[EpisodeRecord]], candidate: list[list[EpisodeRecord]]):
+    """Every seed of both sides must hold the same maps as baseline seed 0: the same
+    number, and on each map the same team size and expert start→goal lengths (the
+    records carry no world id; the expert's geodesics identify a world's layout)."""
+    if not baseline or not candidate:
+        raise ValueError("closed_loop_difference needs at least one seed per side")
+    reference = baseline[0]
+    for side, seeds in (("baseline", baseline), ("candidate", candidate)):
+        for s, records in enumerate(seeds):
+            if len(records) != len(reference) or not records:
+                raise ValueError(
+                    "paired episodes must be non-empty and of equal length: baseline seed 0 "
+                    f"has {len(reference)} maps, {side} seed {s} has {len(records)}"
+                )
+            for m, (r, ref) in enumerate(zip(records, reference)):
+                if r.n_robots != ref.n_robots or not np.array_equal(
+                    r.expert_length, ref.expert_length
+                ):
+                    raise ValueError(
+                        f"{side} seed {s} map {m} is not the world of baseline seed 0 map "
+                        f"{m} (team size {r.n_robots} vs {ref.n_robots}, or other expert "
+                        "start→goal lengths): paired episodes must be on the same worlds"
+                    )
+
+
+class _Side:
+    """One side's seeds as arrays: per-map integer tallies (S, M) and per-robot
+    ``reached`` / flowtime ``increase`` (S, R), robots of map ``m`` at
+    ``starts[m] : starts[m] + sizes[m]``."""
+
+    def __init__(self, seeds: list[list[EpisodeRecord]]):
+        self.reached = np.stack([np.concatenate([r.reached for r in s]) for s in seeds])
+        self.increase = np.stack([np.concatenate([r.increase for r in s]) for s in seeds])
+        self.tally = {
+            "reached": [[r.reached.sum() for r in s] for s in seeds],
+            "all_home": [[r.reached.all() for r in s] for s in seeds],
+            "collisions": [[r.collisions.sum() for r in s] for s in seeds],
+            "makespan": [[r.makespan for r in s] for s in seeds],
+        }
+        self.tally = {k: np.array(v, dtype=float) for k, v in self.tally.items()}
+
+    def per_seed(self, mult: np.ndarray, robots: np.ndarray) -> dict[str, np.ndarray]:
+        """(B, S) value of each tally metric per resample and seed: exact integer sums
+        over the drawn worlds, then one division (as the plain metric functions do)."""
+        maps = mult.sum(1, keepdims=True)
+        robots = robots[:, None]
+        return {
+            "success_rate": (mult @ self.tally["reached"].T) / robots,
+            "all_success_rate": (mult @ self.tally["all_home"].T) / maps,
+            "makespan": (mult @ self.tally["makespan"].T) / maps,
+            "collisions_per_robot": (mult @ self.tally["collisions"].T) / robots,
+        }
+
+
+def _mean_or_nan(x: np.ndarray) -> float:
+    return float(x.mean()) if len(x) else float("nan")
+
+
+def _closed_loop_boot(base: _Side, cand: _Side, sizes: np.ndarray, draws: Draws):
+    mult = draws.multiplicity()
+    robots = mult @ sizes.astype(float)
+    b_tally, c_tally = base.per_seed(mult, robots), cand.per_seed(mult, robots)
+    starts = np.cumsum(sizes) - sizes
+    sb, sc = len(base.reached), len(cand.reached)
+    ft_b, ft_c = np.empty((draws.samples, sb)), np.empty((draws.samples, sc))
+    common = np.empty((draws.samples, sb, sc))
+    for k, row in enumerate(draws.worlds):
+        # the robots of the drawn worlds, in draw order (as concatenating the records)
+        lens = sizes[row]
+        idx = np.arange(lens.sum()) + np.repeat(starts[row] - (np.cumsum(lens) - lens), lens)
+        b_hit, b_inc = base.reached[:, idx], base.increase[:, idx]
+        c_hit, c_inc = cand.reached[:, idx], cand.increase[:, idx]
+        ft_b[k] = [_mean_or_nan(b_inc[i][b_hit[i]]) for i in range(sb)]
+        ft_c[k] = [_mean_or_nan(c_inc[j][c_hit[j]]) for j in range(sc)]
+        for i in range(sb):
+            for j in range(sc):
+                both = b_hit[i] & c_hit[j]
+                common[k, i, j] = (
+                    _mean_or_nan(c_inc[j][both]) - _mean_or_nan(b_inc[i][both])
+                    if both.any()
+                    else float("nan")
+                )
+    b_tally["flowtime_increase_success"] = ft_b
+    c_tally["flowtime_increase_success"] = ft_c
+    out = {
+        name: seed_mean(c_tally[name], draws.candidate) - seed_mean(b_tally[name], draws.baseline)
+        for name in CLOSED_LOOP_METRICS
+    }
+    rows = np.arange(draws.samples)[:, None, None]
+    out[COMMON] = common[rows, draws.baseline[:, :, None], draws.candidate[:, None, :]].mean(
+        axis=(1, 2)
+    )
+    return out
+
+
+def _closed_loop_inputs(baseline, candidate):
+    baseline, candidate = _as_seeds(baseline), _as_seeds(candidate)
+    _check_same_worlds(baseline, candidate)
+    sizes = np.array([r.n_robots for r in baseline[0]], dtype=np.int64)
+    return baseline, candidate, _Side(baseline), _Side(candidate), sizes
+
+
+def closed_loop_resamples(
+    baseline: Sequence[EpisodeRecord] | Seeds,
+    candidate: Sequence[EpisodeRecord] | Seeds,
+    draws: Draws,
+) -> dict[str, np.ndarray]:
+    """``{metric: (B,) candidate − baseline}`` on each resample of ``draws``, for the
+    metrics of :func:`closed_loop_difference` (what its interval is the percentile
+    interval of)."""
+    _, _, base, cand, sizes = _closed_loop_inputs(baseline, candidate)
+    return _closed_loop_boot(base, cand, sizes, draws)
+
 
 def closed_loop_difference(
-    baseline: Sequence[EpisodeRecord],
-    candidate: Sequence[EpisodeRecord],
+    baseline: Sequence[EpisodeRecord] | Seeds,
+    candidate: Sequence[EpisodeRecord] | Seeds,
     samples: int = SAMPLES,
     seed: int = 0,
 ) -> dict[str, dict[str, float]]:
-    """``candidate − baseline`` of :data:`CLOSED_LOOP_METRICS` and of
-    ``flowtime_increase_common`` (FT over the robots both brought home), resampling the
-    same maps for both; ``baseline[m]`` and ``candidate[m]`` must be the same world."""
-    if len(baseline) != len(candidate) or not baseline:
-        raise ValueError(
-            f"paired episodes must be non-empty and of equal length, got {len(baseline)} "
-            f"and {len(candidate)}"
-        )
-    rng = np.random.default_rng(seed)
-    picks = rng.integers(0, len(baseline), size=(samples, len(baseline)))
+    """``mean over candidate seeds − mean over baseline seeds`` of each of
+    :data:`CLOSED_LOOP_METRICS`, and ``flowtime_increase_common``, with the two-level
+    bootstrap of :mod:`mrpp_agents.bench.bootstrap` (the resampled unit: maps).
+
+    Args:
+        baseline, candidate: one list of per-map records per training seed, every list on
+            the same maps in the same order (``side[s][m]`` is map ``m``); a flat list of
+            records is one seed (one network). Checked: equal map counts, and per map the
+            same team size and expert start→goal lengths (the records carry no world id).
+        samples, seed: number of resamples and the generator's seed.
+
+    A resample's value of a metric, per seed, is the plain metric function on the drawn
+    maps' records (a map drawn twice counts twice): success rate = robots home / robots
+    of the drawn maps; flowtime increase = mean over the robots of the drawn maps that
+    this seed brought home; all-home rate and makespan = means over the drawn maps;
+    collisions = collided steps / robots. Each side's value is the mean over its drawn
+    seeds. ``flowtime_increase_common`` is the mean over every pair (drawn baseline seed
+    ``i``, drawn candidate seed ``j``) of ``FT(j) − FT(i)``, both over the robots that
+    ``i`` and ``j`` both brought home. With one seed per side the result equals, metric
+    by metric, :func:`mrpp_env.metrics.paired_bootstrap_ci` with the same ``seed``.
+
+    Returns:
+        ``{metric: {"value", "ci_low", "ci_high"}}`` (value on all maps and seeds).
+    """
+    baseline, candidate, base, cand, sizes = _closed_loop_inputs(baseline, candidate)
+    ci = two_level_interval(
+        lambda draws: _closed_loop_boot(base, cand, sizes, draws),
+        len(sizes),
+        len(baseline),
+        len(candidate),
+        samples,
+        seed,
+    )
     out = {}
     for name, fn in CLOSED_LOOP_METRICS.items():
-        value = fn(candidate) - fn(baseline)
-        boot = np.array(
-            [fn([candidate[i] for i in row]) - fn([baseline[i] for i in row]) for row in picks]
-        )
-        lo, hi = _interval(boot)
-        out[name] = {"value": float(value), "ci_low": lo, "ci_high": hi}
-
-    def common(b, c):
-        return _common_flowtime(c, b) - _common_flowtime(b, c)
-
-    boot = np.array(
-        [common([baseline[i] for i in row], [candidate[i] for i in row]) for row in picks]
+        value = np.mean([fn(c) for c in candidate]) - np.mean([fn(b) for b in baseline])
+        out[name] = {"value": float(value), "ci_low": ci[name][0], "ci_high": ci[name][1]}
+    value = np.mean(
+        [_common_flowtime(c, b) - _common_flowtime(b, c) for b in baseline for c in candidate]
     )
-    lo, hi = _interval(boot)
-    out["flowtime_increase_common"] = {
-        "value": float(common(baseline, candidate)),
-        "ci_low": lo,
-        "ci_high": hi,
-    }
+    out[COMMON] = {"value": float(value), "ci_low": ci[COMMON][0], "ci_high": ci[COMMON][1]}
     return out
