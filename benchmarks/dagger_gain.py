@@ -26,7 +26,8 @@ resumes it (and re-reports from the cached evaluations).
    ``OUT/eval/*.json`` (``EvaluationResult.to_json``).
 5. Report: SR, all-robots-home rate, flowtime increase of the robots that arrived (FT)
    and makespan of each policy with 95 % bootstrap intervals over maps, and DAgger - BC
-   as a paired difference (:func:`mrpp_env.metrics.paired_bootstrap_ci`), and the
+   as a paired difference (:func:`mrpp_agents.bench.paired.closed_loop_difference`; one
+   network per arm, so its two-level bootstrap is the paired one over maps), and the
    fraction of BC's SR gap to the expert that DAgger closes, ``(SR_dagger - SR_bc) /
    (SR_expert - SR_bc)``, with a paired bootstrap interval (the same resampled maps
    for all three). Target (the issue): at least half the gap with safety, more
@@ -47,13 +48,15 @@ from typing import Any
 import numpy as np
 import torch
 
+from mrpp_agents.bench.bootstrap import draw
+from mrpp_agents.bench.paired import closed_loop_difference
 from mrpp_agents.checkpoint import LAST_FILE
 from mrpp_agents.dagger import DATA_DIR, PROGRESS_FILE, ROUNDS_FILE, DaggerConfig, dagger
 from mrpp_agents.evaluate import evaluate
 from mrpp_agents.registry import load_policy
 from mrpp_agents.train import TrainConfig, train
 from mrpp_env.datasets import generate_dataset
-from mrpp_env.metrics import METRICS, EpisodeRecord, bootstrap_ci, paired_bootstrap_ci
+from mrpp_env.metrics import METRICS, EpisodeRecord, bootstrap_ci
 
 REPORTED = ("success_rate", "all_success_rate", "flowtime_increase_success", "makespan")
 LABELS = {
@@ -141,8 +144,9 @@ def _gap_closed(expert, bc, dag, seed: int) -> tuple[float, float, float]:
         return (d - b) / (e - b) if e - b > 1e-12 else float("nan")
 
     value = ratio(range(len(bc)))
-    rng = np.random.default_rng(seed)
-    draws = np.array([ratio(row) for row in rng.integers(0, len(bc), size=(BOOTSTRAP, len(bc)))])
+    # one network per policy: the two-level draws with one seed each are map draws
+    picks = draw(len(bc), 1, 1, BOOTSTRAP, seed).worlds
+    draws = np.array([ratio(row) for row in picks])
     draws = draws[np.isfinite(draws)]
     if not len(draws):
         return value, float("nan"), float("nan")
@@ -356,20 +360,18 @@ def main() -> None:
             }
             for kind, label in variants[model]:
                 dag_rec = evals[model, kind, safety][:n]
-                paired = {
-                    m: paired_bootstrap_ci(bc_rec, dag_rec, METRICS[m], seed=args.test_seed)
-                    for m in REPORTED
-                }
+                # one network per arm (training seed 0): the two-level bootstrap of
+                # closed_loop_difference is then the paired bootstrap over maps
+                paired = closed_loop_difference(
+                    [bc_rec], [dag_rec], samples=BOOTSTRAP, seed=args.test_seed
+                )
                 gap = _gap_closed(expert, bc_rec, dag_rec, args.test_seed)
                 cell["variants"].append(
                     {
                         "kind": kind,
                         "label": label,
                         "summary": _summary(dag_rec, args.test_seed),
-                        "paired_difference": {
-                            m: {"value": d, "ci_low": lo, "ci_high": hi}
-                            for m, (d, lo, hi) in paired.items()
-                        },
+                        "paired_difference": {m: paired[m] for m in REPORTED},
                         "gap_closed": {"value": gap[0], "ci_low": gap[1], "ci_high": gap[2]},
                     }
                 )

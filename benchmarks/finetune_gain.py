@@ -20,9 +20,14 @@ Command (the README's figures)::
    fine-tuning runs resume.
 3. Prints, per seed, both rows' metrics and the paired difference fine-tuned − BC (same
    maps in every resample: :func:`mrpp_env.metrics.paired_bootstrap_ci`), and the
-   *recipe's* gain: the mean over seeds of the paired difference, with a bootstrap over
-   test maps (each resample draws the same maps for BC and every seed). Writes
-   ``finetune_gain.json`` into ``--out``.
+   *recipe's* gain: the mean over seeds of the paired difference, with a two-level
+   bootstrap (:func:`recipe_gain`: each resample draws the test maps, the same for BC and
+   every seed, and the training seeds). Writes ``finetune_gain.json`` into ``--out``.
+
+``--rerender`` recomputes the intervals of an existing ``--out``'s ``finetune_gain.json``
+from its cached ``eval_*.json`` (no training, no evaluation; ``--bc-eval FILE`` names
+BC's evaluation when ``--out`` has no ``eval_bc.json``; BC's summary must match the
+report's) and rewrites it.
 """
 
 from __future__ import annotations
@@ -37,12 +42,17 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from mrpp_agents.bench.paired import closed_loop_difference
 from mrpp_agents.checkpoint import LAST_FILE
 from mrpp_agents.evaluate import evaluate
 from mrpp_agents.rl.finetune import PROGRESS_FILE, FinetuneConfig, finetune
 from mrpp_env.metrics import METRICS, EpisodeRecord, paired_bootstrap_ci
 
 REPORTED = ("success_rate", "all_success_rate", "flowtime_increase_success", "collisions_per_robot")
+RECIPE_INTERVAL = (
+    "95 % two-level bootstrap: test maps (shared by BC and every run) and the runs' "
+    "training seeds, each with replacement; BC is one network"
+)
 
 
 def episode_records(per_map: list[dict], max_cycles: int) -> list[EpisodeRecord]:
@@ -123,21 +133,17 @@ def config_overrides(items: list[str]) -> dict:
 
 
 def recipe_gain(
-    bc: list[EpisodeRecord], runs: list[list[EpisodeRecord]], metric: str, samples: int = 1000
-) -> tuple[float, float, float]:
-    """Mean over seeds of ``metric(run) − metric(bc)`` and its 95 % interval, resampling
-    test maps (the same maps for BC and every run)."""
-    fn = METRICS[metric]
-    value = float(np.mean([fn(r) - fn(bc) for r in runs]))
-    rng = np.random.default_rng(0)
-    boot = []
-    for _ in range(samples):
-        idx = rng.integers(0, len(bc), len(bc))
-        base = fn([bc[i] for i in idx])
-        boot.append(np.mean([fn([r[i] for i in idx]) - base for r in runs]))
-    boot = np.asarray(boot)
-    lo, hi = np.quantile(boot[np.isfinite(boot)], [0.025, 0.975])
-    return value, float(lo), float(hi)
+    bc: list[EpisodeRecord], runs: list[list[EpisodeRecord]], samples: int = 1000
+) -> dict[str, tuple[float, float, float]]:
+    """``{metric: (value, ci_low, ci_high)}`` of the recipe's gain for every metric of
+    :func:`mrpp_agents.bench.paired.closed_loop_difference`: the mean over the runs (one
+    per training seed) of ``metric(run) − metric(bc)``, with its two-level bootstrap —
+    each resample draws the test maps (the same for BC and every run) and the runs'
+    seeds, with replacement (BC is one network, so its side has one seed; generator
+    seed 0). The interval so covers the spread between training seeds, not only the
+    test sample."""
+    diff = closed_loop_difference([bc], runs, samples=samples, seed=0)
+    return {m: (d["value"], d["ci_low"], d["ci_high"]) for m, d in diff.items()}
 
 
 def main() -> None:
@@ -170,7 +176,16 @@ def main() -> None:
     )
     parser.add_argument("--workers", type=int, default=2, help="evaluation processes")
     parser.add_argument("--out", type=Path, default=Path("bench/finetune_gain"))
+    parser.add_argument(
+        "--rerender",
+        action="store_true",
+        help="only recompute --out's finetune_gain.json intervals from its eval files",
+    )
+    parser.add_argument("--bc-eval", type=Path, help="with --rerender: BC's eval file")
     args = parser.parse_args()
+    if args.rerender:
+        print_report(rerender(args.out, args.bc_eval))
+        return
     shield = {"auto": None, "on": True, "off": False}[args.shield_rollouts]
     # (resolved as the run's config.json will store it)
     args.shield_rollouts = FinetuneConfig(
@@ -206,7 +221,7 @@ def main() -> None:
                 "_records": records,
             }
         )
-    recipe = {m: recipe_gain(bc_records, [s["_records"] for s in seeds], m) for m in REPORTED}
+    recipe = recipe_gain(bc_records, [s["_records"] for s in seeds])
     for s in seeds:
         del s["_records"]
     report = {
@@ -216,32 +231,71 @@ def main() -> None:
         "versions": {"torch": torch.__version__, "python": platform.python_version()},
         "bc": bc["summary"],
         "seeds": seeds,
-        "recipe_gain": {m: list(v) for m, v in recipe.items()},
+        "recipe_gain": {m: list(recipe[m]) for m in REPORTED},
+        "recipe_gain_interval": RECIPE_INTERVAL,
     }
     (args.out / "finetune_gain.json").write_text(json.dumps(report, indent=1) + "\n")
+    print_report(report)
+    print(f"\nwrote {args.out / 'finetune_gain.json'}")
 
-    def scaled(metric: str) -> float:
-        return 100.0 if metric.startswith("flowtime") else 1.0
+
+def print_report(report: dict) -> None:
+    """The per-seed and mean-of-seeds table of a ``finetune_gain.json`` report."""
+    settings = report["settings"]
 
     def interval(triple, metric: str) -> str:
-        k = scaled(metric)
+        k = 100.0 if metric.startswith("flowtime") else 1.0
         return f"{k * triple[0]:+.3f} [{k * triple[1]:+.3f}, {k * triple[2]:+.3f}]"
 
     print(
-        f"\n{args.init} → PPO {args.timesteps} team steps (shield_rollouts="
-        f"{args.shield_rollouts}), {args.test_maps} {args.map_type} test worlds "
-        f"(seed {args.test_seed}); BC: "
-        + ", ".join(f"{m} {bc['summary'][m]['value']:.3f}" for m in REPORTED)
+        f"\n{report['init']} → PPO {settings['timesteps']} team steps (shield_rollouts="
+        f"{settings['shield_rollouts']}), {settings['test_maps']} {settings['map_type']} test "
+        f"worlds (seed {settings['test_seed']}); BC: "
+        + ", ".join(f"{m} {report['bc'][m]['value']:.3f}" for m in REPORTED)
     )
     print("\n| seed | best at step | " + " | ".join(f"Δ {m}" for m in REPORTED) + " |")
     print("|---" * (len(REPORTED) + 2) + "|")
-    for s in seeds:
+    for s in report["seeds"]:
         best = (s["best"] or {}).get("timesteps", "—")
         cells = " | ".join(interval(s["paired_difference"][m], m) for m in REPORTED)
         print(f"| {s['seed']} | {best} | {cells} |")
-    cells = " | ".join(interval(recipe[m], m) for m in REPORTED)
-    print(f"| mean of {len(seeds)} seeds | | {cells} |")
-    print(f"\nwrote {args.out / 'finetune_gain.json'}")
+    cells = " | ".join(interval(report["recipe_gain"][m], m) for m in REPORTED)
+    print(f"| mean of {len(report['seeds'])} seeds | | {cells} |")
+
+
+def rerender(out: Path, bc_eval: Path | None) -> dict:
+    """``out/finetune_gain.json`` with its recipe gain recomputed from the cached
+    evaluations (``eval_bc.json`` or ``bc_eval``, and ``eval_s<seed>.json``), rewritten.
+
+    Raises:
+        SystemExit: when BC's evaluation is not the report's (its summary differs, or
+            the per-seed paired differences it gives are not the stored ones).
+    """
+    path = out / "finetune_gain.json"
+    report = json.loads(path.read_text())
+    bc_path = bc_eval if bc_eval is not None else out / "eval_bc.json"
+    bc = json.loads(bc_path.read_text())
+    if bc["summary"] != report["bc"]:
+        raise SystemExit(f"{bc_path}: BC summary differs from {path}'s 'bc'")
+    bc_records = episode_records(bc["per_map"], bc["max_cycles"])
+    runs = []
+    test_seed = report["settings"]["test_seed"]
+    for s in report["seeds"]:
+        ft = json.loads((out / f"eval_s{s['seed']}.json").read_text())
+        records = episode_records(ft["per_map"], ft["max_cycles"])
+        for m in REPORTED:
+            got = list(paired_bootstrap_ci(bc_records, records, METRICS[m], seed=test_seed))
+            if got != s["paired_difference"][m]:
+                raise SystemExit(
+                    f"{bc_path} with eval_s{s['seed']}.json does not reproduce {path}'s "
+                    f"paired {m} {s['paired_difference'][m]} (got {got})"
+                )
+        runs.append(records)
+    recipe = recipe_gain(bc_records, runs)
+    report["recipe_gain"] = {m: list(recipe[m]) for m in REPORTED}
+    report["recipe_gain_interval"] = RECIPE_INTERVAL
+    path.write_text(json.dumps(report, indent=1) + "\n")
+    return report
 
 
 if __name__ == "__main__":

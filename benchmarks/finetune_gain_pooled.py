@@ -7,10 +7,11 @@ Each argument is a ``finetune_gain.py`` output directory of the *same* init and 
 evaluated on different test worlds (``--test-seed``), holding ``eval_bc.json`` (or
 naming it by ``--bc``) and ``eval_s<seed>.json`` for each seed. Prints, per directory and
 for all maps together, the mean over seeds of the paired difference fine-tuned − BC
-with its 95 % bootstrap interval over maps (:func:`finetune_gain.recipe_gain`), in
-points. Writes nothing.
+with its 95 % two-level bootstrap interval (:func:`finetune_gain.recipe_gain`: each
+resample draws the maps, shared by BC and every seed, and the training seeds; a seed's
+network is the same on every test set), in points. Writes nothing.
 
-Why pool: a 200-map interval on SR is about ±0.7 points, the size of the gains
+Why pool: a 200-map interval on SR is about ±1 point, the size of the gains
 measured; two independent 200-map test sets pooled narrow it by about √2. Report each
 set alone too: the first set (seed 0) also ranked the candidate recipes, so only the
 later ones are untouched by that selection.
@@ -60,9 +61,10 @@ def main() -> None:
     print("| test set | maps | " + " | ".join(f"Δ {m} (points)" for m in SHOWN) + " |")
     print("|---" * (len(SHOWN) + 2) + "|")
     for name, bc, runs in rows:
+        gain = recipe_gain(bc, runs)
         cells = []
         for metric in SHOWN:
-            value, lo, hi = (100 * x for x in recipe_gain(bc, runs, metric))
+            value, lo, hi = (100 * x for x in gain[metric])
             cells.append(f"{value:+.1f} [{lo:+.1f}, {hi:+.1f}]")
         print(f"| {name} | {len(bc)} | " + " | ".join(cells) + " |")
 
