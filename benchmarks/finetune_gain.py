@@ -226,7 +226,11 @@ def main() -> None:
         del s["_records"]
     report = {
         "init": str(args.init),
-        "settings": {k: v for k, v in vars(args).items() if k not in ("out", "workers")},
+        "settings": {
+            k: v
+            for k, v in vars(args).items()
+            if k not in ("out", "workers", "rerender", "bc_eval")
+        },
         "hardware": f"{platform.machine()}, {torch.get_num_threads()} torch threads",
         "versions": {"torch": torch.__version__, "python": platform.python_version()},
         "bc": bc["summary"],

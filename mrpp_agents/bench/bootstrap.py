@@ -23,9 +23,12 @@ generator, after step 1), so the result is the paired bootstrap over worlds of
 :func:`mrpp_env.metrics.paired_bootstrap_ci` with the same ``seed``, value for value.
 
 The seed draws make the interval cover the spread between training runs as well as the
-test sample; with few seeds the spread is underestimated (a bootstrap of ``S`` values
-has ``(S − 1) / S`` of their variance), so read a 3-seed interval as a lower bound on the
-true uncertainty.
+test sample. Its known biases: with few seeds the seed spread is underestimated (a
+bootstrap of ``S`` values has ``(S − 1) / S`` of their variance), and resampling both
+levels counts the world × seed interaction twice, so it leans conservative where that
+dominates. Measured (``tests/mrpp_agents/bench/test_bootstrap.py``): 5 seeds per side on
+40 worlds, 200 repeats, the interval covered the true difference in 96.5 % of them; the
+world-only bootstrap of the seed means in 68.5 %.
 """
 
 from __future__ import annotations

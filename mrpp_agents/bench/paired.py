@@ -268,8 +268,7 @@ def _check_same_worlds(baseline: list[list[EpisodeRecord]], candidate: list[list
 
 class _Side:
     """One side's seeds as arrays: per-map integer tallies (S, M) and per-robot
-    ``reached`` / flowtime ``increase`` (S, R), robots of map ``m`` at
-    ``starts[m] : starts[m] + sizes[m]``."""
+    ``reached`` / flowtime ``increase`` (S, R), the robots of the maps in map order."""
 
     def __init__(self, seeds: list[list[EpisodeRecord]]):
         self.reached = np.stack([np.concatenate([r.reached for r in s]) for s in seeds])
@@ -308,7 +307,9 @@ def _closed_loop_boot(base: _Side, cand: _Side, sizes: np.ndarray, draws: Draws)
     ft_b, ft_c = np.empty((draws.samples, sb)), np.empty((draws.samples, sc))
     common = np.empty((draws.samples, sb, sc))
     for k, row in enumerate(draws.worlds):
-        # the robots of the drawn worlds, in draw order (as concatenating the records)
+        # the robots of the drawn worlds, in draw order (as concatenating the records):
+        # flowtime means are taken over the same floats in the same order as the plain
+        # metric, so one seed per side reproduces the paired map bootstrap bit for bit
         lens = sizes[row]
         idx = np.arange(lens.sum()) + np.repeat(starts[row] - (np.cumsum(lens) - lens), lens)
         b_hit, b_inc = base.reached[:, idx], base.increase[:, idx]
