@@ -49,6 +49,9 @@ TRAIN_FLAGS: dict[str, Flag] = {
     "threads": Flag(help="torch threads (0: torch's); 1 is fastest when busy"),
     "compile": Flag(help="torch.compile the network"),
     "amp": Flag(help="autocast (CUDA float16, CPU bfloat16)"),
+    "augment": Flag(
+        help="d4: each training snapshot turned by a seeded random symmetry of the square"
+    ),
 }
 """Spellings and help of :class:`mrpp_agents.train.TrainConfig` options (new fields are
 derived without an entry here)."""
