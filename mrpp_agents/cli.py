@@ -132,8 +132,12 @@ def _build_export(parser: argparse.ArgumentParser, options: Options) -> Handler:
 
     flags = {
         "policy": Flag(help="run directory (mrpp train / finetune) or pretrained name"),
-        "out": Flag(help="folder for the ONNX stages and manifest.json", metavar="DIR"),
-        "atol": Flag(help="largest accepted logit difference from the network"),
+        "out": Flag(
+            help="folder for the ONNX stages and manifest.json: new, empty or an earlier "
+            "export (written only if the check passes)",
+            metavar="DIR",
+        ),
+        "atol": Flag(help="largest accepted logit difference from the network (finite, >= 0)"),
     }
     options.add(parser, function_params(export_module.export_policy, "export"), flags)
 

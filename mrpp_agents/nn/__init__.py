@@ -15,6 +15,9 @@ Pieces
         :class:`Envelope`, :func:`spherical_jn`, :func:`spherical_jn_zeros`.
     :mod:`.ops`
         scatter mean / sum, segment softmax, shifted softplus.
+    :mod:`.inputs`
+        :func:`~.inputs.check_graph`, :func:`~.inputs.check_local_map`: the checks of a
+        team's inputs that :class:`PolicyNet` and the exported runtime share.
 
 Graph convention (:mod:`mrpp_env.graph`): flat disjoint union of teams, ``edge_index``
 (2, E) int64 with row 0 = source ``j`` (neighbour) and row 1 = target ``i``;

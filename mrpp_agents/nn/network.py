@@ -53,6 +53,7 @@ import torch
 from torch import Tensor, nn
 
 from .encoder import ActionMapper, MiniVGGEncoder
+from .inputs import check_graph, check_local_map
 from .layers import GeoGNNLayer, GGNNLayer, InteractionLayer, MAGATLayer, SAGELayer
 
 __all__ = ["LEGACY_LAYER_OPTIONS", "NETWORKS", "PolicyNet"]
@@ -180,14 +181,12 @@ class PolicyNet(nn.Module):
         return self.encoder(local_map)
 
     def interact(self, h: Tensor, edge_index: Tensor, edge_attr: Tensor) -> Tensor:
-        """All ``hops`` interaction layers, (n, F) -> (n, F) (identity for ``"cnn"``)."""
-        if edge_index.dim() != 2 or edge_index.shape[0] != 2:
-            raise ValueError(f"edge_index must have shape (2, E), got {tuple(edge_index.shape)}")
-        if edge_attr.shape != (edge_index.shape[1], 2):
-            raise ValueError(
-                f"edge_attr must have shape (E, 2) = ({edge_index.shape[1]}, 2), "
-                f"got {tuple(edge_attr.shape)}"
-            )
+        """All ``hops`` interaction layers, (n, F) -> (n, F) (identity for ``"cnn"``).
+
+        Raises:
+            ValueError: a graph that is not one of ``n`` robots (:func:`.inputs.check_graph`).
+        """
+        check_graph(h.shape[0], edge_index, edge_attr)
         for layer in self.layers:
             h = layer(h, edge_index, edge_attr)
         return h
@@ -197,6 +196,13 @@ class PolicyNet(nn.Module):
         return self.mapper(h)
 
     def forward(self, local_map: Tensor, edge_index: Tensor, edge_attr: Tensor) -> Tensor:
+        """Logits (n, n_actions) of a team (shapes: the class docstring; n may be 0).
+
+        Raises:
+            ValueError: a ``local_map`` of another map size or a bad graph
+                (:mod:`.inputs`).
+        """
+        check_local_map(local_map, self.map_size)
         return self.decide(self.interact(self.encode(local_map), edge_index, edge_attr))
 
     def decentralised_forward(
@@ -211,9 +217,11 @@ class PolicyNet(nn.Module):
         to check that the batched :meth:`forward` is decentralisable. Equal to
         :meth:`forward` in ``eval()`` mode.
 
-        Shapes: as :meth:`forward`.
+        Shapes and errors: as :meth:`forward`.
         """
+        check_local_map(local_map, self.map_size)
         n = local_map.shape[0]
+        check_graph(n, edge_index, edge_attr)
         src, dst = edge_index[0], edge_index[1]
         inbox = [torch.nonzero(dst == i).flatten() for i in range(n)]
         h = [self.encode(local_map[i : i + 1]) for i in range(n)]  # each (1, F)

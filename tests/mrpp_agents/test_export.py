@@ -1,9 +1,12 @@
 """Per-robot ONNX export (mrpp_agents.export): every network's stages equal PolicyNet,
-the reference loop, robots without neighbours, and the missing-extra message."""
+the reference loop, robots without neighbours, and the missing-extra message; verified
+exports (digests, manifest layout, paths inside the folder, nothing left by a failed
+export, bad --atol / --out refused) and team_logits checking its inputs as PolicyNet."""
 
 from __future__ import annotations
 
 import json
+import os
 import sys
 
 import numpy as np
@@ -87,3 +90,270 @@ def test_export_rejects_a_bad_policy(tmp_path, capsys) -> None:
 
     assert cli.main(["export", "--policy", str(tmp_path / "none"), "--out", str(tmp_path)]) == 2
     assert "policy must be a run directory" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ verified exports
+def _export_once(tmp_path_factory, seed: int, name: str):
+    pytest.importorskip("onnxruntime")
+    pytest.importorskip("onnx")
+    from mrpp_agents.export import export_network
+
+    torch.manual_seed(seed)
+    net = PolicyNet("graphsage", hops=2, features=16, map_size=16).eval()
+    folder = tmp_path_factory.mktemp(name) / "export"
+    export_network(net, folder)
+    return net, folder
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    """A tiny two-hop export: (network, folder); copy the folder before editing it."""
+    return _export_once(tmp_path_factory, 0, "good")
+
+
+@pytest.fixture(scope="module")
+def other_export(tmp_path_factory):
+    return _export_once(tmp_path_factory, 1, "other")[1]
+
+
+def _copy(folder, tmp_path):
+    import shutil
+
+    return shutil.copytree(folder, tmp_path / "copy")
+
+
+def _edit_manifest(folder, edit) -> None:
+    path = folder / "manifest.json"
+    manifest = json.loads(path.read_text())
+    edit(manifest)
+    path.write_text(json.dumps(manifest))
+
+
+def _load(folder):
+    from mrpp_agents.export import RobotRuntime
+
+    return RobotRuntime(folder)
+
+
+def test_manifest_records_digests_and_the_source_checkpoint(tmp_path) -> None:
+    pytest.importorskip("onnxruntime")
+    pytest.importorskip("onnx")
+    from mrpp_agents import cli
+    from mrpp_agents.checkpoint import sha256_file
+    from mrpp_agents.registry import resolve_run_dir
+
+    out = tmp_path / "cnn"
+    assert cli.main(["export", "--policy", "cnn-pretrained", "--out", str(out)]) == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["format"] == 2
+    assert manifest["sha256"] == {n: sha256_file(out / n) for n in ("encode.onnx", "decide.onnx")}
+    run = resolve_run_dir("cnn-pretrained")
+    assert manifest["source"]["checkpoint_sha256"] == sha256_file(run / "best.pt")
+    assert manifest["source"]["config_sha256"] == sha256_file(run / "config.json")
+    assert manifest["source"]["policy"] == "cnn-pretrained"
+    # exporting again over an earlier export replaces it
+    assert cli.main(["export", "--policy", "cnn-pretrained", "--out", str(out)]) == 0
+
+
+def test_flipped_weight_bytes_in_a_stage_are_refused(exported, tmp_path) -> None:
+    from mrpp_agents.export import ExportError
+
+    folder = _copy(exported[1], tmp_path)
+    data = bytearray((folder / "encode.onnx").read_bytes())
+    start = len(data) // 2
+    data[start : start + 1024] = bytes(b ^ 0xFF for b in data[start : start + 1024])
+    (folder / "encode.onnx").write_bytes(bytes(data))
+    with pytest.raises(ExportError, match=r"encode\.onnx: SHA-256 .*sha256\['encode\.onnx'\]"):
+        _load(folder)
+
+
+def test_a_stage_swapped_for_another_exports_is_refused(exported, other_export, tmp_path) -> None:
+    import shutil
+
+    from mrpp_agents.export import ExportError
+
+    folder = _copy(exported[1], tmp_path)
+    shutil.copyfile(other_export / "decide.onnx", folder / "decide.onnx")
+    with pytest.raises(ExportError, match=r"decide\.onnx.*stages\.decide.*replaced"):
+        _load(folder)
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (
+            lambda m: m["stages"]["hops"].pop(),
+            r"stages\.hops lists 1 hop\(s\), but model\.hops is 2",
+        ),
+        (
+            lambda m: m["model"].update(hops=1),
+            r"stages\.hops lists 2 hop\(s\), but model\.hops is 1",
+        ),
+        (lambda m: m.pop("sha256"), r"sha256 is missing"),
+        (lambda m: m["sha256"].pop("hop1_send.onnx"), r"sha256 has no digest of 'hop1_send\.onnx'"),
+        (lambda m: m["sha256"].update(x="0" * 64), r"sha256 lists 'x', which is no stage"),
+        (
+            lambda m: m["stages"]["hops"][0].update(send=3),
+            r"stages\.hops\[0\]\.send must be a string",
+        ),
+        (lambda m: m["model"].update(features="16"), r"model\.features must be an integer"),
+        (
+            lambda m: m["source"].update(checkpoint_sha256="abc"),
+            r"source\.checkpoint_sha256 must be",
+        ),
+        (
+            lambda m: m["check"].update(error=1.0),
+            r"check\.error 1\.0 > check\.atol .* failed its check",
+        ),
+        (lambda m: m.update(format=1), r"format 1, expected 2"),
+        (
+            lambda m: m["stages"].update(decide="encode.onnx"),
+            r"stages\.decide 'encode\.onnx' is also stages\.encode",
+        ),
+    ],
+)
+def test_an_edited_manifest_is_refused(exported, tmp_path, edit, message) -> None:
+    from mrpp_agents.export import ExportError
+
+    folder = _copy(exported[1], tmp_path)
+    _edit_manifest(folder, edit)
+    with pytest.raises(ExportError, match=r"manifest\.json: " + message):
+        _load(folder)
+
+
+@pytest.mark.parametrize("where", ["outside", "absolute", "symlink"])
+def test_a_stage_path_outside_the_folder_is_refused(exported, tmp_path, where) -> None:
+    import shutil
+
+    from mrpp_agents.export import ExportError
+
+    folder = _copy(exported[1], tmp_path)
+    outside = tmp_path / "elsewhere"
+    outside.mkdir()
+    shutil.copyfile(folder / "encode.onnx", outside / "encode.onnx")
+    if where == "symlink":  # a name inside the folder that resolves outside it
+        (folder / "encode.onnx").unlink()
+        (folder / "encode.onnx").symlink_to(outside / "encode.onnx")
+    else:
+        name = "../elsewhere/encode.onnx" if where == "outside" else str(outside / "encode.onnx")
+        _edit_manifest(folder, lambda m: m["stages"].update(encode=name))
+    with pytest.raises(
+        ExportError, match=r"stages\.encode .*(outside the folder|inside the folder)"
+    ):
+        _load(folder)
+
+
+def _failing_check(monkeypatch) -> None:
+    """The export's check sees the ONNX logits off by 0.5."""
+    from mrpp_agents.export import RobotRuntime
+
+    team_logits = RobotRuntime.team_logits
+    monkeypatch.setattr(RobotRuntime, "team_logits", lambda *args: team_logits(*args) + 0.5)
+
+
+def test_a_failed_export_leaves_nothing(exported, tmp_path, monkeypatch) -> None:
+    from mrpp_agents.export import ExportError, export_network
+
+    _failing_check(monkeypatch)
+    out = tmp_path / "new"
+    with pytest.raises(ExportError, match=r"differ from the network by") as failed:
+        export_network(exported[0], out)
+    assert not out.exists() and list(tmp_path.iterdir()) == []  # no temporary folder either
+    assert str(failed.value).endswith("nothing was written")
+    # over an earlier export: that export stays as it was, loadable
+    earlier = _copy(exported[1], tmp_path)
+    before = {p.name: p.read_bytes() for p in earlier.iterdir()}
+    with pytest.raises(ExportError):
+        export_network(exported[0], earlier)
+    assert {p.name: p.read_bytes() for p in earlier.iterdir()} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["copy"]
+    _load(earlier)
+
+
+def test_a_failed_export_through_the_command_exits_1_and_writes_nothing(
+    tmp_path, monkeypatch, capsys
+) -> None:
+    pytest.importorskip("onnxruntime")
+    pytest.importorskip("onnx")
+    from mrpp_agents import cli
+
+    _failing_check(monkeypatch)
+    out = tmp_path / "out"
+    assert cli.main(["export", "--policy", "cnn-pretrained", "--out", str(out), "--atol", "0"]) == 1
+    assert list(tmp_path.iterdir()) == []
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "nothing was written" in err[0]
+
+
+@pytest.mark.parametrize("atol", ["-1", "nan", "inf"])
+def test_a_bad_atol_is_refused_up_front(tmp_path, capsys, atol) -> None:
+    from mrpp_agents import cli
+    from mrpp_agents.export import export_network
+
+    out = tmp_path / "out"
+    assert (
+        cli.main(["export", "--policy", "cnn-pretrained", "--out", str(out), "--atol", atol]) == 2
+    )
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--atol" in err[0] and f"got {float(atol)}" in err[0], err
+    assert not out.exists()
+    with pytest.raises(ValueError, match="atol must be a finite number >= 0"):
+        export_network(_net("cnn"), out, atol=float(atol))
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("kind", ["file", "folder"])
+def test_out_that_is_not_an_export_folder_is_refused(tmp_path, capsys, kind) -> None:
+    from mrpp_agents import cli
+
+    out = tmp_path / "out"
+    if kind == "file":
+        out.write_text("x")
+    else:
+        out.mkdir()
+        (out / "notes.txt").write_text("mine")
+    assert cli.main(["export", "--policy", "cnn-pretrained", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("mrpp: error: argument --out:"), err
+    assert (out.read_text() == "x") if kind == "file" else sorted(os.listdir(out)) == ["notes.txt"]
+
+
+_BAD_INPUTS = {
+    "target out of range": ([[0, 1], [1, 5]], 2),
+    "target -1": ([[0, 1], [1, -1]], 2),
+    "source -1": ([[-1, 1], [1, 2]], 2),
+    "source out of range": ([[7, 1], [1, 2]], 2),
+    "extra edge_attr rows": ([[0, 1], [1, 2]], 3),
+    "edge_index 1-D": ([0, 1], 2),
+    "edge_index 3 rows": ([[0, 1], [1, 2], [2, 0]], 2),
+    "float edge_index": ([[0.0, 1.0], [1.0, 2.0]], 2),
+    "bad map size": ("small map", 2),
+}
+
+
+@pytest.mark.parametrize("case", list(_BAD_INPUTS))
+def test_team_logits_refuses_what_policynet_refuses(exported, case) -> None:
+    net, folder = exported
+    runtime = _load(folder)
+    edges, rows = _BAD_INPUTS[case]
+    maps = np.zeros((3, 3, 8, 8) if edges == "small map" else (3, 3, 16, 16), np.float32)
+    edge_index = np.array([[0, 1], [1, 2]] if edges == "small map" else edges)
+    edge_attr = np.ones((rows, 2), np.float32)
+    with pytest.raises(ValueError) as want, torch.no_grad():
+        net(torch.from_numpy(maps), torch.from_numpy(edge_index), torch.from_numpy(edge_attr))
+    with pytest.raises(ValueError) as got:
+        runtime.team_logits(maps, edge_index, edge_attr)
+    assert str(got.value) == str(want.value)
+
+
+def test_team_logits_of_no_robots_has_policynets_shape(exported) -> None:
+    net, folder = exported
+    maps, edge_index, edge_attr = (
+        np.zeros((0, 3, 16, 16), np.float32),
+        np.zeros((2, 0), np.int64),
+        np.zeros((0, 2), np.float32),
+    )
+    with torch.no_grad():
+        want = net(*(torch.from_numpy(a) for a in (maps, edge_index, edge_attr))).numpy()
+    got = _load(folder).team_logits(maps, edge_index, edge_attr)
+    assert got.shape == want.shape == (0, 9) and got.dtype == want.dtype
