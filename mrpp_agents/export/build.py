@@ -1,8 +1,9 @@
 """Writing an export folder: :func:`export_network` / :func:`export_policy` write the
 stages (:mod:`.stages`) and the manifest (:mod:`.manifest`) into a temporary sibling
 folder, check them (:func:`check_export`, the package docstring's *Check*) and only then
-rename the folder into place, so a failed or interrupted export leaves nothing loadable
-at ``out`` (an export already there stays as it was until the new one has passed).
+move them into place (:func:`_publish`), so a failed or interrupted export leaves nothing
+loadable at ``out`` (an export already there stays as it was until the new one has
+passed).
 """
 
 from __future__ import annotations
@@ -117,16 +118,21 @@ def check_out(out: str | os.PathLike) -> Path:
 
 
 def _publish(tmp: Path, out: Path) -> None:
-    """Rename the checked folder ``tmp`` to ``out``; an earlier ``out`` is moved aside
-    first and removed after."""
+    """Move the checked folder ``tmp`` to ``out``: one rename if ``out`` is new; into an
+    existing (empty or earlier-export) folder, which keeps its identity (``.``, a
+    mount), file by file with the manifest last, after the earlier manifest and stages
+    were removed: at every point ``out`` holds the earlier export, no manifest (not
+    loadable), or the new export complete."""
     if not out.exists():
         os.rename(tmp, out)
         return
-    old = out.with_name(f".{out.name}.old-{os.getpid()}")
-    shutil.rmtree(old, ignore_errors=True)
-    os.rename(out, old)
-    os.rename(tmp, out)
-    shutil.rmtree(old, ignore_errors=True)
+    (out / MANIFEST).unlink(missing_ok=True)
+    for old in out.iterdir():
+        old.unlink()
+    for new in tmp.iterdir():
+        if new.name != MANIFEST:
+            os.replace(new, out / new.name)
+    os.replace(tmp / MANIFEST, out / MANIFEST)
 
 
 def export_network(
@@ -155,8 +161,9 @@ def export_network(
     _require("onnxruntime")
     from mrpp_agents.checkpoint import sha256_file
 
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.export-{os.getpid()}")
+    target = Path(os.path.abspath(out))  # a name to put the temporary sibling beside
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = target.with_name(f".{target.name}.export-{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
     try:
@@ -190,7 +197,7 @@ def export_network(
             )
         check = {"max_abs_diff": diff, "error": error, "robots": CHECK_ROBOTS, "atol": atol}
         write_manifest(tmp, {**manifest, "check": check})
-        _publish(tmp, out)
+        _publish(tmp, target)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     files = tuple(sorted(p.name for p in out.iterdir()))

@@ -209,8 +209,10 @@ def read_stage(folder: Path, manifest: dict[str, Any], name: str, field: str) ->
         ExportError: missing, not a regular file, too large, or another digest.
     """
     path = stage_path(folder, name, field)
-    if not path.is_file():
+    if not path.exists():
         raise ExportError(f"{path}: no such stage file ({MANIFEST} {field})")
+    if not path.is_file():
+        raise ExportError(f"{path}: not a regular file ({MANIFEST} {field})")
     if path.stat().st_size > MAX_STAGE_BYTES:
         raise ExportError(f"{path}: larger than {MAX_STAGE_BYTES} bytes ({MANIFEST} {field})")
     data = path.read_bytes()

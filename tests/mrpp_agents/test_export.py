@@ -135,9 +135,7 @@ def _load(folder):
     return RobotRuntime(folder)
 
 
-def test_manifest_records_digests_and_the_source_checkpoint(tmp_path) -> None:
-    pytest.importorskip("onnxruntime")
-    pytest.importorskip("onnx")
+def test_manifest_records_digests_and_the_source_checkpoint(exported, tmp_path) -> None:
     from mrpp_agents import cli
     from mrpp_agents.checkpoint import sha256_file
     from mrpp_agents.registry import resolve_run_dir
@@ -151,8 +149,11 @@ def test_manifest_records_digests_and_the_source_checkpoint(tmp_path) -> None:
     assert manifest["source"]["checkpoint_sha256"] == sha256_file(run / "best.pt")
     assert manifest["source"]["config_sha256"] == sha256_file(run / "config.json")
     assert manifest["source"]["policy"] == "cnn-pretrained"
-    # exporting again over an earlier export replaces it
-    assert cli.main(["export", "--policy", "cnn-pretrained", "--out", str(out)]) == 0
+    # over an earlier export (two hops): replaced, its hop files removed
+    earlier = _copy(exported[1], tmp_path)
+    assert cli.main(["export", "--policy", "cnn-pretrained", "--out", str(earlier)]) == 0
+    assert sorted(os.listdir(earlier)) == ["decide.onnx", "encode.onnx", "manifest.json"]
+    assert json.loads((earlier / "manifest.json").read_text())["sha256"] == manifest["sha256"]
 
 
 def test_flipped_weight_bytes_in_a_stage_are_refused(exported, tmp_path) -> None:
@@ -344,6 +345,9 @@ def test_team_logits_refuses_what_policynet_refuses(exported, case) -> None:
     with pytest.raises(ValueError) as got:
         runtime.team_logits(maps, edge_index, edge_attr)
     assert str(got.value) == str(want.value)
+    with pytest.raises(ValueError) as robot_by_robot, torch.no_grad():
+        net.decentralised_forward(*(torch.from_numpy(a) for a in (maps, edge_index, edge_attr)))
+    assert str(robot_by_robot.value) == str(want.value)
 
 
 def test_team_logits_of_no_robots_has_policynets_shape(exported) -> None:
