@@ -12,7 +12,11 @@ Policies
     pretrained name, a run directory, ``file.py:ATTR`` / ``module:ATTR``, a
     :class:`~mrpp_agents.policy.Policy` object (``scores(observations, graph, infos) ->
     {agent: (9,) scores}``) or a team function ``fn(observations, infos) -> {agent:
-    action}``. Each map starts with ``policy.reset()``.
+    action}``. Each map starts with ``policy.reset()``. A ``file.py:ATTR`` spec imports
+    and runs that file (in every worker too): evaluate only files you trust. Every
+    return of the policy is checked against the live agents
+    (:mod:`mrpp_agents.policy_output`); a bad one stops the evaluation with an error
+    naming the spec, the method, the agent and the value.
 Safety layer
     With ``safety=True`` (the default, as in the paper's experiments) the policy runs
     inside :class:`~mrpp_agents.safety.SafeSequentialPolicy`, except
@@ -88,6 +92,7 @@ from mrpp_agents.eval_worlds import (
     wrap_safety,
 )
 from mrpp_agents.policy import Policy
+from mrpp_agents.policy_output import PolicyOutputError
 from mrpp_agents.registry import PolicySpec, check_device, resolve_policy
 from mrpp_env.config import MAP_TYPES
 from mrpp_env.metrics import EpisodeRecord, summarize
@@ -214,6 +219,11 @@ def evaluate(
     Raises:
         ValueError: a bad argument, naming it (``evaluate.maps must be ...``), or a
             policy that cannot be resolved.
+        PolicyOutputError: (a ``ValueError``) the policy returned something the
+            protocol does not allow (:mod:`mrpp_agents.policy_output`: not a dict, a live
+            agent missing, an unknown agent, bad scores or actions); the message names
+            the spec (when ``policy`` is one), the policy's class and method, the agent
+            and the value.
     """
     check_choice(_OWNER, "map_type", map_type, MAP_TYPES)
     for name, value, low in (("maps", maps, 1), ("seed", seed, 0), ("workers", workers, 1)):
@@ -265,6 +275,10 @@ def evaluate(
             with torch_threads(threads):
                 records = run_on_layouts(runner, config, layouts, bar.step, bar.episode)
         bar.complete()
+    except PolicyOutputError as error:
+        if not isinstance(policy, (str, os.PathLike)):
+            raise  # a policy object's error already names its class
+        raise _named(error, str(policy)) from error
     finally:
         bar.close()
     result = EvaluationResult(
@@ -289,6 +303,12 @@ def evaluate(
             with torch_threads(threads):
                 _write_gifs(runner, config, seed, min(gif, maps), out)
     return result
+
+
+def _named(error: PolicyOutputError, spec: str) -> PolicyOutputError:
+    """``error`` prefixed with the spec the policy was named by (``policy 'my.py:team':
+    team function 'team' returned ...``)."""
+    return PolicyOutputError(f"policy {spec!r}: {error.owner}", error.problem)
 
 
 def _fallback_note(error: BaseException) -> str:

@@ -164,6 +164,7 @@ def epoch_batches(dataset: TeamSnapshotDataset, cfg: TrainConfig, epoch: int):
         seed=_epoch_seed(cfg, epoch),
         persistent_workers=False,
         pin_memory=cfg.device.startswith("cuda"),
+        augment=cfg.augment,
     )
     return _cycle(loader, cfg.iterations)
 
@@ -182,6 +183,7 @@ class EpochLoader:
             num_workers=cfg.num_workers,
             seed=_epoch_seed(cfg, 0),
             pin_memory=cfg.device.startswith("cuda"),
+            augment=cfg.augment,
         )
 
     def epoch(self, epoch: int):
@@ -211,7 +213,7 @@ def train_epoch(
         data: a data set folder; a sequence of folders, whose training splits are
             trained on together, uniformly over all their snapshots
             (:class:`~mrpp_agents.data.MultiRootDataset`); or such a dataset object.
-        cfg: ``iterations``, ``batch_size``, ``seed``, ``num_workers``.
+        cfg: ``iterations``, ``batch_size``, ``seed``, ``num_workers``, ``augment``.
         epoch: the epoch number (the data order).
         device: where the batches go (the network's device).
         bar: optional tqdm bar, advanced once per step.

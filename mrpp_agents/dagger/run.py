@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import math
 import os
 import sys
@@ -15,16 +14,17 @@ from typing import Any
 import torch
 from tqdm.auto import tqdm
 
-from mrpp_agents.checkpoint import BEST_FILE, LAST_FILE, load_network, load_state
+from mrpp_agents.checkpoint import BEST_FILE, LAST_FILE, PROGRESS_FILE, load_network, load_state
 from mrpp_agents.dagger.collect import collect_round, round_plan, state_sha256
 from mrpp_agents.dagger.config import RESUMABLE, DaggerConfig
+from mrpp_agents.dagger.provenance import round_records, run_sha256, verify_round
 from mrpp_agents.data import MultiRootDataset, make_loader
 from mrpp_agents.eval_worlds import validation_score
 from mrpp_agents.evaluate import evaluate as closed_loop
 from mrpp_agents.nn import PolicyNet
 from mrpp_agents.policy import TorchPolicy
 from mrpp_agents.registry import resolve_run_dir
-from mrpp_agents.rundir import ResumeError, RunDir, deterministic, resume_settings
+from mrpp_agents.rundir import ResumeError, RunDir, deterministic, log_update, resume_settings
 from mrpp_agents.train import (
     TrainConfig,
     check_same_run,
@@ -37,7 +37,6 @@ from mrpp_env.config import EnvConfig
 from mrpp_env.datasets import DatasetReader, ShardError
 
 ROUNDS_FILE = "rounds.csv"
-PROGRESS_FILE = "progress.json"
 DATA_DIR = "data"
 
 ROUND_COLUMNS: tuple[str, ...] = (
@@ -210,6 +209,7 @@ class _Loop:
         self.rows: list[dict[str, Any]] = []
         self.best: dict[str, Any] | None = None
         self.done = 0
+        self.betas = cfg.betas()
         if resumed is None:
             self.init = init
             run.start(now, self._state())
@@ -223,17 +223,18 @@ class _Loop:
             torch.set_rng_state(last["torch_rng"])
             self.done = int(last["round"])
             self.rows = [dict(r) for r in last["rows"]]
+            run.restore_views(last)  # a best.pt cut off from its commit
             self.best = dict(last["best"]) if last["best"] is not None else None
             if cfg.rounds < self.done:
                 raise ResumeError(
                     f"{run.config_path}: rounds={cfg.rounds}, but {self.done} rounds are "
                     "already done; give a total of at least that many"
                 )
+            self._check_rounds(last.get("round_files"))
             training = {**stored["training"], "dagger": cfg.to_json()}
             run.record_resume(
                 {**stored, **now, "training": training}, {"round": self.done}, changed
             )
-        self.betas = cfg.betas()
         self.writer = tensorboard_writer(run)
         self._write_views(finished=False)
 
@@ -248,18 +249,60 @@ class _Loop:
             "rows": self.rows,
             "best": self.best,
             "torch_rng": torch.get_rng_state(),
+            "round_files": round_records([round_folder(self.run, k) for k in self._finished()]),
+        }
+
+    def _finished(self) -> range:
+        return range(1, self.done + 1)
+
+    def _check_rounds(self, records: list[dict[str, str]] | None) -> None:
+        """Verify every finished round's folder against this run
+        (:func:`~mrpp_agents.dagger.provenance.verify_round`; ``records``: ``last.pt``'s
+        ``"round_files"``, ``None`` in an older ``last.pt``)."""
+        for k in self._finished():
+            record = records[k - 1] if records is not None and len(records) >= k else None
+            verify_round(round_folder(self.run, k), self._plan(k, None), record)
+
+    def _plan(self, k: int, policy_sha256: str | None) -> dict[str, Any]:
+        """Round ``k``'s manifest fields (collected by weights ``policy_sha256``;
+        ``None``: the plan without that field, for :meth:`_check_rounds`)."""
+        data = data_record(self.data)
+        provenance = {
+            "init": self.init,
+            "run_sha256": run_sha256(self.net.config(), self.init, data, self.cfg),
+            "parent": {key: v for key, v in data.items() if key != "root"},
+        }
+        if policy_sha256 is not None:
+            provenance["policy_sha256"] = policy_sha256
+        return round_plan(
+            self.env_config,
+            self.dataset,
+            self.cfg.seed,
+            k,
+            self.cfg.episodes_per_round,
+            self.betas[k - 1],
+            self.cfg.safety,
+            provenance,
+        )
+
+    def _views(self, best: dict[str, Any] | None, finished: bool) -> dict[str, Any]:
+        """``best.pt`` (when this round is the best), ``rounds.csv`` and
+        ``progress.json``, from the rows of ``last.pt`` (:meth:`RunDir.commit`)."""
+        progress = {
+            "rounds_done": self.done,
+            "best": self.best,
+            "rows": self.rows,
+            "finished": finished,
+        }
+        return {
+            "best": best,
+            "logs": {ROUNDS_FILE: log_update(ROUND_COLUMNS, "round", self.rows)},
+            "json": {PROGRESS_FILE: progress},
         }
 
     def _write_views(self, finished: bool) -> None:
         """``rounds.csv`` and ``progress.json``, rewritten from the rows of ``last.pt``."""
-        with self.run.file(ROUNDS_FILE).open("w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=ROUND_COLUMNS)
-            writer.writeheader()
-            writer.writerows(self.rows)
-        self.run.write_json(
-            PROGRESS_FILE,
-            {"rounds_done": self.done, "best": self.best, "rows": self.rows, "finished": finished},
-        )
+        self.run.write_views(self._views(None, finished))
 
     # ------------------------------------------------------------------ phases
     def _roots(self, through: int) -> list[Path]:
@@ -297,15 +340,15 @@ class _Loop:
         }
 
     def _finish_round(self, row: dict[str, Any]) -> None:
-        """Keep ``best.pt``, then ``last.pt`` (the state of record), then the views."""
+        """Commit the round: ``last.pt`` (the state of record), then ``rounds.csv``,
+        ``best.pt`` (a new best) and ``progress.json`` (:meth:`RunDir.commit`)."""
         row["best"] = self.best is None or _score(row) > _score(self.best)
         if row["best"]:
             self.best = row
-            self.run.save(BEST_FILE, self.net.state_dict())
         self.rows.append(row)
         self.done = int(row["round"])
-        self.run.save(LAST_FILE, self._state())
-        self._write_views(finished=False)
+        best = self.net.state_dict() if row["best"] else None
+        self.run.commit(self._state(), self._views(best, finished=False))
         if self.writer is not None:
             for name in CURVES:
                 self.writer.add_scalar(f"dagger/{name}", row[name], row["round"])
@@ -332,20 +375,7 @@ class _Loop:
         cfg = self.cfg
         started = time.perf_counter()
         # ------------------------------------------------------------ 1. collect
-        plan = round_plan(
-            self.env_config,
-            self.dataset,
-            cfg.seed,
-            k,
-            cfg.episodes_per_round,
-            self.betas[k - 1],
-            cfg.safety,
-            {
-                "init": self.init,
-                "policy_sha256": state_sha256(self.net.state_dict()),
-                "parent": {key: v for key, v in data_record(self.data).items() if key != "root"},
-            },
-        )
+        plan = self._plan(k, state_sha256(self.net.state_dict()))
         collected = collect_round(
             self.net, round_folder(self.run, k), plan, self.env_config, self.progress
         )
