@@ -118,6 +118,7 @@ from mrpp_agents.checkpoint import (
     write_json_atomic,
     write_text_atomic,
 )
+from mrpp_agents.untrusted import LOG_MAX_BYTES, read_bounded
 
 LEGACY_RESUME_FILES: dict[str, str] = {
     "ppo_last.zip": (
@@ -166,10 +167,12 @@ def log_update(
 
 
 def _kept_rows(path: Path, columns: list[str], point: str, after: float | None) -> list[list[str]]:
-    """The rows of the CSV ``path`` up to the first whose ``point`` exceeds ``after``."""
-    if after is None or not path.is_file():
+    """The rows of the CSV ``path`` up to the first whose ``point`` exceeds ``after``
+    (read as untrusted: a regular file of at most :data:`LOG_MAX_BYTES`)."""
+    if after is None or not os.path.lexists(path):
         return []
-    table = list(csv.reader(io.StringIO(path.read_text())))
+    text = read_bounded(path, LOG_MAX_BYTES, "run log").decode()
+    table = list(csv.reader(io.StringIO(text)))
     if not table:
         return []
     if table[0] != columns:

@@ -55,6 +55,10 @@ JSON_MAX_BYTES = 16 << 20
 """Largest JSON run file read (``config.json``, ``checksums.json``, ``progress.json``,
 ...): 16 MiB, thousands of times what a run writes."""
 
+LOG_MAX_BYTES = 256 << 20
+"""Largest CSV run log read back on resume (``metrics.csv``, ``episodes.csv``,
+``eval.csv``, ``rounds.csv``): 256 MiB, over a million episode rows."""
+
 MAX_CHECKPOINT_BYTES = 4 << 30
 """Largest checkpoint (on disk and uncompressed) read when no architecture is known
 (:func:`mrpp_agents.checkpoint.load_safely` without ``max_bytes``): 4 GiB."""

@@ -244,3 +244,20 @@ def test_a_fifo_config_is_refused_without_hanging(tmp_path, net) -> None:
     error = outcome["error"]
     assert isinstance(error, CheckpointError), error
     assert "config.json" in str(error) and "not a regular file" in str(error)
+
+
+def test_a_fifo_run_log_is_refused_on_resume_without_hanging(tmp_path) -> None:
+    """A resume reads its CSV logs back to truncate them: a FIFO there is refused."""
+    from mrpp_agents.rundir import log_update, write_log
+
+    log = tmp_path / "episodes.csv"
+    os.mkfifo(log)
+    update = log_update(["step", "value"], "step", [{"step": 1, "value": 0.5}], after=0)
+    outcome, thread = _in_thread(lambda: write_log(log, update))
+    if thread.is_alive():
+        os.close(os.open(log, os.O_WRONLY | os.O_NONBLOCK))
+        thread.join(5)
+        pytest.fail("write_log hung on a FIFO run log")
+    error = outcome["error"]
+    assert isinstance(error, CheckpointError), error
+    assert "episodes.csv" in str(error) and "not a regular file" in str(error)
