@@ -133,10 +133,10 @@ def bootstrap_ci(
     rng = np.random.default_rng(seed)
     picks = rng.integers(0, len(records), size=(samples, len(records)))
     values = np.array([metric([records[i] for i in row]) for row in picks])
-    return _percentile_interval(values, level)
+    return percentile_interval(values, level)
 
 
-def _percentile_interval(values: np.ndarray, level: float) -> tuple[float, float]:
+def percentile_interval(values: np.ndarray, level: float = 0.95) -> tuple[float, float]:
     """Central ``level`` interval of the finite bootstrap ``values`` (NaNs if none)."""
     values = values[np.isfinite(values)]
     if not len(values):
@@ -176,7 +176,7 @@ def paired_bootstrap_ci(
     values = np.array(
         [metric([candidate[i] for i in row]) - metric([baseline[i] for i in row]) for row in picks]
     )
-    return (float(diff), *_percentile_interval(values, level))
+    return (float(diff), *percentile_interval(values, level))
 
 
 def summarize(

@@ -38,6 +38,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mrpp_env.metrics import percentile_interval
+
 __all__ = [
     "LEVEL",
     "SAMPLES",
@@ -101,16 +103,6 @@ def seed_mean(per_seed: np.ndarray, picks: np.ndarray) -> np.ndarray:
     """(B,) mean over each resample's drawn seeds: ``per_seed`` (B, S) holds seed ``s``'s
     metric on resample ``b``'s worlds, ``picks`` (B, S') the drawn seed indices."""
     return np.take_along_axis(per_seed, picks, axis=1).mean(axis=1)
-
-
-def percentile_interval(values: np.ndarray, level: float = LEVEL) -> tuple[float, float]:
-    """Central ``level`` percentile interval of the finite ``values`` (NaNs if none)."""
-    values = values[np.isfinite(values)]
-    if not len(values):
-        return float("nan"), float("nan")
-    alpha = (1.0 - level) / 2.0
-    lo, hi = np.quantile(values, [alpha, 1.0 - alpha])
-    return float(lo), float(hi)
 
 
 def two_level_interval(

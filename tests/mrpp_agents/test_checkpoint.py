@@ -15,6 +15,8 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+from checkpoint_support import started_run  # noqa: E402
+
 from mrpp_agents.checkpoint import (  # noqa: E402
     BEST_FILE,
     CHECKSUM_FILE,
@@ -27,7 +29,6 @@ from mrpp_agents.checkpoint import (  # noqa: E402
     save_checkpoint,
     sha256_file,
 )
-from mrpp_agents.nn import PolicyNet  # noqa: E402
 from mrpp_agents.pretrained import PRETRAINED, pretrained_path  # noqa: E402
 from mrpp_agents.rundir import (  # noqa: E402
     ResumeError,
@@ -55,17 +56,7 @@ class Payload:
         return (os.mkdir, (self.marker,))
 
 
-@pytest.fixture(scope="module")
-def net() -> PolicyNet:
-    torch.manual_seed(0)
-    return PolicyNet("cnn", hops=0, map_size=40)
-
-
-def _run(path: Path, net: PolicyNet) -> RunDir:
-    run = RunDir(path)
-    run.start({"model": net.config(), "training": {}, "data": {}}, {"model": net.state_dict()})
-    run.save(BEST_FILE, net.state_dict())
-    return run
+_run = started_run
 
 
 def _no_advice(error: BaseException) -> None:

@@ -15,6 +15,8 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+from checkpoint_support import started_run  # noqa: E402
+
 from mrpp_agents.checkpoint import (  # noqa: E402
     BEST_FILE,
     CHECKSUM_FILE,
@@ -27,7 +29,6 @@ from mrpp_agents.checkpoint import (  # noqa: E402
     record_checksums,
 )
 from mrpp_agents.nn import PolicyNet  # noqa: E402
-from mrpp_agents.rundir import RunDir  # noqa: E402
 
 CONV = "encoder.convs.0.weight"  # float32 (32, 3, 3, 3)
 BIAS = "encoder.lin.bias"  # float32 (128,)
@@ -36,17 +37,7 @@ RUNNING_VAR = "encoder.convs.1.running_var"  # float32 (32,)
 COUNT = "encoder.convs.1.num_batches_tracked"  # int64 ()
 
 
-@pytest.fixture(scope="module")
-def net() -> PolicyNet:
-    torch.manual_seed(0)
-    return PolicyNet("cnn", hops=0, map_size=40)
-
-
-def _run(path: Path, net: PolicyNet) -> RunDir:
-    run = RunDir(path)
-    run.start({"model": net.config(), "training": {}, "data": {}}, {"model": net.state_dict()})
-    run.save(BEST_FILE, net.state_dict())
-    return run
+_run = started_run
 
 
 def _set(state: dict, name: str, value: torch.Tensor) -> dict:

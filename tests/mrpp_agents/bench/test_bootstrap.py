@@ -15,23 +15,17 @@ import pytest
 
 from mrpp_agents.bench.bootstrap import draw, percentile_interval, two_level_interval
 from mrpp_agents.bench.paired import (
+    CLOSED_LOOP_METRICS,
     closed_loop_difference,
     closed_loop_resamples,
     open_loop_difference,
     open_loop_resamples,
 )
-from mrpp_env import metrics as em
 from mrpp_env.action_metrics import METRICS as OPEN_LOOP_METRICS
 from mrpp_env.action_metrics import Predictions
 from mrpp_env.metrics import EpisodeRecord, paired_bootstrap_ci
 
-PLAIN = {
-    "success_rate": em.success_rate,
-    "all_success_rate": em.all_success_rate,
-    "flowtime_increase_success": lambda r: em.flowtime_increase(r, "success"),
-    "makespan": em.makespan,
-    "collisions_per_robot": em.collisions_per_robot,
-}
+PLAIN = CLOSED_LOOP_METRICS  # the plain metric functions, applied to literal resamples
 COMMON = "flowtime_increase_common"
 
 

@@ -1,0 +1,32 @@
+"""Shared by the checkpoint tests: a small CNN and a run directory holding it (torch is
+imported inside, so that collecting this folder does not need it)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+
+@pytest.fixture(scope="module")
+def net() -> Any:
+    """A seeded CNN :class:`~mrpp_agents.nn.PolicyNet` (no interaction layer) of the
+    default map size."""
+    torch = pytest.importorskip("torch")
+    from mrpp_agents.nn import PolicyNet
+
+    torch.manual_seed(0)
+    return PolicyNet("cnn", hops=0, map_size=40)
+
+
+def started_run(path: Path, net: Any) -> Any:
+    """A started :class:`~mrpp_agents.rundir.RunDir` at ``path`` with ``net`` as its
+    ``best.pt``."""
+    from mrpp_agents.checkpoint import BEST_FILE
+    from mrpp_agents.rundir import RunDir
+
+    run = RunDir(path)
+    run.start({"model": net.config(), "training": {}, "data": {}}, {"model": net.state_dict()})
+    run.save(BEST_FILE, net.state_dict())
+    return run
