@@ -359,9 +359,11 @@ def verify_described(run_dir: str | os.PathLike, name: str, digest: str | None =
     of the ``best.pt`` it describes (``"best_sha256"``; the write order:
     :mod:`mrpp_agents.rundir`). A run killed between writing a new ``best.pt`` and its
     record holds a checkpoint its records do not describe; it is refused until a
-    resume repairs the folder. A folder without the key (older runs, the shipped
-    pretrained runs) is not checked; other files are not bound. ``digest``: the
-    file's SHA-256 when the caller hashed it (:func:`load_checkpoint` does).
+    resume repairs the folder. That includes a run killed right after its *first*
+    ``best.pt``: its ``progress.json`` was written before any ``best.pt`` existed
+    and says so (``"best_sha256": null``). A folder without the key (older runs, the
+    shipped pretrained runs) is not checked; other files are not bound. ``digest``:
+    the file's SHA-256 when the caller hashed it (:func:`load_checkpoint` does).
 
     Raises:
         CheckpointError: naming both files and both digests.
@@ -370,9 +372,16 @@ def verify_described(run_dir: str | os.PathLike, name: str, digest: str | None =
     record = run_dir / PROGRESS_FILE
     if name != BEST_FILE or not record.is_file():
         return
-    described = read_json(record, "progress record").get(BEST_SHA256_KEY)
-    if described is None:
+    progress = read_json(record, "progress record")
+    if BEST_SHA256_KEY not in progress:
         return
+    described = progress[BEST_SHA256_KEY]
+    if described is None:
+        raise CheckpointError(
+            f"{run_dir / name}: {record} records no best checkpoint yet ({BEST_SHA256_KEY} "
+            f"null): the run was interrupted between writing the two; resume it to repair "
+            "the folder. It was not loaded"
+        )
     digest = digest if digest is not None else sha256_file(run_dir / name)
     if digest != described:
         raise CheckpointError(

@@ -56,7 +56,9 @@ Atomic run folders: the invariant and the write order
       each log holds exactly the rows of an uninterrupted run from that ``last.pt``;
     * ``progress.json`` and ``best.pt`` agree — except between steps 3 and 4, where
       ``best.pt`` is newer than its record: then ``progress.json``'s
-      ``"best_sha256"`` names another file and every load of ``best.pt``
+      ``"best_sha256"`` names another file (or is ``null``: the run's first
+      ``best.pt``, after a ``progress.json`` written when there was none, as
+      DAgger's start writes one) and every load of ``best.pt``
       (:func:`~mrpp_agents.checkpoint.load_checkpoint`, hence ``load_network``,
       ``load_policy``, ``mrpp evaluate``) refuses it with a
       :class:`~mrpp_agents.checkpoint.CheckpointError` naming both files, until a

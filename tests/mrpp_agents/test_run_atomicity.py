@@ -1,10 +1,11 @@
 """Atomic run folders (mrpp_agents.rundir): a run killed after any write leaves a folder
 that describes the checkpoint it holds, and its resume finishes the run an
-uninterrupted one would have (fine-tuning, behaviour cloning).
+uninterrupted one would have (fine-tuning, behaviour cloning, DAgger).
 
 A "kill" is a :class:`Killed` raised in place of the (k+1)-th ``os.replace`` into the run
-folder (every file of a run is written to a temporary name and renamed into place), so
-the folder is left exactly as a SIGKILL after the k-th write would leave it.
+folder or a folder inside it (every file of a run is written to a temporary name and
+renamed into place), so the folder is left exactly as a SIGKILL after the k-th write
+would leave it.
 """
 
 from __future__ import annotations
@@ -21,7 +22,15 @@ import pytest
 import torch
 
 import mrpp_env
-from mrpp_agents.checkpoint import CheckpointError, load_network, sha256_file
+from mrpp_agents.checkpoint import (
+    CheckpointError,
+    load_checkpoint,
+    load_network,
+    sha256_file,
+)
+from mrpp_agents.dagger import DaggerConfig, dagger, round_folder
+from mrpp_agents.dagger import run as dagger_run
+from mrpp_agents.dagger.collect import state_sha256
 from mrpp_agents.rl import FinetuneConfig, finetune
 from mrpp_agents.rl import validation as rl_validation
 from mrpp_agents.train import TrainConfig, train
@@ -36,18 +45,20 @@ class Killed(BaseException):
 
 @contextlib.contextmanager
 def kill_after(folder: Path, k: int | None, writes: list[str] | None = None):
-    """Raise :class:`Killed` instead of the (k+1)-th rename into ``folder`` (``None``:
-    never); the names renamed into place are appended to ``writes``."""
+    """Raise :class:`Killed` instead of the (k+1)-th rename into ``folder`` or a folder
+    inside it (``None``: never); the paths renamed into place, relative to ``folder``
+    (``"best.pt"``, ``"data/round-001/manifest.json"``), are appended to ``writes``."""
     real = os.replace
     count = [0]
 
     def replace(src, dst, *args, **kwargs):
-        if Path(dst).parent.resolve() == folder.resolve():
+        target = Path(dst).resolve()
+        if folder.resolve() in target.parents:
             if count[0] == k:
                 raise Killed(f"killed after write {k}")
             count[0] += 1
             if writes is not None:
-                writes.append(Path(dst).name)
+                writes.append(target.relative_to(folder.resolve()).as_posix())
         return real(src, dst, *args, **kwargs)
 
     with pytest.MonkeyPatch.context() as patch:
@@ -61,6 +72,12 @@ def _csv(path: Path) -> list[dict[str, str]]:
 
 def _tensors_equal(a: dict, b: dict) -> bool:
     return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def _best_window(writes: list[str], k: int) -> bool:
+    """Whether a kill after write ``k`` falls between a new ``best.pt`` and its record
+    (``progress.json``), where a load of ``best.pt`` is refused."""
+    return writes[k - 1] == "best.pt" or writes[k - 2 : k] == ["best.pt", "checksums.json"]
 
 
 def _check_consistent(out: Path, point: str, weights_at, refusable: bool) -> None:
@@ -232,7 +249,7 @@ def test_finetune_killed_after_any_write_resumes_to_the_same_run(tmp_path, ft_pa
         out = tmp_path / f"k{k}"
         with kill_after(out, k), pytest.raises(Killed):
             finetune(INIT, out, TINY_FT, progress=False)
-        window = writes[k - 1] == "best.pt" or writes[k - 2 : k] == ["best.pt", "checksums.json"]
+        window = _best_window(writes, k)
         _check_consistent(out, "num_timesteps", _ft_weights(actors), refusable=window)
         key = sha256_file(out / "last.pt") if (out / "config.json").is_file() else None
         finetune(INIT, out, TINY_FT, resume=key is not None, progress=False)
@@ -285,11 +302,179 @@ def test_bc_killed_after_any_write_resumes_to_the_uninterrupted_run(
         out = tmp_path / f"k{k}"
         with kill_after(out, k), pytest.raises(Killed):
             train("graphsage", bc_data, out, hops=1, config=cfg, progress=False)
-        window = writes[k - 1] == "best.pt" or writes[k - 2 : k] == ["best.pt", "checksums.json"]
-        _check_consistent(out, "epoch", weights_at, refusable=window)
+        _check_consistent(out, "epoch", weights_at, refusable=_best_window(writes, k))
         resume = (out / "config.json").is_file()
         train("graphsage", bc_data, out, hops=1, config=cfg, resume=resume, progress=False)
         got = _bc_final(out)
         assert _tensors_equal(got.pop("best"), final["best"]), k
         assert _tensors_equal(got.pop("last"), final["last"]), k
         assert got == {k: v for k, v in final.items() if k not in ("best", "last")}, k
+
+
+# --------------------------------------------------------------------------- DAgger
+DAGGER_ENV = mrpp_env.EnvConfig(n_robots=4, n_obstacles=8, max_cycles=12)
+TINY_DAGGER = DaggerConfig(
+    rounds=2, episodes_per_round=3, steps_per_round=2, batch_size=4, val_maps=1
+)  # 3 episodes: 2 shards per round (EPISODES_PER_SHARD = 2), so a kill can fall between
+
+
+@pytest.fixture(scope="module")
+def dagger_init(tmp_path_factory) -> tuple[Path, Path]:
+    """An expert data set and a tiny BC run on it (DAgger's data and init)."""
+    root = tmp_path_factory.mktemp("dagger")
+    generate_dataset("simple-grid", 20, root / "data", base_config=DAGGER_ENV,
+                     snapshots_per_shard=8, progress=False)  # fmt: skip
+    cfg = TrainConfig(epochs=1, iterations=3, batch_size=4, seed=0)
+    train("cnn", root / "data", root / "bc", hops=2, config=cfg, progress=False)
+    return root / "data", root / "bc"
+
+
+def _files(folder: Path) -> dict[str, str]:
+    """SHA-256 of every file under ``folder`` but temporary ones (relative path → hex)."""
+    return {
+        p.relative_to(folder).as_posix(): sha256_file(p)
+        for p in sorted(folder.rglob("*"))
+        if p.is_file() and not p.name.startswith(".")
+    }
+
+
+def _dagger_final(out: Path) -> dict:
+    """What a finished DAgger run holds, timings and resume records left out."""
+
+    def no_seconds(row):
+        return {k: v for k, v in row.items() if k != "seconds"}
+
+    progress = json.loads((out / "progress.json").read_text())
+    progress["rows"] = [no_seconds(r) for r in progress["rows"]]
+    progress["best"] = no_seconds(progress["best"])
+    last = torch.load(out / "last.pt", weights_only=True)
+    config = json.loads((out / "config.json").read_text())
+    config.pop("resumes", None)
+    files = _files(out)
+    return {
+        "rounds": [no_seconds(r) for r in _csv(out / "rounds.csv")],
+        "progress": progress,
+        "best": state_sha256(torch.load(out / "best.pt", weights_only=True)),
+        "last": (last["round"], state_sha256(last["model"]), last["round_files"]),
+        "config": config,
+        "names": sorted(name for name in files if name != "config.json"),
+        "data": {name: digest for name, digest in files.items() if name.startswith("data/")},
+    }
+
+
+def _check_dagger_folder(out: Path, reference: Path, weights: dict, refusable: bool) -> None:
+    """A killed DAgger run's folder describes its ``last.pt`` (round ``done``): the logs
+    are at or before it, ``best.pt`` is the one ``progress.json`` names (or refused,
+    only between the two writes), rounds ``1..done`` are complete and the reference's
+    (the manifest SHA-256 ``last.pt`` recorded), a later round folder is at most the
+    one being collected."""
+    if not (out / "config.json").is_file():  # killed in the start: not a run yet
+        assert not {"rounds.csv", "progress.json", "best.pt", "data"} & set(os.listdir(out))
+        return
+    last = load_checkpoint(out, "last.pt")  # checksum-verified
+    done, rows = last["round"], last["rows"]
+    logged = _csv(out / "rounds.csv")
+    assert len(logged) <= len(rows), (len(logged), done)
+    for row, stored in zip(logged, rows):
+        assert row == {c: str(stored[c]) for c in dagger_run.ROUND_COLUMNS}
+    if not (out / "progress.json").is_file():  # killed before the start's views
+        assert not logged and not (out / "best.pt").is_file()
+        return
+    progress = json.loads((out / "progress.json").read_text())
+    assert not progress["finished"] and progress["rounds_done"] <= done
+    recorded = [r["round"] for r in progress["rows"]]
+    assert recorded == [r["round"] for r in rows][: len(recorded)]
+    if (out / "best.pt").is_file():
+        try:
+            net = load_network(out, "best.pt")
+        except CheckpointError as error:
+            assert refusable, f"refused outside the best.pt window: {error}"
+            assert "progress.json" in str(error) and "resume" in str(error)
+        else:
+            assert progress["best_sha256"] == sha256_file(out / "best.pt")
+            assert _tensors_equal(net.state_dict(), weights[progress["best"]["round"]])
+    assert len(last["round_files"]) == done
+    for k in range(1, done + 1):
+        folder = round_folder(out, k)
+        assert _files(folder) == _files(round_folder(reference, k)), k
+        assert (
+            sha256_file(folder / "manifest.json") == last["round_files"][k - 1]["manifest_sha256"]
+        )
+    later = sorted(p.name for p in (out / "data").glob("round-*") if int(p.name[6:]) > done)
+    assert later in ([], [round_folder(out, done + 1).name]), later
+
+
+COMMIT = ["checksums.json", "last.pt", "checksums.json", "rounds.csv",
+          "checksums.json", "best.pt", "checksums.json", "progress.json"]  # fmt: skip
+"""The writes of a DAgger round's commit that is a new best (:meth:`RunDir.commit`:
+``last.pt`` with its pending and final checksum, ``rounds.csv``, ``best.pt``, its
+record)."""
+
+
+def _dagger_points(writes: list[str]) -> dict[int, str]:
+    """The kill points of the DAgger test (k: kill instead of write k, i.e. after
+    writes ``0..k-1``) and what each leaves. Left out, as repeats of a covered state:
+    the start before ``last.pt`` is whole (like k = config.json's), the round-0 commit
+    before its ``best.pt`` (as round 1's), round 2's commit (as round 1's), the
+    collection's other shard boundaries."""
+    start = writes.index("config.json")
+    first_best = writes.index("best.pt")
+    shard = writes.index("data/round-001/train-00000.shard")
+    commit = len(writes) - writes[::-1].index("data/round-001/manifest.json")
+    assert writes[commit : commit + len(COMMIT)] == COMMIT, writes
+    points = {
+        start: "last.pt of the start, no config.json: not a run (a fresh start)",
+        start + 1: "config.json, no rounds.csv / progress.json yet",
+        first_best + 1: "the first best.pt (round 0), its checksum pending",
+        first_best + 2: "the first best.pt, progress.json written before it (null)",
+        shard + 1: "round 1 collecting: one shard of two, manifest incomplete",
+        writes.index("data/round-002/train-00000.shard") + 1: "round 2 collecting",
+        len(writes) - 2: "every round committed, the final views not written",
+    }
+    for i, name in enumerate(COMMIT):
+        points[commit + i] = f"round 1 collected, its commit stopped before {name}"
+    points[commit + len(COMMIT)] = "round 1 committed, round 2 not started"
+    return dict(sorted(points.items()))
+
+
+def test_dagger_killed_after_any_write_resumes_to_the_uninterrupted_run(
+    dagger_init, tmp_path, monkeypatch
+) -> None:
+    """Kill after write k (:func:`_dagger_points`, every write of round 1's commit
+    among them): the folder describes its last.pt, and the resume (a fresh start when
+    the kill came before config.json) finishes the uninterrupted run: the same
+    rounds.csv, progress.json, best.pt, last.pt and round folders.
+
+    The finding: killed right after the first best.pt (round 0), the folder held a
+    best.pt while its progress.json (written at the start) said there was none, and
+    load_network loaded it."""
+    data, bc = dagger_init
+    monkeypatch.setattr("mrpp_agents.rundir.RunDir.tensorboard_dir", lambda self: None)
+    monkeypatch.setattr(dagger_run, "_score", lambda row: (row["round"],))  # all new bests
+    weights: dict[int, dict] = {}  # round -> the network after it
+    finish = dagger_run._Loop._finish_round
+
+    def spy(loop, row):
+        finish(loop, row)
+        weights.setdefault(loop.done, {k: v.clone() for k, v in loop.net.state_dict().items()})
+
+    monkeypatch.setattr(dagger_run._Loop, "_finish_round", spy)
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        reference, writes = tmp_path / "reference", []
+        with kill_after(reference, None, writes):
+            dagger(bc, data, reference, TINY_DAGGER, progress=False)
+        final = _dagger_final(reference)
+        for k, what in _dagger_points(writes).items():
+            out = tmp_path / f"k{k}"
+            with kill_after(out, k), pytest.raises(Killed):
+                dagger(bc, data, out, TINY_DAGGER, progress=False)
+            _check_dagger_folder(out, reference, weights, _best_window(writes, k))
+            if (out / "config.json").is_file():
+                dagger(bc, data, out, resume=True, progress=False)
+            else:
+                dagger(bc, data, out, TINY_DAGGER, progress=False)
+            assert _dagger_final(out) == final, f"killed after write {k}: {what}"
+    finally:
+        torch.set_num_threads(previous)
