@@ -168,6 +168,32 @@ def log_update(
     }
 
 
+def remove_stale_temporaries(folder: str | os.PathLike) -> list[str]:
+    """Delete the temporary files (``.NAME.tmp-PID``, :func:`~mrpp_agents.checkpoint.save_atomic`
+    and its siblings) that a killed writer left in ``folder``; a file whose process is
+    still alive is kept (it may be mid-write). Returns the names removed."""
+    removed = []
+    for path in Path(folder).glob(".*.tmp-*"):
+        pid = path.name.rsplit(".tmp-", 1)[1]
+        if not pid.isdigit() or _alive(int(pid)) or not path.is_file():
+            continue
+        path.unlink(missing_ok=True)
+        removed.append(path.name)
+    return sorted(removed)
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
 def _kept_rows(path: Path, columns: list[str], point: str, after: float | None) -> list[list[str]]:
     """The rows of the CSV ``path`` up to the first whose ``point`` exceeds ``after``
     (read as untrusted: a regular file of at most :data:`LOG_MAX_BYTES`)."""
@@ -372,13 +398,16 @@ class RunDir:
 
     def restore_views(self, last: Mapping[str, Any]) -> dict[str, Any] | None:
         """On resume: write the views of ``last`` (a loaded ``last.pt``) again, which
-        cuts every log back to its point and repairs a commit cut short by a kill.
+        cuts every log back to its point and repairs a commit cut short by a kill; the
+        temporary files such a kill left are removed first
+        (:func:`remove_stale_temporaries`).
 
         Returns:
             The views, or ``None`` for a ``last.pt`` of an older version (without
             views): the trainer then cuts its logs back by point
             (:func:`log_update` with no rows).
         """
+        remove_stale_temporaries(self.path)
         views = last.get(VIEWS_KEY) if isinstance(last, Mapping) else None
         if views is None:
             return None

@@ -228,3 +228,27 @@ def test_deterministic_is_restored() -> None:
     with pytest.raises(RuntimeError), deterministic("cpu"):
         raise RuntimeError
     assert torch.are_deterministic_algorithms_enabled() == previous
+
+
+def test_a_resume_removes_the_temporaries_of_a_killed_writer(tmp_path, net) -> None:
+    """A kill at a rename leaves ``.NAME.tmp-PID``; the resume (restore_views) deletes
+    those of dead processes and keeps a live writer's."""
+    import subprocess
+    import sys
+
+    from mrpp_agents.rundir import remove_stale_temporaries
+
+    run = _run(tmp_path / "run", net)
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    stale = run.file(f".last.pt.tmp-{dead}")
+    live = run.file(f".progress.json.tmp-{os.getpid()}")
+    stale.write_bytes(b"half a checkpoint")
+    live.write_text("{")
+    run.restore_views({})
+    assert not stale.exists() and live.exists()
+    assert remove_stale_temporaries(run.path) == []
