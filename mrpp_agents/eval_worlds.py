@@ -96,18 +96,26 @@ def torch_threads(threads: int | None) -> Iterator[None]:
 class _Checked:
     """Team-policy wrapper that checks every action dict the policy returns (against the
     live agents: :func:`~mrpp_agents.policy_output.check_output`, naming the policy's
-    ``__call__``; it matters for a policy that overrides ``__call__`` or ``act``) and
-    reports every executed team step to ``on_step``."""
+    ``__call__``) and reports every executed team step to ``on_step``. Only a policy
+    that overrides ``__call__`` or ``act`` is checked here: the stock path takes the
+    argmax of scores :meth:`~mrpp_agents.policy.Policy.checked_scores` already checked,
+    so checking its actions again would only add work to every team step."""
 
     def __init__(self, policy: Policy, on_step: Callable[[], None] | None) -> None:
         self.policy = policy
         self.on_step = on_step
         self.owner = f"{policy_label(policy)}.__call__()"
+        kind = type(policy)
+        self.check = not (
+            isinstance(policy, Policy)
+            and kind.__call__ is Policy.__call__
+            and kind.act is Policy.act
+        )
 
     def __call__(self, observations, infos):
-        actions = check_output(
-            self.policy(observations, infos), observations, self.owner, "actions"
-        )
+        actions = self.policy(observations, infos)
+        if self.check:
+            actions = check_output(actions, observations, self.owner, "actions")
         if self.on_step is not None:
             self.on_step()
         return actions
