@@ -27,7 +27,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from mrpp_agents.checkpoint import read_json
+from mrpp_agents.runs.checkpoint import read_json
 
 CURVE_COLUMNS = ("epoch", "step", "lr", "train_loss", "train_accuracy", "val_loss", "val_accuracy")
 

@@ -12,7 +12,7 @@ resumes it (and re-reports from the cached evaluations).
 
 1. Data: ``complex-random`` (``mrpp generate``, seed 0, ``--snapshots`` snapshots,
    3:1:1 train:test:val by world) into ``OUT/data``.
-2. BC baselines: ``mrpp_agents.train.train`` of each ``--models`` network (hops 2)
+2. BC baselines: ``mrpp_agents.bc.train.train`` of each ``--models`` network (hops 2)
    for ``--bc-epochs`` x ``--bc-iterations`` Adam steps (batch 16, lr 1e-3, seed 0) into
    ``OUT/bc-{model}``; ``best.pt`` = best validation accuracy.
 3. DAgger: :func:`mrpp_agents.dagger.dagger` from each BC run on the same data
@@ -48,13 +48,14 @@ from typing import Any
 import numpy as np
 import torch
 
+from mrpp_agents.bc.config import TrainConfig
+from mrpp_agents.bc.train import train
 from mrpp_agents.bench.bootstrap import draw
 from mrpp_agents.bench.paired import closed_loop_difference
-from mrpp_agents.checkpoint import LAST_FILE
 from mrpp_agents.dagger import DATA_DIR, PROGRESS_FILE, ROUNDS_FILE, DaggerConfig, dagger
-from mrpp_agents.evaluate import evaluate
-from mrpp_agents.registry import load_policy
-from mrpp_agents.train import TrainConfig, train
+from mrpp_agents.evaluation.closed_loop import evaluate
+from mrpp_agents.policies.registry import load_policy
+from mrpp_agents.runs.checkpoint import LAST_FILE
 from mrpp_env.datasets import generate_dataset
 from mrpp_env.metrics import METRICS, EpisodeRecord, bootstrap_ci
 
@@ -213,9 +214,9 @@ def fit_on_rounds(nets: dict[str, tuple[Path, str]], folders: list[Path]) -> dic
     """Accuracy of each network (``name -> (run dir, checkpoint file)``) on every
     round's states, overall and on early / late states: does training on the visited
     states fit them, and does the next policy generalise to its own new states?"""
-    from mrpp_agents.checkpoint import load_network
-    from mrpp_agents.data import make_loader
-    from mrpp_agents.train import _forward
+    from mrpp_agents.bc.steps import forward as _forward
+    from mrpp_agents.data.loading import make_loader
+    from mrpp_agents.runs.checkpoint import load_network
 
     out: dict[str, Any] = {}
     for name, (run, which) in nets.items():

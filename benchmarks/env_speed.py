@@ -5,12 +5,12 @@ Command (about a minute on a 2-core machine, half of it VMAS)::
     python benchmarks/env_speed.py [--steps 2000] [--seed 0] [--json OUT.json] [--skip-vmas]
         [--scale-steps 200] [--no-scaling]
 
-(with the scaling sizes of :data:`mrpp_env.speed.env.SCALES` unless ``--no-scaling``; the
+(with the scaling sizes of :data:`mrpp_agents.bench.speed.env_measure.SCALES` unless ``--no-scaling``; the
 240-robot world's resets alone take seconds).
 
 A thin wrapper: it sets ``NUMBA_NUM_THREADS``, ``OMP_NUM_THREADS`` and ``MKL_NUM_THREADS``
 to 1 before numba / torch load and runs :func:`mrpp_agents.bench.speed.env.main` (what
-each figure means and the targets: :mod:`mrpp_env.speed`). A missed target is reported
+each figure means and the targets: :mod:`mrpp_agents.bench.speed.env_measure`). A missed target is reported
 as "not met"; the exit status is 0 unless the run itself fails.
 """
 

@@ -9,7 +9,7 @@ For each machine load — ``idle`` (whatever else runs on the machine) and ``bus
 script starts ``--busy`` busy-loop processes, by default one per core, and stops them
 afterwards) — and for each torch thread count of ``--threads``, it runs ``--maps``
 complex 15-robot maps of the evaluation with seed 0, inside the safety layer, in this
-process, exactly as :func:`mrpp_agents.evaluate.evaluate` does with ``workers=1``, and
+process, exactly as :func:`mrpp_agents.evaluation.closed_loop.evaluate` does with ``workers=1``, and
 times every part of a team step:
 
 =============  ==================================================================
@@ -49,9 +49,11 @@ from typing import Any
 import torch
 
 import mrpp_env
-from mrpp_agents.evaluate import build_policy, evaluate, evaluation_layouts, torch_threads
-from mrpp_agents.policy import Policy
-from mrpp_agents.safety import SafeSequentialPolicy
+from mrpp_agents.evaluation.closed_loop import evaluate
+from mrpp_agents.evaluation.worlds import build_policy, evaluation_layouts
+from mrpp_agents.policies.protocol import Policy
+from mrpp_agents.policies.safety import SafeSequentialPolicy
+from mrpp_agents.runs.runtime import torch_threads
 from mrpp_env import observation as observation_module
 
 PARTS = ("obs", "env", "graph", "forward", "safety")

@@ -19,7 +19,7 @@ default env's 100 steps of 0.5 m.
 detour, ``expert_length / |goal − start|`` (1: the goal is in a straight line; > 1: the
 shortest path bends round obstacles). The starts and goals are regenerated from the
 report's ``map_type``, ``seed`` and ``maps`` with the default env otherwise
-(:func:`mrpp_agents.eval_worlds.evaluation_layouts`, what ``mrpp evaluate`` and
+(:func:`mrpp_agents.evaluation.worlds.evaluation_layouts`, what ``mrpp evaluate`` and
 ``benchmarks/finetune_gain.py`` run); a report of another team size is refused.
 """
 
@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mrpp_agents.eval_worlds import evaluation_layouts
+from mrpp_agents.evaluation.worlds import evaluation_layouts
 from mrpp_env import EnvConfig
 
 DETOUR_BINS: tuple[float, ...] = (1.0, 1.02, 1.1, 1.3, float("inf"))

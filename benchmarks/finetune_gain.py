@@ -43,9 +43,9 @@ import numpy as np
 import torch
 
 from mrpp_agents.bench.paired import closed_loop_difference
-from mrpp_agents.checkpoint import LAST_FILE
-from mrpp_agents.evaluate import evaluate
+from mrpp_agents.evaluation.closed_loop import evaluate
 from mrpp_agents.rl.finetune import PROGRESS_FILE, FinetuneConfig, finetune
+from mrpp_agents.runs.checkpoint import LAST_FILE
 from mrpp_env.metrics import METRICS, EpisodeRecord, paired_bootstrap_ci
 
 REPORTED = ("success_rate", "all_success_rate", "flowtime_increase_success", "collisions_per_robot")

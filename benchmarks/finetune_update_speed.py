@@ -17,9 +17,9 @@ import argparse
 import time
 
 import mrpp_env
-from mrpp_agents.checkpoint import load_network
-from mrpp_agents.pretrained import PRETRAINED, pretrained_path
+from mrpp_agents.policies.pretrained import PRETRAINED, pretrained_path
 from mrpp_agents.rl.policy import TeamGNNPolicy, load_bc_weights
+from mrpp_agents.runs.checkpoint import load_network
 
 
 def update_seconds(init: str, steps: int, freeze: bool) -> float:

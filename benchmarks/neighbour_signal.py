@@ -9,7 +9,7 @@ Commands::
 
 For each network: the ratio ``||H(G) - H(no edges)|| / ||H(no edges)||`` of the last
 interaction layer's features over the linked robots of real 15-robot grid snapshots
-(complex maps, the snapshots of ``--seed``; :mod:`mrpp_agents.diagnostics`), median over
+(complex maps, the snapshots of ``--seed``; :mod:`mrpp_agents.evaluation.diagnostics`), median over
 snapshots and (at init) over ``--seeds`` initialisation seeds; once with the network in
 eval mode ("eval") and once with the encoder's BatchNorm on the snapshot's own statistics
 ("batch", what the first training steps see). For trained runs also the fraction of
@@ -28,14 +28,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mrpp_agents.diagnostics import (
+from mrpp_agents.evaluation.diagnostics import (
     edge_drop_decisions,
     filter_profile,
     grid_snapshots,
     neighbour_signal,
 )
 from mrpp_agents.nn import LEGACY_LAYER_OPTIONS, PolicyNet
-from mrpp_agents.registry import load_policy
+from mrpp_agents.policies.registry import load_policy
 
 VARIANTS: dict[str, tuple[str, dict]] = {
     "graphsage": ("graphsage", {}),

@@ -43,9 +43,9 @@ from pathlib import Path
 
 import numpy as np
 
-from mrpp_agents.checkpoint import LAST_FILE
 from mrpp_agents.rl.episodes import EPISODES_FILE
 from mrpp_agents.rl.finetune import PROGRESS_FILE, FinetuneConfig, finetune
+from mrpp_agents.runs.checkpoint import LAST_FILE
 
 FROZEN = {"learning_rate": 1e-12, "ent_coef": 0.0}
 ARMS: dict[str, dict] = {

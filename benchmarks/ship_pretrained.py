@@ -5,11 +5,11 @@ Command::
     mrpp bench --preset quick --only table1 --out bench/quick
     python benchmarks/ship_pretrained.py bench/quick
 
-For each name of :data:`mrpp_agents.pretrained.PRETRAINED` it copies ``config.json``,
+For each name of :data:`mrpp_agents.policies.pretrained.PRETRAINED` it copies ``config.json``,
 ``best.pt`` and ``test_metrics.json`` of the run ``<bench>/runs/<cell>`` to
-``mrpp_agents/pretrained/<name>/`` (the data set path in ``config.json`` is replaced by
+``mrpp_agents/policies/pretrained/<name>/`` (the data set path in ``config.json`` is replaced by
 the cell name, so no machine path ships), records the copy's ``checksums.json``
-(:func:`mrpp_agents.checkpoint.record_checksums`), then checks that the copy loads.
+(:func:`mrpp_agents.runs.checkpoint.record_checksums`), then checks that the copy loads.
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ import shutil
 from pathlib import Path
 
 from mrpp_agents import load_policy
-from mrpp_agents.checkpoint import BEST_FILE, CHECKSUM_FILE, record_checksums
-from mrpp_agents.pretrained import PRETRAINED, PRETRAINED_DIR
+from mrpp_agents.policies.pretrained import PRETRAINED, PRETRAINED_DIR
+from mrpp_agents.runs.checkpoint import BEST_FILE, CHECKSUM_FILE, record_checksums
 
 
 def main() -> None:

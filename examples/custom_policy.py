@@ -7,7 +7,7 @@ A team policy is any callable ``policy(observations, infos) -> {agent: action}``
 live agents (the form :func:`mrpp_env.run_episode` takes). The one below uses only what a
 robot observes: it heads along its ``goal`` vector, picks the 8-direction move closest
 to it whose lidar ray is clear for one step, and stops when nothing is clear.
-:func:`mrpp_agents.evaluate.evaluate` takes such a function as it is; both policies run
+:func:`mrpp_agents.evaluation.closed_loop.evaluate` takes such a function as it is; both policies run
 on the evaluation's seeded worlds, so the printed rows are paired comparisons, each with
 a 95 % bootstrap interval over the worlds. The function does its own obstacle check, so
 it runs without the safety layer here (``safety=False``).
@@ -20,7 +20,8 @@ import argparse
 import numpy as np
 
 import mrpp_env
-from mrpp_agents.evaluate import evaluate, evaluation_layouts
+from mrpp_agents.evaluation.closed_loop import evaluate
+from mrpp_agents.evaluation.worlds import evaluation_layouts
 
 CLEARANCE = 0.5 + 0.2 + 0.1  # one step + robot radius + margin, metres
 

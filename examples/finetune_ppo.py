@@ -10,7 +10,7 @@ What it does:
    ``--eval-maps`` worlds of validation seed 1 and keeps the best checkpoint. ``--out``
    ends up as a run directory (``config.json``, ``best.pt``, ``last.pt``,
    ``checksums.json``, ``eval.csv``, ...) that ``mrpp evaluate --policy DIR`` can load.
-2. :func:`mrpp_agents.evaluate.evaluate` then runs the BC policy and the fine-tuned run
+2. :func:`mrpp_agents.evaluation.closed_loop.evaluate` then runs the BC policy and the fine-tuned run
    directory on the same ``--eval-maps`` *test* worlds (seed 0, which neither training
    nor checkpoint selection ever saw), inside the safety layer. It prints success rate
    and flowtime increase side by side, each with a 95 % bootstrap interval over worlds.
@@ -26,7 +26,7 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from mrpp_agents.evaluate import evaluate
+from mrpp_agents.evaluation.closed_loop import evaluate
 from mrpp_agents.rl import FinetuneConfig, finetune
 
 INIT = "geognn-pretrained"

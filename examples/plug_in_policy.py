@@ -3,13 +3,13 @@
     python examples/plug_in_policy.py [--maps 3] [--map-type complex] [--workers 2]
     mrpp evaluate --policy examples/plug_in_policy.py:TowardGoal --maps 20   # the CLI form
 
-A :class:`mrpp_agents.policy.Policy` implements ``scores(observations, graph, infos) ->
+A :class:`mrpp_agents.policies.protocol.Policy` implements ``scores(observations, graph, infos) ->
 {agent: (9,) scores}`` for the live robots (higher is better) and acts by argmax. The
 one below only looks at each robot's ``goal`` vector: each move scores its cosine to the
 goal direction, so the ranking is graded and the safety layer's "next most probable
-action" is the next closest direction. :func:`mrpp_agents.evaluate.evaluate` runs it on
+action" is the next closest direction. :func:`mrpp_agents.evaluation.closed_loop.evaluate` runs it on
 the evaluation's seeded worlds — the same worlds for every policy, so the rows are paired
-comparisons — inside :class:`mrpp_agents.safety.SafeSequentialPolicy` (the paper's
+comparisons — inside :class:`mrpp_agents.policies.safety.SafeSequentialPolicy` (the paper's
 sequential action generation: static obstacles from the lidar, index-priority teammate
 avoidance, local loops) unless ``safety=False``, and reports every metric with a 95 %
 bootstrap interval over the worlds. Handing evaluate a ``SafeSequentialPolicy`` of our
@@ -22,9 +22,9 @@ import argparse
 
 import numpy as np
 
-from mrpp_agents.evaluate import evaluate
-from mrpp_agents.policy import Policy
-from mrpp_agents.safety import RULES, SafeSequentialPolicy
+from mrpp_agents.evaluation.closed_loop import evaluate
+from mrpp_agents.policies.protocol import Policy
+from mrpp_agents.policies.safety import RULES, SafeSequentialPolicy
 from mrpp_env import EnvConfig
 from mrpp_env.geometry import ACTION_DIRECTIONS
 

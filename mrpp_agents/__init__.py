@@ -1,7 +1,18 @@
-"""mrpp_agents — policies for :mod:`mrpp_env`: the expert, CNN, GraphSAGE, MAGAT, g-GNN and
-GeoGNN, behaviour cloning (:mod:`.train`), checkpoints (:mod:`.checkpoint`), data
-loading (:mod:`.data`), the paper's safe sequential execution (:mod:`.safety`),
-closed-loop evaluation (:mod:`.evaluate`) and the ``mrpp`` command line (:mod:`.cli`).
+"""mrpp_agents — policies for :mod:`mrpp_env` and how they are trained and measured.
+
+Laid out by role (each layer imports only the ones below it; ``.importlinter`` states it):
+
+=====================  ======================================================================
+``nn``                 the networks: encoder, interaction layers (CNN, GraphSAGE, MAGAT, g-GNN,
+                       GeoGNN), action mapper
+``runs``, ``data``     run directories and checkpoints; torch data of the expert data sets
+``policies``           the policy protocol, rules, the paper's safe execution, policies by name
+``bc``, ``evaluation`` behaviour cloning; closed-loop and offline evaluation
+``dagger``, ``rl``,    DAgger; PPO fine-tuning; heads on a frozen encoder; per-robot ONNX
+``frozen``, ``export``
+``bench``              the harness that regenerates the paper's tables, and the speed benchmarks
+``cli``                the ``mrpp`` command line
+=====================  ======================================================================
 
 Needs torch (``pip install torch==2.13.0`` for the CPU build, then
 ``pip install mrpp-geognn[agents]``). The names below are imported on first use, so
@@ -16,16 +27,32 @@ import importlib
 from typing import Any
 
 _EXPORTS: dict[str, str] = {
-    "ExpertPolicy": "mrpp_agents.policy",
-    "FunctionPolicy": "mrpp_agents.policy",
-    "Policy": "mrpp_agents.policy",
-    "TeamFunctionPolicy": "mrpp_agents.policy",
-    "TorchPolicy": "mrpp_agents.policy",
-    "SafeSequentialPolicy": "mrpp_agents.safety",
-    "POLICIES": "mrpp_agents.registry",
-    "load_policy": "mrpp_agents.registry",
-    "make_policy": "mrpp_agents.registry",
-    "resolve_policy": "mrpp_agents.registry",
+    # policies: one protocol, the rules, the safe execution, policies by name
+    "ExpertPolicy": "mrpp_agents.policies.protocol",
+    "FunctionPolicy": "mrpp_agents.policies.protocol",
+    "Policy": "mrpp_agents.policies.protocol",
+    "TeamFunctionPolicy": "mrpp_agents.policies.protocol",
+    "TorchPolicy": "mrpp_agents.policies.protocol",
+    "GreedyPolicy": "mrpp_agents.policies.rules",
+    "SafeSequentialPolicy": "mrpp_agents.policies.safety",
+    "POLICIES": "mrpp_agents.policies.registry",
+    "load_policy": "mrpp_agents.policies.registry",
+    "make_policy": "mrpp_agents.policies.registry",
+    "resolve_policy": "mrpp_agents.policies.registry",
+    # networks
+    "PolicyNet": "mrpp_agents.nn",
+    # behaviour cloning
+    "ModelSpec": "mrpp_agents.bc.config",
+    "TrainConfig": "mrpp_agents.bc.config",
+    "train": "mrpp_agents.bc.train",
+    # closed-loop evaluation
+    "EvaluationResult": "mrpp_agents.evaluation.closed_loop",
+    "evaluate": "mrpp_agents.evaluation.closed_loop",
+    # DAgger and RL fine-tuning
+    "DaggerConfig": "mrpp_agents.dagger",
+    "dagger": "mrpp_agents.dagger",
+    "FinetuneConfig": "mrpp_agents.rl",
+    "finetune": "mrpp_agents.rl",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -28,8 +28,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from mrpp_env.limits import check_memory
-from mrpp_env.validation import (
+from mrpp_env._util.validation import (
     check_bool,
     check_choice,
     check_float,
@@ -37,6 +36,7 @@ from mrpp_env.validation import (
     derived,
     fail,
 )
+from mrpp_env.limits import check_memory
 
 MapType = Literal["simple", "complex"]
 Placement = Literal["random", "grid"]
@@ -241,7 +241,7 @@ class EnvConfig:
 
     def _check_derived(self, name: str, low: Any = 0.0, high: Any = None) -> None:
         """``check_float`` of field ``name`` against bounds derived from other fields
-        (:func:`mrpp_env.validation.derived`): the message names them and their values,
+        (:func:`mrpp_env._util.validation.derived`): the message names them and their values,
         and says when the failing value is the field's default."""
         default = next(f.default for f in dataclasses.fields(self) if f.name == name)
         check_float("EnvConfig", name, getattr(self, name), low, high=high, default=default)

@@ -415,7 +415,8 @@ class MRPPParallelEnv(ParallelEnv):
         if self.render_mode is None:
             warnings.warn("render() called without a render_mode", stacklevel=2)
             return None
-        from mrpp_env.render import HumanViewer, render_frame
+        from mrpp_env.frames import HumanViewer
+        from mrpp_env.render import render_frame
 
         frame = render_frame(self.render_scene())
         if self.render_mode == "rgb_array":

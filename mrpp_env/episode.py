@@ -157,7 +157,7 @@ def save_episode_gif(
 
     ``env`` must have ``render_mode="rgb_array"``. Returns the metrics and the path.
     """
-    from mrpp_env.render import save_gif
+    from mrpp_env.frames import save_gif
 
     if env.render_mode != "rgb_array":
         raise ValueError(f"save_episode_gif needs render_mode='rgb_array', got {env.render_mode!r}")

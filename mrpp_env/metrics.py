@@ -157,7 +157,7 @@ def paired_bootstrap_ci(
     """``metric(candidate) - metric(baseline)`` and its paired percentile bootstrap interval.
 
     ``baseline[m]`` and ``candidate[m]`` must be episodes on the same world ``m`` (e.g. two
-    :func:`mrpp_agents.evaluate.evaluate` runs with the same seed and map type); every
+    :func:`mrpp_agents.evaluation.closed_loop.evaluate` runs with the same seed and map type); every
     resample draws the same maps for both, so the shared difficulty of a world cancels
     and the interval is much tighter than the two separate intervals suggest.
 

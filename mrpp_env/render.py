@@ -64,7 +64,6 @@ from typing import Any
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from mrpp_env.frames import HumanViewer, save_gif
 from mrpp_env.geometry import rectangle_corners
 
 __all__ = [
@@ -74,11 +73,9 @@ __all__ = [
     "OBSTACLE_EDGE",
     "OBSTACLE_FILL",
     "PALETTE",
-    "HumanViewer",
     "RenderScene",
     "render_frame",
     "robot_color",
-    "save_gif",
 ]
 
 RGB = tuple[int, int, int]

@@ -4,7 +4,7 @@ figures (:mod:`.harness`), its presets (:mod:`.presets`), its typed cell records
 and the speed benchmarks as library code (:mod:`.speed`).
 
 The names below are imported on first use, so that importing a submodule (e.g. the
-records, which :mod:`mrpp_agents.pretrained` uses for its cell keys) stays light.
+records, which :mod:`mrpp_agents.policies.pretrained` uses for its cell keys) stays light.
 """
 
 from __future__ import annotations

@@ -40,7 +40,7 @@ the expert. Table III trains GeoGNN at ``ablation_hops`` with each ``edge_basis`
 seed) the same way on ``eval_maps`` maps of that data set's map type (its FT/SR columns).
 
 A preset holds the :class:`~mrpp_env.EnvConfig` of its data sets and evaluation maps
-(``env``) and the :class:`~mrpp_agents.train.TrainConfig` of its training runs
+(``env``) and the :class:`~mrpp_agents.bc.train.TrainConfig` of its training runs
 (``train``; each cell replaces its ``seed``), so no field of either is repeated here.
 """
 
@@ -51,19 +51,19 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
 
+from mrpp_agents.bc.config import TrainConfig
 from mrpp_agents.dagger.config import DaggerConfig
 from mrpp_agents.frozen.heads import HeadConfig
 from mrpp_agents.nn import NETWORKS
-from mrpp_agents.train import TrainConfig
-from mrpp_env.config import EnvConfig
-from mrpp_env.datasets import DATASETS, PAPER_DATASETS
-from mrpp_env.validation import (
+from mrpp_env._util.validation import (
     check_bool,
     check_choice,
     check_int,
     check_int_tuple,
     fail,
 )
+from mrpp_env.config import EnvConfig
+from mrpp_env.datasets import DATASETS, PAPER_DATASETS
 
 ABLATION_VARIANTS: MappingProxyType[str, MappingProxyType[str, str]] = MappingProxyType(
     {
@@ -111,7 +111,7 @@ class Preset:
             cell's seed).
         speed_args: ``(benchmark name, extra command-line arguments)`` pairs of the speed
             cells (benchmarks not listed run with their defaults).
-        rules: rule baselines (:mod:`mrpp_agents.rules`) in Tables I and II.
+        rules: rule baselines (:mod:`mrpp_agents.policies.rules`) in Tables I and II.
         ceiling_labels: test robots relabelled per data set for its information ceiling
             (:mod:`mrpp_env.datasets.ceiling`; 0 skips it).
         edge_drop: also evaluate every Table II GNN in closed loop with its edges dropped.
@@ -209,7 +209,7 @@ class Preset:
                 check_choice(_OWNER, "table2_models", m, self.models)
             object.__setattr__(self, "table2_models", tuple(self.table2_models))
         check_int(_OWNER, "ceiling_labels", self.ceiling_labels, 0)
-        from mrpp_agents.rules import RULES
+        from mrpp_agents.policies.rules import RULES
 
         if isinstance(self.rules, str):
             fail(_OWNER, "rules", f"a tuple of {RULES}", self.rules)

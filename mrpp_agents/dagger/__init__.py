@@ -1,6 +1,6 @@
 """Closed-loop imitation with the online expert (DAgger, Ross et al. 2011).
 
-Behaviour cloning (:mod:`mrpp_agents.train`) trains on the expert's states only; in
+Behaviour cloning (:mod:`mrpp_agents.bc.train`) trains on the expert's states only; in
 closed loop the learned policy drifts to states the expert never visits (covariate
 shift). DAgger rolls the current policy out, labels the states it visits with the
 env's expert (``infos[agent]["expert_action"]``, free in this env), adds them to the
@@ -24,7 +24,7 @@ Round k = 1 .. rounds
        ``OUT/data/round-{k:03d}`` -- split "train" only.
     2. *Train*: ``steps_per_round`` Adam steps on the aggregate = the expert data set's
        train split + rounds 1..k, sampled uniformly over all its snapshots (shard-block
-       shuffling, :class:`~mrpp_agents.data.MultiRootDataset`); the network *and* the
+       shuffling, :class:`~mrpp_agents.data.loading.MultiRootDataset`); the network *and* the
        optimizer are continued from the previous round (not retrained from scratch).
     3. *Validate*: accuracy on the expert data set's val split, closed-loop success on
        ``val_maps`` worlds of seed ``val_seed`` (1; the test seed of ``mrpp evaluate``
@@ -36,7 +36,7 @@ Choices (and why)
     * ``beta = "0"`` (default): pure on-policy states after the expert round 0, Ross et
       al.'s recommended ``beta_i = I(i = 1)``; ``exp:P`` and lists are offered.
     * ``safety = True`` (default): the states are collected where the policy is
-      deployed (inside :class:`~mrpp_agents.safety.SafeSequentialPolicy`); the labels
+      deployed (inside :class:`~mrpp_agents.policies.safety.SafeSequentialPolicy`); the labels
       are the expert's at those states either way, and ``--safety off`` collects what
       the network alone visits (its collisions included).
     * Continued training, uniform aggregate: each round adds its visited team states

@@ -7,16 +7,16 @@ Worlds
     then draws the expert mixing of that episode. The second entropy word,
     :data:`DAGGER_STREAM` = 200, is used by nothing else: data sets use their
     registry stream (< 100, :mod:`mrpp_env.datasets.families`) and evaluation worlds
-    ``mrpp_agents.evaluate.EVAL_STREAM`` = 100, so a collection world is never an
+    ``mrpp_agents.evaluation.closed_loop.EVAL_STREAM`` = 100, so a collection world is never an
     evaluation (test or validation) world nor a world of the expert data set. Every
     collection world is a *training* world: all shards are of split "train".
 Actions
     :class:`ExpertMixture`: each live robot executes the expert's label
     (``infos[a]["expert_action"]``) with probability ``beta``, else the learner's
     scores; with ``safety`` the mixture runs inside
-    :class:`~mrpp_agents.safety.SafeSequentialPolicy` (what is deployed), else alone
+    :class:`~mrpp_agents.policies.safety.SafeSequentialPolicy` (what is deployed), else alone
     (what the network does by itself). The learner runs with one torch thread
-    (deterministic, and the fastest for one team step: :mod:`mrpp_agents.evaluate`).
+    (deterministic, and the fastest for one team step: :mod:`mrpp_agents.evaluation.closed_loop`).
 States and labels
     Every state of an episode that still has a live robot is recorded
     (:func:`mrpp_env.datasets.generate.policy_rollout`), *before* the team acts on it,
@@ -52,20 +52,18 @@ import numpy as np
 import torch
 
 import mrpp_env
-from mrpp_agents.evaluate import torch_threads
-from mrpp_agents.policy import N_ACTIONS, Policy, TorchPolicy
-from mrpp_agents.safety import SafeSequentialPolicy
+from mrpp_agents.policies.protocol import N_ACTIONS, Policy, TorchPolicy
+from mrpp_agents.policies.safety import SafeSequentialPolicy
+from mrpp_agents.runs.runtime import torch_threads
 from mrpp_env.config import EnvConfig
-from mrpp_env.datasets.generate import (
+from mrpp_env.datasets.shards import FORMAT_VERSION
+from mrpp_env.datasets.sources import policy_rollout, rollout_record, snapshot_builder
+from mrpp_env.datasets.writer import (
     finish_manifest,
     open_dataset_folder,
-    policy_rollout,
     reuse_shard,
-    rollout_record,
-    snapshot_builder,
     write_snapshot_shard,
 )
-from mrpp_env.datasets.shards import FORMAT_VERSION
 
 DAGGER_STREAM = 200
 """Second entropy word of every collection world (data sets < 100, evaluation 100)."""

@@ -30,7 +30,7 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from mrpp_env.validation import check_bool, check_float, check_int, fail, from_fields
+from mrpp_env._util.validation import check_bool, check_float, check_int, fail, from_fields
 
 BETA_FORMS = "a number in [0, 1], 'exp:P' (P**k in round k) or a list 'B1,B2,...'"
 """The accepted ``beta`` forms, for messages and ``--help``."""
@@ -112,7 +112,7 @@ class DaggerConfig:
         beta_schedule(self.beta, self.rounds)
         if not isinstance(self.device, str):
             fail(_OWNER, "device", "a torch device name such as cpu or cuda", self.device)
-        from mrpp_agents.registry import check_device
+        from mrpp_agents.runs.runtime import check_device
 
         check_device(self.device, f"{_OWNER}.device")
 

@@ -27,9 +27,9 @@ from pathlib import Path
 from typing import Any
 
 from mrpp_agents.dagger.config import RESUMABLE, DaggerConfig
-from mrpp_agents.rundir import ResumeError
-from mrpp_env.datasets.generate import MANIFEST
+from mrpp_agents.runs.rundir import ResumeError
 from mrpp_env.datasets.shards import file_sha256
+from mrpp_env.datasets.writer import MANIFEST
 
 MANIFEST_LIMIT = 64 << 20
 """A round manifest larger than this many bytes is refused unread."""

@@ -14,25 +14,27 @@ from typing import Any
 import torch
 from tqdm.auto import tqdm
 
-from mrpp_agents.checkpoint import BEST_FILE, LAST_FILE, PROGRESS_FILE, load_network, load_state
+from mrpp_agents.bc.config import TrainConfig
+from mrpp_agents.bc.records import check_same_run, data_record, tensorboard_writer
+from mrpp_agents.bc.steps import evaluate as offline
+from mrpp_agents.bc.steps import train_epoch
 from mrpp_agents.dagger.collect import collect_round, round_plan, state_sha256
 from mrpp_agents.dagger.config import RESUMABLE, DaggerConfig
 from mrpp_agents.dagger.provenance import round_records, run_sha256, verify_round
-from mrpp_agents.data import MultiRootDataset, make_loader
-from mrpp_agents.eval_worlds import validation_score
-from mrpp_agents.evaluate import evaluate as closed_loop
+from mrpp_agents.data.loading import MultiRootDataset, make_loader
+from mrpp_agents.evaluation.closed_loop import evaluate as closed_loop
+from mrpp_agents.evaluation.worlds import validation_score
 from mrpp_agents.nn import PolicyNet
-from mrpp_agents.policy import TorchPolicy
-from mrpp_agents.registry import resolve_run_dir
-from mrpp_agents.rundir import ResumeError, RunDir, deterministic, log_update, resume_settings
-from mrpp_agents.train import (
-    TrainConfig,
-    check_same_run,
-    data_record,
-    tensorboard_writer,
-    train_epoch,
+from mrpp_agents.policies.protocol import TorchPolicy
+from mrpp_agents.policies.registry import resolve_run_dir
+from mrpp_agents.runs.checkpoint import (
+    BEST_FILE,
+    LAST_FILE,
+    PROGRESS_FILE,
+    load_network,
+    load_state,
 )
-from mrpp_agents.train import evaluate as offline
+from mrpp_agents.runs.rundir import ResumeError, RunDir, deterministic, log_update, resume_settings
 from mrpp_env.config import EnvConfig
 from mrpp_env.datasets import DatasetReader, ShardError
 
@@ -112,7 +114,7 @@ def _check_compatible(net: PolicyNet, init: str, config: EnvConfig, data: Path) 
 
 
 def _score(row: Mapping[str, Any]) -> tuple[float, float]:
-    """Closed-loop validation: :func:`~mrpp_agents.eval_worlds.validation_score`."""
+    """Closed-loop validation: :func:`~mrpp_agents.evaluation.worlds.validation_score`."""
     return validation_score(row["val_success_rate"], row["val_flowtime_increase_success"])
 
 
@@ -133,7 +135,7 @@ def dagger(
     """DAgger from the BC policy ``init`` on expert data set ``data`` into run ``out``.
 
     Args:
-        init: a BC run directory (:func:`mrpp_agents.train.train`) or a pretrained name;
+        init: a BC run directory (:func:`mrpp_agents.bc.train.train`) or a pretrained name;
             its ``best.pt`` starts the run.
         data: the expert data set folder the init was trained on (its train split is
             round 0 of the aggregate, its val split the validation accuracy).

@@ -159,7 +159,7 @@ def export_network(
     out = check_out(out)
     _require("onnx")
     _require("onnxruntime")
-    from mrpp_agents.checkpoint import sha256_file
+    from mrpp_agents.runs.checkpoint import sha256_file
 
     target = Path(os.path.abspath(out))  # a name to put the temporary sibling beside
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -221,8 +221,8 @@ def export_policy(
         ValueError: a bad ``policy``, ``out`` or ``atol`` (checked before loading).
         ExportError: the check failed (``out`` left as it was).
     """
-    from mrpp_agents.checkpoint import BEST_FILE, CONFIG_FILE, load_network, sha256_file
-    from mrpp_agents.registry import resolve_run_dir
+    from mrpp_agents.policies.registry import resolve_run_dir
+    from mrpp_agents.runs.checkpoint import BEST_FILE, CONFIG_FILE, load_network, sha256_file
 
     check_atol(atol)
     check_out(out)

@@ -18,7 +18,7 @@ A cache is a folder:
 ================  ===========================================================
 
 with S snapshots, N live robots and E directed edges in the split, robots and edges in
-the data set's split order (the order of :func:`mrpp_agents.offline.network_predictions`).
+the data set's split order (the order of :func:`mrpp_agents.evaluation.offline.network_predictions`).
 
 Choices:
 
@@ -40,7 +40,9 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from mrpp_agents.checkpoint import (
+from mrpp_agents.data.loading import make_loader
+from mrpp_agents.nn import PolicyNet
+from mrpp_agents.runs.checkpoint import (
     BEST_FILE,
     CheckpointError,
     load_network,
@@ -48,10 +50,8 @@ from mrpp_agents.checkpoint import (
     sha256_file,
     write_json_atomic,
 )
-from mrpp_agents.data import make_loader
-from mrpp_agents.nn import PolicyNet
 from mrpp_env.datasets import DatasetReader
-from mrpp_env.datasets.generate import MANIFEST
+from mrpp_env.datasets.writer import MANIFEST
 
 __all__ = ["CACHE_FILE", "CACHE_FORMAT", "SPLITS", "CachedSplit", "build_cache", "load_cache"]
 
@@ -215,7 +215,7 @@ def build_cache(
 
 def load_cache(cache: str | os.PathLike) -> tuple[dict[str, Any], dict[str, CachedSplit]]:
     """``(cache.json, {split: CachedSplit})`` of a cache folder, every file checked
-    against its recorded SHA-256 (:class:`~mrpp_agents.checkpoint.CheckpointError`
+    against its recorded SHA-256 (:class:`~mrpp_agents.runs.checkpoint.CheckpointError`
     naming the file otherwise) and read without unpickling."""
     cache = Path(cache)
     if not (cache / CACHE_FILE).is_file():

@@ -2,7 +2,7 @@
 cached encoder features (:mod:`mrpp_agents.frozen.cache`), the encoder fixed.
 
 This is the frozen-encoder protocol of the ``cpu`` bench preset: one CNN is trained end
-to end (stage 1, :func:`mrpp_agents.train.train`); its encoder's features are cached;
+to end (stage 1, :func:`mrpp_agents.bc.train.train`); its encoder's features are cached;
 then every model's head — the CNN's action mapper alone, and each GNN's interaction
 layers + mapper — is trained on the same features (stage 2). Every compared policy then
 sees exactly the same per-robot features and differs only in what it does with its
@@ -23,7 +23,7 @@ Protocol (:class:`HeadConfig`):
   function of the step, so a resumed run sees exactly the data it would have seen.
 * Validation accuracy every ``eval_every`` steps (and at the end); the best is kept
   (``best.pt``); the test split is read once, for the best checkpoint.
-* The run directory is a normal one (:mod:`mrpp_agents.rundir`): ``best.pt`` holds the
+* The run directory is a normal one (:mod:`mrpp_agents.runs.rundir`): ``best.pt`` holds the
   *whole* network (stage-1 encoder + trained head), so every command that takes a run
   directory (``evaluate``, ``finetune``, the harness) uses it as is. ``config.json``
   records ``"training": {"protocol": "frozen-encoder", **HeadConfig}`` and the cache's
@@ -44,13 +44,14 @@ import torch
 import torch.nn.functional as F
 from tqdm.auto import tqdm
 
-from mrpp_agents.checkpoint import BEST_FILE, LAST_FILE, load_network, load_state, sha256_file
+from mrpp_agents.bc.config import ModelSpec
+from mrpp_agents.bc.records import TEST_FILE
 from mrpp_agents.frozen.cache import CachedSplit, load_cache
 from mrpp_agents.nn import PolicyNet
-from mrpp_agents.rundir import ResumeError, RunDir, deterministic, resume_settings
-from mrpp_agents.train import TEST_FILE, ModelSpec
+from mrpp_agents.runs.checkpoint import BEST_FILE, LAST_FILE, load_network, load_state, sha256_file
+from mrpp_agents.runs.rundir import ResumeError, RunDir, deterministic, resume_settings
+from mrpp_env._util.validation import check_float, check_int, from_fields
 from mrpp_env.action_metrics import METRICS, Predictions
-from mrpp_env.validation import check_float, check_int, from_fields
 
 __all__ = ["HEAD_RESUMABLE", "PROTOCOL", "HeadConfig", "head_predictions", "train_head"]
 
@@ -122,7 +123,7 @@ def _split_logits(
 def head_predictions(net: PolicyNet, split: CachedSplit, drop_edges: bool = False) -> Predictions:
     """Argmax actions of ``net``'s head (eval mode) on the cached features of every live
     robot of ``split``, in split order (comparable with
-    :func:`mrpp_agents.offline.network_predictions` of the whole network)."""
+    :func:`mrpp_agents.evaluation.offline.network_predictions` of the whole network)."""
     logits, labels, worlds = _split_logits(net, split, drop_edges)
     return Predictions(
         actions=logits.argmax(dim=1).numpy(),
@@ -178,7 +179,7 @@ def train_head(
     """Train the head of ``model`` (``hops``, ``model_options``) on feature cache
     ``cache`` into run directory ``out``; returns the test metrics of the best
     checkpoint (also ``test_metrics.json``; the same keys as
-    :func:`mrpp_agents.train.train`, plus ``"protocol"``).
+    :func:`mrpp_agents.bc.train.train`, plus ``"protocol"``).
 
     Raises:
         CheckpointError: ``out`` holds a run and ``resume`` is false (or has nothing to
@@ -298,7 +299,7 @@ def _train_head(spec, cache, record, splits, run, cfg, stored, changed, progress
             bar.set_postfix(val_acc=f"{scores['accuracy']:.3f}")
             improved = scores["accuracy"] > best
             best = max(best, scores["accuracy"])
-            run.commit(  # last.pt, then best.pt and the curve (mrpp_agents.rundir)
+            run.commit(  # last.pt, then best.pt and the curve (mrpp_agents.runs.rundir)
                 state(step, best),
                 {
                     "best": net.state_dict() if improved else None,

@@ -36,15 +36,9 @@ from .basis import (
     spherical_jn_zeros,
 )
 from .encoder import ActionMapper, MiniVGGEncoder
-from .layers import (
-    EDGE_BASES,
-    INITS,
-    GeoGNNLayer,
-    GGNNLayer,
-    InteractionLayer,
-    MAGATLayer,
-    SAGELayer,
-)
+from .geognn_layer import EDGE_BASES, GeoGNNLayer
+from .interaction import INITS, InteractionLayer
+from .layers import GGNNLayer, MAGATLayer, SAGELayer
 from .network import LEGACY_LAYER_OPTIONS, NETWORKS, PolicyNet
 from .ops import ShiftedSoftplus, scatter_mean, scatter_sum, segment_softmax, ssp
 

@@ -39,16 +39,11 @@ import math
 import torch
 from torch import Tensor, nn
 
-from .geognn_layer import EDGE_BASES, GeoGNNLayer
-from .interaction import INITS, RELU_GAIN, InteractionLayer
+from .interaction import RELU_GAIN, InteractionLayer
 from .ops import scatter_mean, scatter_sum, segment_softmax
 
 __all__ = [
-    "EDGE_BASES",
-    "INITS",
     "GGNNLayer",
-    "GeoGNNLayer",
-    "InteractionLayer",
     "MAGATLayer",
     "SAGELayer",
 ]

@@ -54,7 +54,9 @@ from torch import Tensor, nn
 
 from .encoder import ActionMapper, MiniVGGEncoder
 from .inputs import check_graph, check_local_map
-from .layers import GeoGNNLayer, GGNNLayer, InteractionLayer, MAGATLayer, SAGELayer
+from .geognn_layer import GeoGNNLayer
+from .interaction import InteractionLayer
+from .layers import GGNNLayer, MAGATLayer, SAGELayer
 
 __all__ = ["LEGACY_LAYER_OPTIONS", "NETWORKS", "PolicyNet"]
 

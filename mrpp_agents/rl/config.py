@@ -10,8 +10,8 @@ from typing import Any
 import torch
 
 import mrpp_env
+from mrpp_env._util.validation import check_choice, check_float, check_int, check_int_tuple
 from mrpp_env.team_env import TEAM_REWARDS
-from mrpp_env.validation import check_choice, check_float, check_int, check_int_tuple
 
 VEC_ENVS: tuple[str, ...] = ("dummy", "subproc")
 """``"dummy"``: the ``n_envs`` team envs step in this process (SB3's ``DummyVecEnv``);

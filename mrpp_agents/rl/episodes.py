@@ -62,7 +62,7 @@ class EpisodeLog(BaseCallback):
 
     It writes nothing itself: the rows wait (:meth:`take`) for the next validation,
     which commits them with ``last.pt`` and then appends them to ``episodes.csv``
-    (:meth:`mrpp_agents.rundir.RunDir.commit`), so the log never runs ahead of the
+    (:meth:`mrpp_agents.runs.rundir.RunDir.commit`), so the log never runs ahead of the
     checkpoint and a resume cuts it back to ``last.pt``'s step.
     """
 

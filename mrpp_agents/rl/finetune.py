@@ -4,7 +4,7 @@
 pretrained name), trains on :class:`mrpp_env.MRPPTeamEnv` (``n_envs`` teams in a
 ``DummyVecEnv``, or one process each with ``vec_env="subproc"``) and evaluates the
 actor in closed loop on fixed held-out worlds every ``eval_every`` team steps. The output directory is a run directory that
-``mrpp evaluate --policy OUT`` and :func:`mrpp_agents.registry.load_policy` load:
+``mrpp evaluate --policy OUT`` and :func:`mrpp_agents.policies.registry.load_policy` load:
 
 =================  ===================================================================
 ``config.json``    format ``mrpp-geognn-run-v1``: ``model`` (the BC network's config),
@@ -20,7 +20,7 @@ actor in closed loop on fixed held-out worlds every ``eval_every`` team steps. T
                    actor and critic), ``optimizer`` (Adam), ``num_timesteps``,
                    ``n_updates``, ``episode_num``, the episode statistics SB3 logs
                    the RNG states (torch, numpy, random) and ``views`` (what the
-                   files below say at its step: :mod:`mrpp_agents.rundir`); saved at
+                   files below say at its step: :mod:`mrpp_agents.runs.rundir`); saved at
                    the start and with every validation, the commit point
 ``checksums.json`` SHA-256 of ``best.pt`` and ``last.pt``, checked before each load
 ``eval.csv``       one row per validation: timesteps, metrics with 95 % intervals
@@ -41,13 +41,13 @@ loads the states of ``last.pt``. A run directory of an older version that has on
 
 Choices (the issue leaves them open):
 
-* **Validation vs test worlds.** Validation uses :func:`~mrpp_agents.evaluate.
+* **Validation vs test worlds.** Validation uses :func:`~mrpp_agents.evaluation.closed_loop.
   evaluation_layouts` with ``eval_seed`` (default 1); ``mrpp evaluate`` defaults to seed
   0, so the default report is on worlds the checkpoint selection never saw. Training
   worlds come from the team envs' own generators (``seed + k`` for env ``k``), a
   different stream.
 * **Validation protocol** = ``mrpp evaluate``'s: 15 robots (or the env overrides),
-  inside :class:`~mrpp_agents.safety.SafeSequentialPolicy` when ``safety`` (default).
+  inside :class:`~mrpp_agents.policies.safety.SafeSequentialPolicy` when ``safety`` (default).
   Training rollouts run inside the same safe execution (``shield_rollouts``, the
   default with per-robot credit), sampling the categorical restricted to the actions it
   allows so that the executed action keeps an exact likelihood
@@ -83,13 +83,13 @@ Choices (the issue leaves them open):
   exclude validation, which shows its own bar (``validate``, moving with every team
   step of every validation world, ``map k/M`` beside it).
 * **Resume** (``resume=True``): the stored settings are the run's
-  (:mod:`mrpp_agents.rundir`). A resume honours (:data:`RESUMABLE`) a new
+  (:mod:`mrpp_agents.runs.rundir`). A resume honours (:data:`RESUMABLE`) a new
   ``timesteps`` total (extends or shortens the budget; recorded) and ``device``, and
-  refuses any other change with :class:`~mrpp_agents.rundir.ResumeError` naming the
+  refuses any other change with :class:`~mrpp_agents.runs.rundir.ResumeError` naming the
   setting. ``config.json``'s ``"training"`` always holds the settings the run
   continues with, and ``"resumes"`` lists every resume and what it changed. Each
   validation is one commit of ``last.pt`` and then the other files
-  (:mod:`mrpp_agents.rundir`), and a resume first re-applies ``last.pt``'s views: the
+  (:mod:`mrpp_agents.runs.rundir`), and a resume first re-applies ``last.pt``'s views: the
   logs are cut back to its step (episodes of a discarded segment are dropped) and a
   ``best.pt`` / ``progress.json`` cut off by a kill are rewritten.
 * **Determinism.** The same ``seed`` gives the same run on CPU with the same
@@ -119,8 +119,6 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
-from mrpp_agents.checkpoint import BEST_FILE, LAST_FILE, load_weights, read_run_config
-from mrpp_agents.eval_worlds import torch_threads
 from mrpp_agents.nn import PolicyNet
 from mrpp_agents.rl.config import (  # noqa: F401 (re-exported)
     ADVANTAGES,
@@ -144,7 +142,9 @@ from mrpp_agents.rl.validation import (  # noqa: F401 (EVAL_COLUMNS re-exported)
     _Run,
     _Validation,
 )
-from mrpp_agents.rundir import ResumeError, RunDir, deterministic, resume_settings
+from mrpp_agents.runs.checkpoint import BEST_FILE, LAST_FILE, load_weights, read_run_config
+from mrpp_agents.runs.rundir import ResumeError, RunDir, deterministic, resume_settings
+from mrpp_agents.runs.runtime import torch_threads
 from mrpp_env.team_env import MRPPTeamEnv
 
 
@@ -152,7 +152,7 @@ def resolve_init(init: str | os.PathLike) -> tuple[Path, dict[str, Any]]:
     """The run directory of ``init`` (a path or a pretrained name) and its config, whose
     ``model`` is resolved (options an older config lacks take the values that version
     used: :data:`mrpp_agents.nn.LEGACY_LAYER_OPTIONS`)."""
-    from mrpp_agents.registry import resolve_run_dir
+    from mrpp_agents.policies.registry import resolve_run_dir
 
     path = resolve_run_dir(init, name="init")
     config = read_run_config(path)
@@ -244,7 +244,7 @@ def finetune(
     """Fine-tune the BC policy of ``init`` with PPO into the run directory ``out``.
 
     Args:
-        init: a BC run directory (:func:`mrpp_agents.train.train`) or a pretrained name.
+        init: a BC run directory (:func:`mrpp_agents.bc.train.train`) or a pretrained name.
         out: output run directory (module table). Must not hold a run unless ``resume``.
         config: the settings. New run: a :class:`FinetuneConfig`, a mapping of its
             fields, or ``None`` (defaults). Resume: ``None`` keeps the stored settings,
@@ -384,4 +384,10 @@ def _learn(
     }
 
 
-__all__ = ["EVAL_METRICS", "RESUMABLE", "FinetuneConfig", "finetune", "resolve_init"]
+__all__ = [
+    "EVAL_METRICS",
+    "RESUMABLE",
+    "FinetuneConfig",
+    "finetune",
+    "resolve_init",
+]

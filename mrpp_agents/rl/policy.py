@@ -2,7 +2,7 @@
 
 The policy reads the padded team observation of :class:`mrpp_env.MRPPTeamEnv` and runs
 *one* network on every robot (parameter sharing) while the interaction layers pass
-messages over the team graph, exactly as :class:`mrpp_agents.policy.TorchPolicy` does:
+messages over the team graph, exactly as :class:`mrpp_agents.policies.protocol.TorchPolicy` does:
 
 .. code-block:: text
 

@@ -8,7 +8,7 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
-from mrpp_agents.policy import Policy
+from mrpp_agents.policies.protocol import Policy
 
 
 # --------------------------------------------------------------------------- progress

@@ -14,10 +14,10 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecMonitor
 
-from mrpp_agents.checkpoint import CheckpointError, load_state
 from mrpp_agents.rl.policy import (
     actor_state_dict,
 )
+from mrpp_agents.runs.checkpoint import CheckpointError, load_state
 
 
 # --------------------------------------------------------------------------- resume state

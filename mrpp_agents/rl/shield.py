@@ -1,7 +1,7 @@
 """Training inside the safe execution: PPO samples what :class:`SafeSequentialPolicy` runs.
 
 Evaluation (``mrpp evaluate``, the fine-tuning validation) executes every policy inside
-:class:`~mrpp_agents.safety.SafeSequentialPolicy`: each robot, in index order, takes the
+:class:`~mrpp_agents.policies.safety.SafeSequentialPolicy`: each robot, in index order, takes the
 highest-ranked action that passes the static, dynamic and loop rules. Plain PPO rollouts
 execute the raw sampled action instead, so the policy is trained on a system that is
 not the one deployed (collisions the shield would have prevented are punished, moves it
@@ -35,8 +35,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from mrpp_agents.policy import FunctionPolicy
-from mrpp_agents.safety import RULES, SafeSequentialPolicy
+from mrpp_agents.policies.protocol import FunctionPolicy
+from mrpp_agents.policies.safety import RULES, SafeSequentialPolicy
 from mrpp_env.config import STOP_ACTION, EnvConfig
 from mrpp_env.observation import OBSERVATION_KEYS
 

@@ -2,7 +2,7 @@
 (:mod:`mrpp_agents.rl.finetune`): :class:`_Run` validates the actor in closed loop on the
 run's fixed worlds, keeps ``best.pt`` (success rate, then lower flowtime increase),
 ``last.pt``, ``eval.csv`` (:data:`EVAL_COLUMNS`), ``episodes.csv`` and ``progress.json``,
-each validation one commit (:meth:`mrpp_agents.rundir.RunDir.commit`: ``last.pt`` first,
+each validation one commit (:meth:`mrpp_agents.runs.rundir.RunDir.commit`: ``last.pt`` first,
 then the logs, ``best.pt`` and ``progress.json``; a resume cuts the logs back); the
 stable-baselines3 callbacks that drive it during ``model.learn`` (:class:`_Progress`, the
 training bar; :class:`_CriticWarmup`, the actor frozen for the first rollouts;
@@ -22,16 +22,15 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from tqdm.auto import tqdm
 
-from mrpp_agents.eval_worlds import validation_score
-from mrpp_agents.evaluate import evaluation_layouts, run_on_layouts
-from mrpp_agents.policy import TorchPolicy
+from mrpp_agents.evaluation.worlds import evaluation_layouts, run_on_layouts, validation_score
+from mrpp_agents.policies.protocol import TorchPolicy
+from mrpp_agents.policies.safety import SafeSequentialPolicy
 from mrpp_agents.rl.config import EVAL_FILE, EVAL_METRICS, PROGRESS_FILE, FinetuneConfig
 from mrpp_agents.rl.episodes import EPISODE_COLUMNS, EPISODES_FILE, EpisodeLog
 from mrpp_agents.rl.policy import TeamGNNPolicy, export_policy_net
 from mrpp_agents.rl.progress import _Ticking, _TrainingBar
 from mrpp_agents.rl.resume_state import _resume_state
-from mrpp_agents.rundir import RunDir, log_update, write_log
-from mrpp_agents.safety import SafeSequentialPolicy
+from mrpp_agents.runs.rundir import RunDir, log_update, write_log
 from mrpp_env.metrics import summarize
 
 __all__ = ["EVAL_COLUMNS"]

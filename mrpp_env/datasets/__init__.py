@@ -2,7 +2,7 @@
 plan and the worker pool; :mod:`.sources`: the snapshot and rollout records;
 :mod:`.writer`: shards and the manifest), storage (:mod:`.shards`), reading
 (:mod:`.reader`), statistics (:mod:`.stats`) and the information ceiling
-(:mod:`.ceiling`). Numpy only; the torch ``Dataset`` is :mod:`mrpp_agents.data`."""
+(:mod:`.ceiling`). Numpy only; the torch ``Dataset`` is :mod:`mrpp_agents.data.loading`."""
 
 from mrpp_env.datasets.families import (
     DATASETS,
@@ -11,9 +11,11 @@ from mrpp_env.datasets.families import (
     DatasetSpec,
     dataset_config,
 )
-from mrpp_env.datasets.generate import SOURCES, SPLITS, GenerationSummary, generate_dataset
+from mrpp_env.datasets.generate import GenerationSummary, generate_dataset
 from mrpp_env.datasets.reader import DatasetReader, Snapshot
 from mrpp_env.datasets.shards import FORMAT_VERSION, ShardError
+from mrpp_env.datasets.sources import SOURCES
+from mrpp_env.datasets.writer import SPLITS
 
 __all__ = [
     "DATASETS",

@@ -18,7 +18,7 @@ Every other parameter comes from the base config (the env defaults unless a call
 as the benchmark harness gives one); a data set's own parameters override it. ``stream``
 is the second entropy word of every world's generator
 (:func:`mrpp_env.datasets.generate.world_rng`): fixed per name, so adding a data set
-never changes another's worlds, and below ``mrpp_agents.evaluate.EVAL_STREAM`` (100), so
+never changes another's worlds, and below ``mrpp_agents.evaluation.closed_loop.EVAL_STREAM`` (100), so
 no data-set world is ever an evaluation world.
 
 Why ``walls-*`` exists. On the paper's four data sets the information ceiling

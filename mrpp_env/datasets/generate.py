@@ -79,47 +79,26 @@ from mrpp_env.datasets.families import DATASETS, dataset_config
 from mrpp_env.datasets.shards import FORMAT_VERSION
 from mrpp_env.datasets.sources import (
     SOURCES,
-    RolloutState,
-    policy_rollout,
-    rollout_record,
-    snapshot_builder,
-    team_record,
     world_snapshots,
 )
 from mrpp_env.datasets.writer import (
-    MANIFEST,
     SPLITS,
     finish_manifest,
     open_dataset_folder,
     reuse_shard,
-    shard_stats,
     write_snapshot_shard,
 )
 from mrpp_env.processes import end_with_parent
 
 __all__ = [
     "DATASETS",
-    "MANIFEST",
-    "SOURCES",
-    "SPLITS",
     "SPLIT_CYCLE",
     "GenerationSummary",
-    "RolloutState",
     "ShardTask",
     "build_shard",
-    "finish_manifest",
     "generate_dataset",
-    "open_dataset_folder",
     "plan_shards",
-    "policy_rollout",
-    "reuse_shard",
-    "rollout_record",
-    "shard_stats",
-    "snapshot_builder",
-    "team_record",
     "world_rng",
-    "world_snapshots",
-    "write_snapshot_shard",
 ]
 
 SPLIT_CYCLE: tuple[str, ...] = ("train", "train", "train", "test", "val")

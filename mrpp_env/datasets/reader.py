@@ -17,7 +17,6 @@ from typing import Any
 import numpy as np
 
 from mrpp_env.config import EnvConfig
-from mrpp_env.datasets.generate import MANIFEST, SPLITS
 from mrpp_env.datasets.shards import (
     FORMAT_VERSION,
     REGENERATE_HINT,
@@ -25,6 +24,7 @@ from mrpp_env.datasets.shards import (
     file_sha256,
     read_shard,
 )
+from mrpp_env.datasets.writer import MANIFEST, SPLITS
 from mrpp_env.graph import CommGraph, communication_graph
 from mrpp_env.observation import TeamObservation, assemble_observations
 

@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from mrpp_env.datasets.generate import SPLITS
 from mrpp_env.datasets.reader import DatasetReader
+from mrpp_env.datasets.writer import SPLITS
 
 DISTANCE_BIN_M = 1.0
 """Width of the distance histogram bins, metres."""

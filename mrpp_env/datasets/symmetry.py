@@ -59,7 +59,7 @@ a border point's cell onto the *other* cell of the border. That happens for team
 a grid placement (lattice offsets such as 2 m are whole multiples of the 0.25 m cell) and
 for lidar hits on the axis rays; :func:`transform_snapshot` reproduces the env's
 convention there (it is what training augmentation uses,
-``mrpp_agents.augment``), while :func:`transform_observation` moves such a point into the
+``mrpp_agents.data.augment``), while :func:`transform_observation` moves such a point into the
 neighbouring cell (``tests/mrpp_env/test_symmetry.py`` measures both). Which of the two
 border cells a lattice teammate gets is decided by float rounding of the positions even
 in the env itself: recomputing the starts as ``c + (p - c)`` (1e-15 m away) moves 22 of

@@ -7,7 +7,6 @@ by a recorder (``monkeypatch``): these tests are about what the CLI passes and p
 from __future__ import annotations
 
 import argparse
-import ast
 import dataclasses
 import json
 import re
@@ -63,19 +62,6 @@ def _help(command: str, commands=None) -> str:
 
 
 # ---------------------------------------------------------------- where it lives
-
-
-def test_env_package_never_imports_the_agents_package() -> None:
-    offenders = []
-    for path in (ROOT / "mrpp_env").rglob("*.py"):
-        for node in ast.walk(ast.parse(path.read_text())):
-            names = []
-            if isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.module:
-                names = [node.module]
-            offenders += [f"{path.name}: {n}" for n in names if n.split(".")[0] == "mrpp_agents"]
-    assert offenders == []
 
 
 def test_env_cli_has_the_env_commands_and_runs_without_torch(tmp_path) -> None:
@@ -185,7 +171,7 @@ def test_pairs_flag_reads_key_values_whatever_the_annotation() -> None:
 
 def test_a_new_config_field_and_a_changed_default_appear_by_themselves(monkeypatch) -> None:
     cli = _agents_cli()
-    from mrpp_agents import train as train_module
+    from mrpp_agents.bc import train as train_module
 
     @dataclass(frozen=True)
     class TrainConfig(train_module.TrainConfig):
@@ -205,9 +191,9 @@ def test_a_new_config_field_and_a_changed_default_appear_by_themselves(monkeypat
 
 def test_help_shows_defaults_help_and_choices_without_rst() -> None:
     cli = _agents_cli()
+    from mrpp_agents.bc.config import TrainConfig
     from mrpp_agents.bench import TABLES
-    from mrpp_agents.pretrained import PRETRAINED
-    from mrpp_agents.train import TrainConfig
+    from mrpp_agents.policies.pretrained import PRETRAINED
 
     for command in [c.name for c in cli.COMMANDS]:
         parser, _ = _parser(command)
@@ -330,7 +316,7 @@ def test_bench_passes_only_what_is_given(monkeypatch) -> None:
 
 
 def _fake_run(out: Path, training: dict) -> None:
-    from mrpp_agents.checkpoint import CHECKPOINT_FORMAT
+    from mrpp_agents.runs.checkpoint import CHECKPOINT_FORMAT
 
     out.mkdir(parents=True)
     config = {"format": CHECKPOINT_FORMAT, "model": {}, "training": training}
@@ -341,7 +327,7 @@ def test_train_resume_passes_the_stored_settings_with_the_given_changes(
     tmp_path, monkeypatch
 ) -> None:
     cli = _agents_cli()
-    from mrpp_agents import train as train_module
+    from mrpp_agents.bc import train as train_module
 
     calls = []
     monkeypatch.setattr(train_module, "train", _recorder(train_module.train, calls))

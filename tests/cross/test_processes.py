@@ -24,7 +24,7 @@ SCRIPTS = {
         "    snapshots_per_shard=4000, progress=False)\n"
     ),
     "evaluate": (
-        "from mrpp_agents.evaluate import evaluate\n"
+        "from mrpp_agents.evaluation.closed_loop import evaluate\n"
         "evaluate('greedy-safe', maps=400, workers=2, progress=False)\n"
     ),
 }

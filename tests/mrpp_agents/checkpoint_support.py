@@ -21,10 +21,10 @@ def net() -> Any:
 
 
 def started_run(path: Path, net: Any) -> Any:
-    """A started :class:`~mrpp_agents.rundir.RunDir` at ``path`` with ``net`` as its
+    """A started :class:`~mrpp_agents.runs.rundir.RunDir` at ``path`` with ``net`` as its
     ``best.pt``."""
-    from mrpp_agents.checkpoint import BEST_FILE
-    from mrpp_agents.rundir import RunDir
+    from mrpp_agents.runs.checkpoint import BEST_FILE
+    from mrpp_agents.runs.rundir import RunDir
 
     run = RunDir(path)
     run.start({"model": net.config(), "training": {}, "data": {}}, {"model": net.state_dict()})

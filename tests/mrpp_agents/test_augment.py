@@ -1,4 +1,4 @@
-"""D4 augmentation of behaviour cloning (mrpp_agents.augment, ``TrainConfig.augment``):
+"""D4 augmentation of behaviour cloning (mrpp_agents.data.augment, ``TrainConfig.augment``):
 seeded, per snapshot, labels permuted with the maps, training split only."""
 
 from __future__ import annotations
@@ -12,9 +12,10 @@ torch = pytest.importorskip("torch")
 
 import mrpp_env  # noqa: E402
 from mrpp_agents import train as train_module  # noqa: E402
-from mrpp_agents.data import TeamSnapshotDataset, make_loader  # noqa: E402
-from mrpp_agents.train import TrainConfig, train  # noqa: E402
-from mrpp_agents.train_steps import EpochLoader, epoch_batches  # noqa: E402
+from mrpp_agents.bc.config import TrainConfig  # noqa: E402
+from mrpp_agents.bc.steps import EpochLoader, epoch_batches  # noqa: E402
+from mrpp_agents.bc.train import train  # noqa: E402
+from mrpp_agents.data.loading import TeamSnapshotDataset, make_loader  # noqa: E402
 from mrpp_env.datasets import generate_dataset  # noqa: E402
 from mrpp_env.datasets.symmetry import ELEMENTS  # noqa: E402
 

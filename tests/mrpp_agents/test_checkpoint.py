@@ -17,7 +17,8 @@ torch = pytest.importorskip("torch")
 
 from checkpoint_support import started_run  # noqa: E402
 
-from mrpp_agents.checkpoint import (  # noqa: E402
+from mrpp_agents.policies.pretrained import PRETRAINED, pretrained_path  # noqa: E402
+from mrpp_agents.runs.checkpoint import (  # noqa: E402
     BEST_FILE,
     CHECKSUM_FILE,
     LAST_FILE,
@@ -29,8 +30,7 @@ from mrpp_agents.checkpoint import (  # noqa: E402
     save_checkpoint,
     sha256_file,
 )
-from mrpp_agents.pretrained import PRETRAINED, pretrained_path  # noqa: E402
-from mrpp_agents.rundir import (  # noqa: E402
+from mrpp_agents.runs.rundir import (  # noqa: E402
     ResumeError,
     RunDir,
     deterministic,
@@ -143,7 +143,7 @@ def test_a_save_killed_between_its_steps_still_loads(tmp_path, net, monkeypatch)
         return real(*args, **kwargs)
 
     other = {k: v + 1 for k, v in net.state_dict().items()}
-    monkeypatch.setattr("mrpp_agents.checkpoint.json.dumps", dying)
+    monkeypatch.setattr("mrpp_agents.runs.checkpoint.json.dumps", dying)
     with pytest.raises(KeyboardInterrupt):
         save_checkpoint(other, run.path, BEST_FILE)
     monkeypatch.undo()
@@ -165,7 +165,7 @@ def test_runs_without_checksums_are_handled_explicitly(tmp_path, net) -> None:
     config = json.loads(run.config_path.read_text())
     del config["checksum_file"]
     run.config_path.write_text(json.dumps(config))
-    with pytest.warns(UnverifiedCheckpointWarning, match=r"python -m mrpp_agents.rundir"):
+    with pytest.warns(UnverifiedCheckpointWarning, match=r"python -m mrpp_agents.runs.rundir"):
         load_network(run.path)
     assert main([str(run.path)]) == 0  # the documented fix
     with warnings.catch_warnings():
@@ -236,7 +236,7 @@ def test_a_resume_removes_the_temporaries_of_a_killed_writer(tmp_path, net) -> N
     import subprocess
     import sys
 
-    from mrpp_agents.rundir import remove_stale_temporaries
+    from mrpp_agents.runs.rundir import remove_stale_temporaries
 
     run = _run(tmp_path / "run", net)
     dead = subprocess.run(

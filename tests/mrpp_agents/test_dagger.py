@@ -12,6 +12,8 @@ import pytest
 torch = pytest.importorskip("torch")
 
 import mrpp_env  # noqa: E402
+from mrpp_agents.bc.config import TrainConfig  # noqa: E402
+from mrpp_agents.bc.train import train  # noqa: E402
 from mrpp_agents.cli import main  # noqa: E402
 from mrpp_agents.dagger import (  # noqa: E402
     DAGGER_STREAM,
@@ -22,10 +24,9 @@ from mrpp_agents.dagger import (  # noqa: E402
     round_folder,
 )
 from mrpp_agents.dagger import run as dagger_run  # noqa: E402
-from mrpp_agents.data import MultiRootDataset  # noqa: E402
-from mrpp_agents.evaluate import EVAL_STREAM  # noqa: E402
-from mrpp_agents.rundir import ResumeError  # noqa: E402
-from mrpp_agents.train import TrainConfig, train  # noqa: E402
+from mrpp_agents.data.loading import MultiRootDataset  # noqa: E402
+from mrpp_agents.evaluation.worlds import EVAL_STREAM  # noqa: E402
+from mrpp_agents.runs.rundir import ResumeError  # noqa: E402
 from mrpp_env.datasets import DatasetReader, generate_dataset  # noqa: E402
 from mrpp_env.datasets.families import DATASETS  # noqa: E402
 from mrpp_env.datasets.shards import read_shard  # noqa: E402

@@ -1,4 +1,4 @@
-"""Torch data loading (mrpp_agents.data): exactness against the env, flat collation,
+"""Torch data loading (mrpp_agents.data.loading): exactness against the env, flat collation,
 worker determinism, device moves."""
 
 import pickle
@@ -10,14 +10,8 @@ import pytest
 torch = pytest.importorskip("torch")
 
 import mrpp_env  # noqa: E402
-from mrpp_agents.data import (  # noqa: E402
-    ShardBlockSampler,
-    TeamBatch,
-    TeamSample,
-    TeamSnapshotDataset,
-    collate_teams,
-    make_loader,
-)
+from mrpp_agents.data.batching import TeamBatch, TeamSample, collate_teams  # noqa: E402
+from mrpp_agents.data.loading import ShardBlockSampler, TeamSnapshotDataset, make_loader  # noqa: E402
 from mrpp_env.datasets import DatasetReader, generate_dataset  # noqa: E402
 
 SMALL = mrpp_env.EnvConfig(n_robots=5, n_obstacles=10)

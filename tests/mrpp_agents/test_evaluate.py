@@ -93,7 +93,8 @@ def test_bootstrap_interval_brackets_and_is_seeded() -> None:
 
 def test_expert_evaluation_and_paired_worlds(tmp_path) -> None:
     pytest.importorskip("torch")
-    from mrpp_agents.evaluate import evaluate, evaluation_layouts
+    from mrpp_agents.evaluation.closed_loop import evaluate
+    from mrpp_agents.evaluation.worlds import evaluation_layouts
     from mrpp_env import EnvConfig
 
     result = evaluate("expert", map_type="complex", maps=4, seed=3, progress=False, out=tmp_path)
@@ -126,7 +127,7 @@ def test_evaluate_cli_rejects_unknown_policy(capsys) -> None:
 
 def test_unknown_pretrained_name_is_a_clear_error() -> None:
     pytest.importorskip("torch")
-    from mrpp_agents.pretrained import pretrained_path
+    from mrpp_agents.policies.pretrained import pretrained_path
 
     with pytest.raises(ValueError, match="unknown pretrained policy 'resnet'"):
         pretrained_path("resnet")
@@ -137,7 +138,7 @@ def test_shipped_pretrained_policies_load_and_act(name) -> None:
     pytest.importorskip("torch")
     import mrpp_env
     from mrpp_agents import load_policy
-    from mrpp_agents.pretrained import pretrained_path
+    from mrpp_agents.policies.pretrained import pretrained_path
 
     metrics = json.loads((pretrained_path(name) / "test_metrics.json").read_text())
     assert metrics["test_accuracy"] > 0.5  # far above chance (1/8 directions)
@@ -166,7 +167,7 @@ class TowardGoal:
 
 
 def _scores_policy():
-    from mrpp_agents.policy import Policy
+    from mrpp_agents.policies.protocol import Policy
 
     class GoalScores(Policy):
         name = "goal-scores"
@@ -192,8 +193,8 @@ def _small(**kwargs):
 
 def test_evaluate_takes_a_policy_object_and_a_team_function() -> None:
     torch = pytest.importorskip("torch")
-    from mrpp_agents.evaluate import evaluate
-    from mrpp_agents.policy import FunctionPolicy
+    from mrpp_agents.evaluation.closed_loop import evaluate
+    from mrpp_agents.policies.protocol import FunctionPolicy
 
     before = torch.get_num_threads()
     policy = _scores_policy()
@@ -222,7 +223,7 @@ def test_evaluate_takes_a_policy_object_and_a_team_function() -> None:
 
 def test_expert_is_never_wrapped_and_says_so(tmp_path) -> None:
     pytest.importorskip("torch")
-    from mrpp_agents.evaluate import evaluate
+    from mrpp_agents.evaluation.closed_loop import evaluate
 
     result = evaluate("expert", out=tmp_path, **_small())
     assert result.safety is False and result.safety_requested is True
@@ -236,7 +237,7 @@ def test_expert_is_never_wrapped_and_says_so(tmp_path) -> None:
 
 def test_workers_get_picklable_policy_objects_with_identical_results() -> None:
     pytest.importorskip("torch")
-    from mrpp_agents.evaluate import evaluate
+    from mrpp_agents.evaluation.closed_loop import evaluate
 
     one = evaluate(TowardGoal(), **_small(maps=3))
     two = evaluate(TowardGoal(), workers=2, **_small(maps=3))
@@ -264,8 +265,8 @@ class _ParentOnly(TowardGoal):
 
 def test_unpicklable_policy_falls_back_to_one_process() -> None:
     pytest.importorskip("torch")
-    from mrpp_agents.evaluate import evaluate
-    from mrpp_agents.policy import FunctionPolicy
+    from mrpp_agents.evaluation.closed_loop import evaluate
+    from mrpp_agents.policies.protocol import FunctionPolicy
 
     reference = evaluate(TowardGoal(), **_small())
     lam = FunctionPolicy(lambda obs: TowardGoal()({"r": obs}, {})["r"])
@@ -283,7 +284,7 @@ def test_unpicklable_policy_falls_back_to_one_process() -> None:
 
 def test_bad_evaluate_arguments_name_the_argument() -> None:
     pytest.importorskip("torch")
-    from mrpp_agents.evaluate import evaluate
+    from mrpp_agents.evaluation.closed_loop import evaluate
 
     for kwargs, needle in (
         ({"seed": -1}, "evaluate.seed must be an integer >= 0, got -1"),
@@ -304,7 +305,7 @@ def test_cli_evaluates_a_policy_file_and_a_module_attribute(tmp_path, capsys) ->
     source = tmp_path / "my_policy.py"
     source.write_text(
         "import numpy as np\n"
-        "from mrpp_agents.policy import Policy\n"
+        "from mrpp_agents.policies.protocol import Policy\n"
         "from mrpp_env.geometry import ACTION_DIRECTIONS\n"
         "class Toward(Policy):\n"
         "    name = 'toward'\n"
@@ -325,14 +326,14 @@ def test_cli_evaluates_a_policy_file_and_a_module_attribute(tmp_path, capsys) ->
     assert "success_rate" in capsys.readouterr().out
     # a factory spec reaches worker processes too (each rebuilds it)
     assert main(["evaluate", "--policy", f"{source}:make", *env, "--workers", "2"]) == 0
-    assert main(["evaluate", "--policy", "mrpp_agents.policy:ExpertPolicy", *env]) == 0
+    assert main(["evaluate", "--policy", "mrpp_agents.policies.protocol:ExpertPolicy", *env]) == 0
     assert "never wrapped" in capsys.readouterr().out
     assert main(["evaluate", "--policy", f"{source}:nope", *env]) == 2
     assert "argument --policy" in capsys.readouterr().err
 
 
 BAD_POLICY_FILE = """
-from mrpp_agents.policy import Policy
+from mrpp_agents.policies.protocol import Policy
 
 def extra(observations, infos):
     return {**{a: 8 for a in observations}, "robot_99": 3}
@@ -368,8 +369,8 @@ def test_cli_names_the_policy_and_method_on_a_bad_return(tmp_path, capsys) -> No
 
 def test_evaluate_checks_the_actions_of_a_policy_that_overrides_call() -> None:
     pytest.importorskip("torch")
-    from mrpp_agents.evaluate import evaluate
-    from mrpp_agents.policy import Policy
+    from mrpp_agents.evaluation.closed_loop import evaluate
+    from mrpp_agents.policies.protocol import Policy
 
     class OwnCall(Policy):
         def scores(self, observations, graph, infos):
@@ -395,8 +396,9 @@ def test_evaluate_help_says_a_policy_file_is_run(capsys) -> None:
 def test_progress_advances_every_team_step() -> None:
     pytest.importorskip("torch")
     import mrpp_env
-    from mrpp_agents.evaluate import _Progress, evaluation_layouts, run_on_layouts
-    from mrpp_agents.policy import ExpertPolicy
+    from mrpp_agents.evaluation.workers import Progress as _Progress
+    from mrpp_agents.evaluation.worlds import evaluation_layouts, run_on_layouts
+    from mrpp_agents.policies.protocol import ExpertPolicy
 
     config = mrpp_env.EnvConfig(**SMALL)
     steps, episodes = [], []

@@ -137,8 +137,8 @@ def _load(folder):
 
 def test_manifest_records_digests_and_the_source_checkpoint(exported, tmp_path) -> None:
     from mrpp_agents import cli
-    from mrpp_agents.checkpoint import sha256_file
-    from mrpp_agents.registry import resolve_run_dir
+    from mrpp_agents.policies.registry import resolve_run_dir
+    from mrpp_agents.runs.checkpoint import sha256_file
 
     out = tmp_path / "cnn"
     assert cli.main(["export", "--policy", "cnn-pretrained", "--out", str(out)]) == 0

@@ -10,8 +10,10 @@ import pytest
 torch = pytest.importorskip("torch")
 
 import mrpp_env  # noqa: E402
-from mrpp_agents.checkpoint import CheckpointError, load_network  # noqa: E402
-from mrpp_agents.data import make_loader  # noqa: E402
+from mrpp_agents.bc.config import TrainConfig  # noqa: E402
+from mrpp_agents.bc.train import train  # noqa: E402
+from mrpp_agents.data.loading import make_loader  # noqa: E402
+from mrpp_agents.evaluation.offline import network_predictions  # noqa: E402
 from mrpp_agents.frozen import (  # noqa: E402
     HeadConfig,
     build_cache,
@@ -19,9 +21,8 @@ from mrpp_agents.frozen import (  # noqa: E402
     load_cache,
     train_head,  # noqa: E402
 )
-from mrpp_agents.offline import network_predictions  # noqa: E402
-from mrpp_agents.rundir import ResumeError, RunDir  # noqa: E402
-from mrpp_agents.train import TrainConfig, train  # noqa: E402
+from mrpp_agents.runs.checkpoint import CheckpointError, load_network  # noqa: E402
+from mrpp_agents.runs.rundir import ResumeError, RunDir  # noqa: E402
 from mrpp_env.datasets import generate_dataset  # noqa: E402
 
 

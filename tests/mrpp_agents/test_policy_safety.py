@@ -1,4 +1,4 @@
-"""Tests of mrpp_agents.policy (the policy protocol) and mrpp_agents.safety (§IV-E)."""
+"""Tests of mrpp_agents.policies.protocol (the policy protocol) and mrpp_agents.policies.safety (§IV-E)."""
 
 from __future__ import annotations
 
@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 
 import mrpp_env
-from mrpp_agents.policy import (
+from mrpp_agents.policies.protocol import (
     ExpertPolicy,
     FunctionPolicy,
     Policy,
     TorchPolicy,
     ranking,
 )
-from mrpp_agents.safety import SafeSequentialPolicy
+from mrpp_agents.policies.safety import SafeSequentialPolicy
 from mrpp_env.geometry import ACTION_DIRECTIONS
 from mrpp_env.planner import move_collides
 

@@ -8,7 +8,7 @@ import pytest
 pytest.importorskip("torch")
 
 import mrpp_env  # noqa: E402
-from mrpp_agents.policy import (  # noqa: E402
+from mrpp_agents.policies.protocol import (  # noqa: E402
     ExpertPolicy,
     FunctionPolicy,
     NoCommunication,
@@ -16,20 +16,20 @@ from mrpp_agents.policy import (  # noqa: E402
     TeamFunctionPolicy,
     TorchPolicy,
 )
-from mrpp_agents.registry import (  # noqa: E402
+from mrpp_agents.policies.registry import (  # noqa: E402
     NAMED_POLICIES,
     load_object,
     policy_from_object,
     resolve_policy,
     resolve_run_dir,
 )
-from mrpp_agents.safety import SafeSequentialPolicy  # noqa: E402
+from mrpp_agents.policies.safety import SafeSequentialPolicy  # noqa: E402
 from mrpp_env.episode import expert_policy  # noqa: E402
 from mrpp_env.geometry import ACTION_DIRECTIONS  # noqa: E402
 
 SOURCE = """
 import numpy as np
-from mrpp_agents.policy import Policy
+from mrpp_agents.policies.protocol import Policy
 from mrpp_env.geometry import ACTION_DIRECTIONS
 
 class Toward(Policy):
@@ -88,7 +88,7 @@ def test_every_form_resolves(user_file) -> None:
         policy = resolve_policy(f"{user_file}:{attr}", config)
         assert type(policy).__name__ == kind, attr
     assert resolve_policy(f"{user_file}:Configured", config).config is config
-    assert isinstance(resolve_policy("mrpp_agents.policy:ExpertPolicy"), ExpertPolicy)
+    assert isinstance(resolve_policy("mrpp_agents.policies.protocol:ExpertPolicy"), ExpertPolicy)
     assert set(NAMED_POLICIES) >= {"expert"}
 
 
@@ -101,7 +101,7 @@ def test_every_form_resolves(user_file) -> None:
         ),
         ("missing.py:x", "policy file 'missing.py' of 'missing.py:x' does not exist"),
         ("no_such_module_xyz:x", "policy module 'no_such_module_xyz' of"),
-        ("mrpp_agents.policy:Nope", "has no attribute 'Nope'"),
+        ("mrpp_agents.policies.protocol:Nope", "has no attribute 'Nope'"),
         (3, "policy must be a Policy, a team function or one of"),
     ],
 )
@@ -251,7 +251,7 @@ def test_entries_for_finished_robots_are_ignored_as_the_env_ignores_them(live):
 def test_policy_output_error_pickles_from_a_worker_process() -> None:
     import pickle
 
-    from mrpp_agents.policy_output import PolicyOutputError
+    from mrpp_agents.policies.output import PolicyOutputError
 
     error = pickle.loads(pickle.dumps(PolicyOutputError("T.scores()", "returned None")))
     assert isinstance(error, ValueError) and str(error) == "T.scores() returned None"
@@ -269,7 +269,8 @@ def test_uses_expert_labels_follows_wrappers() -> None:
 def test_load_policy_checks_the_device_first() -> None:
     import torch
 
-    from mrpp_agents.registry import check_device, load_policy
+    from mrpp_agents.policies.registry import load_policy
+    from mrpp_agents.runs.runtime import check_device
 
     if torch.cuda.is_available():
         pytest.skip("this machine has CUDA")

@@ -1,4 +1,4 @@
-"""Tests of :mod:`mrpp_agents.rules`: the greedy rule baselines."""
+"""Tests of :mod:`mrpp_agents.policies.rules`: the greedy rule baselines."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import pytest
 
 import mrpp_env
 from mrpp_agents import make_policy
-from mrpp_agents.policy import STOP_ACTION
-from mrpp_agents.rules import GreedyPolicy
+from mrpp_agents.policies.protocol import STOP_ACTION
+from mrpp_agents.policies.rules import GreedyPolicy
 from mrpp_env.config import EnvConfig
 from mrpp_env.geometry import ACTION_DIRECTIONS
 

@@ -1,4 +1,4 @@
-"""Atomic run folders (mrpp_agents.rundir): a run killed after any write leaves a folder
+"""Atomic run folders (mrpp_agents.runs.rundir): a run killed after any write leaves a folder
 that describes the checkpoint it holds, and its resume finishes the run an
 uninterrupted one would have (fine-tuning, behaviour cloning, DAgger).
 
@@ -22,18 +22,19 @@ import pytest
 import torch
 
 import mrpp_env
-from mrpp_agents.checkpoint import (
-    CheckpointError,
-    load_checkpoint,
-    load_network,
-    sha256_file,
-)
+from mrpp_agents.bc.config import TrainConfig
+from mrpp_agents.bc.train import train
 from mrpp_agents.dagger import DaggerConfig, dagger, round_folder
 from mrpp_agents.dagger import run as dagger_run
 from mrpp_agents.dagger.collect import state_sha256
 from mrpp_agents.rl import FinetuneConfig, finetune
 from mrpp_agents.rl import validation as rl_validation
-from mrpp_agents.train import TrainConfig, train
+from mrpp_agents.runs.checkpoint import (
+    CheckpointError,
+    load_checkpoint,
+    load_network,
+    sha256_file,
+)
 from mrpp_env.datasets import generate_dataset
 
 INIT = "geognn-pretrained"
@@ -126,7 +127,7 @@ def ft_patched(monkeypatch):
     """Every validation is a new best (so best.pt is replaced), no TensorBoard (speed),
     one torch thread; returns the actor validated at each step."""
     monkeypatch.setattr(rl_validation, "_score", lambda row: (row["timesteps"],))
-    monkeypatch.setattr("mrpp_agents.rundir.RunDir.tensorboard_dir", lambda self: None)
+    monkeypatch.setattr("mrpp_agents.runs.rundir.RunDir.tensorboard_dir", lambda self: None)
     actors: dict[int, dict] = {}
     export = rl_validation.export_policy_net
 
@@ -281,7 +282,7 @@ def _bc_final(out: Path) -> dict:
 def test_bc_killed_after_any_write_resumes_to_the_uninterrupted_run(
     bc_data, tmp_path, monkeypatch
 ) -> None:
-    monkeypatch.setattr("mrpp_agents.rundir.RunDir.tensorboard_dir", lambda self: None)
+    monkeypatch.setattr("mrpp_agents.runs.rundir.RunDir.tensorboard_dir", lambda self: None)
     cfg = TrainConfig(epochs=2, iterations=2, batch_size=4, seed=0, threads=1)
     reference, writes = tmp_path / "reference", []
     epoch_weights: dict[int, dict] = {}
@@ -449,7 +450,7 @@ def test_dagger_killed_after_any_write_resumes_to_the_uninterrupted_run(
     best.pt while its progress.json (written at the start) said there was none, and
     load_network loaded it."""
     data, bc = dagger_init
-    monkeypatch.setattr("mrpp_agents.rundir.RunDir.tensorboard_dir", lambda self: None)
+    monkeypatch.setattr("mrpp_agents.runs.rundir.RunDir.tensorboard_dir", lambda self: None)
     monkeypatch.setattr(dagger_run, "_score", lambda row: (row["round"],))  # all new bests
     weights: dict[int, dict] = {}  # round -> the network after it
     finish = dagger_run._Loop._finish_round

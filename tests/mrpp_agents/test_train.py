@@ -14,9 +14,10 @@ torch = pytest.importorskip("torch")
 
 import mrpp_env  # noqa: E402
 from mrpp_agents import load_policy, make_policy  # noqa: E402
-from mrpp_agents.checkpoint import CheckpointError, load_network, record_checksums  # noqa: E402
-from mrpp_agents.rundir import ResumeError  # noqa: E402
-from mrpp_agents.train import TrainConfig, train  # noqa: E402
+from mrpp_agents.bc.config import TrainConfig  # noqa: E402
+from mrpp_agents.bc.train import train  # noqa: E402
+from mrpp_agents.runs.checkpoint import CheckpointError, load_network, record_checksums  # noqa: E402
+from mrpp_agents.runs.rundir import ResumeError  # noqa: E402
 from mrpp_env.datasets import generate_dataset  # noqa: E402
 
 TINY = TrainConfig(epochs=2, iterations=3, batch_size=4, seed=0)
@@ -201,7 +202,7 @@ def test_train_cli(data, tmp_path, capsys) -> None:
 
 
 def test_trained_run_evaluates_in_closed_loop(data, tmp_path) -> None:
-    from mrpp_agents.evaluate import evaluate
+    from mrpp_agents.evaluation.closed_loop import evaluate
 
     run = tmp_path / "run"
     train("ggnn", data, run, hops=1, config=TINY, progress=False)

@@ -12,16 +12,14 @@ import pytest
 torch = pytest.importorskip("torch")
 
 import mrpp_env  # noqa: E402
-from mrpp_agents.data import TeamSnapshotDataset  # noqa: E402
+from mrpp_agents.bc.config import TrainConfig  # noqa: E402
+from mrpp_agents.bc.steps import EpochLoader as _EpochLoader  # noqa: E402
+from mrpp_agents.bc.steps import StepRuntime  # noqa: E402
+from mrpp_agents.bc.steps import epoch_batches as _epoch_batches  # noqa: E402
+from mrpp_agents.bc.train import train  # noqa: E402
+from mrpp_agents.data.loading import TeamSnapshotDataset  # noqa: E402
 from mrpp_agents.nn import PolicyNet  # noqa: E402
-from mrpp_agents.rundir import ResumeError  # noqa: E402
-from mrpp_agents.train import (  # noqa: E402
-    StepRuntime,
-    TrainConfig,
-    _epoch_batches,
-    _EpochLoader,
-    train,
-)
+from mrpp_agents.runs.rundir import ResumeError  # noqa: E402
 from mrpp_env.datasets import generate_dataset  # noqa: E402
 
 
@@ -60,7 +58,7 @@ def test_channels_last_computes_the_same_step(data) -> None:
     layout = _gradients(batch, TrainConfig(channels_last=True), torch.float64)
     for k, g in exact.items():  # the same arithmetic: equal in float64
         assert torch.allclose(g, layout[k], rtol=1e-9, atol=1e-12), k
-    # in float32, the documented precision (module docstring of mrpp_agents.train)
+    # in float32, the documented precision (module docstring of mrpp_agents.bc.train)
     default = _gradients(batch, TrainConfig(), torch.float32)
     fast = _gradients(batch, TrainConfig(channels_last=True), torch.float32)
     for k, g in exact.items():

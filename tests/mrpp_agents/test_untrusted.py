@@ -17,7 +17,8 @@ torch = pytest.importorskip("torch")
 
 from checkpoint_support import started_run  # noqa: E402
 
-from mrpp_agents.checkpoint import (  # noqa: E402
+from mrpp_agents.nn import PolicyNet  # noqa: E402
+from mrpp_agents.runs.checkpoint import (  # noqa: E402
     BEST_FILE,
     CHECKSUM_FILE,
     CONFIG_FILE,
@@ -28,7 +29,6 @@ from mrpp_agents.checkpoint import (  # noqa: E402
     load_state,
     record_checksums,
 )
-from mrpp_agents.nn import PolicyNet  # noqa: E402
 
 CONV = "encoder.convs.0.weight"  # float32 (32, 3, 3, 3)
 BIAS = "encoder.lin.bias"  # float32 (128,)
@@ -125,7 +125,7 @@ def test_a_non_finite_optimizer_state_in_last_pt_is_refused(tmp_path, net) -> No
 
 def test_the_bc_init_weights_are_checked(tmp_path, net) -> None:
     """What fine-tuning (and any caller wanting a state dict) reads as its BC init."""
-    from mrpp_agents.checkpoint import load_weights
+    from mrpp_agents.runs.checkpoint import load_weights
 
     run = _run(tmp_path / "run", net)
     good = load_weights(run.path)
@@ -239,7 +239,7 @@ def test_a_fifo_config_is_refused_without_hanging(tmp_path, net) -> None:
 
 def test_a_fifo_run_log_is_refused_on_resume_without_hanging(tmp_path) -> None:
     """A resume reads its CSV logs back to truncate them: a FIFO there is refused."""
-    from mrpp_agents.rundir import log_update, write_log
+    from mrpp_agents.runs.rundir import log_update, write_log
 
     log = tmp_path / "episodes.csv"
     os.mkfifo(log)

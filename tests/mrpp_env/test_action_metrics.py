@@ -1,4 +1,4 @@
-"""Tests of :mod:`mrpp_env.action_metrics` and :mod:`mrpp_agents.offline`: exact and
+"""Tests of :mod:`mrpp_env.action_metrics` and :mod:`mrpp_agents.evaluation.offline`: exact and
 tie-aware accuracy, regret, intervals over worlds, paired differences."""
 
 from __future__ import annotations
@@ -92,7 +92,7 @@ def calibrate_batchnorm(net, data) -> None:
     identity, which leaves every logit at the mapper's bias: one action for all)."""
     import torch
 
-    from mrpp_agents.data import make_loader
+    from mrpp_agents.data.loading import make_loader
 
     for m in net.modules():
         if isinstance(m, torch.nn.BatchNorm2d):
@@ -108,8 +108,8 @@ def calibrate_batchnorm(net, data) -> None:
 def test_offline_predictions_line_up(tmp_path):
     torch = pytest.importorskip("torch")
     from mrpp_agents import make_policy
+    from mrpp_agents.evaluation.offline import network_predictions, policy_predictions
     from mrpp_agents.nn import PolicyNet
-    from mrpp_agents.offline import network_predictions, policy_predictions
     from mrpp_env import EnvConfig
     from mrpp_env.datasets import DatasetReader, generate_dataset
 

@@ -34,7 +34,7 @@ def test_the_paper_data_sets_keep_their_worlds(name):
 
 
 def test_streams_are_unique_and_below_the_evaluation_stream():
-    from mrpp_agents.evaluate import EVAL_STREAM
+    from mrpp_agents.evaluation.worlds import EVAL_STREAM
 
     streams = [spec.stream for spec in DATASETS.values()]
     assert len(set(streams)) == len(streams) and max(streams) < EVAL_STREAM

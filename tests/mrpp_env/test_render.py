@@ -9,15 +9,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from mrpp_env.render import (
-    EDGE_COLOR,
-    OBSTACLE_FILL,
-    HumanViewer,
-    RenderScene,
-    render_frame,
-    robot_color,
-    save_gif,
-)
+from mrpp_env.frames import HumanViewer, save_gif
+from mrpp_env.render import EDGE_COLOR, OBSTACLE_FILL, RenderScene, render_frame, robot_color
 
 W = 20.0
 SIZE = 256

@@ -38,7 +38,7 @@ from mrpp_agents.bench.records.rollout import DAGGER, FIXED_POLICIES, NO_EDGES, 
 from mrpp_agents.bench.records.rule import RuleRecord
 from mrpp_agents.bench.records.summary import Summary
 from mrpp_agents.bench.records.train import TrainRecord
-from mrpp_env.validation import check_choice
+from mrpp_env._util.validation import check_choice
 
 if TYPE_CHECKING:
     from mrpp_agents.bench.presets import Preset

@@ -88,8 +88,8 @@ class DaggerRecord(CellRecord):
                              hops=self.hops, dataset=self.dataset)  # fmt: skip
 
     def source_files(self, ctx: RunContext) -> list[Path]:
-        from mrpp_agents.checkpoint import BEST_FILE
         from mrpp_agents.dagger import PROGRESS_FILE
+        from mrpp_agents.runs.checkpoint import BEST_FILE
 
         if self.run_dir is None:
             return []

@@ -65,8 +65,8 @@ class EncoderRecord(TrainRecord):
         return [cls(table="table1", dataset=ds) for ds in preset.datasets]
 
     def run(self, ctx: RunContext) -> EncoderRecord:
+        from mrpp_agents.bc.train import train
         from mrpp_agents.frozen import build_cache
-        from mrpp_agents.train import train
 
         data = ctx.root / "data" / self.dataset
         run_dir = ctx.root / "runs" / self.key
@@ -137,8 +137,8 @@ class HeadRecord(TrainRecord):
 
     def run(self, ctx: RunContext) -> HeadRecord:
         from mrpp_agents.bench.presets import ABLATION_VARIANTS
-        from mrpp_agents.checkpoint import load_network
         from mrpp_agents.frozen import head_predictions, load_cache, train_head
+        from mrpp_agents.runs.checkpoint import load_network
 
         encoder = ctx.load(EncoderRecord(table="table1", dataset=self.dataset).key)
         if not isinstance(encoder, EncoderRecord) or not encoder.ok or not encoder.cache_dir:

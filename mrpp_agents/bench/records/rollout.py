@@ -13,7 +13,7 @@ from mrpp_agents.bench.records import checks
 from mrpp_agents.bench.records.base import CellRecord, RecordError, RunContext
 from mrpp_agents.bench.records.summary import Estimate, Summary
 from mrpp_agents.bench.records.train import TrainRecord
-from mrpp_env.validation import check_choice
+from mrpp_env._util.validation import check_choice
 
 if TYPE_CHECKING:
     from mrpp_agents.bench.presets import Preset
@@ -34,7 +34,7 @@ class RolloutRecord(CellRecord):
     execution. The worlds are drawn, on the evaluation stream, from the config of the
     data set :data:`~mrpp_agents.bench.presets.EVAL_WORLDS` names for the column (the
     preset's ``EnvConfig`` with that data set's parameters). ``drop_edges`` runs the
-    network with every communication link removed (:class:`~mrpp_agents.policy.
+    network with every communication link removed (:class:`~mrpp_agents.policies.protocol.
     NoCommunication`; the safety layer still sees its teammates): the closed-loop
     edge-drop ablation.
 
@@ -225,9 +225,9 @@ class RolloutRecord(CellRecord):
 
     def run(self, ctx: RunContext) -> RolloutRecord:
         from mrpp_agents.bench.paired import EPISODES_FILE, save_episodes
-        from mrpp_agents.evaluate import evaluate
-        from mrpp_agents.policy import NoCommunication
-        from mrpp_agents.registry import load_policy
+        from mrpp_agents.evaluation.closed_loop import evaluate
+        from mrpp_agents.policies.protocol import NoCommunication
+        from mrpp_agents.policies.registry import load_policy
 
         config = self.eval_config(ctx.preset)
         if self.fixed:

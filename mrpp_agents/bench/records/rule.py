@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 from mrpp_agents.bench.records import checks
 from mrpp_agents.bench.records.base import CellRecord, RunContext
 from mrpp_agents.bench.records.summary import Summary
-from mrpp_env.validation import check_choice
+from mrpp_env._util.validation import check_choice
 
 if TYPE_CHECKING:
     from mrpp_agents.bench.presets import Preset
@@ -19,7 +19,7 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True, kw_only=True)
 class RuleRecord(CellRecord):
-    """Score rule ``rule`` (:mod:`mrpp_agents.rules`, in the data set's own env config)
+    """Score rule ``rule`` (:mod:`mrpp_agents.policies.rules`, in the data set's own env config)
     on the test and validation splits of ``data/<dataset>``.
 
     Key: ``table1/{dataset}/{rule}``. Results: ``test_accuracy``, ``val_accuracy`` and
@@ -53,7 +53,7 @@ class RuleRecord(CellRecord):
     run_dir: str | None = None
 
     def __post_init__(self) -> None:
-        from mrpp_agents.rules import RULES
+        from mrpp_agents.policies.rules import RULES
 
         super().__post_init__()
         check_choice("RuleRecord", "table", self.table, ("table1",))
@@ -100,8 +100,8 @@ class RuleRecord(CellRecord):
 
     def run(self, ctx: RunContext) -> RuleRecord:
         from mrpp_agents.bench.paired import PREDICTIONS_FILE, save_predictions
-        from mrpp_agents.offline import policy_predictions
-        from mrpp_agents.registry import make_policy
+        from mrpp_agents.evaluation.offline import policy_predictions
+        from mrpp_agents.policies.registry import make_policy
         from mrpp_env.action_metrics import bootstrap
         from mrpp_env.datasets import DatasetReader
 

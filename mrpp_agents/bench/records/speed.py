@@ -12,7 +12,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
 from mrpp_agents.bench.records.base import CellError, CellRecord, RunContext, tail_lines
-from mrpp_env.speed import THREAD_VARIABLES, Figure, SpeedReport, dumps_details
+from mrpp_agents.bench.speed.report import Figure, SpeedReport, dumps_details
+from mrpp_agents.bench.speed.timing import THREAD_VARIABLES
 
 if TYPE_CHECKING:
     from mrpp_agents.bench.presets import Preset

@@ -46,7 +46,7 @@ class Estimate:
 
 @dataclass(frozen=True)
 class Summary:
-    """The pooled metrics of a closed-loop evaluation (``mrpp_agents.evaluate``'s
+    """The pooled metrics of a closed-loop evaluation (``mrpp_agents.evaluation.closed_loop``'s
     ``summary``), as ``(name, Estimate)`` pairs in their original order."""
 
     metrics: tuple[tuple[str, Estimate], ...]

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 from mrpp_agents.bench.records import checks
 from mrpp_agents.bench.records.base import CellRecord, RunContext
 from mrpp_agents.bench.records.summary import Summary
-from mrpp_env.validation import check_choice
+from mrpp_env._util.validation import check_choice
 
 if TYPE_CHECKING:
     from mrpp_agents.bench.presets import Preset
@@ -133,8 +133,8 @@ class TrainRecord(CellRecord):
 
     def _run_files(self) -> dict[str, Any]:
         """Run file (relative to the bench folder) → reader of the fields it gives."""
+        from mrpp_agents.bc.records import TEST_FILE
         from mrpp_agents.bench.paired import PREDICTIONS_FILE, PREDICTIONS_NO_EDGES_FILE
-        from mrpp_agents.train import TEST_FILE
 
         if self.run_dir is None:
             return {}
@@ -162,8 +162,8 @@ class TrainRecord(CellRecord):
         return checks.read_sources(root, self._run_files().items())
 
     def run(self, ctx: RunContext) -> TrainRecord:
+        from mrpp_agents.bc.train import train
         from mrpp_agents.bench.presets import ABLATION_VARIANTS
-        from mrpp_agents.train import train
 
         run_dir = ctx.root / "runs" / self.key
         result = train(
@@ -188,8 +188,8 @@ class TrainRecord(CellRecord):
 def score_run(run_dir, data) -> dict[str, Summary | None]:
     """Open-loop scores of a run's best checkpoint on ``data``'s test split, with and
     (for a GNN) without its edges (:func:`score_predictions` of the whole network)."""
-    from mrpp_agents.checkpoint import load_network
-    from mrpp_agents.offline import network_predictions
+    from mrpp_agents.evaluation.offline import network_predictions
+    from mrpp_agents.runs.checkpoint import load_network
 
     net = load_network(run_dir)
     return score_predictions(

@@ -16,7 +16,7 @@ from mrpp_agents.bench.report.evidence import ceiling_md, comparisons_md, open_l
 from mrpp_agents.bench.report.format import Footnotes, md_safe, md_table
 from mrpp_agents.bench.report.tables import table1_md, table2_md, table3_md
 from mrpp_agents.bench.results import BenchResults
-from mrpp_env.speed import Figure, format_value
+from mrpp_agents.bench.speed.report import Figure, format_value
 
 # --------------------------------------------------------------------------- header
 

@@ -1,10 +1,10 @@
-"""The speed benchmarks as library code: ``env`` (:mod:`mrpp_env.speed` plus the VMAS
+"""The speed benchmarks as library code: ``env`` (:mod:`mrpp_agents.bench.speed.env_measure` plus the VMAS
 comparison, :mod:`.env`), ``data`` (:mod:`.data`) and ``policy`` (:mod:`.policy`).
 
 Each benchmark module has ``main(argv) -> int`` (its command line; exit 0 whether or not
 a target is met, non-zero only on a real error), a ``measure(...)`` function returning
 the nested details and a ``figures(details)`` function turning details into
-:class:`mrpp_env.speed.Figure` headline numbers with their targets. Run one as::
+:class:`mrpp_agents.bench.speed.report.Figure` headline numbers with their targets. Run one as::
 
     python -m mrpp_agents.bench.speed {env,data,policy} [options] [--json OUT]
 
@@ -21,13 +21,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from mrpp_env.speed import Figure, SpeedReport, Target
+from mrpp_agents.bench.speed.report import Figure, SpeedReport, Target
 
 
 @dataclass(frozen=True)
 class SpeedBenchmark:
     """One speed benchmark: ``module`` has ``main(argv)`` and ``figures(details)``;
-    ``single_thread``: run it with :data:`mrpp_env.speed.THREAD_VARIABLES` set to 1;
+    ``single_thread``: run it with :data:`mrpp_agents.bench.speed.timing.THREAD_VARIABLES` set to 1;
     ``light``: ``(flag, module)``, a module without torch that runs the same command
     line when ``flag`` is given (the env benchmark without VMAS: importing torch would
     cost more than the measurement in the ``smoke`` preset)."""
@@ -56,7 +56,7 @@ BENCHMARKS: dict[str, SpeedBenchmark] = {
             "mrpp_agents.bench.speed.env",
             "env, lidar, expert (1 core)",
             single_thread=True,
-            light=("--skip-vmas", "mrpp_env.speed"),
+            light=("--skip-vmas", "mrpp_agents.bench.speed.env_measure"),
         ),
         SpeedBenchmark("data", "mrpp_agents.bench.speed.data", "data sets and loading"),
         SpeedBenchmark("policy", "mrpp_agents.bench.speed.policy", "policy networks"),

@@ -10,7 +10,7 @@ teams, seed 0) with ``--workers`` processes, after a small warm-up generation of
 type in this process (numba compilation and caches are not timed; forked workers inherit
 them), and reports the generation throughput (snapshots/s) and the storage cost (bytes
 per snapshot, summed shard sizes from the manifest). Then, for ``--loader-dataset``, it
-times one epoch of the train split through :func:`mrpp_agents.data.make_loader` (batch
+times one epoch of the train split through :func:`mrpp_agents.data.loading.make_loader` (batch
 16 teams, shard-block shuffle) with 0 and ``--workers`` loader workers, after an untimed
 first epoch (worker start-up, which persistent workers pay once), and compares a batch's
 loading time with one behaviour-cloning step (forward + backward + Adam) of the paper's
@@ -40,9 +40,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from mrpp_agents.bench.speed.report import Figure, SpeedReport, Target, dumps_details
+from mrpp_env._util.validation import check_choice, check_int
 from mrpp_env.datasets import DATASETS, PAPER_DATASETS
-from mrpp_env.speed import Figure, SpeedReport, Target, dumps_details
-from mrpp_env.validation import check_choice, check_int
 
 GEN_TARGET = 100.0
 """Generation target, snapshots/s on 2 workers."""
@@ -96,7 +96,7 @@ def time_generation(name: str, snapshots: int, workers: int, seed: int, out: Pat
 
 def time_loader(root: Path, num_workers: int) -> dict:
     """One timed epoch of ``root``'s train split after an untimed one."""
-    from mrpp_agents.data import make_loader
+    from mrpp_agents.data.loading import make_loader
 
     loader = make_loader(root, "train", batch_size=BATCH, shuffle=True, num_workers=num_workers)
     start = time.perf_counter()
@@ -125,7 +125,7 @@ def time_train_step(root: Path, steps: int, seed: int) -> dict:
     import torch
     import torch.nn.functional as F
 
-    from mrpp_agents.data import make_loader
+    from mrpp_agents.data.loading import make_loader
     from mrpp_agents.nn import PolicyNet
 
     torch.manual_seed(seed)

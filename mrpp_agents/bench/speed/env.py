@@ -1,4 +1,4 @@
-"""The env speed benchmark with the VMAS comparison: :mod:`mrpp_env.speed` (the env, its
+"""The env speed benchmark with the VMAS comparison: :mod:`mrpp_agents.bench.speed.env_measure` (the env, its
 lidar and its expert on one core, no torch) plus the same scene in VMAS
 (:mod:`.vmas`) when ``vmas`` is installed.
 
@@ -8,7 +8,7 @@ Command (about a minute on a 2-core machine, half of it VMAS)::
 
 VMAS runs on the generated world of the largest obstacle count (40 by default) with the
 mrpp starts, ``--vmas-steps`` single-env step calls and ``--vmas-batched-steps`` calls
-of 32 batched envs. Figures, targets and details: :mod:`mrpp_env.speed`.
+of 32 batched envs. Figures, targets and details: :mod:`mrpp_agents.bench.speed.env_measure`.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from mrpp_env.speed import (
+from mrpp_agents.bench.speed.env_measure import (
     EnvSpeedSettings,
     env_figures,
     env_parser,
@@ -28,7 +28,7 @@ VMAS_BATCH = 32
 """Batched VMAS environments per step call."""
 
 figures = env_figures
-"""Headline figures of this benchmark's details (:func:`mrpp_env.speed.env_figures`)."""
+"""Headline figures of this benchmark's details (:func:`mrpp_agents.bench.speed.env_measure.env_figures`)."""
 
 
 def add_vmas(details: dict[str, Any], single_steps: int, batched_steps: int, seed: int) -> None:

@@ -29,7 +29,7 @@ d = 40; seed 0):
   shared machine);
 * CNN training set-ups side by side (``cnn_setups``): the default float32 step (what
   ``mrpp train`` ran before the speed settings), one thread, channels-last, bfloat16
-  autocast (:class:`mrpp_agents.train.TrainConfig`), each timed in turns in the same
+  autocast (:class:`mrpp_agents.bc.train.TrainConfig`), each timed in turns in the same
   run so a shared machine's load hits all of them alike, and where the default step's
   time goes (``cnn_profile``: shares of the profiler's self CPU time by operation
   kind, and the batch assembly time of a 16-snapshot batch).
@@ -54,8 +54,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from mrpp_env.speed import Figure, SpeedReport, Target, dumps_details
-from mrpp_env.validation import check_int
+from mrpp_agents.bench.speed.report import Figure, SpeedReport, Target, dumps_details
+from mrpp_env._util.validation import check_int
 
 SNAPSHOTS = 40
 """Team snapshots generated for the measurement (one batch of 16 is used)."""
@@ -74,7 +74,7 @@ CNN_SETUPS: dict[str, dict[str, Any]] = {
     "bf16 autocast, channels-last": {"channels_last": True, "amp": True},
     "bf16 autocast, channels-last, 1 thread": {"channels_last": True, "amp": True, "threads": 1},
 }
-"""CNN training set-ups (:class:`mrpp_agents.train.TrainConfig` fields) timed side by
+"""CNN training set-ups (:class:`mrpp_agents.bc.train.TrainConfig` fields) timed side by
 side; the first is the default and the reference of the speed-ups."""
 
 PROFILE_KINDS: dict[str, tuple[str, ...]] = {
@@ -258,8 +258,9 @@ def time_cnn_setups(batch: Any, steps: int, setups: dict[str, dict[str, Any]]) -
     import torch
     import torch.nn.functional as F
 
+    from mrpp_agents.bc.config import TrainConfig
+    from mrpp_agents.bc.steps import StepRuntime
     from mrpp_agents.nn import PolicyNet
-    from mrpp_agents.train import StepRuntime, TrainConfig
 
     device = torch.device("cpu")
     default_threads = torch.get_num_threads()
@@ -357,7 +358,8 @@ def measure(settings: PolicySpeedSettings = PolicySpeedSettings()) -> dict[str, 
     """Run the benchmark; returns its details (``rows``: one per network)."""
     import torch
 
-    from mrpp_agents.data import collate_teams, make_loader
+    from mrpp_agents.data.batching import collate_teams
+    from mrpp_agents.data.loading import make_loader
     from mrpp_agents.nn import NETWORKS
     from mrpp_env.datasets import generate_dataset
 

@@ -174,7 +174,7 @@ raise ValueError("broken sensor")
 
 FAKE_SLOW_MACHINE = """
 import sys
-from mrpp_env.speed import Figure, SpeedReport, Target
+from mrpp_agents.bench.speed.report import Figure, SpeedReport, Target
 path = sys.argv[sys.argv.index("--json") + 1]
 print("generation: 45 snapshots/s", "args:", *sys.argv[1:-2])
 figure = Figure("generation simple-grid", "snapshots/s", 45.0, Target(">=", 100.0))
@@ -210,12 +210,12 @@ def test_missed_speed_target_is_ok_with_target_met_false(tmp_path, monkeypatch) 
 
 
 def test_smoke_env_speed_cell_runs_the_torch_free_module(tmp_path) -> None:
-    """The smoke preset skips VMAS, so its env cell runs ``python -m mrpp_env.speed``
+    """The smoke preset skips VMAS, so its env cell runs ``python -m mrpp_agents.bench.speed.env_measure``
     (no torch import) single-threaded; the quick preset's runs the VMAS-capable module."""
     from pathlib import Path
 
     command = SpeedRecord(name="env").command(PRESETS["smoke"], Path("r.json"))
-    assert command[1:3] == ["-m", "mrpp_env.speed"]
+    assert command[1:3] == ["-m", "mrpp_agents.bench.speed.env_measure"]
     quick = SpeedRecord(name="env").command(PRESETS["quick"], Path("r.json"))
     assert quick[1:3] == ["-m", "mrpp_agents.bench.speed.env"]
     record = harness.run_cell(SpeedRecord(name="env"), "smoke", str(tmp_path))

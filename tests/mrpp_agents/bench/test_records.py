@@ -29,9 +29,9 @@ from mrpp_agents.bench.records import (  # noqa: E402
     read_record,
     record_from_json,
 )
-from mrpp_agents.pretrained import PRETRAINED  # noqa: E402
+from mrpp_agents.bench.speed.report import Figure, Target  # noqa: E402
+from mrpp_agents.policies.pretrained import PRETRAINED  # noqa: E402
 from mrpp_env import EnvConfig  # noqa: E402
-from mrpp_env.speed import Figure, Target  # noqa: E402
 
 QUICK = Path(__file__).resolve().parent / "data" / "legacy_quick_results.json"
 """A quick-preset results.json written before records were typed (and before the rule,

@@ -21,7 +21,7 @@ from mrpp_agents.bench.records import (  # noqa: E402
     TrainRecord,
 )
 from mrpp_agents.bench.report import main, render_markdown, seed_stats, write_report  # noqa: E402
-from mrpp_env.speed import Figure, Target  # noqa: E402
+from mrpp_agents.bench.speed.report import Figure, Target  # noqa: E402
 
 QUICK = Path(__file__).resolve().parents[3] / "results" / "quick"
 ENV = (("python", "3.11.7"), ("torch", "2.13.0"), ("numpy", "1.26.4"),

@@ -488,7 +488,7 @@ SIGNAL_VARIANTS = [
 
 @pytest.fixture(scope="module")
 def grid_teams():
-    from mrpp_agents.diagnostics import grid_snapshots
+    from mrpp_agents.evaluation.diagnostics import grid_snapshots
 
     return grid_snapshots(2, seed=0)
 
@@ -499,7 +499,7 @@ def test_every_gnn_hears_its_neighbours_at_init(grid_teams, name, opts, hops):
     """Dropping every edge of a real 15-robot grid snapshot changes the interaction
     layers' output by >= 10 % of its norm at initialisation (DESIGN.md §6), whether the
     encoder's BatchNorm runs on running statistics (eval) or on the batch's (training)."""
-    from mrpp_agents.diagnostics import neighbour_signal
+    from mrpp_agents.evaluation.diagnostics import neighbour_signal
 
     torch.manual_seed(0)
     net = PolicyNet(name, hops=hops, **opts)
@@ -511,7 +511,7 @@ def test_every_gnn_hears_its_neighbours_at_init(grid_teams, name, opts, hops):
 def test_the_first_release_init_was_deaf(grid_teams):
     """The measurement can fail: GeoGNN with torch's init and ``c = r_com`` (the first
     release) starts ~100x below the other GNNs."""
-    from mrpp_agents.diagnostics import neighbour_signal
+    from mrpp_agents.evaluation.diagnostics import neighbour_signal
 
     torch.manual_seed(0)
     net = PolicyNet("geognn", hops=2, init="torch", cutoff_scale=1.0)

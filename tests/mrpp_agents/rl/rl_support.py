@@ -16,15 +16,15 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import mrpp_env
-from mrpp_agents.checkpoint import load_network
-from mrpp_agents.policy import TorchPolicy
-from mrpp_agents.pretrained import pretrained_path
+from mrpp_agents.policies.pretrained import pretrained_path
+from mrpp_agents.policies.protocol import TorchPolicy
 from mrpp_agents.rl import (
     FinetuneConfig,
     TeamGNNPolicy,
     finetune,
     load_bc_weights,
 )
+from mrpp_agents.runs.checkpoint import load_network
 from mrpp_env import STOP_ACTION, MRPPTeamEnv
 from mrpp_env.graph import graph_from_observations
 

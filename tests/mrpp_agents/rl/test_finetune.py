@@ -30,15 +30,15 @@ from rl_support import (
 
 import mrpp_env
 from mrpp_agents.cli import main
-from mrpp_agents.evaluate import evaluation_layouts, run_on_layouts
-from mrpp_agents.policy import ExpertPolicy, TorchPolicy
-from mrpp_agents.registry import load_policy
+from mrpp_agents.evaluation.worlds import evaluation_layouts, run_on_layouts
+from mrpp_agents.policies.protocol import ExpertPolicy, TorchPolicy
+from mrpp_agents.policies.registry import load_policy
+from mrpp_agents.policies.safety import SafeSequentialPolicy
 from mrpp_agents.rl import (
     FinetuneConfig,
     finetune,
 )
-from mrpp_agents.rundir import ResumeError
-from mrpp_agents.safety import SafeSequentialPolicy
+from mrpp_agents.runs.rundir import ResumeError
 from mrpp_env.metrics import summarize
 
 # the module, not the function `mrpp_agents.rl.finetune` that shadows it in the package

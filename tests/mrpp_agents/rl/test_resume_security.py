@@ -18,11 +18,11 @@ from rl_support import (
     _tiny,
 )
 
-from mrpp_agents.checkpoint import CheckpointError, record_checksums
 from mrpp_agents.cli import main
 from mrpp_agents.rl import (
     finetune,
 )
+from mrpp_agents.runs.checkpoint import CheckpointError, record_checksums
 
 
 # --------------------------------------------------------------------------- loading runs no code
@@ -90,7 +90,7 @@ def test_resume_refuses_policy_weights_of_another_dtype(e2e_run, tmp_path) -> No
 
 def test_finetune_refuses_a_bc_init_with_infinite_logits(tmp_path) -> None:
     """The BC init's ``best.pt`` (checksums rewritten): −inf on actions 0-7 is refused."""
-    from mrpp_agents.pretrained import pretrained_path
+    from mrpp_agents.policies.pretrained import pretrained_path
 
     init = tmp_path / "init"
     shutil.copytree(pretrained_path(INIT), init)

@@ -14,9 +14,8 @@ from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv  # noqa: E402
 
 import mrpp_env  # noqa: E402
-from mrpp_agents.checkpoint import load_network  # noqa: E402
-from mrpp_agents.policy import TorchPolicy  # noqa: E402
-from mrpp_agents.pretrained import pretrained_path  # noqa: E402
+from mrpp_agents.policies.pretrained import pretrained_path  # noqa: E402
+from mrpp_agents.policies.protocol import TorchPolicy  # noqa: E402
 from mrpp_agents.rl import FinetuneConfig, finetune, load_bc_weights  # noqa: E402
 from mrpp_agents.rl.config import BC_KL  # noqa: E402
 from mrpp_agents.rl.robot_ppo import (  # noqa: E402
@@ -25,6 +24,7 @@ from mrpp_agents.rl.robot_ppo import (  # noqa: E402
     RobotRolloutBuffer,
     kl_to,
 )
+from mrpp_agents.runs.checkpoint import load_network  # noqa: E402
 from mrpp_env.team_env import MRPPTeamEnv, team_observation_space  # noqa: E402
 
 TINY = {"n_robots": 4, "n_obstacles": 5, "max_cycles": 6, "expert_labels": False}

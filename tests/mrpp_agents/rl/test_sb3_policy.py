@@ -15,15 +15,15 @@ from rl_support import (
 )
 
 import mrpp_env
-from mrpp_agents.checkpoint import load_network
-from mrpp_agents.policy import TorchPolicy
-from mrpp_agents.pretrained import pretrained_path
+from mrpp_agents.policies.pretrained import pretrained_path
+from mrpp_agents.policies.protocol import TorchPolicy
 from mrpp_agents.rl import (
     TeamGNNPolicy,
     export_policy_net,
     load_bc_weights,
     team_graph,
 )
+from mrpp_agents.runs.checkpoint import load_network
 from mrpp_env import STOP_ACTION, MRPPTeamEnv
 from mrpp_env.graph import graph_from_observations
 

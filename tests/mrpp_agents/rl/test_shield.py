@@ -12,11 +12,11 @@ from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv  # noqa: E402
 
 import mrpp_env  # noqa: E402
-from mrpp_agents.policy import TorchPolicy  # noqa: E402
+from mrpp_agents.policies.protocol import TorchPolicy  # noqa: E402
+from mrpp_agents.policies.safety import SafeSequentialPolicy  # noqa: E402
 from mrpp_agents.rl import FinetuneConfig, finetune, load_bc_weights  # noqa: E402
 from mrpp_agents.rl.robot_ppo import RobotGNNPolicy, RobotPPO  # noqa: E402
 from mrpp_agents.rl.shield import TeamShield  # noqa: E402
-from mrpp_agents.safety import SafeSequentialPolicy  # noqa: E402
 from mrpp_env.team_env import MRPPTeamEnv  # noqa: E402
 
 # crowded: 8 robots among many obstacles, so every rule has work to do

@@ -1,0 +1,92 @@
+"""The records of a behaviour-cloning run directory (layout:
+:mod:`mrpp_agents.runs.checkpoint`; lifecycle: :mod:`mrpp_agents.runs.rundir`).
+
+``metrics.csv`` (:data:`METRIC_FIELDS`, one row per epoch, :func:`metrics_log`),
+``test_metrics.json`` (:data:`TEST_FILE`), ``config.json``'s ``"data"``
+(:func:`data_record`), the resume check against the stored network and data set
+(:func:`check_same_run`) and the optional TensorBoard writer
+(:func:`tensorboard_writer`). Used by :func:`mrpp_agents.bc.train.train` (which
+re-exports these names) and by ``mrpp_agents.dagger``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from mrpp_agents.runs.checkpoint import sha256_file
+from mrpp_agents.runs.rundir import ResumeError, RunDir, log_update
+
+__all__ = [
+    "METRICS_FILE",
+    "METRIC_FIELDS",
+    "TEST_FILE",
+    "metrics_log",
+    "check_same_run",
+    "data_record",
+    "tensorboard_writer",
+]
+
+METRIC_FIELDS = (
+    "epoch",
+    "step",
+    "lr",
+    "train_loss",
+    "train_accuracy",
+    "val_loss",
+    "val_accuracy",
+    "seconds",
+)
+METRICS_FILE = "metrics.csv"
+TEST_FILE = "test_metrics.json"
+
+
+def data_record(data: Path) -> dict[str, Any]:
+    """``config.json``'s ``"data"``: the folder, the data set's name, its manifest's hash."""
+    from mrpp_env.datasets import DatasetReader
+    from mrpp_env.datasets.writer import MANIFEST
+
+    return {
+        "root": str(data.resolve()),
+        "dataset": str(DatasetReader(data).manifest["dataset"]),
+        "manifest_sha256": sha256_file(data / MANIFEST),
+    }
+
+
+def check_same_run(
+    stored: dict[str, Any], now: dict[str, Any], run: RunDir
+) -> dict[str, list[Any]]:
+    """Refuse a resume with another network or data set; return the honoured changes
+    (a moved data set folder)."""
+    if stored["model"] != now["model"]:
+        keys = sorted(set(stored["model"]) | set(now["model"]))
+        diff = {k: (stored["model"].get(k), now["model"].get(k)) for k in keys}
+        diff = {k: v for k, v in diff.items() if v[0] != v[1]}
+        raise ResumeError(
+            f"{run.config_path}: the run was started with another network "
+            f"({', '.join(f'{k}: stored {a!r}, given {b!r}' for k, (a, b) in diff.items())})"
+        )
+    old, new = stored.get("data", {}), now["data"]
+    for key in ("dataset", "manifest_sha256"):
+        if key in old and old[key] != new[key]:
+            raise ResumeError(
+                f"{run.config_path}: the run was trained on another data set ({key} stored "
+                f"{old[key]!r}, the data at {new['root']} has {new[key]!r}); pass its --data"
+            )
+    return {"data.root": [old.get("root"), new["root"]]} if old.get("root") != new["root"] else {}
+
+
+def metrics_log(rows: list[dict[str, Any]], after: int | None) -> dict[str, Any]:
+    """``metrics.csv``'s update in a commit (:func:`mrpp_agents.runs.rundir.log_update`):
+    the rows of epochs ``<= after``, then ``rows``. A resume re-applies the update of
+    ``last.pt``, so rows of epochs whose ``last.pt`` was never saved are dropped."""
+    return log_update(METRIC_FIELDS, "epoch", rows, after)
+
+
+def tensorboard_writer(run: RunDir):
+    folder = run.tensorboard_dir()
+    if folder is None:  # tensorboard is optional: metrics.csv has the same numbers
+        return None
+    from torch.utils.tensorboard import SummaryWriter
+
+    return SummaryWriter(str(folder))

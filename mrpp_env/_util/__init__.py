@@ -1,0 +1,1 @@
+"""Private helpers shared by both packages (not part of the environment's API)."""
