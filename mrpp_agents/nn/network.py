@@ -53,8 +53,8 @@ import torch
 from torch import Tensor, nn
 
 from .encoder import ActionMapper, MiniVGGEncoder
-from .inputs import check_graph, check_local_map
 from .geognn_layer import GeoGNNLayer
+from .inputs import check_graph, check_local_map
 from .interaction import InteractionLayer
 from .layers import GGNNLayer, MAGATLayer, SAGELayer
 
