@@ -48,9 +48,9 @@ _EXPORTS: dict[str, str] = {
     # closed-loop evaluation
     "EvaluationResult": "mrpp_agents.evaluation.closed_loop",
     "evaluate": "mrpp_agents.evaluation.closed_loop",
-    # DAgger and RL fine-tuning
+    # DAgger and RL fine-tuning (the DAgger loop is mrpp_agents.dagger.dagger: a top-level
+    # name "dagger" would shadow the subpackage)
     "DaggerConfig": "mrpp_agents.dagger",
-    "dagger": "mrpp_agents.dagger",
     "FinetuneConfig": "mrpp_agents.rl",
     "finetune": "mrpp_agents.rl",
 }

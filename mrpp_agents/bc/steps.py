@@ -6,7 +6,7 @@
 * :func:`epoch_batches` / :class:`EpochLoader` — epoch ``e``'s batches, seeded by
   ``(seed, e)``, from a fresh loader or one persistent loader (the same batches);
 * :func:`fit_epoch` / :func:`train_epoch` — one epoch of cross-entropy steps;
-* :func:`evaluate` — mean loss, accuracy, tie-aware accuracy and regret of a split.
+* :func:`split_metrics` — mean loss, accuracy, tie-aware accuracy and regret of a split.
 
 The protocol (data order, speed settings, accuracy) is documented in
 :mod:`mrpp_agents.bc.train`, which runs these and re-exports their names.
@@ -33,7 +33,7 @@ __all__ = [
     "StepRuntime",
     "cudnn_benchmark",
     "epoch_batches",
-    "evaluate",
+    "split_metrics",
     "fit_epoch",
     "forward",
     "train_epoch",
@@ -112,7 +112,7 @@ def cudnn_benchmark(device: torch.device) -> Iterator[None]:
 
 
 @torch.no_grad()
-def evaluate(net: PolicyNet, loader, device: str | torch.device) -> dict[str, float]:
+def split_metrics(net: PolicyNet, loader, device: str | torch.device) -> dict[str, float]:
     """Mean cross-entropy, accuracy, tie-aware accuracy (within 2 cm) and regret (metres)
     over every live robot of ``loader``'s split (:mod:`mrpp_env.action_metrics`)."""
     net.eval()

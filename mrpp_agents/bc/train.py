@@ -55,7 +55,7 @@ Run directory layout: :mod:`mrpp_agents.runs.checkpoint`; lifecycle: :mod:`mrpp_
 Modules: this one owns :func:`train` (the run: resume, the loop, the test of the best
 checkpoint); :mod:`mrpp_agents.bc.config` the settings (:class:`TrainConfig`,
 :class:`ModelSpec`), :mod:`mrpp_agents.bc.steps` the steps, epochs and offline
-metrics (:class:`StepRuntime`, :func:`train_epoch`, :func:`evaluate`),
+metrics (:class:`StepRuntime`, :func:`train_epoch`, :func:`split_metrics`),
 :mod:`mrpp_agents.bc.records` the run directory's records; their names are
 re-exported here.
 """
@@ -85,8 +85,8 @@ from mrpp_agents.bc.steps import (
     EpochLoader,
     StepRuntime,
     cudnn_benchmark,
-    evaluate,
     fit_epoch,
+    split_metrics,
 )
 from mrpp_agents.data.loading import TeamSnapshotDataset, make_loader
 from mrpp_agents.nn import PolicyNet
@@ -245,7 +245,7 @@ def _train(
     for epoch in range(start_epoch, cfg.epochs):
         started = time.perf_counter()
         fit = fit_epoch(net, optimizer, epochs.epoch(epoch), device, bar, runtime)
-        val = evaluate(net, val_loader, device)
+        val = split_metrics(net, val_loader, device)
         scheduler.step(val["loss"])
         row = {
             "epoch": epoch + 1,
@@ -285,7 +285,7 @@ def _train(
     # ---------------------------------------------------------------- 4. test the best
     load_state(net, run.load(BEST_FILE, device), run.file(BEST_FILE))
     test_loader = make_loader(data, "test", batch_size=64, shuffle=False, pin_memory=pinned)
-    test = evaluate(net, test_loader, device)
+    test = split_metrics(net, test_loader, device)
     result = {
         "test_accuracy": test["accuracy"],
         "test_accuracy_2cm": test["accuracy_2cm"],

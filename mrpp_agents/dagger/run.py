@@ -16,7 +16,7 @@ from tqdm.auto import tqdm
 
 from mrpp_agents.bc.config import TrainConfig
 from mrpp_agents.bc.records import check_same_run, data_record, tensorboard_writer
-from mrpp_agents.bc.steps import evaluate as offline
+from mrpp_agents.bc.steps import split_metrics as offline
 from mrpp_agents.bc.steps import train_epoch
 from mrpp_agents.dagger.collect import collect_round, round_plan, state_sha256
 from mrpp_agents.dagger.config import RESUMABLE, DaggerConfig

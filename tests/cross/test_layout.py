@@ -88,3 +88,20 @@ def test_every_env_module_imports_without_torch_or_the_agents_package() -> None:
         + "assert not [m for m in sys.modules if m.startswith('mrpp_agents')]\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
+
+
+def test_public_names_import_and_none_shadows_a_subpackage() -> None:
+    """``mrpp_agents.__all__`` is the package's public API: every name imports, and none
+    is also a subpackage's name (a lazily cached function ``dagger`` would replace the
+    ``mrpp_agents.dagger`` package for every later ``from mrpp_agents import dagger``)."""
+    pytest.importorskip("torch")
+    import importlib
+    import pkgutil
+
+    import mrpp_agents
+
+    subpackages = {m.name for m in pkgutil.iter_modules(mrpp_agents.__path__)}
+    assert not set(mrpp_agents.__all__) & subpackages
+    for name in mrpp_agents.__all__:
+        assert getattr(mrpp_agents, name) is not None
+    assert importlib.import_module("mrpp_agents.dagger").__name__ == "mrpp_agents.dagger"
