@@ -42,10 +42,10 @@ def octagon_grid(request, monkeypatch) -> str:
 @pytest.fixture(params=["scan", "cells"])
 def query_layout(request, monkeypatch) -> str:
     """Run a query test with the sorted-scan layout forced, then the cell layout."""
-    from mrpp_env.planner import visibility
+    from mrpp_env.planner import _graph_query
 
     monkeypatch.setattr(
-        visibility, "QUERY_CELLS_MIN_VERTICES", 10**9 if request.param == "scan" else 0
+        _graph_query, "QUERY_CELLS_MIN_VERTICES", 10**9 if request.param == "scan" else 0
     )
     return request.param
 
@@ -313,18 +313,18 @@ def test_best_first_query_equals_the_full_scan(
 
 
 def test_query_layout_switches_at_the_vertex_count() -> None:
-    from mrpp_env.planner import visibility
+    from mrpp_env.planner import _graph_query
 
     rng = np.random.default_rng(0)
     obstacles = _obstacles(rng, 12, 10.0, "complex")
     planner = VisibilityGraphPlanner.build(obstacles, rng.uniform(1, 9, (3, 2)), 10.0, INFLATION)
     n = len(planner.vertices)
-    assert n < visibility.QUERY_CELLS_MIN_VERTICES and planner.query_layout.scan
+    assert n < _graph_query.QUERY_CELLS_MIN_VERTICES and planner.query_layout.scan
     args = (planner.vertices, planner.query_layout.vertex_data[:, 2:], planner.vertex_distance)
-    layout = visibility._query_layout(*args)
+    layout = _graph_query._query_layout(*args)
     assert layout.scan and layout.perm.shape == (3, 0)
     assert layout.goal_vertices.shape == (3, n, 7)
-    cells = visibility._query_layout(*args, scan=False)
+    cells = _graph_query._query_layout(*args, scan=False)
     assert not cells.scan and cells.perm.shape == (3, n) and cells.goal_vertices.shape[1] == 0
 
 
