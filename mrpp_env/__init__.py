@@ -24,11 +24,12 @@ This package never imports torch.
 from mrpp_env.config import STOP_ACTION, EnvConfig, RewardConfig
 from mrpp_env.env import MRPPParallelEnv, env, parallel_env
 from mrpp_env.episode import EpisodeMetrics, run_episode, save_episode_gif
+from mrpp_env.errors import LayoutError, WorldGenerationError
 from mrpp_env.graph import CommGraph, communication_graph, graph_from_observations
 from mrpp_env.layout_check import validate_layout
 from mrpp_env.registration import ENV_ID, TEAM_ENV_ID, register_envs
 from mrpp_env.team_env import MRPPTeamEnv
-from mrpp_env.world import LayoutError, WorldGenerationError, WorldLayout, generate_world
+from mrpp_env.world import WorldLayout, generate_world
 
 __version__ = "0.1.0"
 

@@ -35,9 +35,10 @@ from __future__ import annotations
 import numpy as np
 
 from mrpp_env.config import EnvConfig
+from mrpp_env.errors import LayoutError
 from mrpp_env.geometry import point_rectangle_distance
 from mrpp_env.planner import DistanceField, build_distance_field
-from mrpp_env.world import LayoutError, WorldLayout
+from mrpp_env.world import WorldLayout
 
 CONTACT_TOLERANCE: float = 0.01
 """Metres of overlap tolerated between a robot disc and an obstacle, a wall or another

@@ -41,17 +41,21 @@ Two checks, both estimates from the counts alone (nothing is allocated or drawn)
 
 The limits are module constants; a user with a bigger machine may raise
 :data:`MEMORY_LIMIT_BYTES` before building configs.
+
+The checks take any object with the fields of :class:`ConfigFields` (an
+:class:`mrpp_env.EnvConfig` in practice) rather than importing ``EnvConfig``:
+``EnvConfig.__post_init__`` calls :func:`check_memory`, so this module sits below
+:mod:`mrpp_env.config` in the import graph.
 """
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from mrpp_env.config import EnvConfig
+from mrpp_env.errors import WorldGenerationError
 
 MEMORY_LIMIT_BYTES: int = 8 * 2**30
 """Largest estimated working set of one env (8 GiB: a third of this project's 24 GiB
@@ -67,7 +71,41 @@ MAX_PACKING: float = 0.3
 _OBSTACLE_ROWS_BYTES = 48  # (K, M) float64 temporaries of point_rectangle_distance
 
 
-def _inflated_area(config: EnvConfig, rho: float) -> float:
+class ConfigFields(Protocol):
+    """The :class:`mrpp_env.EnvConfig` fields the estimates read (metres, counts; the
+    meanings are ``EnvConfig``'s)."""
+
+    @property
+    def arena_size(self) -> float: ...
+    @property
+    def n_obstacles(self) -> int: ...
+    @property
+    def obstacle_lengths(self) -> tuple[float, ...]: ...
+    @property
+    def obstacle_width(self) -> float: ...
+    @property
+    def n_robots(self) -> int: ...
+    @property
+    def robot_radius(self) -> float: ...
+    @property
+    def placement(self) -> str: ...
+    @property
+    def placement_clearance(self) -> float: ...
+    @property
+    def grid_spacing(self) -> float: ...
+    @property
+    def local_map_size(self) -> int: ...
+    @property
+    def lidar_rays(self) -> int: ...
+    @property
+    def planner(self) -> str: ...
+    @property
+    def planner_margin(self) -> float: ...
+    @property
+    def grid_resolution(self) -> float: ...
+
+
+def _inflated_area(config: ConfigFields, rho: float) -> float:
     """Mean area (m²) of an obstacle inflated by ``rho``: a rounded rectangle."""
     lengths = config.obstacle_lengths
     w = config.obstacle_width
@@ -75,7 +113,7 @@ def _inflated_area(config: EnvConfig, rho: float) -> float:
     return mean - (4 - math.pi) * rho * rho
 
 
-def free_fraction(config: EnvConfig, rho: float, obstacles: np.ndarray | None = None) -> float:
+def free_fraction(config: ConfigFields, rho: float, obstacles: np.ndarray | None = None) -> float:
     """Expected fraction of the arena outside every obstacle inflated by ``rho``: of
     ``config.n_obstacles`` random obstacles, or of the given (M, 5) ``obstacles`` (their
     inflated areas, placed as if at random)."""
@@ -88,13 +126,13 @@ def free_fraction(config: EnvConfig, rho: float, obstacles: np.ndarray | None = 
     return math.exp(-covered / config.arena_size**2)
 
 
-def _lattice_points(config: EnvConfig) -> float:
+def _lattice_points(config: ConfigFields) -> float:
     lo = config.robot_radius + config.placement_clearance
     side = max(config.arena_size - 2 * lo, 0.0)
     return (math.floor(side / config.grid_spacing) + 1.0) ** 2
 
 
-def memory_estimate(config: EnvConfig) -> dict[str, tuple[float, str]]:
+def memory_estimate(config: ConfigFields) -> dict[str, tuple[float, str]]:
     """Estimated peak bytes of one env, per responsible field.
 
     Returns:
@@ -128,7 +166,7 @@ def memory_estimate(config: EnvConfig) -> dict[str, tuple[float, str]]:
     return out
 
 
-def check_memory(config: EnvConfig) -> None:
+def check_memory(config: ConfigFields) -> None:
     """Raise ``ValueError`` naming the largest term's field when the estimate of
     :func:`memory_estimate` exceeds :data:`MEMORY_LIMIT_BYTES`."""
     terms = memory_estimate(config)
@@ -143,7 +181,7 @@ def check_memory(config: EnvConfig) -> None:
     )
 
 
-def check_generation_feasible(config: EnvConfig, obstacles: np.ndarray | None = None) -> None:
+def check_generation_feasible(config: ConfigFields, obstacles: np.ndarray | None = None) -> None:
     """Raise :class:`mrpp_env.WorldGenerationError` naming the field when world
     generation cannot succeed (see the module docstring).
 
@@ -153,8 +191,6 @@ def check_generation_feasible(config: EnvConfig, obstacles: np.ndarray | None = 
             the reachability estimate is skipped (the map is given) and the packing uses
             their areas.
     """
-    from mrpp_env.world import WorldGenerationError
-
     if config.n_obstacles and obstacles is None:
         rho = config.robot_radius + config.planner_margin
         phi = free_fraction(config, rho)

@@ -22,8 +22,8 @@ Reachability
     Every goal must be reachable from its start on the static map: the expert's
     distance field (:mod:`mrpp_env.planner`) must be finite there. A world that fails
     any step is redrawn, at most ``max_world_attempts`` times; then
-    :class:`WorldGenerationError` says which step failed most often. Before the first
-    attempt, :func:`mrpp_env.limits.check_generation_feasible` refuses configs that no
+    :class:`mrpp_env.WorldGenerationError` says which step failed most often. Before the
+    first attempt, :func:`mrpp_env.limits.check_generation_feasible` refuses configs that no
     attempt can satisfy (too many obstacles or robots for the arena), naming the field.
 """
 
@@ -36,6 +36,7 @@ from typing import NoReturn
 import numpy as np
 
 from mrpp_env.config import EnvConfig
+from mrpp_env.errors import LayoutError, WorldGenerationError
 from mrpp_env.geometry import clearance_to_static
 from mrpp_env.limits import check_generation_feasible
 from mrpp_env.planner import DistanceField, build_distance_field
@@ -44,15 +45,6 @@ _SIMPLE_ANGLES = np.array([0.0, np.pi / 2, np.pi])
 _SIMPLE_PROBS = np.array([0.25, 0.5, 0.25])
 _CANDIDATE_BATCH = 512
 _MAX_BATCHES = 16
-
-
-class WorldGenerationError(ValueError):
-    """The configuration cannot be satisfied within the allowed attempts."""
-
-
-class LayoutError(ValueError):
-    """A :class:`WorldLayout` that is malformed or physically impossible under a config
-    (see :mod:`mrpp_env.layout_check`); the message names the robot or obstacle."""
 
 
 def _readonly(array: np.ndarray, shape_tail: tuple[int, ...], name: str) -> np.ndarray:

@@ -23,10 +23,11 @@ import numpy as np
 
 from mrpp_env.config import EnvConfig
 from mrpp_env.env import MRPPParallelEnv
+from mrpp_env.errors import WorldGenerationError
 from mrpp_env.geometry import obstacle_segments, wall_segments
 from mrpp_env.observation import ObservationBuilder
 from mrpp_env.planner import expert_decisions
-from mrpp_env.world import WorldGenerationError, generate_placement, generate_world_with_field
+from mrpp_env.world import generate_placement, generate_world_with_field
 
 SOURCES: tuple[str, ...] = ("snapshot", "rollout")
 """Where a data set's snapshots come from (:mod:`mrpp_env.datasets.generate`)."""
