@@ -1,4 +1,6 @@
-"""Tests of mrpp_env.planner: exact geodesics, the reference grid, the expert's moves."""
+"""Tests of mrpp_env.planner's distance fields: exact geodesics of the visibility
+planner, the reference grid, the grid planner and the field dispatch (the expert's
+moves: test_expert.py)."""
 
 from __future__ import annotations
 
@@ -6,17 +8,23 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
-from hypothesis import strategies as st
+from hypothesis import assume, given
+from planner_support import (
+    CONFIG,
+    INFLATION,
+    RADIUS,
+    SETTINGS,
+    W,
+    clear_of,
+    free_points,
+    point_segment_distance,
+    random_obstacles,
+    world_strategy,
+)
 from scipy.spatial import ConvexHull
 
-from mrpp_env.config import STOP_ACTION, EnvConfig
-from mrpp_env.geometry import (
-    ACTION_DIRECTIONS,
-    inflated_polygons,
-    obstacle_segments,
-    point_rectangle_distance,
-)
+from mrpp_env.config import STOP_ACTION
+from mrpp_env.geometry import ACTION_DIRECTIONS, inflated_polygons, point_rectangle_distance
 from mrpp_env.planner import (
     DistanceField,
     GridPlanner,
@@ -24,117 +32,9 @@ from mrpp_env.planner import (
     build_distance_field,
     expert_actions,
     fine_grid_reference_distance,
-    move_collides,
 )
 
-W = 20.0
-RADIUS = 0.2
-CONFIG = EnvConfig()
-INFLATION = CONFIG.robot_radius + CONFIG.planner_margin  # the env's default
-SETTINGS = settings(
-    max_examples=12,
-    deadline=None,
-    derandomize=True,
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
-)
-
-
-# --------------------------------------------------------------------------- helpers
-
-
-def random_obstacles(rng: np.random.Generator, count: int, map_type: str) -> np.ndarray:
-    """(count, 5) rectangles 1/2/3 m × 0.5 m, as the env draws them."""
-    if map_type == "simple":
-        angle = rng.choice([0.0, math.pi / 2, math.pi], size=count, p=[0.25, 0.5, 0.25])
-    else:
-        angle = rng.uniform(0.0, 2 * math.pi, size=count)
-    return np.column_stack(
-        [
-            rng.uniform(0.0, W, size=(count, 2)),
-            rng.choice([1.0, 2.0, 3.0], size=count),
-            np.full(count, 0.5),
-            angle,
-        ]
-    )
-
-
-def clear_of(points: np.ndarray, obstacles: np.ndarray, clearance: float) -> np.ndarray:
-    """(K,) bool: at least ``clearance`` from every rectangle and wall."""
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    ok = np.all((points >= clearance) & (points <= W - clearance), axis=1)
-    if len(obstacles):
-        ok &= point_rectangle_distance(points, obstacles).min(axis=1) >= clearance
-    return ok
-
-
-def free_points(
-    rng: np.random.Generator,
-    obstacles: np.ndarray,
-    count: int,
-    clearance: float = RADIUS + 0.05,
-    step: float | None = None,
-) -> np.ndarray:
-    """``count`` points with ``clearance`` (on a ``step`` lattice if given)."""
-    out: list[np.ndarray] = []
-    while sum(len(o) for o in out) < count:
-        p = rng.uniform(0.0, W, size=(256, 2))
-        if step is not None:
-            p = np.round(p / step) * step
-        out.append(p[clear_of(p, obstacles, clearance)])
-    return np.concatenate(out)[:count]
-
-
-def point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distance from points p (..., 2) to segments a-b (..., 2)."""
-    ab = b - a
-    denom = np.maximum((ab * ab).sum(-1), 1e-300)
-    t = np.clip(((p - a) * ab).sum(-1) / denom, 0.0, 1.0)
-    return np.linalg.norm(a + t[..., None] * ab - p, axis=-1)
-
-
-def segment_rectangles_distance(a: np.ndarray, b: np.ndarray, obstacles: np.ndarray) -> float:
-    """Exact distance from segment a-b to the nearest rectangle (0 if they meet).
-
-    Independent of the planner: segment-segment distances to every rectangle edge, and
-    zero if an end point lies inside a rectangle.
-    """
-    if len(obstacles) == 0:
-        return math.inf
-    if point_rectangle_distance(np.stack([a, b]), obstacles).min() <= 0.0:
-        return 0.0
-    edges = obstacle_segments(obstacles)
-    c, d = edges[:, :2], edges[:, 2:]
-
-    def cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-        return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
-
-    r = b - a
-    s = d - c
-    den = cross(r, s)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = cross(c - a, s) / den
-        u = cross(c - a, r) / den
-    crosses = (den != 0) & (t >= 0) & (t <= 1) & (u >= 0) & (u <= 1)
-    if crosses.any():
-        return 0.0
-    dist = np.minimum.reduce(
-        [
-            point_segment_distance(a[None], c, d),
-            point_segment_distance(b[None], c, d),
-            point_segment_distance(c, a[None], b[None]),
-            point_segment_distance(d, a[None], b[None]),
-        ]
-    )
-    return float(dist.min())
-
-
-def world_strategy() -> st.SearchStrategy:
-    return st.tuples(
-        st.integers(0, 2**32 - 1), st.sampled_from(["simple", "complex"]), st.integers(20, 40)
-    )
-
-
-# ------------------------------------------------------------------------ exact cases
+# -------------------------------------------------------------------------- exact cases
 
 
 @pytest.mark.parametrize("angle", [0.0, 0.3, math.pi / 2])
@@ -248,7 +148,7 @@ def test_distance_does_not_depend_on_batching() -> None:
     np.testing.assert_array_equal(single, batched)
 
 
-# ------------------------------------------------------------------- random worlds
+# ------------------------------------------------------------------------ random worlds
 
 
 @SETTINGS
@@ -355,58 +255,6 @@ def test_distance_at_least_straight_line(world: tuple[int, str, int]) -> None:
     assert np.all((d[free] > 0) | (np.linalg.norm(pts - goals[ids], axis=1)[free] == 0))
 
 
-def greedy_rollout(
-    planner: DistanceField, obstacles: np.ndarray, start: np.ndarray, steps: int = 150
-) -> tuple[bool, list[tuple[np.ndarray, np.ndarray]]]:
-    """Follow the expert from ``start`` to goal 0; returns (reached, moves made)."""
-    pos = start.astype(np.float64).copy()
-    moves = []
-    for _ in range(steps):
-        actions, _ = expert_actions(planner, pos[None], np.array([0]), obstacles, CONFIG)
-        a = int(actions[0])
-        if a == STOP_ACTION:
-            break
-        new = pos + CONFIG.l_step * ACTION_DIRECTIONS[a]
-        moves.append((pos, new))
-        pos = new
-    reached = np.linalg.norm(pos - planner.goals[0]) <= CONFIG.goal_tolerance
-    return bool(reached), moves
-
-
-@settings(max_examples=10, deadline=None, derandomize=True)
-@given(world=world_strategy())
-def test_expert_greedy_path_never_collides(world: tuple[int, str, int]) -> None:
-    seed, map_type, count = world
-    rng = np.random.default_rng(seed)
-    obstacles = random_obstacles(rng, count, map_type)
-    start, goal = free_points(rng, obstacles, 2)
-    planner = VisibilityGraphPlanner.build(obstacles, goal[None], W, INFLATION)
-    assume(np.isfinite(planner.distance(start[None], np.array([0]))[0]))
-    _, moves = greedy_rollout(planner, obstacles, start)
-    for a, b in moves:
-        assert segment_rectangles_distance(a, b, obstacles) >= RADIUS - 1e-9
-        assert np.all((b >= RADIUS - 1e-9) & (b <= W - RADIUS + 1e-9))
-
-
-def test_expert_greedy_path_reaches_goal_in_most_worlds() -> None:
-    reached = []
-    for seed in range(40):
-        rng = np.random.default_rng(1000 + seed)
-        obstacles = random_obstacles(
-            rng, int(rng.integers(20, 41)), ("simple", "complex")[seed % 2]
-        )
-        start, goal = free_points(rng, obstacles, 2)
-        planner = VisibilityGraphPlanner.build(obstacles, goal[None], W, INFLATION)
-        if not np.isfinite(planner.distance(start[None], np.array([0]))[0]):
-            continue
-        ok, moves = greedy_rollout(planner, obstacles, start)
-        reached.append(ok)
-        for a, b in moves:
-            assert segment_rectangles_distance(a, b, obstacles) >= RADIUS - 1e-9
-    assert len(reached) >= 30
-    assert np.mean(reached) >= 0.95
-
-
 def test_grid_planner_close_to_visibility_planner() -> None:
     ratios = []
     for seed in range(3):
@@ -429,64 +277,7 @@ def test_grid_planner_close_to_visibility_planner() -> None:
     assert 1.0 < np.median(np.concatenate(ratios)) < 1.07
 
 
-# --------------------------------------------------------------------- the expert
-
-
-def test_move_collides_hand_case() -> None:
-    obstacles = np.array([[10.0, 10.0, 2.0, 0.5, 0.0]])  # y in [9.75, 10.25]
-    positions = np.array([[10.0, 9.5], [0.3, 5.0], [10.0, 9.52], [5.0, 5.0]])
-    hit = move_collides(positions, obstacles, W, RADIUS, 0.5)
-    assert hit.shape == (4, 9) and hit.dtype == bool
-    # Below the bar, 0.25 from it: up and the up-diagonals hit, along and away do not.
-    assert hit[0].tolist() == [False, True, True, True, False, False, False, False, False]
-    # Near the left wall: the moves to x = -0.2 / 0.3 - 0.354 leave [r, W - r].
-    assert hit[1].tolist() == [False, False, False, True, True, True, False, False, False]
-    # A sliding move that passes 0.19 < r from the bar's corner collides.
-    corner = np.array([[11.2, 9.56]])
-    assert move_collides(corner, obstacles, W, RADIUS, 0.5)[0, 4]
-    assert not move_collides(corner + [0.0, -0.02], obstacles, W, RADIUS, 0.5)[0, 4]
-    assert not hit[3].any()
-    assert not hit[:, STOP_ACTION].any()
-
-
-def test_move_collides_lets_a_penetrating_robot_back_off() -> None:
-    obstacles = np.array([[10.0, 10.0, 2.0, 0.5, 0.0]])
-    pos = np.array([[10.0, 9.56]])  # 0.19 from the bar: 1 cm penetration
-    hit = move_collides(pos, obstacles, W, RADIUS, 0.5)[0]
-    assert hit[2] and hit[1] and hit[3]  # closer
-    assert not hit[6] and not hit[0] and not hit[4]  # away / along
-
-
-def test_expert_stops_within_tolerance_and_moves_otherwise() -> None:
-    obstacles = np.array([[10.0, 10.0, 3.0, 0.5, 0.0]])
-    goals = np.array([[10.0, 12.0], [2.0, 2.0]])
-    planner = VisibilityGraphPlanner.build(obstacles, goals, W, INFLATION)
-    positions = np.array([[10.3, 12.3], [2.0, 2.0 + CONFIG.goal_tolerance], [6.0, 2.0]])
-    actions, dist = expert_actions(planner, positions, np.array([0, 1, 1]), obstacles, CONFIG)
-    assert actions.dtype == np.int64 and dist.dtype == np.float64
-    assert actions.tolist()[:2] == [STOP_ACTION, STOP_ACTION]
-    assert actions[2] == 4  # straight to -x
-    np.testing.assert_allclose(dist, planner.distance(positions, np.array([0, 1, 1])))
-    # Below the wall: the expert goes around, never through it.
-    a, _ = expert_actions(planner, np.array([[10.0, 9.4]]), np.array([0]), obstacles, CONFIG)
-    assert a[0] not in (1, 2, 3, STOP_ACTION)
-
-
-def test_expert_ties_go_to_lowest_index() -> None:
-    goals = np.array([[10.0, 15.0]])
-    planner = VisibilityGraphPlanner.build(np.zeros((0, 5)), goals, W, INFLATION)
-    # Goal straight up: 1 (45°) and 3 (135°) are equally good but 2 (90°) is best.
-    a, _ = expert_actions(
-        planner, np.array([[10.0, 10.0]]), np.array([0]), np.zeros((0, 5)), CONFIG
-    )
-    assert a[0] == 2
-    # Goal at 22.5°: directions 0 and 1 end equally far away; lowest index wins.
-    p = np.array([[10.0, 10.0]])
-    g = p[0] + 3.0 * np.array([math.cos(math.pi / 8), math.sin(math.pi / 8)])
-    planner = VisibilityGraphPlanner.build(np.zeros((0, 5)), g[None], W, INFLATION)
-    d = planner.distance(p + 0.5 * ACTION_DIRECTIONS[:2], np.zeros(2, dtype=np.int64))
-    a, _ = expert_actions(planner, p, np.array([0]), np.zeros((0, 5)), CONFIG)
-    assert a[0] == (0 if d[0] <= d[1] else 1)
+# ------------------------------------------------------------------ dispatch and inputs
 
 
 def test_build_distance_field_dispatch_and_protocol() -> None:
