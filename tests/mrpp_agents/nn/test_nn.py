@@ -1,5 +1,6 @@
 """Tests of :mod:`mrpp_agents.nn`: shapes, equivariance, decentralised execution,
-bases against scipy, learning, config round trip."""
+bases against scipy, config round trip (what the networks learn and hear:
+test_learning.py)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 scipy_special = pytest.importorskip("scipy.special")
+from nn_support import GNNS, R_COM, SMALL_MAP, build, make_batch, no_edges  # noqa: E402
 from scipy.integrate import quad  # noqa: E402
 
 from mrpp_agents.nn import (  # noqa: E402
@@ -28,43 +30,6 @@ from mrpp_agents.nn import (  # noqa: E402
     spherical_jn_zeros,
     ssp,
 )
-from mrpp_env.graph import communication_graph  # noqa: E402
-
-GNNS = tuple(n for n in NETWORKS if n != "cnn")
-R_COM = 5.0
-SMALL_MAP = 16  # a small local map keeps the CNN cheap where the map size is irrelevant
-
-
-# -- helpers ------------------------------------------------------------------------------
-
-
-def make_graph(n: int, side: float, rng: np.random.Generator):
-    """Random team of ``n`` robots in a ``side`` x ``side`` box, graph as the env builds it."""
-    pos = rng.uniform(0.0, side, size=(n, 2))
-    g = communication_graph(pos, np.ones(n, bool), R_COM, [f"r{i}" for i in range(n)])
-    return torch.from_numpy(g.edge_index), torch.from_numpy(g.edge_attr)
-
-
-def make_batch(sizes, side: float, rng: np.random.Generator, map_size: int = SMALL_MAP):
-    """Flat disjoint union of teams with random maps."""
-    eis, eas, offset = [], [], 0
-    for n in sizes:
-        ei, ea = make_graph(n, side, rng)
-        eis.append(ei + offset)
-        eas.append(ea)
-        offset += n
-    maps = torch.from_numpy((rng.random((offset, 3, map_size, map_size)) < 0.1).astype(np.float32))
-    return maps, torch.cat(eis, 1), torch.cat(eas, 0)
-
-
-def build(name: str, hops: int = 2, map_size: int = SMALL_MAP, seed: int = 0, **opts):
-    torch.manual_seed(seed)
-    return PolicyNet(name, hops=hops, map_size=map_size, r_com=R_COM, **opts).eval()
-
-
-def no_edges():
-    return torch.zeros(2, 0, dtype=torch.long), torch.zeros(0, 2)
-
 
 # -- shapes, dtypes, edge cases -----------------------------------------------------------
 
@@ -342,66 +307,6 @@ def test_mirrored_neighbour_layouts(angular):
         assert (h_left - h_right).abs().max() > 1e-2
 
 
-# -- learning ----------------------------------------------------------------------------
-
-
-def overfit(net, maps, ei, ea, labels, steps: int) -> float:
-    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
-    for _ in range(steps):
-        net.train()
-        opt.zero_grad()
-        torch.nn.functional.cross_entropy(net(maps, ei, ea), labels).backward()
-        opt.step()
-    net.eval()
-    with torch.no_grad():
-        return (net(maps, ei, ea).argmax(1) == labels).float().mean().item()
-
-
-@pytest.mark.parametrize("name", NETWORKS)
-def test_overfits_random_labels(name):
-    """8 teams of 5 robots, random maps, random labels: >= 95 % training accuracy."""
-    rng = np.random.default_rng(5)
-    maps, ei, ea = make_batch([5] * 8, 6.0, rng)
-    labels = torch.from_numpy(rng.integers(0, 9, maps.shape[0]))
-    net = build(name, 2)
-    assert overfit(net, maps, ei, ea, labels, steps=80) >= 0.95
-
-
-def bearing_task(seed: int):
-    """Blank maps, pairs of robots; the label is the octant of the partner's bearing.
-    Every pair at bearing theta has a mirrored twin at -theta with the same distance, so
-    only the sign of theta tells the two apart."""
-    rng = np.random.default_rng(seed)
-    half = 12
-    theta = rng.uniform(0.05, np.pi - 0.05, half)
-    theta = np.concatenate([theta, -theta])
-    r = np.tile(rng.uniform(1.0, 4.5, half), 2)
-    back = np.arctan2(-np.sin(theta), -np.cos(theta))
-    nodes = np.arange(2 * len(theta))
-    ei = torch.tensor(np.stack([nodes ^ 1, nodes]))  # 2k <-> 2k + 1
-    ang = np.stack([theta, back], 1).reshape(-1)
-    ea = torch.tensor(np.stack([np.repeat(r, 2), ang], 1), dtype=torch.float32)
-    labels = torch.from_numpy(np.floor((ang + np.pi) / (np.pi / 4)).astype(np.int64) % 8)
-    return torch.zeros(len(nodes), 3, SMALL_MAP, SMALL_MAP), ei, ea, labels
-
-
-@pytest.mark.parametrize(
-    ("name", "opts", "learns"),
-    [
-        ("ggnn", {}, True),
-        ("geognn", {"angular_basis": "fourier"}, True),
-        ("geognn", {"angular_basis": "legendre"}, False),  # blind to the sign of theta
-    ],
-)
-def test_learns_neighbour_bearing(name, opts, learns):
-    net = build(name, 1, **opts)
-    acc = overfit(net, *bearing_task(6), steps=150)
-    if learns:
-        assert acc >= 0.95
-    else:
-        assert acc <= 0.6  # each mirrored pair of robots looks identical: at most 1/2
-
-
 # -- bookkeeping ---------------------------------------------------------------------------
 
 
@@ -471,155 +376,3 @@ def test_geognn_ablations_run():
         layer = GeoGNNLayer(128, R_COM, edge_basis=basis, envelope_exponent=6)
         out = layer(h, ei, ea)
         assert out.shape == h.shape and torch.isfinite(out).all()
-
-
-# -- hearing the neighbours ------------------------------------------------------------------
-
-SIGNAL_VARIANTS = [
-    ("graphsage", {}),
-    ("magat", {}),
-    ("ggnn", {}),
-    ("geognn", {}),
-    ("geognn", {"angular_basis": "fourier"}),
-    ("geognn", {"edge_basis": "rbf"}),
-    ("geognn", {"edge_basis": "none"}),
-]
-
-
-@pytest.fixture(scope="module")
-def grid_teams():
-    from mrpp_agents.diagnostics import grid_snapshots
-
-    return grid_snapshots(2, seed=0)
-
-
-@pytest.mark.parametrize("hops", [1, 2, 3])
-@pytest.mark.parametrize(("name", "opts"), SIGNAL_VARIANTS)
-def test_every_gnn_hears_its_neighbours_at_init(grid_teams, name, opts, hops):
-    """Dropping every edge of a real 15-robot grid snapshot changes the interaction
-    layers' output by >= 10 % of its norm at initialisation (DESIGN.md §6), whether the
-    encoder's BatchNorm runs on running statistics (eval) or on the batch's (training)."""
-    from mrpp_agents.diagnostics import neighbour_signal
-
-    torch.manual_seed(0)
-    net = PolicyNet(name, hops=hops, **opts)
-    for batch_statistics in (False, True):
-        ratios = [neighbour_signal(net, t, batch_statistics) for t in grid_teams]
-        assert min(ratios) >= 0.1, (batch_statistics, ratios)
-
-
-def test_the_first_release_init_was_deaf(grid_teams):
-    """The measurement can fail: GeoGNN with torch's init and ``c = r_com`` (the first
-    release) starts ~100x below the other GNNs."""
-    from mrpp_agents.diagnostics import neighbour_signal
-
-    torch.manual_seed(0)
-    net = PolicyNet("geognn", hops=2, init="torch", cutoff_scale=1.0)
-    assert max(neighbour_signal(net, t) for t in grid_teams) < 0.05
-
-
-def test_scaled_init_has_no_constant_offset():
-    """With zero biases (and g-GNN's beta at 0) GraphSAGE and g-GNN are positively
-    homogeneous at init, so no constant offset swamps a small neighbour term; a GeoGNN
-    robot without neighbours keeps h' = h (ssp(0) = 0). (MAGAT's softmax is not
-    homogeneous in h by construction.)"""
-    rng = np.random.default_rng(2)
-    maps, ei, ea = make_batch([5, 4], 6.0, rng)
-    h = torch.randn(maps.shape[0], 128)
-    for name, opts in SIGNAL_VARIANTS:
-        torch.manual_seed(1)
-        net = PolicyNet(name, hops=2, **opts)
-        with torch.no_grad():
-            if name == "geognn":
-                torch.testing.assert_close(net.interact(h, *no_edges()), h, rtol=0, atol=0)
-            elif name != "magat":
-                scaled = net.interact(3 * h, ei, ea)
-                torch.testing.assert_close(scaled, 3 * net.interact(h, ei, ea))
-
-
-def test_residual_option_is_shared_and_legacy_configs_rebuild_the_old_layers():
-    from mrpp_agents.nn import LEGACY_LAYER_OPTIONS
-
-    for name in GNNS:
-        assert PolicyNet(name, hops=1).layers[0].residual is True
-        assert PolicyNet(name, hops=1, residual=False).layers[0].residual is False
-        old = PolicyNet(name, hops=1).config()
-        for key in ("residual", "init", "cutoff_scale"):
-            old.pop(key, None)
-        rebuilt = PolicyNet.from_config(old)
-        for key, value in LEGACY_LAYER_OPTIONS[name].items():
-            assert rebuilt.layer_options[key] == value
-    with pytest.raises(ValueError, match="init"):
-        PolicyNet("graphsage", init="xavier")
-    with pytest.raises(ValueError, match="cutoff_scale"):
-        PolicyNet("geognn", cutoff_scale=0.5)
-
-
-# -- using a neighbour's view ---------------------------------------------------------------
-
-TINY_MAP = 8
-
-
-def informant_task(teams: int, seed: int):
-    """Teams of 3: a receiver (node 3t), an informant (3t + 1) and a distractor (3t + 2),
-    the receiver linked both ways to the other two at random (r, theta) (area-uniform
-    r < 4.9 m). Every map holds sparse random obstacle cells (channel 0); only the
-    informant's map holds a 2x2 mark in the goal channel, in one of 4 quadrants q. The
-    receiver's label is action 2q (east, north, west, south): a function of a
-    neighbour's map only, so a network that ignores its messages is at chance (1/4).
-
-    Returns maps (3T, 3, 8, 8), edge_index, edge_attr, labels (3T,), receivers (T,)."""
-    rng = np.random.default_rng(seed)
-    n = 3 * teams
-    maps = (rng.random((n, 3, TINY_MAP, TINY_MAP)) < 0.05).astype(np.float32)
-    maps[:, 2] = 0.0
-    quadrant = rng.integers(0, 4, teams)
-    half = TINY_MAP // 2
-    src, dst, attr = [], [], []
-    for t in range(teams):
-        row = (quadrant[t] // 2) * half + rng.integers(0, half - 1)
-        col = (quadrant[t] % 2) * half + rng.integers(0, half - 1)
-        maps[3 * t + 1, 2, row : row + 2, col : col + 2] = 1.0
-        for other in (3 * t + 1, 3 * t + 2):
-            r = 4.9 * math.sqrt(rng.uniform(0.01, 1.0))
-            theta = rng.uniform(-math.pi, math.pi)
-            back = math.atan2(-math.sin(theta), -math.cos(theta))
-            src += [other, 3 * t]
-            dst += [3 * t, other]
-            attr += [(r, theta), (r, back)]
-    labels = np.full(n, 8)
-    labels[0::3] = 2 * quadrant
-    return (
-        torch.from_numpy(maps),
-        torch.tensor([src, dst]),
-        torch.tensor(attr, dtype=torch.float32),
-        torch.from_numpy(labels),
-        torch.arange(0, n, 3),
-    )
-
-
-@pytest.mark.parametrize(("name", "opts"), [("cnn", {}), *SIGNAL_VARIANTS])
-def test_learns_from_a_neighbours_view(name, opts):
-    """400 Adam steps on fresh batches of 32 teams: every GNN reads the informant's mark
-    (>= 95 % on held-out teams; measured >= 0.969 for every variant over 5 seeds), while
-    the CNN, which cannot hear it, stays at chance. A network whose messages carried
-    nothing would fail. (At 200 steps the first release's deaf GeoGNN init reached only
-    0.66-0.91; the ratio test above is the one that tells deaf from hearing at init.)"""
-    torch.manual_seed(0)
-    net = PolicyNet(name, hops=1, map_size=TINY_MAP, r_com=R_COM, **opts)
-    optimizer = torch.optim.Adam(net.parameters(), lr=3e-3)
-    for step in range(400):
-        maps, ei, ea, labels, receivers = informant_task(32, seed=1000 + step)
-        net.train()
-        optimizer.zero_grad()
-        logits = net(maps, ei, ea)[receivers]
-        torch.nn.functional.cross_entropy(logits, labels[receivers]).backward()
-        optimizer.step()
-    maps, ei, ea, labels, receivers = informant_task(128, seed=1)
-    net.eval()
-    with torch.no_grad():
-        accuracy = (net(maps, ei, ea).argmax(1)[receivers] == labels[receivers]).float().mean()
-    if name == "cnn":
-        assert accuracy <= 0.4
-    else:
-        assert accuracy >= 0.95
