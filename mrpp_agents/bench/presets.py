@@ -40,7 +40,7 @@ the expert. Table III trains GeoGNN at ``ablation_hops`` with each ``edge_basis`
 seed) the same way on ``eval_maps`` maps of that data set's map type (its FT/SR columns).
 
 A preset holds the :class:`~mrpp_env.EnvConfig` of its data sets and evaluation maps
-(``env``) and the :class:`~mrpp_agents.bc.train.TrainConfig` of its training runs
+(``env``) and the :class:`~mrpp_agents.bc.config.TrainConfig` of its training runs
 (``train``; each cell replaces its ``seed``), so no field of either is repeated here.
 """
 

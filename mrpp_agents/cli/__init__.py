@@ -270,7 +270,7 @@ OMP_WAIT_POLICY = "PASSIVE"
 OpenMP): idle OpenMP threads sleep instead of spinning, which on a machine shared with
 other busy processes made a two-thread CNN training step ~1.5-2.5x faster (measured with
 ``benchmarks/policy_speed.py``'s set-up; one thread was faster still, see
-:class:`mrpp_agents.bc.train.TrainConfig` ``threads``)."""
+:class:`mrpp_agents.bc.config.TrainConfig` ``threads``)."""
 
 
 def main(argv: Sequence[str] | None = None) -> int:

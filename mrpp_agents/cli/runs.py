@@ -53,7 +53,7 @@ TRAIN_FLAGS: dict[str, Flag] = {
         help="d4: each training snapshot turned by a seeded random symmetry of the square"
     ),
 }
-"""Spellings and help of :class:`mrpp_agents.bc.train.TrainConfig` options (new fields are
+"""Spellings and help of :class:`mrpp_agents.bc.config.TrainConfig` options (new fields are
 derived without an entry here)."""
 
 
@@ -103,7 +103,7 @@ def build_train(parser: argparse.ArgumentParser, options: Options) -> Handler:
     }
     cls = train_module.TrainConfig
     options.add(parser, function_params(train_module.train, "train"), flags)
-    group = parser.add_argument_group("training settings (mrpp_agents.bc.train.TrainConfig)")
+    group = parser.add_argument_group("training settings (mrpp_agents.bc.config.TrainConfig)")
     options.add(group, dataclass_params(cls), TRAIN_FLAGS)
 
     def run(args: argparse.Namespace, options: Options) -> int:

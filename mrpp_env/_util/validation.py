@@ -19,7 +19,7 @@ computed from; a value that is the field's default says so (the user who set onl
     ValueError: EnvConfig.l_step must be a finite number > 0.0 and <= arena_size / 2 = 0.4
     (arena_size = 0.8), got 0.5 (its default)
 
-(one line). These helpers live in the light package (no torch) so that :class:`mrpp_env.EnvConfig`, ``mrpp_agents.bc.train.TrainConfig`` and
+(one line). These helpers live in the light package (no torch) so that :class:`mrpp_env.EnvConfig`, ``mrpp_agents.bc.config.TrainConfig`` and
 ``mrpp_agents.rl.FinetuneConfig`` all use them.
 """
 

@@ -29,7 +29,7 @@ d = 40; seed 0):
   shared machine);
 * CNN training set-ups side by side (``cnn_setups``): the default float32 step (what
   ``mrpp train`` ran before the speed settings), one thread, channels-last, bfloat16
-  autocast (:class:`mrpp_agents.bc.train.TrainConfig`), each timed in turns in the same
+  autocast (:class:`mrpp_agents.bc.config.TrainConfig`), each timed in turns in the same
   run so a shared machine's load hits all of them alike, and where the default step's
   time goes (``cnn_profile``: shares of the profiler's self CPU time by operation
   kind, and the batch assembly time of a 16-snapshot batch).
@@ -74,7 +74,7 @@ CNN_SETUPS: dict[str, dict[str, Any]] = {
     "bf16 autocast, channels-last": {"channels_last": True, "amp": True},
     "bf16 autocast, channels-last, 1 thread": {"channels_last": True, "amp": True, "threads": 1},
 }
-"""CNN training set-ups (:class:`mrpp_agents.bc.train.TrainConfig` fields) timed side by
+"""CNN training set-ups (:class:`mrpp_agents.bc.config.TrainConfig` fields) timed side by
 side; the first is the default and the reference of the speed-ups."""
 
 PROFILE_KINDS: dict[str, tuple[str, ...]] = {
