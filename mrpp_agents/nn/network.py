@@ -53,8 +53,10 @@ import torch
 from torch import Tensor, nn
 
 from .encoder import ActionMapper, MiniVGGEncoder
+from .geognn_layer import GeoGNNLayer
 from .inputs import check_graph, check_local_map
-from .layers import GeoGNNLayer, GGNNLayer, InteractionLayer, MAGATLayer, SAGELayer
+from .interaction import InteractionLayer
+from .layers import GGNNLayer, MAGATLayer, SAGELayer
 
 __all__ = ["LEGACY_LAYER_OPTIONS", "NETWORKS", "PolicyNet"]
 
