@@ -215,26 +215,62 @@ def test_help_shows_defaults_help_and_choices_without_rst() -> None:
     assert "expert is never wrapped" in evaluate
 
 
-def _readme_commands() -> list[list[str]]:
-    text = (ROOT / "README.md").read_text()
+def _doc_pages() -> list[Path]:
+    """The README, the docs site's pages and the results' reports: every page whose
+    commands are the contract."""
+    return [
+        ROOT / "README.md",
+        *sorted((ROOT / "docs").rglob("*.md")),
+        *sorted((ROOT / "results").glob("*/REPORT.md")),
+        ROOT / "results" / "README.md",
+    ]
+
+
+def _shell_blocks(text: str) -> list[str]:
+    """The bodies of the fenced blocks of ``text`` marked ``bash`` or ``sh``, or unmarked."""
+    blocks, body, lang = [], None, ""
+    for line in text.splitlines():
+        if line.startswith("```"):
+            if body is None:
+                body, lang = [], line[3:].strip()
+            else:
+                if lang in ("bash", "sh", ""):
+                    blocks.append("\n".join(body) + "\n")
+                body = None
+        elif body is not None:
+            body.append(line)
+    return blocks
+
+
+def _readme_commands(pages: list[Path] | None = None) -> list[tuple[str, list[str]]]:
+    """``(page, argv)`` of every ``mrpp ...`` line of a shell block of ``pages``
+    (default: :func:`_doc_pages`)."""
     commands = []
-    for block in re.findall(r"```bash\n(.*?)```", text, flags=re.S):
-        for line in block.replace("\\\n", " ").splitlines():
-            line = line.split("#")[0].strip()
-            for part in line.split("&&"):
-                words = shlex.split(part)
-                if words[:1] == ["mrpp"]:
-                    commands.append(words[1:])
+    for page in pages or _doc_pages():
+        for block in _shell_blocks(page.read_text()):
+            for line in block.replace("\\\n", " ").splitlines():
+                line = line.split("#")[0].strip()
+                for part in line.split("&&"):
+                    if part.split()[:1] == ["mrpp"]:
+                        words = shlex.split(part)
+                        commands.append((page.relative_to(ROOT).as_posix(), words[1:]))
     return commands
 
 
 def test_every_readme_command_still_parses() -> None:
-    """The README's commands are the contract: every one parses with today's flags."""
+    """The commands of the README and the docs are the contract: every one parses with
+    today's flags."""
     commands = _readme_commands()
-    assert len(commands) >= 10
-    for argv in commands:
+    readme = [argv for page, argv in commands if page == "README.md"]
+    assert len(readme) >= 10 and len(commands) >= 30, (len(readme), len(commands))
+    documented = {argv[0] for _, argv in commands}
+    assert documented >= {c.name for c in _agents_cli().COMMANDS} - {"demo"}, documented
+    for page, argv in commands:
         parser, _ = _parser(argv[0])
-        parser.parse_args(argv)  # a _UsageError would fail the test
+        try:
+            parser.parse_args(argv)
+        except BaseException as error:  # a _UsageError or SystemExit
+            raise AssertionError(f"{page}: mrpp {shlex.join(argv)}: {error}") from error
 
 
 # ----------------------------------------------------------------- messages, exits
