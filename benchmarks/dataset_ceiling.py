@@ -1,6 +1,6 @@
 """The information ceiling of a data set (or of a candidate configuration).
 
-Commands (the figures in ``mrpp_env/datasets/families.py`` and the README)::
+Commands (the figures in ``mrpp_env/datasets/families.py`` and ``docs/datasets.md``)::
 
     python benchmarks/dataset_ceiling.py walls-grid --snapshots 1000 --labels 3000
     python benchmarks/dataset_ceiling.py complex-grid --snapshots 400 --labels 1200 \\

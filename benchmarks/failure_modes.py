@@ -1,6 +1,6 @@
 """How do robots fail in closed loop? Wandering (kept moving, never arrived) or stalling.
 
-Command (the figures of the README's RL section)::
+Command (the failure anatomy in ``results/finetune_gain/REPORT.md``)::
 
     python benchmarks/failure_modes.py results/finetune_gain/cnn_shield/eval_bc.json \\
         results/finetune_gain/geognn_shield/eval_bc.json

@@ -35,8 +35,8 @@ EVAL_METRICS: tuple[str, ...] = (
 
 
 BC_KL = 1.0
-"""The default ``FinetuneConfig.bc_kl`` with per-robot advantages (measured in the
-README, "RL fine-tuning, measured")."""
+"""The default ``FinetuneConfig.bc_kl`` with per-robot advantages (measured in
+``results/finetune_gain/REPORT.md``, shown in ``docs/results/finetune_gain.md``)."""
 
 _OWNER = "FinetuneConfig"
 

@@ -52,7 +52,7 @@ Choices (the issue leaves them open):
   default with per-robot credit), sampling the categorical restricted to the actions it
   allows so that the executed action keeps an exact likelihood
   (:mod:`mrpp_agents.rl.shield`); ``shield_rollouts=False`` (and ``advantages="team"``)
-  run the raw sampled actions. Measured in the README ("RL fine-tuning, measured"):
+  run the raw sampled actions. Measured in ``results/finetune_gain/REPORT.md``:
   from ``geognn-pretrained`` shielded rollouts gain on SR where raw ones do not.
 * **Per-robot credit** (``advantages="robot"``, the default): :class:`~mrpp_agents.rl.
   robot_ppo.RobotPPO` gives each robot the advantage of its own reward with a per-robot
