@@ -79,6 +79,8 @@ nav:
       - The training return: results/rl_control.md
       - First release's fine-tuning: results/finetune_first_release.md
       - Augmentation: results/augment_walls.md
+      - "Communication: the decision rule": results/communication.md
+      - "Information ceiling (walls)": results/ceiling_walls.md
       - Speed: results/speed.md
   - Development: development.md
   - Changelog: changelog.md

@@ -11,13 +11,14 @@ Generates the data set (seed ``--seed``, into ``--out``, resumable) with the giv
 ``EnvConfig`` overrides as its base config, then relabels up to ``--labels`` test robots
 under every knowledge (own / 1-hop / 2-hop / full) and goal (exact / observed) and prints
 the agreement with 95 % intervals over worlds and the paired headroom
-(:mod:`mrpp_env.datasets.ceiling`). ``--json PATH`` writes the report.
+(:mod:`mrpp_env.datasets.ceiling`). ``--json PATH`` writes the report with the command, seed and sample that made it.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import tempfile
 from pathlib import Path
 
@@ -62,7 +63,18 @@ def main() -> None:
         report = information_ceiling(out, "test", labels=args.labels, seed=args.seed, progress=True)
     print("\n".join(ceiling_markdown(report.to_json())))
     if args.json:
-        args.json.write_text(json.dumps(report.to_json(), indent=1) + "\n")
+        record = {
+            "what": "expert-on-partial-map estimate (mrpp_env.datasets.ceiling): one decision "
+            "rule re-planning on the obstacles seen, unseen space free; not a bound",
+            "command": "python benchmarks/dataset_ceiling.py " + " ".join(sys.argv[1:]),
+            "dataset": args.dataset,
+            "snapshots": args.snapshots,
+            "labels_requested": args.labels,
+            "seed": args.seed,
+            "overrides": {key: value for key, value in args.set},
+            **report.to_json(),
+        }
+        args.json.write_text(json.dumps(record, indent=1) + "\n")
 
 
 if __name__ == "__main__":
