@@ -32,6 +32,7 @@ cells keeps them. A folder belongs to one preset: running another preset into it
 from __future__ import annotations
 
 import json
+import multiprocessing as mp
 import os
 import platform
 import time
@@ -39,44 +40,60 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
-from mrpp_agents.bench.lock import bench_lock
-from mrpp_agents.bench.presets import PRESETS, Preset
-from mrpp_agents.bench.records import (
-    RECORD_KINDS,
-    CellRecord,
-    RecordError,
-    RunContext,
-    read_record,
-)
-from mrpp_agents.bench.records.base import error_line, tail_lines, traceback_tail
-from mrpp_agents.bench.records.checks import seal
-from mrpp_agents.bench.results import BenchResults, folder_records
+import numpy
+import torch
+from tqdm.auto import tqdm
 
-TABLES: tuple[str, ...] = ("table1", "table2", "table3", "speed")
-"""What ``only`` / ``--only`` may name."""
+import mrpp_env
+from mrpp_agents.bench.lock import bench_lock
+from mrpp_agents.bench.presets import PRESETS, TABLES, Preset
+from mrpp_agents.bench.records import CellRecord, RecordError, read_record
+from mrpp_agents.bench.records.base import kinds_in_plan_order
+from mrpp_agents.bench.records.checks import seal
+from mrpp_agents.bench.records.errors import error_line, tail_lines, traceback_tail
+from mrpp_agents.bench.records.store import context
+from mrpp_agents.bench.report import write_report
+from mrpp_agents.bench.results import BenchResults, folder_records
+from mrpp_env.processes import end_with_parent
+
+__all__ = ["TABLES", "environment", "plan", "run_bench", "run_cell"]
 
 
 def plan(preset: Preset, only: Iterable[str] = TABLES) -> list[list[CellRecord]]:
-    """The stages of pending cells of ``preset`` restricted to the tables in ``only``:
-    every registered record kind's :meth:`~CellRecord.plan`, grouped by its ``stage``."""
+    """The stages of pending cells of ``preset`` restricted to the tables in ``only``
+    (among the preset's :attr:`~.presets.Preset.tables`): every registered record kind's
+    :meth:`~CellRecord.plan`, grouped by its ``stage``.
+
+    Raises:
+        ValueError: ``only`` names an unknown table, or none of the preset's tables.
+    """
     only = frozenset(only)
     unknown = sorted(only - set(TABLES))
     if unknown:
         raise ValueError(f"--only must name tables among {TABLES}, got {unknown}")
+    if not only & set(preset.tables):
+        raise ValueError(
+            f"--only {','.join(sorted(only))}: preset {preset.name!r} runs none of these "
+            f"(its tables: {','.join(preset.tables)})"
+        )
+    only = only & frozenset(preset.tables)
     stages: dict[int, list[CellRecord]] = {}
-    for kind in sorted(RECORD_KINDS.values(), key=lambda k: k.stage):
+    for kind in kinds_in_plan_order():
         cells = kind.plan(preset, only)
         if cells:
             stages.setdefault(kind.stage, []).extend(cells)
     return [stages[s] for s in sorted(stages)]
 
 
-def run_cell(cell: CellRecord, preset_name: str, out: str) -> CellRecord:
-    """Run one cell in this process and return its record (never raises); a finished
-    record is sealed with its run files' SHA-256 (:func:`~.records.checks.seal`)."""
-    ctx = RunContext(PRESETS[preset_name], Path(out))
+def run_cell(cell: CellRecord, preset: Preset | str, out: str) -> CellRecord:
+    """Run one cell in this process and return its record (never raises): its declared
+    inputs are read from ``out`` first (:func:`~.records.store.context`), and a finished
+    record is sealed with its run files' SHA-256 (:func:`~.records.checks.seal`).
+    ``preset``: a :class:`Preset` or the name of a built-in one."""
+    preset = PRESETS[preset] if isinstance(preset, str) else preset
     started = time.perf_counter()
     try:
+        ctx = context(cell, preset, out)
         record = seal(cell.run(ctx), ctx)
     except Exception as error:  # a failed cell is recorded, the sweep goes on
         tail = getattr(error, "log_tail", None) or traceback_tail(error)
@@ -94,7 +111,7 @@ def _save_record(root: Path, record: CellRecord) -> None:
 
 def _execute(
     cells: list[CellRecord],
-    preset: str,
+    preset: Preset,
     root: Path,
     backend: str,
     workers: int,
@@ -102,7 +119,7 @@ def _execute(
 ) -> Iterator[CellRecord]:
     """Yield the records of ``cells`` as they finish."""
     if backend == "ray":
-        import ray
+        import ray  # lazy: an optional dependency (the ``ray`` extra)
 
         if not ray.is_initialized():
             ray.init(address=ray_address, include_dashboard=False, log_to_driver=False)
@@ -120,8 +137,6 @@ def _execute(
         for cell in cells:
             yield run_cell(cell, preset, str(root))
         return
-    import multiprocessing as mp
-
     threads = max(1, (os.cpu_count() or 1) // workers)
     with mp.get_context("spawn").Pool(
         workers, initializer=_init_worker, initargs=(os.getpid(), threads)
@@ -132,8 +147,6 @@ def _execute(
 def _init_worker(parent: int, threads: int) -> None:
     """Pool initializer: end with the parent process (a killed ``mrpp bench`` leaves no
     worker running beside its rerun), then :func:`_limit_threads`."""
-    from mrpp_env.processes import end_with_parent
-
     end_with_parent(parent)
     _limit_threads(threads)
 
@@ -142,22 +155,15 @@ def _limit_threads(threads: int) -> None:
     """Give each worker process its share of the cores: by default torch takes them all
     in every process, and oversubscribed OpenMP threads spin (on 2 cores, 2 workers with
     2 threads each spent over 19 CPU-minutes on a Table II cell that needs about 2)."""
-    import torch
-
     torch.set_num_threads(threads)
 
 
-def _run_cell_star(args: tuple[CellRecord, str, str]) -> CellRecord:
+def _run_cell_star(args: tuple[CellRecord, Preset, str]) -> CellRecord:
     return run_cell(*args)
 
 
 def environment(device: str = "cpu") -> dict[str, str]:
     """Versions and hardware of this process (``results.json``'s ``environment``)."""
-    import numpy
-    import torch
-
-    import mrpp_env
-
     return {
         "python": platform.python_version(),
         "torch": torch.__version__,
@@ -187,7 +193,7 @@ def _check_folder(root: Path, preset: str) -> None:
 
 
 def run_bench(
-    preset: str = "smoke",
+    preset: str | Preset = "smoke",
     only: Iterable[str] = TABLES,
     backend: str = "local",
     ray_address: str | None = None,
@@ -195,7 +201,9 @@ def run_bench(
     workers: int = 1,
     progress: bool = True,
 ) -> dict[str, Any]:
-    """Run (or resume) a preset; returns the ``results.json`` content.
+    """Run (or resume) a preset (a built-in one's name, or a :class:`Preset`: the
+    experiment scripts build theirs from their flags); returns the ``results.json``
+    content.
 
     The returned dict (and ``results.json``) holds every record found in ``out/cells``
     (``"cells"``: each a record's JSON with ``"key"`` and ``"status"``), not only this
@@ -208,15 +216,18 @@ def run_bench(
         BenchLockedError: another run holds ``out`` (:mod:`mrpp_agents.bench.lock`).
         ValueError: ``out`` holds another preset's run; a bad preset or backend.
     """
-    if preset not in PRESETS:
+    if isinstance(preset, str) and preset not in PRESETS:
         raise ValueError(f"preset must be one of {sorted(PRESETS)}, got {preset!r}")
+    if not isinstance(preset, (str, Preset)):
+        raise ValueError(f"preset must be a preset name or a Preset, got {preset!r}")
     if backend not in ("local", "ray"):
         raise ValueError(f"backend must be 'local' or 'ray', got {backend!r}")
+    preset = PRESETS[preset] if isinstance(preset, str) else preset
     only = tuple(only)
-    stages = plan(PRESETS[preset], only)
-    root = Path(out or Path("bench") / preset)
+    stages = plan(preset, only)
+    root = Path(out or Path("bench") / preset.name)
     with bench_lock(root):
-        return _run_locked(PRESETS[preset], stages, only, root, backend, workers, ray_address,
+        return _run_locked(preset, stages, only, root, backend, workers, ray_address,
                            progress)  # fmt: skip
 
 
@@ -231,10 +242,6 @@ def _run_locked(
     progress: bool,
 ) -> dict[str, Any]:
     """:func:`run_bench` once ``root``'s lock is held."""
-    from tqdm.auto import tqdm
-
-    from mrpp_agents.bench.report import write_report
-
     _check_folder(root, preset.name)
     total = sum(len(s) for s in stages)
     bar = tqdm(total=total, desc=f"bench {preset.name}", unit="cell", disable=not progress)
@@ -252,7 +259,7 @@ def _run_locked(
                 bar.update(1)
             else:
                 todo.append(cell)
-        for record in _execute(todo, preset.name, root, backend, workers, ray_address):
+        for record in _execute(todo, preset, root, backend, workers, ray_address):
             _save_record(root, record)
             bar.update(1)
             if record.failed:

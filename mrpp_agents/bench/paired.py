@@ -9,6 +9,10 @@ Artifacts (written into a cell's run directory, read by comparison cells):
   closed-loop evaluation (``M`` maps × ``N`` robots), map ``m`` being the same world for
   every policy evaluated with the same seed.
 
+:func:`load_episodes` is the one reader of per-map episode records: it also reads an
+evaluation report (``EvaluationResult.to_json``, e.g. the ``eval_*.json`` files the
+fine-tuning experiment cached before it ran in the harness).
+
 Differences (candidate − baseline), each with a 95 % percentile interval of the
 **two-level bootstrap** of :mod:`mrpp_agents.bench.bootstrap`: each side may have several
 training seeds (one network each); every resample draws the seeds of each side with
@@ -30,6 +34,7 @@ against a literal resampling).
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -90,8 +95,16 @@ def save_episodes(path: str | os.PathLike, records: Sequence[EpisodeRecord]) -> 
     _save_npz(path, arrays)
 
 
-def load_episodes(path: str | os.PathLike) -> list[EpisodeRecord]:
-    """The per-map records saved at ``path``."""
+def load_episodes(path: str | os.PathLike, max_cycles: int | None = None) -> list[EpisodeRecord]:
+    """The per-map records saved at ``path``: an ``episodes.npz`` of
+    :func:`save_episodes`, or a ``.json`` evaluation report
+    (``EvaluationResult.to_json()``, whose ``per_map`` lists ``reached``,
+    ``path_length``, ``expert_length``, ``collisions``, ``reach_step`` and ``steps``).
+    A report holds no lifetime unless it has a ``max_cycles`` key; ``max_cycles`` gives
+    it otherwise (``ValueError`` naming the file when neither does). A report's records
+    have no ``policy_seconds`` / ``decisions`` (0)."""
+    if Path(path).suffix == ".json":
+        return _episodes_from_report(Path(path), max_cycles)
     with np.load(path, allow_pickle=False) as d:
         return [
             EpisodeRecord(
@@ -107,6 +120,25 @@ def load_episodes(path: str | os.PathLike) -> list[EpisodeRecord]:
             )
             for m in range(len(d["steps"]))
         ]
+
+
+def _episodes_from_report(path: Path, max_cycles: int | None) -> list[EpisodeRecord]:
+    report = json.loads(path.read_text(encoding="utf-8"))
+    lifetime = report.get("max_cycles", max_cycles)
+    if lifetime is None:
+        raise ValueError(f"{path}: the report has no max_cycles; give max_cycles=")
+    return [
+        EpisodeRecord(
+            reached=np.asarray(m["reached"], dtype=bool),
+            path_length=np.asarray(m["path_length"], dtype=np.float64),
+            expert_length=np.asarray(m["expert_length"], dtype=np.float64),
+            collisions=np.asarray(m["collisions"], dtype=np.int64),
+            reach_step=np.asarray(m["reach_step"], dtype=np.int64),
+            steps=int(m["steps"]),
+            max_cycles=int(lifetime),
+        )
+        for m in report["per_map"]
+    ]
 
 
 def _save_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> None:

@@ -29,6 +29,25 @@ preset     what it runs
            best of 5 seeds, 100 × 1000 iterations, 500 maps per map type
 =========  ==================================================================================
 
+Two experiment presets (:mod:`mrpp_agents.bench.experiments`; their scripts
+``benchmarks/finetune_gain.py`` and ``benchmarks/dagger_gain.py`` build the same presets
+from their flags):
+
+=================  ========================================================================
+preset             what it runs
+=================  ========================================================================
+``finetune-gain``  PPO fine-tuning of ``geognn-pretrained`` (the ``FinetuneConfig``
+                   defaults: 12,288 team steps) at seeds 0, 1, 2; BC and each run's
+                   ``best.pt`` on the same 200 complex test worlds of seed 0; fine-tuned
+                   − BC paired per seed and over the seeds (``finetune_gain.json``)
+``dagger-gain``    ``results/dagger/``'s reduced budget: ``complex-random`` (2000
+                   snapshots), CNN and GeoGNN BC (hops 2, 4 × 60 steps), DAgger from
+                   each (3 rounds × 8 episodes × 80 steps, 10 validation worlds), expert,
+                   BC and DAgger (best and last round) on 200 test worlds with and
+                   without the safety layer; DAgger − BC paired and the SR gap to the
+                   expert closed (``dagger_gain.json``, ``dagger_gain.md``)
+=================  ========================================================================
+
 Selection is on validation only everywhere: a training run keeps its best-validation
 checkpoint, Table II evaluates the seed with the best validation accuracy, and a run's
 test split is read once (for its kept checkpoint).
@@ -48,13 +67,25 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from types import MappingProxyType
 from typing import Any
 
 from mrpp_agents.bc.config import TrainConfig
+from mrpp_agents.bench.experiments import DaggerGain, FinetuneGain
+from mrpp_agents.bench.protocol import (  # noqa: F401 (re-exported)
+    ABLATION_VARIANTS,
+    EVAL_WORLDS,
+    MAP_TYPES,
+    PAPER_MAP_TYPES,
+    PAPER_MAPS,
+    PAPER_STEPS,
+    PAPER_TABLES,
+    TABLES,
+)
+from mrpp_agents.bench.speed import BENCHMARKS
 from mrpp_agents.dagger.config import DaggerConfig
 from mrpp_agents.frozen.heads import HeadConfig
 from mrpp_agents.nn import NETWORKS
+from mrpp_agents.policies.rules import RULES
 from mrpp_env._util.validation import (
     check_bool,
     check_choice,
@@ -64,31 +95,6 @@ from mrpp_env._util.validation import (
 )
 from mrpp_env.config import EnvConfig
 from mrpp_env.datasets import DATASETS, PAPER_DATASETS
-
-ABLATION_VARIANTS: MappingProxyType[str, MappingProxyType[str, str]] = MappingProxyType(
-    {
-        "none": MappingProxyType({"edge_basis": "none"}),
-        "rbf": MappingProxyType({"edge_basis": "rbf"}),
-        "bbf-sbf": MappingProxyType({"edge_basis": "bbf-sbf"}),
-        "fourier": MappingProxyType({"edge_basis": "bbf-sbf", "angular_basis": "fourier"}),
-    }
-)
-"""Table III variants → GeoGNN options ("fourier" is ours, not in the paper); read-only."""
-
-MAP_TYPES: tuple[str, ...] = ("simple", "complex", "walls")
-"""Closed-loop columns (Table II): the label of a kind of evaluation world."""
-PAPER_MAP_TYPES: tuple[str, ...] = ("simple", "complex")
-"""The paper's Table II columns (``walls`` is the family added where communication
-matters, :mod:`mrpp_env.datasets.families`)."""
-EVAL_WORLDS: MappingProxyType[str, str] = MappingProxyType(
-    {"simple": "simple-random", "complex": "complex-random", "walls": "walls-grid"}
-)
-"""Closed-loop column → the data set whose config draws its evaluation worlds (on the
-evaluation stream, never a data-set world) and whose models it evaluates."""
-PAPER_STEPS = 100 * 1000
-"""The paper's optimizer steps per training run (100 epochs × 1000 iterations)."""
-PAPER_MAPS = 500
-"""The paper's evaluation maps per map type."""
 
 _OWNER = "Preset"
 
@@ -130,20 +136,29 @@ class Preset:
             evaluated beside it.
         plumbing_check: the budget is too small for the numbers to mean anything; the
             report says so at the top.
+        tables: what the preset runs (:data:`~mrpp_agents.bench.protocol.TABLES`;
+            ``only`` / ``--only`` picks among them). The fields of a table the preset
+            does not run may stay empty (the fine-tuning experiment has no data sets).
+        eval_seed: the evaluation seed of the closed-loop cells (Tables II / III; 0 as in
+            ``mrpp evaluate``) and of their paired bootstraps.
+        finetune: the fine-tuning experiment (:class:`~mrpp_agents.bench.experiments.
+            FinetuneGain`), with the ``finetune`` table; else ``None``.
+        dagger_gain: the DAgger-gain comparison (:class:`~mrpp_agents.bench.experiments.
+            DaggerGain`, needs ``dagger``); else ``None``.
     """
 
     name: str
-    datasets: tuple[str, ...]
-    snapshots: int
-    models: tuple[str, ...]
-    hops: tuple[int, ...]
-    seeds: tuple[int, ...]
-    eval_maps: int
-    eval_map_types: tuple[str, ...]
-    table2_hops: int
-    ablation_dataset: str
-    ablation_hops: int
-    ablation_variants: tuple[str, ...]
+    datasets: tuple[str, ...] = ()
+    snapshots: int = 0
+    models: tuple[str, ...] = ()
+    hops: tuple[int, ...] = (2,)
+    seeds: tuple[int, ...] = (0,)
+    eval_maps: int = 0
+    eval_map_types: tuple[str, ...] = ()
+    table2_hops: int = 2
+    ablation_dataset: str = ""
+    ablation_hops: int = 2
+    ablation_variants: tuple[str, ...] = ()
     env: EnvConfig = field(default_factory=EnvConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     speed_args: tuple[tuple[str, tuple[str, ...]], ...] = ()
@@ -155,25 +170,36 @@ class Preset:
     head_variants: tuple[str, ...] = ()
     table2_models: tuple[str, ...] | None = None
     dagger: DaggerConfig | None = None
+    tables: tuple[str, ...] = PAPER_TABLES
+    eval_seed: int = 0
+    finetune: FinetuneGain | None = None
+    dagger_gain: DaggerGain | None = None
 
     def __post_init__(self) -> None:
-        from mrpp_agents.bench.speed import BENCHMARKS
-
-        for name, choices in (
-            ("datasets", DATASETS),
-            ("models", NETWORKS),
-            ("eval_map_types", MAP_TYPES),
-            ("ablation_variants", ABLATION_VARIANTS),
+        if isinstance(self.tables, str) or not self.tables:
+            fail(_OWNER, "tables", f"a non-empty tuple of {TABLES}", self.tables)
+        for t in self.tables:
+            check_choice(_OWNER, "tables", t, TABLES)
+        object.__setattr__(self, "tables", tuple(self.tables))
+        paper = bool(set(self.tables) & {"table1", "table2", "table3"})
+        for name, choices, needed in (
+            ("datasets", DATASETS, paper),
+            ("models", NETWORKS, paper),
+            ("eval_map_types", MAP_TYPES, "table2" in self.tables),
+            ("ablation_variants", ABLATION_VARIANTS, "table3" in self.tables),
         ):
             values = getattr(self, name)
-            if isinstance(values, str) or not values:
+            if isinstance(values, str) or (needed and not values):
                 fail(_OWNER, name, f"a non-empty tuple of {sorted(choices)}", values)
             for v in values:
                 check_choice(_OWNER, name, v, sorted(choices))
             object.__setattr__(self, name, tuple(values))
-        check_choice(_OWNER, "ablation_dataset", self.ablation_dataset, self.datasets)
-        for name in ("snapshots", "eval_maps"):
-            check_int(_OWNER, name, getattr(self, name), 1)
+        if "table3" in self.tables:
+            check_choice(_OWNER, "ablation_dataset", self.ablation_dataset, self.datasets)
+        for name, needed in (("snapshots", paper), ("eval_maps", paper)):
+            check_int(_OWNER, name, getattr(self, name), 1 if needed else 0)
+        check_int(_OWNER, "eval_seed", self.eval_seed, 0)
+        self._check_experiments()
         for name in ("table2_hops", "ablation_hops"):
             check_int(_OWNER, name, getattr(self, name), 1, 3)
         object.__setattr__(self, "hops", check_int_tuple(_OWNER, "hops", self.hops, 1))
@@ -209,8 +235,6 @@ class Preset:
                 check_choice(_OWNER, "table2_models", m, self.models)
             object.__setattr__(self, "table2_models", tuple(self.table2_models))
         check_int(_OWNER, "ceiling_labels", self.ceiling_labels, 0)
-        from mrpp_agents.policies.rules import RULES
-
         if isinstance(self.rules, str):
             fail(_OWNER, "rules", f"a tuple of {RULES}", self.rules)
         for rule in self.rules:
@@ -224,6 +248,25 @@ class Preset:
             check_choice(_OWNER, "speed_args", pair[0], tuple(BENCHMARKS))
             pairs.append((pair[0], tuple(pair[1])))
         object.__setattr__(self, "speed_args", tuple(pairs))
+
+    def _check_experiments(self) -> None:
+        if self.finetune is not None and not isinstance(self.finetune, FinetuneGain):
+            fail(_OWNER, "finetune", "None or a FinetuneGain", self.finetune)
+        if (self.finetune is not None) != ("finetune" in self.tables):
+            fail(_OWNER, "finetune", "set exactly when tables include 'finetune'", self.finetune)
+        if self.dagger_gain is not None:
+            if not isinstance(self.dagger_gain, DaggerGain):
+                fail(_OWNER, "dagger_gain", "None or a DaggerGain", self.dagger_gain)
+            if self.dagger is None or "table2" not in self.tables:
+                fail(_OWNER, "dagger_gain", "None unless dagger is set and table2 runs",
+                     self.dagger_gain)  # fmt: skip
+
+    @property
+    def safety_off_maps(self) -> int:
+        """Closed-loop maps without the safety layer (the DAgger-gain comparison)."""
+        gain = self.dagger_gain
+        return self.eval_maps if gain is None or gain.safety_off_maps is None else (
+            gain.safety_off_maps)  # fmt: skip
 
     def speed_args_of(self, benchmark: str) -> tuple[str, ...]:
         """The extra command-line arguments of speed benchmark ``benchmark``."""
@@ -252,6 +295,14 @@ class Preset:
         out["speed_args"] = {name: list(args) for name, args in self.speed_args}
         out["head"] = None if self.head is None else dataclasses.asdict(self.head)
         out["dagger"] = None if self.dagger is None else self.dagger.to_json()
+        # the fields added with the experiments are written only when set, so a paper
+        # preset's JSON (and the preset_sha256 of its records) stays what it was
+        for name, default in _OPTIONAL.items():
+            if out[name] == default:
+                del out[name]
+            else:
+                value = getattr(self, name)
+                out[name] = value.to_json() if hasattr(value, "to_json") else out[name]
         return out
 
     @classmethod
@@ -278,6 +329,8 @@ class Preset:
             dagger_config = DaggerConfig.from_json(d["dagger"])
         d.pop("head", None)
         d.pop("dagger", None)
+        finetune = d.pop("finetune", None)
+        dagger_gain = d.pop("dagger_gain", None)
         if "plumbing_check" not in d:
             d["plumbing_check"] = known.plumbing_check if known else False
         names = {f.name for f in dataclasses.fields(cls)}
@@ -295,7 +348,18 @@ class Preset:
             speed_args=speed_args,
             head=head_config,
             dagger=dagger_config,
+            finetune=None if finetune is None else FinetuneGain.from_json(finetune),
+            dagger_gain=None if dagger_gain is None else DaggerGain.from_json(dagger_gain),
         )
+
+
+_OPTIONAL: dict[str, Any] = {
+    "tables": list(PAPER_TABLES),
+    "eval_seed": 0,
+    "finetune": None,
+    "dagger_gain": None,
+}
+"""The fields :meth:`Preset.to_json` leaves out at these values."""
 
 
 PRESETS: dict[str, Preset] = {
@@ -379,6 +443,29 @@ PRESETS: dict[str, Preset] = {
         env=EnvConfig(n_robots=15, n_obstacles=30),
         train=TrainConfig(epochs=100, iterations=1000, batch_size=16),
         dagger=DaggerConfig(),
+    ),
+    "finetune-gain": Preset(
+        name="finetune-gain",
+        tables=("finetune",),
+        finetune=FinetuneGain(init="geognn-pretrained", seeds=(0, 1, 2), test_maps=200),
+    ),
+    "dagger-gain": Preset(
+        name="dagger-gain",
+        datasets=("complex-random",),
+        snapshots=2000,
+        models=("cnn", "geognn"),
+        hops=(2,),
+        seeds=(0,),
+        eval_maps=200,
+        eval_map_types=("complex",),
+        table2_hops=2,
+        train=TrainConfig(epochs=4, iterations=60),
+        rules=(),
+        ceiling_labels=0,
+        edge_drop=False,
+        dagger=DaggerConfig(rounds=3, episodes_per_round=8, steps_per_round=80, val_maps=10),
+        tables=("table1", "table2"),
+        dagger_gain=DaggerGain(last="always"),
     ),
 }
 """The presets by name."""

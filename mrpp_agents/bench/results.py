@@ -23,13 +23,8 @@ from pathlib import Path
 from typing import Any
 
 from mrpp_agents.bench.presets import PRESETS, Preset
-from mrpp_agents.bench.records import (
-    RECORD_KINDS,
-    CellRecord,
-    RecordError,
-    read_record,
-    record_from_json,
-)
+from mrpp_agents.bench.records import CellRecord, RecordError, read_record, record_from_json
+from mrpp_agents.bench.records.base import kinds_in_plan_order
 
 FORMAT = 2
 """The ``results.json`` format this module writes."""
@@ -134,8 +129,8 @@ def order_records(records: tuple[CellRecord, ...], preset: Preset | None) -> tup
     by_key = {r.key: r for r in records}
     order: dict[str, int] = {}
     if preset is not None:
-        for kind in sorted(RECORD_KINDS.values(), key=lambda k: k.stage):
-            for cell in kind.plan(preset, frozenset(("table1", "table2", "table3", "speed"))):
+        for kind in kinds_in_plan_order():
+            for cell in kind.plan(preset, frozenset(preset.tables)):
                 order.setdefault(cell.key, len(order))
     return tuple(
         sorted(

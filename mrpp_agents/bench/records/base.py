@@ -10,7 +10,7 @@ A *cell* is one unit of work of a bench run. Each cell kind is one frozen datacl
 * :meth:`~CellRecord.plan`, the cells of this kind a preset asks for, and
   :meth:`~CellRecord.run`, how to run one;
 * where the report shows it (:attr:`~CellRecord.report_as`) and its JSON round trip
-  (:meth:`~CellRecord.to_json`, :func:`record_from_json`).
+  (:meth:`~CellRecord.to_json`, :func:`~.store.record_from_json`).
 
 Defining a subclass with a ``kind`` registers it in :data:`RECORD_KINDS` (import its
 module in :mod:`mrpp_agents.bench.records`): adding a kind of cell is one new class, plus
@@ -33,21 +33,36 @@ it ran with); every record read is checked against its kind's :attr:`~CellRecord
 rules, and one read from a bench folder against its run's files
 (:meth:`~CellRecord.from_sources`), so a record that disagrees with them is refused.
 
-Records written before records were typed (no ``"kind"`` key, ``"traceback"`` instead
-of ``"log_tail"``, raw speed ``"figures"``) are read by :func:`upgrade_legacy_record`,
-so old bench folders resume.
+Inputs: a cell that reads other cells' records (a closed-loop cell the training runs it
+evaluates, a comparison both sides' runs) declares their keys
+(:meth:`~CellRecord.inputs`, spelled by :mod:`.keys`); the harness reads them
+(:func:`~.store.context`) into the :class:`RunContext` the cell runs with
+(:meth:`RunContext.input`), so no record module imports another kind to look one up.
+
+Reading records (:mod:`.store`): :func:`~.store.record_from_json`,
+:func:`~.store.read_record`; records written before records were typed (no ``"kind"``
+key, ``"traceback"`` instead of ``"log_tail"``, raw speed ``"figures"``) are read by
+:func:`~.store.upgrade_legacy_record`, so old bench folders resume.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
-import traceback
-from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+import math
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
 
+from mrpp_agents.bench.records.errors import (  # noqa: F401 (re-exported)
+    LOG_TAIL_LINES,
+    CellError,
+    RecordError,
+    error_line,
+    tail_lines,
+    traceback_tail,
+)
 from mrpp_env._util.validation import check_choice
 
 if TYPE_CHECKING:
@@ -56,67 +71,67 @@ if TYPE_CHECKING:
 STATUSES: tuple[str, ...] = ("pending", "ok", "failed")
 """A record's ``status``: not run yet, finished, or failed (with ``error``/``log_tail``)."""
 
-LOG_TAIL_LINES = 25
-"""At most this many output / traceback lines are kept in a record's ``log_tail``."""
-
 REPORT_SECTIONS: tuple[str, ...] = ("data", "accuracy", "rollout", "compare", "speed")
 """Where the report looks for a kind's cells (:attr:`CellRecord.report_as`)."""
 
 RECORD_KINDS: dict[str, type[CellRecord]] = {}
 """``kind`` → record class; filled by defining a subclass."""
 
-RECORD_LIMIT = 64 << 20
-"""A cell record file larger than this many bytes is refused unread."""
+KIND_ORDER: tuple[str, ...] = (
+    "train", "rollout", "rule", "compare", "dagger", "data", "encoder", "head", "speed",
+    "finetune", "diagnostics", "gap",
+)  # fmt: skip
+"""The order of the kinds within a stage (the plan's and the report's order); a kind
+not listed comes after these."""
+
+
+def kinds_in_plan_order() -> list[type[CellRecord]]:
+    """Every registered kind, by ``stage``, then in :data:`KIND_ORDER`."""
+    rank = {k: i for i, k in enumerate(KIND_ORDER)}
+    return sorted(RECORD_KINDS.values(), key=lambda k: (k.stage, rank.get(k.kind, len(rank))))
+
 
 R = TypeVar("R", bound="CellRecord")
 
 
-class RecordError(ValueError):
-    """A record (or a ``results.json``) that cannot be read: names the field and value."""
-
-
-class CellError(RuntimeError):
-    """A cell failed with output worth keeping: ``log_tail`` goes into its record."""
-
-    def __init__(self, message: str, log_tail: Iterable[str] = ()) -> None:
-        super().__init__(message)
-        self.log_tail = tuple(log_tail)
-
-
-def tail_lines(text: str | None, n: int = LOG_TAIL_LINES) -> tuple[str, ...]:
-    """The last ``n`` non-blank lines of ``text`` (carriage-return progress bars split)."""
-    if not text:
-        return ()
-    lines = [ln.rstrip() for ln in text.replace("\r", "\n").splitlines() if ln.strip()]
-    return tuple(lines[-n:])
-
-
-def traceback_tail(error: BaseException, n: int = LOG_TAIL_LINES) -> tuple[str, ...]:
-    """The last ``n`` lines of ``error``'s traceback (innermost frames and the message)."""
-    return tail_lines("".join(traceback.format_exception(error)), n)
-
-
-def error_line(error: BaseException) -> str:
-    """``"Type: message"`` of an exception, on one line."""
-    text = " ".join(str(error).split()) or "no message"
-    return f"{type(error).__name__}: {text}"
-
-
 @dataclass(frozen=True)
 class RunContext:
-    """What a running cell sees: the preset and the bench folder ``root``."""
+    """What a running cell sees: the preset, the bench folder ``root`` and the records of
+    the cells it declared as inputs (:meth:`CellRecord.inputs`; ``None``: not in the
+    folder), read by the harness (:func:`~.store.context`)."""
 
     preset: Preset
     root: Path
+    inputs: Mapping[str, CellRecord | None] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "inputs", MappingProxyType(dict(self.inputs)))
 
     def record_path(self, key: str) -> Path:
         return self.root / "cells" / f"{key}.json"
 
-    def load(self, key: str) -> CellRecord | None:
-        """The record of ``key`` in the folder, ``None`` if absent (checked against its
-        run's files, :func:`read_record`)."""
-        path = self.record_path(key)
-        return read_record(path, self.root, self.preset) if path.is_file() else None
+    def input(self, key: str) -> CellRecord | None:
+        """The record of input ``key`` (``None`` if the folder has none); ``KeyError``
+        naming the key when the running cell did not declare it."""
+        if key not in self.inputs:
+            raise KeyError(f"cell input {key!r} was not declared (declared: {sorted(self.inputs)})")
+        return self.inputs[key]
+
+    def finished_input(self, key: str) -> CellRecord | None:
+        """The record of input ``key`` if it finished (``"ok"``), else ``None``."""
+        record = self.input(key)
+        return record if record is not None and record.ok else None
+
+
+def best_by_validation(records: Iterable[CellRecord | None]) -> CellRecord | None:
+    """The finished training-like record (one with ``val_accuracy`` and ``run_dir``) with
+    the highest validation accuracy, the first of equals; ``None`` if none finished."""
+    best, best_acc = None, -math.inf
+    for rec in records:
+        acc = getattr(rec, "val_accuracy", None)
+        if rec is not None and rec.ok and acc is not None and acc > best_acc:
+            best, best_acc = rec, acc
+    return best
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -186,6 +201,11 @@ class CellRecord:
         tables in ``only`` (in the order they should run and be listed)."""
         raise NotImplementedError
 
+    def inputs(self, preset: Preset) -> tuple[str, ...]:
+        """The keys of the cells whose records this cell reads when it runs or seals
+        (none by default); the harness hands them over in :attr:`RunContext.inputs`."""
+        return ()
+
     def run(self: R, ctx: RunContext) -> R:
         """Run this cell; returns its ``"ok"`` record (via :meth:`finished`) or raises."""
         raise NotImplementedError
@@ -217,12 +237,19 @@ class CellRecord:
     _decoders: ClassVar[dict[str, Callable[[Any], Any]]] = {}
     """Field name → function turning its JSON value into the field's value (tuples of
     strings need none: every list becomes a tuple)."""
+    _written_when_set: ClassVar[dict[str, Any]] = {}
+    """Field name → its default: fields added to a kind after records of it were
+    written, left out of :meth:`to_json` at that default (so those records, and the
+    ``results.json`` of the runs that wrote them, read and write as before)."""
 
     def to_json(self) -> dict[str, Any]:
         """``{"kind", "key", <every field>}``, JSON-ready."""
         out: dict[str, Any] = {"kind": self.kind, "key": self.key}
         for f in dataclasses.fields(self):
-            out[f.name] = _encode(getattr(self, f.name))
+            value = getattr(self, f.name)
+            if f.name in self._written_when_set and value == self._written_when_set[f.name]:
+                continue
+            out[f.name] = _encode(value)
         return out
 
     @classmethod
@@ -260,71 +287,3 @@ def _encode(value: Any) -> Any:
     if isinstance(value, tuple):
         return [_encode(v) for v in value]
     return value
-
-
-def record_from_json(data: Any) -> CellRecord:
-    """The record of a ``cells/<key>.json`` (or ``results.json`` cell) object, of either
-    format; raises :class:`RecordError` naming what is wrong."""
-    if not isinstance(data, dict):
-        raise RecordError(f"a cell record must be a JSON object, got {type(data).__name__}")
-    if "kind" not in data:
-        data = upgrade_legacy_record(data)
-    kind = data["kind"]
-    if kind not in RECORD_KINDS:
-        raise RecordError(f"record kind must be one of {sorted(RECORD_KINDS)}, got {kind!r}")
-    from mrpp_agents.bench.records.checks import check_values
-
-    record = RECORD_KINDS[kind]._from_fields(data)
-    if "key" in data and data["key"] != record.key:
-        raise RecordError(f"record key {data['key']!r} does not match its fields ({record.key!r})")
-    check_values(record, f"record {record.key!r}")
-    return record
-
-
-def upgrade_legacy_record(data: dict[str, Any]) -> dict[str, Any]:
-    """A record of the untyped format (before ``"kind"``) in the typed JSON format.
-
-    The kind follows from ``table`` (``table3`` cells with a ``map_type`` are closed-loop
-    cells); ``traceback`` becomes ``log_tail``; a speed cell's raw ``figures`` (the
-    benchmark script's JSON) become ``details`` and its headline ``figures``.
-    """
-    d = dict(data)
-    table = d.get("table")
-    tb = d.pop("traceback", None)
-    if tb and not d.get("log_tail"):
-        d["log_tail"] = list(tail_lines(tb))
-    if table == "speed":
-        raw = d.pop("figures", None)
-        if raw is not None:
-            from mrpp_agents.bench.speed import figures_from_details
-
-            d["details"] = raw
-            d["figures"] = [f.to_json() for f in figures_from_details(d["name"], raw)]
-        d["kind"] = "speed"
-    elif table in ("data", "table1", "table2", "table3"):
-        rollout = table == "table2" or (table == "table3" and "map_type" in d)
-        d["kind"] = "data" if table == "data" else ("rollout" if rollout else "train")
-    else:
-        raise RecordError(f"legacy record {d.get('key')!r} has unknown table {table!r}")
-    return d
-
-
-def read_record(
-    path: str | Path, root: str | Path | None = None, preset: Preset | None = None
-) -> CellRecord:
-    """The record stored at ``path`` (:class:`RecordError` naming the file if unreadable
-    or if its values break its kind's rules). With ``root`` (the bench folder holding it)
-    it must also be bound to its run there (:func:`~.checks.check_sources`; ``preset``:
-    the running preset, whose hash the record must carry)."""
-    from mrpp_agents.bench.records.checks import check_sources
-
-    path = Path(path)
-    try:
-        if path.stat().st_size > RECORD_LIMIT:
-            raise RecordError(f"{path.stat().st_size} bytes, over {RECORD_LIMIT}")
-        record = record_from_json(json.loads(path.read_text(encoding="utf-8")))
-    except (OSError, ValueError, KeyError, TypeError) as error:
-        raise RecordError(f"{path}: unreadable cell record ({error_line(error)})") from error
-    if root is not None:
-        check_sources(record, path, Path(root), preset)
-    return record

@@ -22,7 +22,7 @@ the record file is ``cells/<key>.json`` of its own key; ``preset_sha256`` is the
 running preset's; every file of ``sources`` still has its recorded SHA-256; and the
 numbers of :meth:`~.base.CellRecord.from_sources` equal the record's (relative
 tolerance :data:`TOLERANCE`). :func:`seal` fills ``sources`` and ``preset_sha256`` when
-a cell finishes. Every failure is a :class:`~.base.RecordError` naming the record file
+a cell finishes. Every failure is a :class:`~.errors.RecordError` naming the record file
 and the field, so the harness reruns the cell and the report lists it as unreadable:
 a record whose numbers disagree with its run's files is never reported.
 
@@ -41,8 +41,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from mrpp_agents.bench.records.base import CellRecord, RecordError, RunContext
+from mrpp_agents.bench.paired import load_episodes, load_predictions
+from mrpp_agents.bench.records.base import CellRecord, RunContext
+from mrpp_agents.bench.records.errors import RecordError
 from mrpp_agents.bench.records.summary import Summary
+from mrpp_env.action_metrics import bootstrap
+from mrpp_env.metrics import METRICS
 
 if TYPE_CHECKING:
     from mrpp_agents.bench.presets import Preset
@@ -85,6 +89,26 @@ def unit(required: bool = True) -> Rule:
 def number(required: bool = True, low: float = -math.inf) -> Rule:
     """A finite number (at least ``low``)."""
     return Rule(lambda x: _number(x, low), required)
+
+
+def number_or_nan(required: bool = True) -> Rule:
+    """A number, finite or ``nan`` (undefined, e.g. a ratio of a zero gap)."""
+    return Rule(lambda x: None if _is_number(x) and math.isnan(x) else _number(x), required)
+
+
+def json_text(required: bool = True) -> Rule:
+    """A string holding JSON (a record's free-form details)."""
+    return Rule(lambda x: _json_problem(x), required)
+
+
+def _json_problem(x: Any) -> str | None:
+    if not isinstance(x, str):
+        return f"must be JSON text, got {type(x).__name__} {x!r}"
+    try:
+        json.loads(x)
+    except ValueError as error:
+        return f"must be JSON text ({error})"
+    return None
 
 
 def count(required: bool = True) -> Rule:
@@ -269,17 +293,11 @@ def json_file(path: Path) -> Any:
 def open_loop_values(path: Path) -> dict[str, float]:
     """The point values of ``bootstrap`` (:mod:`mrpp_env.action_metrics`) of a saved
     predictions file (the values do not depend on the resamples: one is drawn)."""
-    from mrpp_agents.bench.paired import load_predictions
-    from mrpp_env.action_metrics import bootstrap
-
     return {n: m["value"] for n, m in bootstrap(load_predictions(path), samples=1).items()}
 
 
 def closed_loop_values(path: Path) -> dict[str, float]:
     """Every :data:`mrpp_env.metrics.METRICS` value of a saved ``episodes.npz``."""
-    from mrpp_agents.bench.paired import load_episodes
-    from mrpp_env.metrics import METRICS
-
     records = load_episodes(path)
     return {name: float(fn(records)) for name, fn in METRICS.items()}
 
@@ -295,7 +313,9 @@ __all__ = [
     "file_sha256",
     "integers",
     "json_file",
+    "json_text",
     "number",
+    "number_or_nan",
     "open_loop_values",
     "preset_sha256",
     "read_sources",

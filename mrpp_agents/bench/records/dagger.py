@@ -2,11 +2,13 @@
 expert (:func:`mrpp_agents.dagger.dagger`) from the best seed of each Table II model.
 
 One cell per evaluation column × closed-loop model: the init is the run that the
-column's Table II cell evaluates (best seed by validation accuracy, trained on the
-column's :data:`~mrpp_agents.bench.presets.EVAL_WORLDS` data set), DAgger runs on that
-data set into ``runs/<key>``, and a :class:`~mrpp_agents.bench.records.rollout.
-RolloutRecord` with ``dagger=True`` evaluates it beside its BC init (Table II row
-``<model> (dagger)``), with the paired closed-loop difference DAgger − BC.
+column's Table II cell evaluates (best seed by validation accuracy among the training
+cells it declares as inputs, trained on the column's
+:data:`~mrpp_agents.bench.protocol.EVAL_WORLDS` data set), DAgger runs on that data set
+into ``runs/<key>``, and a :class:`~mrpp_agents.bench.records.rollout.RolloutRecord`
+with ``dagger=True`` (declaring this cell's key as its input) evaluates it beside its BC
+init (Table II row ``<model> (dagger)``), with the paired closed-loop difference
+DAgger − BC.
 
 A DAgger run keeps the round with the best closed-loop validation SR, round 0 (the BC
 init) included; the record names that round (``best_round``), so a row equal to BC says so.
@@ -19,8 +21,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from mrpp_agents.bench.records import checks
-from mrpp_agents.bench.records.base import CellRecord, RunContext
+from mrpp_agents.bench.protocol import EVAL_WORLDS
+from mrpp_agents.bench.records import checks, keys
+from mrpp_agents.bench.records.base import CellRecord, RunContext, best_by_validation
 
 if TYPE_CHECKING:
     from mrpp_agents.bench.presets import Preset
@@ -61,12 +64,10 @@ class DaggerRecord(CellRecord):
 
     @property
     def key(self) -> str:
-        return f"dagger/{self.map_type}/{self.model}/h{self.hops}"
+        return keys.dagger(self.map_type, self.model, self.hops)
 
     @classmethod
     def plan(cls, preset: Preset, only: frozenset[str]) -> list[DaggerRecord]:
-        from mrpp_agents.bench.presets import EVAL_WORLDS
-
         if preset.dagger is None or "table2" not in only:
             return []
         return [
@@ -80,14 +81,25 @@ class DaggerRecord(CellRecord):
             for model in preset.closed_loop_models
         ]
 
-    def bc_cell(self):
-        """The Table II cell of the BC init (whose best run this cell starts from)."""
-        from mrpp_agents.bench.records.rollout import RolloutRecord
+    def inputs(self, preset: Preset) -> tuple[str, ...]:
+        """The training cells (one per seed) of the BC init: the run of the Table II
+        cell of this column and model."""
+        return tuple(
+            keys.train("table1", self.dataset, self.model, self.hops, s) for s in preset.seeds
+        )
 
-        return RolloutRecord(table="table2", map_type=self.map_type, model=self.model,
-                             hops=self.hops, dataset=self.dataset)  # fmt: skip
+    def init_dir(self, ctx: RunContext) -> Path:
+        """The run directory of the best finished training cell by validation accuracy
+        (``RuntimeError`` if none finished)."""
+        best = best_by_validation(ctx.input(k) for k in self.inputs(ctx.preset))
+        if best is None:
+            raise RuntimeError(
+                f"no finished training run for {self.dataset}/{self.model}/h{self.hops}"
+            )
+        return ctx.root / best.run_dir
 
     def source_files(self, ctx: RunContext) -> list[Path]:
+        # lazy: torch (the records import without it)
         from mrpp_agents.dagger import PROGRESS_FILE
         from mrpp_agents.runs.checkpoint import BEST_FILE
 
@@ -96,7 +108,7 @@ class DaggerRecord(CellRecord):
         return [ctx.root / self.run_dir / PROGRESS_FILE, ctx.root / self.run_dir / BEST_FILE]
 
     def from_sources(self, root: Path) -> dict[str, tuple[Any, str]]:
-        from mrpp_agents.dagger import PROGRESS_FILE
+        from mrpp_agents.dagger import PROGRESS_FILE  # lazy: torch
 
         def progress(path: Path) -> dict[str, Any]:
             data = checks.json_file(path)
@@ -110,10 +122,10 @@ class DaggerRecord(CellRecord):
         return checks.read_sources(root, files)
 
     def run(self, ctx: RunContext) -> DaggerRecord:
-        from mrpp_agents.dagger import dagger
+        from mrpp_agents.dagger import dagger  # lazy: torch
 
         assert ctx.preset.dagger is not None
-        init = self.bc_cell().best_run(ctx)
+        init = self.init_dir(ctx)
         out = ctx.root / "runs" / self.key
         config = dataclasses.replace(ctx.preset.dagger, workers=1)
         result = dagger(init, ctx.root / "data" / self.dataset, out, config,

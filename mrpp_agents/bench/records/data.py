@@ -6,9 +6,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from mrpp_agents.bench.records import checks
-from mrpp_agents.bench.records.base import CellRecord, RecordError, RunContext
+from mrpp_agents.bench.records import checks, keys
+from mrpp_agents.bench.records.base import CellRecord, RunContext
+from mrpp_agents.bench.records.errors import RecordError
+from mrpp_agents.bench.records.frozen import EncoderRecord
 from mrpp_agents.bench.records.summary import Summary
+from mrpp_agents.bench.records.train import TrainRecord
+from mrpp_env.datasets import generate_dataset
+from mrpp_env.datasets.ceiling import information_ceiling
 
 if TYPE_CHECKING:
     from mrpp_agents.bench.presets import Preset
@@ -90,14 +95,12 @@ class DataRecord(CellRecord):
 
     @property
     def key(self) -> str:
-        return f"data/{self.dataset}"
+        return keys.data(self.dataset)
 
     @classmethod
     def plan(cls, preset: Preset, only: frozenset[str]) -> list[DataRecord]:
-        """One cell per data set that a planned training cell reads."""
-        from mrpp_agents.bench.records.frozen import EncoderRecord
-        from mrpp_agents.bench.records.train import TrainRecord
-
+        """One cell per data set that a planned training cell reads (their kinds' plans:
+        planning, not a lookup)."""
         training = [*TrainRecord.plan(preset, only), *EncoderRecord.plan(preset, only)]
         needed = sorted({c.dataset for c in training})
         return [cls(dataset=ds) for ds in needed]
@@ -114,9 +117,6 @@ class DataRecord(CellRecord):
         )
 
     def run(self, ctx: RunContext) -> DataRecord:
-        from mrpp_env.datasets import generate_dataset
-        from mrpp_env.datasets.ceiling import information_ceiling
-
         root = ctx.root / "data" / self.dataset
         summary = generate_dataset(
             self.dataset,

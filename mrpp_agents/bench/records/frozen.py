@@ -21,8 +21,10 @@ import dataclasses
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar
 
-from mrpp_agents.bench.records import checks
-from mrpp_agents.bench.records.base import RecordError, RunContext
+from mrpp_agents.bench.protocol import ABLATION_VARIANTS
+from mrpp_agents.bench.records import checks, keys
+from mrpp_agents.bench.records.base import RunContext
+from mrpp_agents.bench.records.errors import RecordError
 from mrpp_agents.bench.records.train import TrainRecord, score_predictions, score_run
 
 if TYPE_CHECKING:
@@ -52,7 +54,7 @@ class EncoderRecord(TrainRecord):
 
     @property
     def key(self) -> str:
-        return f"encoder/{self.dataset}"
+        return keys.encoder(self.dataset)
 
     @property
     def row(self) -> str:
@@ -65,6 +67,7 @@ class EncoderRecord(TrainRecord):
         return [cls(table="table1", dataset=ds) for ds in preset.datasets]
 
     def run(self, ctx: RunContext) -> EncoderRecord:
+        # lazy: torch (the records import without it)
         from mrpp_agents.bc.train import train
         from mrpp_agents.frozen import build_cache
 
@@ -135,13 +138,17 @@ class HeadRecord(TrainRecord):
                     ]
         return cells
 
+    def inputs(self, preset: Preset) -> tuple[str, ...]:
+        """The stage-1 cell of the data set, whose feature cache the head trains on."""
+        return (keys.encoder(self.dataset),)
+
     def run(self, ctx: RunContext) -> HeadRecord:
-        from mrpp_agents.bench.presets import ABLATION_VARIANTS
+        # lazy: torch (the records import without it)
         from mrpp_agents.frozen import head_predictions, load_cache, train_head
         from mrpp_agents.runs.checkpoint import load_network
 
-        encoder = ctx.load(EncoderRecord(table="table1", dataset=self.dataset).key)
-        if not isinstance(encoder, EncoderRecord) or not encoder.ok or not encoder.cache_dir:
+        encoder = ctx.finished_input(keys.encoder(self.dataset))
+        if encoder is None or not getattr(encoder, "cache_dir", None):
             raise RecordError(f"{self.key}: no finished encoder/{self.dataset} cell to train on")
         cache = ctx.root / encoder.cache_dir
         run_dir = ctx.root / "runs" / self.key

@@ -8,10 +8,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from mrpp_agents.bench.records import checks
+from mrpp_agents.bench.paired import PREDICTIONS_FILE, save_predictions
+from mrpp_agents.bench.records import checks, keys
 from mrpp_agents.bench.records.base import CellRecord, RunContext
 from mrpp_agents.bench.records.summary import Summary
+from mrpp_agents.policies.rules import RULES
 from mrpp_env._util.validation import check_choice
+from mrpp_env.action_metrics import bootstrap
+from mrpp_env.datasets import DatasetReader
 
 if TYPE_CHECKING:
     from mrpp_agents.bench.presets import Preset
@@ -53,15 +57,13 @@ class RuleRecord(CellRecord):
     run_dir: str | None = None
 
     def __post_init__(self) -> None:
-        from mrpp_agents.policies.rules import RULES
-
         super().__post_init__()
         check_choice("RuleRecord", "table", self.table, ("table1",))
         check_choice("RuleRecord", "rule", self.rule, RULES)
 
     @property
     def key(self) -> str:
-        return f"{self.table}/{self.dataset}/{self.rule}"
+        return keys.rule(self.dataset, self.rule, self.table)
 
     @property
     def row(self) -> str:
@@ -83,8 +85,6 @@ class RuleRecord(CellRecord):
         return [cls(dataset=ds, rule=rule) for ds in preset.datasets for rule in preset.rules]
 
     def _predictions(self) -> str | None:
-        from mrpp_agents.bench.paired import PREDICTIONS_FILE
-
         return None if self.run_dir is None else f"{self.run_dir}/{PREDICTIONS_FILE}"
 
     def source_files(self, ctx: RunContext) -> list[Path]:
@@ -99,11 +99,9 @@ class RuleRecord(CellRecord):
         return checks.read_sources(root, files)
 
     def run(self, ctx: RunContext) -> RuleRecord:
-        from mrpp_agents.bench.paired import PREDICTIONS_FILE, save_predictions
+        # lazy: torch (the records import without it)
         from mrpp_agents.evaluation.offline import policy_predictions
         from mrpp_agents.policies.registry import make_policy
-        from mrpp_env.action_metrics import bootstrap
-        from mrpp_env.datasets import DatasetReader
 
         data = ctx.root / "data" / self.dataset
         policy = make_policy(self.rule, config=DatasetReader(data).config)

@@ -11,7 +11,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from mrpp_agents.bench.records.base import CellError, CellRecord, RunContext, tail_lines
+from mrpp_agents.bench.records import keys
+from mrpp_agents.bench.records.base import CellRecord, RunContext
+from mrpp_agents.bench.records.errors import CellError, tail_lines
+from mrpp_agents.bench.speed import BENCHMARKS
 from mrpp_agents.bench.speed.report import Figure, SpeedReport, dumps_details
 from mrpp_agents.bench.speed.timing import THREAD_VARIABLES
 
@@ -52,7 +55,7 @@ class SpeedRecord(CellRecord):
 
     @property
     def key(self) -> str:
-        return f"speed/{self.name}"
+        return keys.speed(self.name)
 
     @property
     def report(self) -> SpeedReport:
@@ -75,14 +78,10 @@ class SpeedRecord(CellRecord):
 
     @classmethod
     def plan(cls, preset: Preset, only: frozenset[str]) -> list[SpeedRecord]:
-        from mrpp_agents.bench.speed import BENCHMARKS
-
         return [cls(name=name) for name in BENCHMARKS] if "speed" in only else []
 
     def command(self, preset: Preset, json_path: Path) -> list[str]:
         """The benchmark's command line for ``preset``."""
-        from mrpp_agents.bench.speed import BENCHMARKS
-
         args = preset.speed_args_of(self.name)
         return [
             sys.executable,
@@ -94,8 +93,6 @@ class SpeedRecord(CellRecord):
         ]
 
     def run(self, ctx: RunContext) -> SpeedRecord:
-        from mrpp_agents.bench.speed import BENCHMARKS
-
         env = dict(os.environ, PYTHONUNBUFFERED="1")  # output and traceback in order
         if BENCHMARKS[self.name].single_thread:
             env.update({v: "1" for v in THREAD_VARIABLES})

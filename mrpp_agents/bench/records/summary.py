@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from mrpp_agents.bench.records.base import RecordError
+from mrpp_agents.bench.records.errors import RecordError
 
 
 def _float(x: Any, where: str) -> float:

@@ -9,10 +9,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from mrpp_agents.bench.records import checks
+from mrpp_agents.bench.paired import (
+    PREDICTIONS_FILE,
+    PREDICTIONS_NO_EDGES_FILE,
+    save_predictions,
+)
+from mrpp_agents.bench.protocol import ABLATION_VARIANTS
+from mrpp_agents.bench.records import checks, keys
 from mrpp_agents.bench.records.base import CellRecord, RunContext
 from mrpp_agents.bench.records.summary import Summary
 from mrpp_env._util.validation import check_choice
+from mrpp_env.action_metrics import bootstrap, paired_difference
 
 if TYPE_CHECKING:
     from mrpp_agents.bench.presets import Preset
@@ -81,11 +88,11 @@ class TrainRecord(CellRecord):
     @property
     def name(self) -> str:
         """``model`` or ``model-variant``."""
-        return self.model if self.variant is None else f"{self.model}-{self.variant}"
+        return keys.model_name(self.model, self.variant)
 
     @property
     def key(self) -> str:
-        return f"{self.table}/{self.dataset}/{self.name}/h{self.hops}/s{self.seed}"
+        return keys.train(self.table, self.dataset, self.model, self.hops, self.seed, self.variant)
 
     @property
     def row(self) -> str:
@@ -133,8 +140,7 @@ class TrainRecord(CellRecord):
 
     def _run_files(self) -> dict[str, Any]:
         """Run file (relative to the bench folder) → reader of the fields it gives."""
-        from mrpp_agents.bc.records import TEST_FILE
-        from mrpp_agents.bench.paired import PREDICTIONS_FILE, PREDICTIONS_NO_EDGES_FILE
+        from mrpp_agents.bc.records import TEST_FILE  # lazy: torch (the records import without it)
 
         if self.run_dir is None:
             return {}
@@ -162,8 +168,7 @@ class TrainRecord(CellRecord):
         return checks.read_sources(root, self._run_files().items())
 
     def run(self, ctx: RunContext) -> TrainRecord:
-        from mrpp_agents.bc.train import train
-        from mrpp_agents.bench.presets import ABLATION_VARIANTS
+        from mrpp_agents.bc.train import train  # lazy: torch
 
         run_dir = ctx.root / "runs" / self.key
         result = train(
@@ -188,6 +193,7 @@ class TrainRecord(CellRecord):
 def score_run(run_dir, data) -> dict[str, Summary | None]:
     """Open-loop scores of a run's best checkpoint on ``data``'s test split, with and
     (for a GNN) without its edges (:func:`score_predictions` of the whole network)."""
+    # lazy: torch (the records import without it)
     from mrpp_agents.evaluation.offline import network_predictions
     from mrpp_agents.runs.checkpoint import load_network
 
@@ -206,13 +212,6 @@ def score_predictions(
     from ``predict(drop_edges)`` (test-split predictions); saves both predictions into
     ``run_dir`` for comparison cells. Without edges (``has_edges`` false: the CNN) only
     ``test`` is scored."""
-    from mrpp_agents.bench.paired import (
-        PREDICTIONS_FILE,
-        PREDICTIONS_NO_EDGES_FILE,
-        save_predictions,
-    )
-    from mrpp_env.action_metrics import bootstrap, paired_difference
-
     with_edges = predict(False)
     save_predictions(run_dir / PREDICTIONS_FILE, with_edges)
     out: dict[str, Summary | None] = {

@@ -13,7 +13,8 @@ from typing import Any
 
 from mrpp_agents.bench import paper_numbers as paper
 from mrpp_agents.bench.records import CompareRecord, Summary
-from mrpp_agents.bench.records.compare import SAFE_RULE, _parse_all
+from mrpp_agents.bench.records.compare import SAFE_RULE
+from mrpp_agents.bench.records.keys import parse_subject
 from mrpp_agents.bench.records.rollout import NO_EDGES
 from mrpp_agents.bench.report.collect import DASH, Collected, ordered
 from mrpp_agents.bench.report.format import Footnotes, md_table
@@ -27,8 +28,12 @@ LOWER_IS_BETTER = frozenset(
 
 def subject_name(name: str) -> str:
     """A subject (``geognn-h2-no-edges``) in the paper's words (``GeoGNN h2, no edges``;
-    a DAgger run: ``GeoGNN h2, DAgger``)."""
-    model, hops, drop, dagger = _parse_all(name)
+    a DAgger run: ``GeoGNN h2, DAgger``, its last round ``GeoGNN h2, DAgger (last)``;
+    ``, safety off`` appended without the safety layer)."""
+    s = parse_subject(name)
+    model, hops = s.model, s.hops
+    if s.seed is not None:  # one fine-tuning run
+        return f"fine-tuned s{s.seed}"
     base, _, variant = model.partition("-")
     if base in paper.PAPER_MODEL_NAMES and variant:  # a GeoGNN head variant: geognn-none
         text = f"{paper.PAPER_MODEL_NAMES[base]} ({variant})"
@@ -36,9 +41,11 @@ def subject_name(name: str) -> str:
         text = paper.PAPER_MODEL_NAMES.get(model, paper.PAPER_VARIANT_NAMES.get(model, model))
     if hops is not None:
         text += f" h{hops}"
-    if dagger:
-        return f"{text}, DAgger"
-    return f"{text}, no edges" if drop else text
+    if s.dagger:
+        text += ", DAgger (last)" if s.last else ", DAgger"
+    elif s.drop_edges:
+        text += ", no edges"
+    return text if s.safety else f"{text}, safety off"
 
 
 def verdict(metric: str, low: float | None, high: float | None) -> str:

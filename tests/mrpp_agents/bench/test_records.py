@@ -17,8 +17,11 @@ from mrpp_agents.bench.records import (  # noqa: E402
     CompareRecord,
     DaggerRecord,
     DataRecord,
+    DiagnosticsRecord,
     EncoderRecord,
     Estimate,
+    FinetuneRecord,
+    GapRecord,
     HeadRecord,
     RecordError,
     RolloutRecord,
@@ -96,6 +99,40 @@ def _examples() -> list:
             notes=("n",),
             log_tail=("line 1", "line 2"),
         ),
+        FinetuneRecord(seed=2).finished(
+            run_dir="runs/finetune/s2",
+            timesteps=12288,
+            best_timesteps=0,
+            best_val_success_rate=0.88,
+            best=json.dumps({"success_rate": 0.88, "timesteps": 0}, sort_keys=True),
+        ),
+        RolloutRecord(table="finetune", map_type="complex", model="finetuned", seed=2).finished(
+            summary=summary, maps=2, run_dir="runs/finetune/s2"
+        ),
+        RolloutRecord(
+            table="table2",
+            map_type="complex",
+            model="cnn",
+            hops=2,
+            dataset="complex-random",
+            dagger=True,
+            last=True,
+            safety=False,
+        ),  # fmt: skip
+        CompareRecord(
+            table="finetune", where="complex", candidate="finetuned", baseline="bc"
+        ).finished(diff=summary, seeds=(0, 1, 2), maps=2),
+        GapRecord(map_type="complex", model="cnn", hops=2, last=True, safety=False).finished(
+            maps=2,
+            gap_closed=float("nan"),
+            gap_ci_low=float("nan"),
+            gap_ci_high=0.5,
+            expert=summary,
+        ),  # fmt: skip
+        DiagnosticsRecord(map_type="complex", model="geognn", hops=2).finished(
+            run_dir="runs/dagger/complex/geognn/h2",
+            details=json.dumps({"rounds": [{"round": "0"}], "on_policy": {}, "fit": {}}),
+        ),
     ]
 
 
@@ -113,6 +150,12 @@ def test_keys_are_the_harness_layout() -> None:
         "table1/walls-grid/geognn-fourier/h2/s2",
         "dagger/walls/cnn/h2",
         "speed/data",
+        "finetune/s2",
+        "finetune/complex/finetuned/s2",
+        "table2/complex/cnn/h2/dagger-last/safety-off",
+        "compare/finetune/complex/finetuned--vs--bc",
+        "gap/complex/cnn/h2/last/safety-off",
+        "diagnostics/complex/geognn/h2",
     ]
     # the shipped checkpoints name their harness cells through the record class
     assert PRETRAINED["geognn-pretrained"] == "table1/simple-random/geognn/h2/s0"
@@ -132,7 +175,7 @@ def test_round_trip_of_every_kind(tmp_path) -> None:
         path = tmp_path / "r.json"
         path.write_text(json.dumps(record.to_json()))
         assert read_record(path).key == record.key
-    speed = examples[-1]
+    speed = next(r for r in examples if isinstance(r, SpeedRecord))
     assert speed.to_json()["target_met"] is False and speed.ok
     assert speed.to_json()["details"] == {"a": [1, 2]}
     assert math.isnan(
