@@ -4,12 +4,16 @@
         results/finetune_gain/cnn_recipe_test2
 
 Each argument is a ``finetune_gain.py`` output directory of the *same* init and seeds,
-evaluated on different test worlds (``--test-seed``), holding ``eval_bc.json`` (or
-naming it by ``--bc``) and ``eval_s<seed>.json`` for each seed. Prints, per directory and
-for all maps together, the mean over seeds of the paired difference fine-tuned − BC
-with its 95 % two-level bootstrap interval (:func:`finetune_gain.recipe_gain`: each
-resample draws the maps, shared by BC and every seed, and the training seeds; a seed's
-network is the same on every test set), in points. Writes nothing.
+evaluated on different test worlds (``--test-seed``): a bench folder of the harness
+(its ``runs/finetune/<map type>/`` test cells) or one of the layout before it, holding
+``eval_bc.json`` (or naming it by ``--bc``) and ``eval_s<seed>.json`` for each seed
+(:func:`mrpp_agents.bench.report.finetune_gain.load_test_set`; episode records read by
+:func:`mrpp_agents.bench.paired.load_episodes`). Prints, per directory and for all maps
+together, the mean over seeds of the paired difference fine-tuned − BC with its 95 %
+two-level bootstrap interval (:func:`mrpp_agents.bench.report.finetune_gain.
+recipe_gain`, the recipe comparison cell's statistic: each resample draws the maps,
+shared by BC and every seed, and the training seeds; a seed's network is the same on
+every test set), in points. Writes nothing.
 
 Why pool: a 200-map interval on SR is about ±1 point, the size of the gains
 measured; two independent 200-map test sets pooled narrow it by about √2. Report each
@@ -20,24 +24,12 @@ later ones are untouched by that selection.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
-from finetune_gain import episode_records, recipe_gain
+from mrpp_agents.bench.report.finetune_gain import load_test_set, recipe_gain
 
 SHOWN = ("success_rate", "all_success_rate", "flowtime_increase_success")
 """Rates, in points (collisions stay 0 inside the safe execution; see finetune_gain.py)."""
-
-
-def _load(path: Path) -> list:
-    data = json.loads(path.read_text())
-    return episode_records(data["per_map"], data["max_cycles"])
-
-
-def test_set(out: Path, seeds: list[int], bc: Path | None) -> tuple[list, list[list]]:
-    """(BC records, one record list per seed) of one ``finetune_gain.py`` directory."""
-    bc_records = _load(bc if bc is not None else out / "eval_bc.json")
-    return bc_records, [_load(out / f"eval_s{seed}.json") for seed in seeds]
 
 
 def main() -> None:
@@ -51,7 +43,7 @@ def main() -> None:
     if args.bc is not None and len(args.bc) != len(args.dirs):
         raise SystemExit(f"--bc: {len(args.bc)} files for {len(args.dirs)} directories")
     sets = [
-        test_set(out, args.seeds, args.bc[i] if args.bc else None)
+        load_test_set(out, args.seeds, args.bc[i] if args.bc else None)
         for i, out in enumerate(args.dirs)
     ]
     pooled_bc = [r for bc, _ in sets for r in bc]

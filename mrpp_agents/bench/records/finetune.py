@@ -28,8 +28,8 @@ records import without torch; a test checks they agree)."""
 
 
 def _canonical(value: Any) -> str:
-    """JSON text of ``value`` (an object from a record file, or text already)."""
-    return value if isinstance(value, str) else json.dumps(value, sort_keys=True)
+    """JSON text of ``value`` (an object from a record file, or JSON text), keys sorted."""
+    return json.dumps(json.loads(value) if isinstance(value, str) else value, sort_keys=True)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -64,6 +64,11 @@ class FinetuneRecord(CellRecord):
     best_timesteps: int | None = None
     best_val_success_rate: float | None = None
     best: str | None = None
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if isinstance(self.best, str) and checks.json_text().check(self.best) is None:
+            object.__setattr__(self, "best", _canonical(self.best))
 
     @property
     def key(self) -> str:

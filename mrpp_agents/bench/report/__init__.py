@@ -11,6 +11,10 @@
     their error and the last lines of their output (:mod:`.markdown`).
 ``table1_accuracy.png``, ``table2_sr_ft.png``, ``table3_ablation.png``
     :mod:`.plots`.
+``finetune_gain.json``, ``finetune_gain.md``
+    a preset with the fine-tuning experiment: :mod:`.finetune_gain`.
+``dagger_gain.json``, ``dagger_gain.md``
+    a preset with the DAgger-gain comparison: :mod:`.dagger_gain`.
 
 The report is built from typed records (:mod:`mrpp_agents.bench.records`): grouped by
 :mod:`.collect`, rendered by :mod:`.markdown` / :mod:`.tables` / :mod:`.plots`.
@@ -29,7 +33,10 @@ from pathlib import Path
 from typing import Any
 
 from mrpp_agents.bench.report.collect import SeedStats, collect, seed_stats
+from mrpp_agents.bench.report.dagger_gain import write_dagger_gain_report
+from mrpp_agents.bench.report.finetune_gain import write_finetune_report
 from mrpp_agents.bench.report.markdown import render_markdown
+from mrpp_agents.bench.report.plots import write_plots
 from mrpp_agents.bench.results import BenchResults
 
 
@@ -41,10 +48,10 @@ def write_report(results: BenchResults | dict[str, Any], out_dir: str | os.PathL
         out_dir: directory to write into (created if needed).
 
     Returns:
-        The paths written: ``tables.md`` first, then each plot that had data. A plot
-        without data now is removed if an older run left one.
+        The paths written: ``tables.md`` first, then each plot that had data (a plot
+        without data now is removed if an older run left one), then an experiment's
+        report files.
     """
-    from mrpp_agents.bench.report.plots import write_plots
 
     if not isinstance(results, BenchResults):
         results = BenchResults.from_json(results)
@@ -52,7 +59,8 @@ def write_report(results: BenchResults | dict[str, Any], out_dir: str | os.PathL
     out.mkdir(parents=True, exist_ok=True)
     md = out / "tables.md"
     md.write_text(render_markdown(results), encoding="utf-8")
-    return [md, *write_plots(collect(results), out)]
+    written = [md, *write_plots(collect(results), out)]
+    return written + write_finetune_report(results, out) + write_dagger_gain_report(results, out)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

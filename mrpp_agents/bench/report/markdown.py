@@ -12,10 +12,13 @@ from typing import Any
 
 from mrpp_agents.bench.presets import PAPER_MAPS, PAPER_STEPS, Preset
 from mrpp_agents.bench.report.collect import DASH, Collected, collect
+from mrpp_agents.bench.report.dagger_gain import dagger_gain_md, dagger_gain_report
 from mrpp_agents.bench.report.evidence import ceiling_md, comparisons_md, open_loop_md
+from mrpp_agents.bench.report.finetune_gain import finetune_md, finetune_report
 from mrpp_agents.bench.report.format import Footnotes, md_safe, md_table
 from mrpp_agents.bench.report.tables import table1_md, table2_md, table3_md
 from mrpp_agents.bench.results import BenchResults
+from mrpp_agents.bench.speed import BENCHMARKS
 from mrpp_agents.bench.speed.report import Figure, format_value
 
 # --------------------------------------------------------------------------- header
@@ -23,6 +26,16 @@ from mrpp_agents.bench.speed.report import Figure, format_value
 
 def budget_line(preset: Preset) -> str:
     """The preset's budget in one sentence, beside the paper's."""
+    if not _paper_tables(preset) and preset.finetune is not None:
+        f = preset.finetune
+        seeds = ", ".join(str(s) for s in f.seeds)
+        return (
+            f"PPO fine-tuning of `{f.init}` for {f.config.timesteps:,} team steps per run "
+            f"(validation every {f.config.eval_every:,} on {f.config.eval_maps} "
+            f"world{'s' * (f.config.eval_maps > 1)} of seed {f.config.eval_seed}), training "
+            f"seeds {seeds}; test on {f.test_maps} {f.map_type} world"
+            f"{'s' * (f.test_maps > 1)} of seed {f.test_seed}"
+        )
     e, t = preset.env, preset.train
     n_ds = len(preset.datasets)
     seeds = ", ".join(str(s) for s in preset.seeds)
@@ -88,7 +101,11 @@ def header(col: Collected) -> list[str]:
     lines = [f"# MRPP-GeoGNN benchmark — preset `{results.preset_name or '?'}`", ""]
     if preset is not None and preset.plumbing_check:
         lines += plumbing_note(preset)
-    seeds = ", ".join(str(s) for s in preset.seeds) if preset else "?"
+    seeds = "?"
+    if preset is not None:
+        shown = preset.seeds if _paper_tables(preset) or preset.finetune is None else (
+            preset.finetune.seeds)  # fmt: skip
+        seeds = ", ".join(str(s) for s in shown)
     hw = [f"device `{env.get('device', '?')}`"]
     for k, label in (("cpu", "CPU"), ("cpus", "CPU count"), ("platform", "platform")):
         if env.get(k):
@@ -115,15 +132,20 @@ def header(col: Collected) -> list[str]:
     speed = speed_targets_line(col)
     if speed is not None:
         lines.append(f"- Speed targets: {speed}")
-    lines += [
-        "",
-        f"Every cell reads `ours (paper)`. `{DASH}`: not run by this preset (or not in the "
-        "paper); `failed [Fn]`: every seed failed, see *Failed cells* at the end. The paper's "
-        "numbers are from its ROS setting (15 robots, 500 maps); ours from this package's "
-        "simulator and this preset's budget (above).",
-        "",
-    ]
+    lines.append("")
+    if preset is None or _paper_tables(preset):
+        lines += [
+            f"Every cell reads `ours (paper)`. `{DASH}`: not run by this preset (or not in "
+            "the paper); `failed [Fn]`: every seed failed, see *Failed cells* at the end. The "
+            "paper's numbers are from its ROS setting (15 robots, 500 maps); ours from this "
+            "package's simulator and this preset's budget (above).",
+            "",
+        ]
     return lines
+
+
+def _paper_tables(preset: Preset) -> bool:
+    return bool(set(preset.tables) & {"table1", "table2", "table3"})
 
 
 # --------------------------------------------------------------------------- speed
@@ -141,8 +163,6 @@ def speed_md(col: Collected, notes: Footnotes) -> list[str]:
     ]
     if not col.speed:
         return [*lines, f"{DASH} (no speed cells in this run)", ""]
-    from mrpp_agents.bench.speed import BENCHMARKS
-
     for r in col.speed:
         title = BENCHMARKS[r.name].title if r.name in BENCHMARKS else r.name
         if not r.ok:
@@ -223,7 +243,29 @@ SECTIONS: tuple[Renderer, ...] = (
     comparisons_md,
     speed_md,
 )
-"""The renderers of ``tables.md``'s sections, in order (the failures section is last)."""
+"""The renderers of ``tables.md``'s sections, in order (the failures section is last);
+a preset that runs none of the paper's tables (the fine-tuning experiment) leaves out
+all but :func:`speed_md`, and that one too unless it runs the speed table."""
+
+
+def experiments_md(col: Collected, notes: Footnotes) -> list[str]:
+    """The sections of the preset's experiments (:mod:`mrpp_agents.bench.experiments`)."""
+    preset, lines = col.results.preset, []
+    if preset is not None and preset.finetune is not None:
+        lines += finetune_md(finetune_report(col.results))
+    if preset is not None and preset.dagger_gain is not None:
+        lines += dagger_gain_md(dagger_gain_report(col.results))
+    return lines
+
+
+def sections(preset: Preset | None) -> tuple[Renderer, ...]:
+    """The renderers of ``preset``'s ``tables.md`` (:data:`SECTIONS` and
+    :func:`experiments_md`)."""
+    if preset is None:
+        return SECTIONS
+    if _paper_tables(preset):
+        return (*SECTIONS, experiments_md)
+    return ((speed_md,) if "speed" in preset.tables else ()) + (experiments_md,)
 
 
 def render_markdown(results: BenchResults | dict[str, Any]) -> str:
@@ -234,10 +276,18 @@ def render_markdown(results: BenchResults | dict[str, Any]) -> str:
     col = collect(results)
     notes = Footnotes()
     lines = header(col)
-    for section in SECTIONS:
+    for section in sections(results.preset):
         lines += section(col, notes)
     lines += failures_md(col, notes)
     return "\n".join(lines) + "\n"
 
 
-__all__ = ["SECTIONS", "budget_line", "header", "render_markdown", "speed_md"]
+__all__ = [
+    "SECTIONS",
+    "budget_line",
+    "experiments_md",
+    "header",
+    "render_markdown",
+    "sections",
+    "speed_md",
+]

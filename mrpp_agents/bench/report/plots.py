@@ -24,6 +24,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from mrpp_agents.bench import paper_numbers as paper
 from mrpp_agents.bench.records import EXPERT
 from mrpp_agents.bench.report.collect import Collected, MetricStats, SeedStats, ordered
@@ -49,8 +51,6 @@ class _Bar:
 
 def _grouped(ax, groups: list[str], series: list, bars: dict, series_label) -> None:
     """Grouped bars: x = ``groups``, one bar per ``series`` item, ``bars[(group, s)]``."""
-    import numpy as np
-
     width = 0.8 / max(1, len(series))
     legend: set[str] = set()
     # Colour by hop count (1 blue, 2 green, 3 purple) so that all plots agree.
@@ -101,7 +101,7 @@ def _save(fig, path: Path) -> Path:
 
 
 def _new_figure(n_panels: int, rows: int = 1, panel_w: float = 4.2, panel_h: float = 3.4):
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # lazy: matplotlib only when a plot is drawn
 
     cols = max(1, n_panels)
     fig = Figure(figsize=(max(6.0, panel_w * cols), panel_h * rows + 0.4))
