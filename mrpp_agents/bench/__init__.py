@@ -1,10 +1,12 @@
 """``mrpp bench``: the harness that regenerates the paper's Tables I–III and the speed
-figures (:mod:`.harness`), its presets (:mod:`.presets`), its typed cell records
-(:mod:`.records`), a folder's results (:mod:`.results`), the report (:mod:`.report`)
-and the speed benchmarks as library code (:mod:`.speed`).
+figures and runs the RL-gain and DAgger-gain experiments (:mod:`.harness`), its presets
+(:mod:`.presets`; the experiments' settings :mod:`.experiments`), its typed cell records
+(:mod:`.records`), a folder's results (:mod:`.results`), the report (:mod:`.report`),
+the paired statistics (:mod:`.paired`, :mod:`.bootstrap`) and the speed benchmarks as
+library code (:mod:`.speed`).
 
 The names below are imported on first use, so that importing a submodule (e.g. the
-records, which :mod:`mrpp_agents.policies.pretrained` uses for its cell keys) stays light.
+records, which import without torch) stays light.
 """
 
 from __future__ import annotations
@@ -17,6 +19,8 @@ _EXPORTS: dict[str, str] = {
     "plan": "mrpp_agents.bench.harness",
     "run_bench": "mrpp_agents.bench.harness",
     "ABLATION_VARIANTS": "mrpp_agents.bench.presets",
+    "DaggerGain": "mrpp_agents.bench.experiments",
+    "FinetuneGain": "mrpp_agents.bench.experiments",
     "PRESETS": "mrpp_agents.bench.presets",
     "Preset": "mrpp_agents.bench.presets",
     "BenchResults": "mrpp_agents.bench.results",

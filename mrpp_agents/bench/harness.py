@@ -1,5 +1,6 @@
-"""The benchmark harness: data sets → Table I/III training cells → Table II/III
-closed-loop evaluation cells → speed cells, resumable, on local processes or Ray.
+"""The benchmark harness: data sets → Table I/III training cells (and the experiments'
+DAgger and PPO fine-tuning runs) → closed-loop evaluation cells → comparison and speed
+cells, resumable, on local processes or Ray.
 
 Layout of ``--out`` (default ``bench/<preset>``)::
 
@@ -22,6 +23,13 @@ each other (Table II evaluates Table I's runs, Table III's closed-loop cells its
 ablation runs); the cells within a stage run in parallel: ``backend="local"`` uses
 ``workers`` spawned processes, ``backend="ray"`` submits each cell as a Ray task
 (``ray.init(address=...)``; a local instance when no address is given).
+
+A cell that reads other cells' records declares their keys
+(:meth:`~mrpp_agents.bench.records.CellRecord.inputs`); :func:`run_cell` reads them from
+the folder (each proving itself like a resumed record) and hands them to the cell, so no
+cell looks another up by itself. ``preset`` is a built-in preset's name or a
+:class:`~.presets.Preset` (``benchmarks/finetune_gain.py`` and ``dagger_gain.py`` build
+theirs from their flags); its ``tables`` bound what ``only`` may run.
 
 ``results.json`` and the report are built from **every** record in ``cells/``, not only
 from the cells of this run: ``--only table1`` into a folder that already holds Table II

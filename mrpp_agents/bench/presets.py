@@ -23,8 +23,8 @@ preset     what it runs
            trains under bfloat16 autocast (``TrainConfig.amp``: 2.7× faster on this
            CPU class, −0.6 points at the same seed, and every head sees the same
            features, so the paired comparisons are unaffected; the cache itself is
-           computed in float32), and there is no DAgger stage (measured on its own,
-           ``benchmarks/dagger_gain.py``, ``results/dagger/``)
+           computed in float32), and there is no DAgger stage (measured on its own: the
+           ``dagger-gain`` preset below, ``results/dagger/``)
 ``paper``  the full protocol (a GPU or a cluster): 10 000 snapshots per data set, hops 1–3,
            best of 5 seeds, 100 × 1000 iterations, 500 maps per map type
 =========  ==================================================================================

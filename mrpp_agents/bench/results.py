@@ -124,8 +124,8 @@ class BenchResults:
 
 
 def order_records(records: tuple[CellRecord, ...], preset: Preset | None) -> tuple[CellRecord, ...]:
-    """``records`` in ``preset``'s plan order (all tables; unplanned ones last, by kind
-    stage and key); one record per key (the last one given wins)."""
+    """``records`` in ``preset``'s plan order (all its tables; unplanned ones last, by
+    kind stage and key); one record per key (the last one given wins)."""
     by_key = {r.key: r for r in records}
     order: dict[str, int] = {}
     if preset is not None:

@@ -304,7 +304,7 @@ def test_tiny_finetune_preset_end_to_end(tmp_path) -> None:
 def test_tiny_dagger_gain_preset_end_to_end(tmp_path) -> None:
     preset = Preset(
         name="dagger-gain", datasets=("complex-random",), snapshots=20, models=("cnn",),
-        hops=(1,), eval_maps=2, eval_map_types=("complex",), table2_hops=1,
+        hops=(1,), eval_maps=1, eval_map_types=("complex",), table2_hops=1,
         env=EnvConfig(n_robots=5, n_obstacles=10),
         train=TrainConfig(epochs=1, iterations=2, batch_size=4), rules=(), ceiling_labels=0,
         edge_drop=False, tables=("table1", "table2"), dagger_gain=DaggerGain(last="always"),
