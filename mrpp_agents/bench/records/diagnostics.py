@@ -147,7 +147,7 @@ class DiagnosticsRecord(CellRecord):
 
     @property
     def key(self) -> str:
-        return f"diagnostics/{self.map_type}/{self.model}/h{self.hops}"
+        return keys.diagnostics(self.map_type, self.model, self.hops)
 
     @property
     def values(self) -> dict[str, Any]:

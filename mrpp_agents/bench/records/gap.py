@@ -97,9 +97,7 @@ class GapRecord(CellRecord):
 
     @property
     def key(self) -> str:
-        key = f"gap/{self.map_type}/{self.model}/h{self.hops}"
-        key += f"/{keys.LAST}" if self.last else ""
-        return key if self.safety else f"{key}/{keys.SAFETY_OFF}"
+        return keys.gap(self.map_type, self.model, self.hops, self.last, self.safety)
 
     @classmethod
     def plan(cls, preset: Preset, only: frozenset[str]) -> list[GapRecord]:

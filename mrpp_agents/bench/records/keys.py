@@ -100,6 +100,15 @@ def rollout(
     return key if safety else f"{key}/{SAFETY_OFF}"
 
 
+def gap(map_type: str, model: str, hops: int, last: bool = False, safety: bool = True) -> str:
+    key = f"gap/{map_type}/{model}/h{hops}" + (f"/{LAST}" if last else "")
+    return key if safety else f"{key}/{SAFETY_OFF}"
+
+
+def diagnostics(map_type: str, model: str, hops: int) -> str:
+    return f"diagnostics/{map_type}/{model}/h{hops}"
+
+
 def compare(table: str, where: str, candidate: str, baseline: str) -> str:
     return f"compare/{table}/{where}/{candidate}--vs--{baseline}"
 
@@ -180,8 +189,10 @@ __all__ = [
     "compare",
     "dagger",
     "data",
+    "diagnostics",
     "encoder",
     "finetune",
+    "gap",
     "model_name",
     "parse_subject",
     "rollout",

@@ -78,8 +78,7 @@ def _cell(by_key, preset, m: str, model: str, hops: int, safety: bool) -> dict |
                                        safety=safety))  # fmt: skip
         cand = keys.subject(model, hops, dagger=True, last=last, safety=safety)
         pair = by_key.get(keys.compare("table2", m, cand, bc_name))
-        gap = by_key.get(GapRecord(map_type=m, model=model, hops=hops, last=last,
-                                   safety=safety).key)  # fmt: skip
+        gap = by_key.get(keys.gap(m, model, hops, last, safety))
         if not (isinstance(roll, RolloutRecord) and isinstance(pair, CompareRecord)
                 and isinstance(gap, GapRecord)):  # fmt: skip
             return None
@@ -138,7 +137,7 @@ def dagger_gain_report(results: BenchResults, command: str | None = None) -> dic
                 cell = _cell(by_key, preset, m, model, hops, safety)
                 if cell is not None:
                     cells.append(cell)
-            diagnostics = by_key.get(DiagnosticsRecord(map_type=m, model=model, hops=hops).key)
+            diagnostics = by_key.get(keys.diagnostics(m, model, hops))
             if isinstance(diagnostics, DiagnosticsRecord):
                 values = diagnostics.values
                 rounds[model], on_policy[model] = values["rounds"], values["on_policy"]
