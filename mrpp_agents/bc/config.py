@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import torch
 
@@ -18,9 +18,14 @@ from mrpp_agents.nn import PolicyNet
 from mrpp_env._util.validation import check_bool, check_choice, check_float, check_int, from_fields
 from mrpp_env.config import EnvConfig
 
-__all__ = ["RESUMABLE", "ModelSpec", "TrainConfig"]
+__all__ = ["NEIGHBOURS", "RESUMABLE", "ModelSpec", "Neighbours", "TrainConfig"]
 
 _OWNER = "TrainConfig"
+
+Neighbours = Literal["own", "shuffled"]
+NEIGHBOURS: tuple[str, ...] = ("own", "shuffled")
+"""What a GNN's messages come from: ``"own"`` (its team, the default) or ``"shuffled"``
+(the open-loop control of :mod:`mrpp_agents.data.controls`)."""
 
 
 @dataclass(frozen=True)
@@ -51,6 +56,7 @@ class TrainConfig:
     compile: bool = False
     amp: bool = False
     augment: Augment = "none"
+    neighbours: Neighbours = "own"
 
     def __post_init__(self) -> None:
         for name in ("epochs", "iterations", "batch_size"):
@@ -63,6 +69,7 @@ class TrainConfig:
         for name in ("channels_last", "compile", "amp"):
             check_bool(_OWNER, name, getattr(self, name))
         check_choice(_OWNER, "augment", self.augment, AUGMENTATIONS)
+        check_choice(_OWNER, "neighbours", self.neighbours, NEIGHBOURS)
         if self.device.startswith("cuda") and not torch.cuda.is_available():
             raise ValueError(f"TrainConfig.device={self.device!r} but CUDA is not available")
 

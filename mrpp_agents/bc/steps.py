@@ -6,7 +6,11 @@
 * :func:`epoch_batches` / :class:`EpochLoader` — epoch ``e``'s batches, seeded by
   ``(seed, e)``, from a fresh loader or one persistent loader (the same batches);
 * :func:`fit_epoch` / :func:`train_epoch` — one epoch of cross-entropy steps;
-* :func:`split_metrics` — mean loss, accuracy, tie-aware accuracy and regret of a split.
+* :func:`split_metrics` — mean loss, accuracy, tie-aware accuracy and regret of a split;
+* :func:`neighbour_batches` / :func:`check_neighbours` — the batches under
+  ``TrainConfig.neighbours`` (``"shuffled"``: the control of
+  :mod:`mrpp_agents.data.controls`, applied to every batch of training, validation and
+  test before it goes to the device, so :func:`forward` itself is unchanged).
 
 The protocol (data order, speed settings, accuracy) is documented in
 :mod:`mrpp_agents.bc.train`, which runs these and re-exports their names.
@@ -16,7 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import os
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import replace
 
 import torch
@@ -24,6 +28,7 @@ import torch.nn.functional as F
 
 from mrpp_agents.bc.config import TrainConfig
 from mrpp_agents.data.batching import TeamBatch
+from mrpp_agents.data.controls import shuffled_batches
 from mrpp_agents.data.loading import MultiRootDataset, TeamSnapshotDataset, make_loader
 from mrpp_agents.nn import PolicyNet
 from mrpp_env.action_metrics import METRICS, Predictions
@@ -31,11 +36,13 @@ from mrpp_env.action_metrics import METRICS, Predictions
 __all__ = [
     "EpochLoader",
     "StepRuntime",
+    "check_neighbours",
     "cudnn_benchmark",
     "epoch_batches",
     "split_metrics",
     "fit_epoch",
     "forward",
+    "neighbour_batches",
     "train_epoch",
 ]
 
@@ -43,6 +50,34 @@ __all__ = [
 def forward(net: PolicyNet, batch: TeamBatch) -> torch.Tensor:
     """(sum K, n_actions) logits of ``net`` for the robots of ``batch``."""
     return net(batch.local_map, batch.edge_index, batch.edge_attr)
+
+
+def check_neighbours(neighbours: str, net: PolicyNet) -> None:
+    """``neighbours="shuffled"`` needs a network with interaction layers.
+
+    Raises:
+        ValueError: naming the model, for ``"shuffled"`` and a network without
+            neighbours (the CNN).
+    """
+    if neighbours == "shuffled" and net.hops < 1:
+        raise ValueError(
+            f"TrainConfig.neighbours='shuffled' needs a GNN: model {net.name!r} has no "
+            "neighbours to shuffle"
+        )
+
+
+def neighbour_batches(
+    batches: Iterable[TeamBatch], neighbours: str, hops: int
+) -> Iterable[TeamBatch]:
+    """The batches a step or a split metric sees under ``neighbours``: ``batches``
+    themselves for ``"own"``; for ``"shuffled"`` each with its senders remapped and a
+    batch that cannot be remapped leak-free folded into its neighbour
+    (:func:`mrpp_agents.data.controls.shuffled_batches`; ``hops``: the network's)."""
+    if neighbours == "own":
+        return batches
+    if neighbours != "shuffled":
+        raise ValueError(f"neighbours must be 'own' or 'shuffled', got {neighbours!r}")
+    return shuffled_batches(batches, hops)
 
 
 def _channels_last(net: torch.nn.Module) -> bool:
@@ -112,15 +147,19 @@ def cudnn_benchmark(device: torch.device) -> Iterator[None]:
 
 
 @torch.no_grad()
-def split_metrics(net: PolicyNet, loader, device: str | torch.device) -> dict[str, float]:
+def split_metrics(
+    net: PolicyNet, loader, device: str | torch.device, neighbours: str = "own"
+) -> dict[str, float]:
     """Mean cross-entropy, accuracy, tie-aware accuracy (within 2 cm) and regret (metres)
-    over every live robot of ``loader``'s split (:mod:`mrpp_env.action_metrics`)."""
+    over every live robot of ``loader``'s split (:mod:`mrpp_env.action_metrics`), with
+    the messages of ``neighbours`` (:func:`neighbour_batches`)."""
+    check_neighbours(neighbours, net)
     net.eval()
     device = torch.device(device)
     channels_last = _channels_last(net)
     loss_sum, total = 0.0, 0
     sums = dict.fromkeys(METRICS, 0.0)
-    for batch in loader:
+    for batch in neighbour_batches(loader, neighbours, net.hops):
         batch = _on_device(batch, device, channels_last)
         logits = forward(net, batch)
         loss_sum += float(F.cross_entropy(logits, batch.labels, reduction="sum"))
@@ -142,21 +181,22 @@ def _epoch_seed(cfg: TrainConfig, epoch: int) -> int:
     return cfg.seed * 1_000_003 + epoch
 
 
-def _cycle(loader, iterations: int):
-    """``iterations`` batches of ``loader``, starting new passes as needed."""
+def _cycle(loader, iterations: int, neighbours: str = "own", hops: int = 0):
+    """``iterations`` batches of ``loader`` (each pass through
+    :func:`neighbour_batches`), starting new passes as needed."""
     produced = 0
     while True:
-        for batch in loader:
+        for batch in neighbour_batches(loader, neighbours, hops):
             yield batch
             produced += 1
             if produced == iterations:
                 return
 
 
-def epoch_batches(dataset: TeamSnapshotDataset, cfg: TrainConfig, epoch: int):
+def epoch_batches(dataset: TeamSnapshotDataset, cfg: TrainConfig, epoch: int, hops: int = 0):
     """The ``cfg.iterations`` batches of ``epoch`` from a fresh loader seeded by
     ``(seed, epoch)`` (:mod:`mrpp_agents.bc.train`, *Epochs
-    and data order*)."""
+    and data order*), under ``cfg.neighbours`` for a network of ``hops`` layers."""
     loader = make_loader(
         dataset,
         batch_size=cfg.batch_size,
@@ -167,16 +207,18 @@ def epoch_batches(dataset: TeamSnapshotDataset, cfg: TrainConfig, epoch: int):
         pin_memory=cfg.device.startswith("cuda"),
         augment=cfg.augment,
     )
-    return _cycle(loader, cfg.iterations)
+    return _cycle(loader, cfg.iterations, cfg.neighbours, hops)
 
 
 class EpochLoader:
     """One loader for every epoch (persistent workers when ``num_workers > 0``); epoch
     ``e``'s batches equal :func:`epoch_batches` ``(dataset, cfg, e)``: the sampler's
-    generator is re-seeded to the fresh loader's seed at the start of each epoch."""
+    generator is re-seeded to the fresh loader's seed at the start of each epoch
+    (``hops``: the network's, for ``cfg.neighbours``)."""
 
-    def __init__(self, dataset: TeamSnapshotDataset, cfg: TrainConfig) -> None:
+    def __init__(self, dataset: TeamSnapshotDataset, cfg: TrainConfig, hops: int = 0) -> None:
         self.cfg = cfg
+        self.hops = hops
         self.loader = make_loader(
             dataset,
             batch_size=cfg.batch_size,
@@ -189,7 +231,7 @@ class EpochLoader:
 
     def epoch(self, epoch: int):
         self.loader.sampler.generator.manual_seed(_epoch_seed(self.cfg, epoch))
-        return _cycle(self.loader, self.cfg.iterations)
+        return _cycle(self.loader, self.cfg.iterations, self.cfg.neighbours, self.hops)
 
 
 def train_epoch(
@@ -214,7 +256,8 @@ def train_epoch(
         data: a data set folder; a sequence of folders, whose training splits are
             trained on together, uniformly over all their snapshots
             (:class:`~mrpp_agents.data.loading.MultiRootDataset`); or such a dataset object.
-        cfg: ``iterations``, ``batch_size``, ``seed``, ``num_workers``, ``augment``.
+        cfg: ``iterations``, ``batch_size``, ``seed``, ``num_workers``, ``augment``,
+            ``neighbours``.
         epoch: the epoch number (the data order).
         device: where the batches go (the network's device).
         bar: optional tqdm bar, advanced once per step.
@@ -228,7 +271,8 @@ def train_epoch(
         data = MultiRootDataset(list(data), "train")
     if data.split != "train":
         raise ValueError(f"train_epoch trains on a train split, got a {data.split!r} dataset")
-    batches = epoch_batches(data, cfg, epoch)
+    check_neighbours(cfg.neighbours, net)
+    batches = epoch_batches(data, cfg, epoch, net.hops)
     return fit_epoch(net, optimizer, batches, torch.device(device), bar)
 
 

@@ -29,6 +29,11 @@ Resume
     different network (name, hops, options) and a different data set (name, or the
     manifest's SHA-256 when recorded) with :class:`~mrpp_agents.runs.rundir.ResumeError`.
     A moved data set folder (same manifest) is fine and recorded.
+Shuffled-neighbour control (``TrainConfig.neighbours="shuffled"``)
+    Every batch of training, validation and test has its senders remapped to robots of
+    other team snapshots of other worlds (:mod:`mrpp_agents.data.controls`), checked
+    before the run starts; ``metrics.csv`` and ``test_metrics.json`` are then the
+    control's. Open loop only: ``load_policy`` refuses the run.
 
 Speed (CPU and GPU; :class:`TrainConfig` ``channels_last``, ``threads``, ``amp``, ``compile``)
     ``channels_last=True`` runs the encoder in channels-last memory format (oneDNN's
@@ -84,10 +89,12 @@ from mrpp_agents.bc.records import (
 from mrpp_agents.bc.steps import (
     EpochLoader,
     StepRuntime,
+    check_neighbours,
     cudnn_benchmark,
     fit_epoch,
     split_metrics,
 )
+from mrpp_agents.data.controls import check_shufflable
 from mrpp_agents.data.loading import TeamSnapshotDataset, make_loader
 from mrpp_agents.nn import PolicyNet
 from mrpp_agents.runs.checkpoint import (
@@ -106,6 +113,22 @@ __all__ = [
 
 # Former private names of this module, still imported from here by
 # tests/mrpp_agents/test_train_speed.py and benchmarks/dagger_gain.py.
+
+
+def _check_control(cfg: TrainConfig, net: PolicyNet, data: Path) -> None:
+    """Before a run starts: ``neighbours="shuffled"`` needs a GNN, batches of at least
+    ``hops + 1`` teams and splits of at least ``hops + 1`` worlds
+    (:func:`mrpp_agents.data.controls.check_shufflable`)."""
+    if cfg.neighbours == "own":
+        return
+    check_neighbours(cfg.neighbours, net)
+    if cfg.batch_size < net.hops + 1:
+        raise ValueError(
+            f"TrainConfig.batch_size={cfg.batch_size} is below hops + 1 = {net.hops + 1}: "
+            "neighbours='shuffled' needs that many team snapshots per batch"
+        )
+    for split in ("train", "val", "test"):
+        check_shufflable(TeamSnapshotDataset(data, split), net.hops)
 
 
 class _Resume(NamedTuple):
@@ -186,6 +209,7 @@ def _train(
     train_set = TeamSnapshotDataset(data, "train")
     torch.manual_seed(cfg.seed)
     net = spec.build(train_set.config).to(device)
+    _check_control(cfg, net, data)
     run_config = {"model": net.config(), "training": asdict(cfg), "data": data_record(data)}
 
     # ---------------------------------------------------------------- 2. optimiser state
@@ -231,7 +255,7 @@ def _train(
         run.record_resume({**resumed.stored, **run_config}, {"epoch": start_epoch}, changed)
     pinned = device.type == "cuda"
     val_loader = make_loader(data, "val", batch_size=64, shuffle=False, pin_memory=pinned)
-    epochs = EpochLoader(train_set, cfg)
+    epochs = EpochLoader(train_set, cfg, net.hops)
     writer = tensorboard_writer(run)
 
     # ---------------------------------------------------------------- 3. the epochs
@@ -245,7 +269,7 @@ def _train(
     for epoch in range(start_epoch, cfg.epochs):
         started = time.perf_counter()
         fit = fit_epoch(net, optimizer, epochs.epoch(epoch), device, bar, runtime)
-        val = split_metrics(net, val_loader, device)
+        val = split_metrics(net, val_loader, device, cfg.neighbours)
         scheduler.step(val["loss"])
         row = {
             "epoch": epoch + 1,
@@ -285,7 +309,7 @@ def _train(
     # ---------------------------------------------------------------- 4. test the best
     load_state(net, run.load(BEST_FILE, device), run.file(BEST_FILE))
     test_loader = make_loader(data, "test", batch_size=64, shuffle=False, pin_memory=pinned)
-    test = split_metrics(net, test_loader, device)
+    test = split_metrics(net, test_loader, device, cfg.neighbours)
     result = {
         "test_accuracy": test["accuracy"],
         "test_accuracy_2cm": test["accuracy_2cm"],

@@ -26,7 +26,7 @@ from mrpp_agents.evaluation.closed_loop import evaluate as closed_loop
 from mrpp_agents.evaluation.worlds import validation_score
 from mrpp_agents.nn import PolicyNet
 from mrpp_agents.policies.protocol import TorchPolicy
-from mrpp_agents.policies.registry import resolve_run_dir
+from mrpp_agents.policies.registry import check_closed_loop, resolve_run_dir
 from mrpp_agents.runs.checkpoint import (
     BEST_FILE,
     LAST_FILE,
@@ -163,6 +163,7 @@ def dagger(
     data = Path(data)
     reader = _read_data(data)
     init_dir = resolve_run_dir(init, name="init")
+    check_closed_loop(init_dir)  # DAgger rolls it out with its real neighbours
     run = RunDir(out)
     if resume:
         run.check_resumable()

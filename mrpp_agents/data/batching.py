@@ -1,6 +1,6 @@
 """Team samples and their flat batches: :class:`TeamSample` (one team snapshot as
 tensors), :class:`TeamBatch` (B of them as one graph) and :func:`collate_teams` (the
-``DataLoader`` collation). Reading them from a data set: :mod:`mrpp_agents.data.loading` (which
+``DataLoader`` collation); :func:`concat_batches` joins batches. Reading them from a data set: :mod:`mrpp_agents.data.loading` (which
 re-exports these names).
 
 Batch layout: FLAT (graph-library style), not padded
@@ -49,7 +49,7 @@ import torch
 
 from mrpp_env.datasets.reader import Snapshot
 
-__all__ = ["NODE_FIELDS", "TeamBatch", "TeamSample", "collate_teams"]
+__all__ = ["NODE_FIELDS", "TeamBatch", "TeamSample", "collate_teams", "concat_batches"]
 
 # Per-node tensors: stacked / concatenated along dim 0 (one row per live robot).
 NODE_FIELDS: tuple[str, ...] = (
@@ -232,4 +232,33 @@ def collate_teams(samples: Sequence[TeamSample]) -> TeamBatch:
         steps=torch.tensor([s.step for s in samples], dtype=torch.int64),
         indices=torch.tensor([s.index for s in samples], dtype=torch.int64),
         num_teams=len(samples),
+    )
+
+
+def concat_batches(batches: Sequence[TeamBatch]) -> TeamBatch:
+    """Several :class:`TeamBatch` es as one, equal to :func:`collate_teams` of all their
+    samples in order (node offsets added to ``edge_index`` and ``ptr``, edge offsets to
+    ``edge_ptr``, team offsets to ``batch``). Used to fold a batch into its neighbour
+    (:func:`mrpp_agents.data.controls.shuffled_batches`)."""
+    if not batches:
+        raise ValueError("concat_batches needs at least one batch")
+
+    def offsets(sizes: list[int]) -> list[int]:
+        return [sum(sizes[:k]) for k in range(len(sizes) + 1)]
+
+    nodes = offsets([b.num_nodes for b in batches])
+    edges = offsets([b.num_edges for b in batches])
+    teams = offsets([b.num_teams for b in batches])
+    tail = torch.tensor([nodes[-1]]), torch.tensor([edges[-1]])
+    return TeamBatch(
+        **{name: torch.cat([getattr(b, name) for b in batches]) for name in NODE_FIELDS},
+        edge_index=torch.cat([b.edge_index + o for b, o in zip(batches, nodes)], dim=1),
+        edge_attr=torch.cat([b.edge_attr for b in batches]),
+        batch=torch.cat([b.batch + o for b, o in zip(batches, teams)]),
+        ptr=torch.cat([*(b.ptr[:-1] + o for b, o in zip(batches, nodes)), tail[0]]),
+        edge_ptr=torch.cat([*(b.edge_ptr[:-1] + o for b, o in zip(batches, edges)), tail[1]]),
+        worlds=torch.cat([b.worlds for b in batches]),
+        steps=torch.cat([b.steps for b in batches]),
+        indices=torch.cat([b.indices for b in batches]),
+        num_teams=teams[-1],
     )

@@ -56,7 +56,7 @@ from mrpp_agents.nn import NETWORKS, PolicyNet
 from mrpp_agents.policies.pretrained import PRETRAINED, pretrained_path
 from mrpp_agents.policies.protocol import ExpertPolicy, Policy, TeamFunctionPolicy, TorchPolicy
 from mrpp_agents.policies.rules import GreedyPolicy
-from mrpp_agents.runs.checkpoint import BEST_FILE, load_network
+from mrpp_agents.runs.checkpoint import BEST_FILE, CONFIG_FILE, load_network, read_run_config
 from mrpp_agents.runs.runtime import check_device
 from mrpp_env.config import EnvConfig
 
@@ -112,11 +112,38 @@ def resolve_run_dir(spec: str | os.PathLike, name: str = "run") -> Path:
     return path
 
 
+def check_closed_loop(run_dir: str | os.PathLike, config: dict[str, Any] | None = None) -> None:
+    """Refuse a run trained under the shuffled-neighbour control (its ``config.json``
+    ``training.neighbours == "shuffled"``, :mod:`mrpp_agents.data.controls`): in closed
+    loop it would hear its real neighbours, which it never did in training, so it is an
+    open-loop control only. An error rather than a warning: no closed-loop number of
+    such a network means what its name says. ``config``: the run's ``config.json`` if
+    already read.
+
+    Raises:
+        ValueError: naming the run directory.
+    """
+    config = read_run_config(run_dir) if config is None else config
+    training = config.get("training")
+    if isinstance(training, dict) and training.get("neighbours") == "shuffled":
+        raise ValueError(
+            f"{Path(run_dir) / CONFIG_FILE}: trained with neighbours='shuffled', an "
+            "open-loop control only (evaluate it with its own run's test metrics); it "
+            "cannot run as a closed-loop policy, where it would hear its real neighbours"
+        )
+
+
 def load_policy(run_dir: str | os.PathLike, device: str = "cpu", which: str = BEST_FILE) -> Policy:
     """The trained policy of a run directory (:mod:`mrpp_agents.runs.checkpoint`) or of a
-    shipped pretrained name (:data:`mrpp_agents.policies.pretrained.PRETRAINED`)."""
+    shipped pretrained name (:data:`mrpp_agents.policies.pretrained.PRETRAINED`).
+
+    Raises:
+        ValueError: the run was trained with shuffled neighbours (:func:`check_closed_loop`).
+    """
     dev = check_device(device)
-    net = load_network(resolve_run_dir(run_dir), which=which, device=dev)
+    path = resolve_run_dir(run_dir)
+    check_closed_loop(path)
+    net = load_network(path, which=which, device=dev)
     return TorchPolicy(net, device=dev)
 
 

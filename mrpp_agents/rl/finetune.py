@@ -152,10 +152,11 @@ def resolve_init(init: str | os.PathLike) -> tuple[Path, dict[str, Any]]:
     """The run directory of ``init`` (a path or a pretrained name) and its config, whose
     ``model`` is resolved (options an older config lacks take the values that version
     used: :data:`mrpp_agents.nn.LEGACY_LAYER_OPTIONS`)."""
-    from mrpp_agents.policies.registry import resolve_run_dir
+    from mrpp_agents.policies.registry import check_closed_loop, resolve_run_dir
 
     path = resolve_run_dir(init, name="init")
     config = read_run_config(path)
+    check_closed_loop(path, config)  # PPO rolls it out with its real neighbours
     config["model"] = PolicyNet.from_config(config["model"]).config()
     return path, config
 

@@ -4,13 +4,20 @@ bearing, a neighbour's view) and whether they hear their neighbours at initialis
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch")
-from nn_support import GNNS, R_COM, SMALL_MAP, build, make_batch, no_edges  # noqa: E402
+from nn_support import (  # noqa: E402
+    GNNS,
+    R_COM,
+    SMALL_MAP,
+    TINY_MAP,
+    build,
+    informant_task,
+    make_batch,
+    no_edges,
+)
 
 from mrpp_agents.nn import NETWORKS, PolicyNet  # noqa: E402
 
@@ -157,46 +164,6 @@ def test_residual_option_is_shared_and_legacy_configs_rebuild_the_old_layers():
 
 
 # -- using a neighbour's view ---------------------------------------------------------------
-
-TINY_MAP = 8
-
-
-def informant_task(teams: int, seed: int):
-    """Teams of 3: a receiver (node 3t), an informant (3t + 1) and a distractor (3t + 2),
-    the receiver linked both ways to the other two at random (r, theta) (area-uniform
-    r < 4.9 m). Every map holds sparse random obstacle cells (channel 0); only the
-    informant's map holds a 2x2 mark in the goal channel, in one of 4 quadrants q. The
-    receiver's label is action 2q (east, north, west, south): a function of a
-    neighbour's map only, so a network that ignores its messages is at chance (1/4).
-
-    Returns maps (3T, 3, 8, 8), edge_index, edge_attr, labels (3T,), receivers (T,)."""
-    rng = np.random.default_rng(seed)
-    n = 3 * teams
-    maps = (rng.random((n, 3, TINY_MAP, TINY_MAP)) < 0.05).astype(np.float32)
-    maps[:, 2] = 0.0
-    quadrant = rng.integers(0, 4, teams)
-    half = TINY_MAP // 2
-    src, dst, attr = [], [], []
-    for t in range(teams):
-        row = (quadrant[t] // 2) * half + rng.integers(0, half - 1)
-        col = (quadrant[t] % 2) * half + rng.integers(0, half - 1)
-        maps[3 * t + 1, 2, row : row + 2, col : col + 2] = 1.0
-        for other in (3 * t + 1, 3 * t + 2):
-            r = 4.9 * math.sqrt(rng.uniform(0.01, 1.0))
-            theta = rng.uniform(-math.pi, math.pi)
-            back = math.atan2(-math.sin(theta), -math.cos(theta))
-            src += [other, 3 * t]
-            dst += [3 * t, other]
-            attr += [(r, theta), (r, back)]
-    labels = np.full(n, 8)
-    labels[0::3] = 2 * quadrant
-    return (
-        torch.from_numpy(maps),
-        torch.tensor([src, dst]),
-        torch.tensor(attr, dtype=torch.float32),
-        torch.from_numpy(labels),
-        torch.arange(0, n, 3),
-    )
 
 
 @pytest.mark.parametrize(("name", "opts"), [("cnn", {}), *SIGNAL_VARIANTS])
