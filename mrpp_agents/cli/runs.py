@@ -53,9 +53,9 @@ TRAIN_FLAGS: dict[str, Flag] = {
         help="d4: each training snapshot turned by a seeded random symmetry of the square"
     ),
     "neighbours": Flag(
-        help="shuffled: open-loop control, every message comes from a robot of another "
-        "snapshot (another world) of the batch, edges and their geometry kept; in "
-        "training, validation and test (GNNs only; the run is not a closed-loop policy)"
+        metavar="KIND",
+        help="own, or shuffled: open-loop control, each sender a robot of another world "
+        "(edges kept)",
     ),
 }
 """Spellings and help of :class:`mrpp_agents.bc.config.TrainConfig` options (new fields are

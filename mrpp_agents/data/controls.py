@@ -24,7 +24,6 @@ a network trained under the control is refused as a closed-loop policy
 
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Iterable, Iterator
 from dataclasses import replace
 
@@ -52,14 +51,16 @@ def _leak_free(order: list[int], worlds: list[int], hops: int) -> bool:
 
 def leak_free_cycle(worlds: list[int], hops: int) -> list[int] | None:
     """A cyclic order of B teams (positions ``0..B-1`` of ``worlds``, the world of each)
-    in which no team is followed within ``hops`` steps by a team of its own world; None
-    if none was found.
+    in which no team is followed within ``hops`` steps by a team of its own world, or
+    None when there is none: a world with ``c`` teams needs ``c * (hops + 1) <= B``
+    (its teams are ``hops + 1`` apart), and that is enough.
 
     The identity order ``0..B-1`` when it qualifies (then the donor of team t is team
-    ``t + 1 mod B``), otherwise a greedy interleaving: each position takes, among the
-    worlds not in the previous ``hops`` positions (cyclically), the one with the most
-    teams left (ties: the lowest team index first). A world with ``c`` teams needs
-    ``c * (hops + 1) <= B``; the result is always verified, so None is the only failure.
+    ``t + 1 mod B``). Otherwise an interleaving: the teams grouped by world (the most
+    frequent worlds first, teams in index order) fill the columns of a grid of
+    ``c_max`` rows top to bottom, and the rows are read one after the other. Each row
+    holds a world at most once, and two teams of one world are at least
+    ``floor(B / c_max) >= hops + 1`` apart. The result is verified all the same.
     """
     b = len(worlds)
     if b < hops + 1:
@@ -67,18 +68,15 @@ def leak_free_cycle(worlds: list[int], hops: int) -> list[int] | None:
     identity = list(range(b))
     if _leak_free(identity, worlds, hops):
         return identity
-    left: dict[int, deque[int]] = {}
+    groups: dict[int, list[int]] = {}
     for team, world in enumerate(worlds):
-        left.setdefault(world, deque()).append(team)
-    order: list[int] = []
-    for pos in range(b):
-        near = {worlds[t] for t in order[max(0, pos - hops) :]}
-        near |= {worlds[t] for t in order[: max(0, pos + hops - b + 1)]}  # the wrap
-        candidates = [w for w, teams in left.items() if teams and w not in near]
-        if not candidates:
-            return None
-        world = max(candidates, key=lambda w: (len(left[w]), -left[w][0]))
-        order.append(left[world].popleft())
+        groups.setdefault(world, []).append(team)
+    rows = max(len(g) for g in groups.values())
+    if rows * (hops + 1) > b:
+        return None
+    ranked = sorted(groups.values(), key=lambda g: (-len(g), g[0]))
+    grouped = [team for group in ranked for team in group]
+    order = [grouped[i] for row in range(rows) for i in range(row, b, rows)]
     return order if _leak_free(order, worlds, hops) else None
 
 
