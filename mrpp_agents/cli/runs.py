@@ -52,6 +52,11 @@ TRAIN_FLAGS: dict[str, Flag] = {
     "augment": Flag(
         help="d4: each training snapshot turned by a seeded random symmetry of the square"
     ),
+    "neighbours": Flag(
+        metavar="KIND",
+        help="own, or shuffled: open-loop control, each sender a robot of another world "
+        "(edges kept)",
+    ),
 }
 """Spellings and help of :class:`mrpp_agents.bc.config.TrainConfig` options (new fields are
 derived without an entry here)."""
