@@ -11,7 +11,7 @@ import pytest
 torch = pytest.importorskip("torch")
 
 import mrpp_env  # noqa: E402
-from mrpp_agents import train as train_module  # noqa: E402
+from mrpp_agents.bc import train as train_module  # noqa: E402
 from mrpp_agents.bc.config import TrainConfig  # noqa: E402
 from mrpp_agents.bc.steps import EpochLoader, epoch_batches  # noqa: E402
 from mrpp_agents.bc.train import train  # noqa: E402
