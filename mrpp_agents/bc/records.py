@@ -25,6 +25,7 @@ __all__ = [
     "check_same_run",
     "data_record",
     "tensorboard_writer",
+    "test_record",
 ]
 
 METRIC_FIELDS = (
@@ -90,3 +91,24 @@ def tensorboard_writer(run: RunDir):
     from torch.utils.tensorboard import SummaryWriter
 
     return SummaryWriter(str(folder))
+
+
+def test_record(
+    test: dict[str, float], best_val_accuracy: float, spec: Any, parameters: int, seed: int
+) -> dict[str, Any]:
+    """The ``test_metrics.json`` of a run: the best checkpoint's test metrics
+    (:func:`mrpp_agents.bc.steps.split_metrics`: accuracy, within 2 cm, regret in metres,
+    loss, robots), its best validation accuracy, the model (``spec.name``, ``spec.hops``),
+    its trained parameter count and the run's seed."""
+    return {
+        "test_accuracy": test["accuracy"],
+        "test_accuracy_2cm": test["accuracy_2cm"],
+        "test_regret_m": test["regret_m"],
+        "test_loss": test["loss"],
+        "test_robots": test["robots"],
+        "best_val_accuracy": best_val_accuracy,
+        "model": spec.name,
+        "hops": spec.hops,
+        "parameters": parameters,
+        "seed": seed,
+    }

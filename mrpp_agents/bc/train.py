@@ -85,6 +85,7 @@ from mrpp_agents.bc.records import (
     data_record,
     metrics_log,
     tensorboard_writer,
+    test_record,
 )
 from mrpp_agents.bc.steps import (
     EpochLoader,
@@ -310,17 +311,6 @@ def _train(
     load_state(net, run.load(BEST_FILE, device), run.file(BEST_FILE))
     test_loader = make_loader(data, "test", batch_size=64, shuffle=False, pin_memory=pinned)
     test = split_metrics(net, test_loader, device, cfg.neighbours)
-    result = {
-        "test_accuracy": test["accuracy"],
-        "test_accuracy_2cm": test["accuracy_2cm"],
-        "test_regret_m": test["regret_m"],
-        "test_loss": test["loss"],
-        "test_robots": test["robots"],
-        "best_val_accuracy": best_accuracy,
-        "model": spec.name,
-        "hops": spec.hops,
-        "parameters": net.num_parameters(),
-        "seed": cfg.seed,
-    }
+    result = test_record(test, best_accuracy, spec, net.num_parameters(), cfg.seed)
     write_json_atomic(result, run.file(TEST_FILE))
     return result

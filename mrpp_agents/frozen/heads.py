@@ -45,7 +45,7 @@ import torch.nn.functional as F
 from tqdm.auto import tqdm
 
 from mrpp_agents.bc.config import ModelSpec
-from mrpp_agents.bc.records import TEST_FILE
+from mrpp_agents.bc.records import TEST_FILE, test_record
 from mrpp_agents.frozen.cache import CachedSplit, load_cache
 from mrpp_agents.nn import PolicyNet
 from mrpp_agents.runs.checkpoint import BEST_FILE, LAST_FILE, load_network, load_state, sha256_file
@@ -310,18 +310,7 @@ def _train_head(spec, cache, record, splits, run, cfg, stored, changed, progress
 
     load_state(net, run.load(BEST_FILE), run.file(BEST_FILE))
     test = _score(net, splits["test"])
-    result = {
-        "test_accuracy": test["accuracy"],
-        "test_accuracy_2cm": test["accuracy_2cm"],
-        "test_regret_m": test["regret_m"],
-        "test_loss": test["loss"],
-        "test_robots": test["robots"],
-        "best_val_accuracy": best,
-        "model": spec.name,
-        "hops": spec.hops,
-        "parameters": sum(p.numel() for p in _head_parameters(net)),
-        "seed": cfg.seed,
-        "protocol": PROTOCOL,
-    }
+    parameters = sum(p.numel() for p in _head_parameters(net))
+    result = {**test_record(test, best, spec, parameters, cfg.seed), "protocol": PROTOCOL}
     run.write_json(TEST_FILE, result)
     return result

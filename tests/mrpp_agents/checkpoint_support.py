@@ -1,5 +1,5 @@
-"""Shared by the checkpoint tests: a small CNN and a run directory holding it (torch is
-imported inside, so that collecting this folder does not need it)."""
+"""Shared by the agents' tests: a small CNN and a run directory holding it, and the BC tests' tiny
+data set (torch is imported inside, so that collecting this folder does not need it)."""
 
 from __future__ import annotations
 
@@ -30,3 +30,20 @@ def started_run(path: Path, net: Any) -> Any:
     run.start({"model": net.config(), "training": {}, "data": {}}, {"model": net.state_dict()})
     run.save(BEST_FILE, net.state_dict())
     return run
+
+
+def tiny_dataset(root: Path) -> Path:
+    """A 40-snapshot ``simple-grid`` data set of 5-robot teams, 4 snapshots per world
+    (train 6 worlds, val 2, test 2), in ``root``: the BC tests' data."""
+    import mrpp_env
+    from mrpp_env.datasets import generate_dataset
+
+    generate_dataset(
+        "simple-grid",
+        40,
+        root,
+        base_config=mrpp_env.EnvConfig(n_robots=5, n_obstacles=10),
+        snapshots_per_shard=8,
+        progress=False,
+    )
+    return root

@@ -12,7 +12,8 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-import mrpp_env  # noqa: E402
+from checkpoint_support import tiny_dataset  # noqa: E402
+
 from mrpp_agents import load_policy  # noqa: E402
 from mrpp_agents.bc.config import TrainConfig  # noqa: E402
 from mrpp_agents.bc.steps import neighbour_batches, split_metrics  # noqa: E402
@@ -27,7 +28,6 @@ from mrpp_agents.data.controls import (  # noqa: E402
 )
 from mrpp_agents.data.loading import TeamSnapshotDataset, make_loader  # noqa: E402
 from mrpp_agents.runs.checkpoint import load_network  # noqa: E402
-from mrpp_env.datasets import generate_dataset  # noqa: E402
 
 # -- synthetic teams ----------------------------------------------------------------------
 
@@ -220,17 +220,7 @@ TINY = TrainConfig(epochs=2, iterations=3, batch_size=4, seed=0, neighbours="shu
 
 @pytest.fixture(scope="module")
 def data(tmp_path_factory):
-    """40 snapshots, 4 per world: train 6 worlds, val 2, test 2."""
-    root = tmp_path_factory.mktemp("data")
-    generate_dataset(
-        "simple-grid",
-        40,
-        root,
-        base_config=mrpp_env.EnvConfig(n_robots=5, n_obstacles=10),
-        snapshots_per_shard=8,
-        progress=False,
-    )
-    return root
+    return tiny_dataset(tmp_path_factory.mktemp("data"))
 
 
 def test_bad_control_settings_fail_before_the_run_starts(data, tmp_path):

@@ -12,29 +12,21 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+from checkpoint_support import tiny_dataset  # noqa: E402
+
 import mrpp_env  # noqa: E402
 from mrpp_agents import load_policy, make_policy  # noqa: E402
 from mrpp_agents.bc.config import TrainConfig  # noqa: E402
 from mrpp_agents.bc.train import train  # noqa: E402
 from mrpp_agents.runs.checkpoint import CheckpointError, load_network, record_checksums  # noqa: E402
 from mrpp_agents.runs.rundir import ResumeError  # noqa: E402
-from mrpp_env.datasets import generate_dataset  # noqa: E402
 
 TINY = TrainConfig(epochs=2, iterations=3, batch_size=4, seed=0)
 
 
 @pytest.fixture(scope="module")
 def data(tmp_path_factory):
-    root = tmp_path_factory.mktemp("data")
-    generate_dataset(
-        "simple-grid",
-        40,
-        root,
-        base_config=mrpp_env.EnvConfig(n_robots=5, n_obstacles=10),
-        snapshots_per_shard=8,
-        progress=False,
-    )
-    return root
+    return tiny_dataset(tmp_path_factory.mktemp("data"))
 
 
 def _weights(run):
