@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import warnings
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import replace
 
@@ -31,6 +32,7 @@ from mrpp_agents.data.batching import TeamBatch
 from mrpp_agents.data.controls import shuffled_batches
 from mrpp_agents.data.loading import MultiRootDataset, TeamSnapshotDataset, make_loader
 from mrpp_agents.nn import PolicyNet
+from mrpp_agents.runs.runtime import cpu_has_native_bfloat16
 from mrpp_env.action_metrics import METRICS, Predictions
 
 __all__ = [
@@ -115,6 +117,14 @@ class StepRuntime:
         self.amp = cfg.amp
         cuda = device.type == "cuda"
         self.amp_dtype = torch.float16 if cuda else torch.bfloat16
+        if cfg.amp and device.type == "cpu" and not cpu_has_native_bfloat16():
+            warnings.warn(
+                "TrainConfig.amp=True on a CPU without native bfloat16 (no AVX512-BF16 or "
+                "AMX): autocast is emulated and much slower here (measured 13x on an "
+                "AVX2-only CPU); use amp=False (--amp off)",
+                RuntimeWarning,
+                stacklevel=2,
+            )
         self.scaler = torch.amp.GradScaler("cuda", enabled=cfg.amp and cuda)
 
     def batch(self, batch: TeamBatch) -> TeamBatch:

@@ -47,3 +47,14 @@ def check_device(device: Any, owner: str = "device") -> Any:
         )
         raise ValueError(f"{owner}={device!r} but CUDA is not available ({build}); use cpu")
     return dev
+
+
+def cpu_has_native_bfloat16() -> bool:
+    """Whether this CPU computes bfloat16 natively (AVX512-BF16 or AMX tiles, as torch's
+    CPU capability checks report). Without it bfloat16 autocast is emulated: a CNN
+    training step on an AVX2-only 2-core EPYC took 10 s with ``amp`` against 0.75 s
+    without (13x slower; the ``walls-grid`` learning-curve runs of issue 28)."""
+    import torch
+
+    checks = ("_is_avx512_bf16_supported", "_is_amx_tile_supported")
+    return any(getattr(torch.cpu, name, lambda: False)() for name in checks)

@@ -125,6 +125,25 @@ def test_amp_on_cpu_runs_the_forward_in_bfloat16(data) -> None:
     assert torch.allclose(a, b, atol=0.1)
 
 
+@pytest.mark.parametrize("native", [False, True])
+def test_amp_on_a_cpu_without_native_bfloat16_warns(native, monkeypatch) -> None:
+    """bfloat16 autocast is emulated without AVX512-BF16/AMX (13x slower measured): the
+    run says so; with native support, or with amp off, it says nothing."""
+    import warnings
+
+    from mrpp_agents.bc import steps
+
+    monkeypatch.setattr(steps, "cpu_has_native_bfloat16", lambda: native)
+    net = PolicyNet("cnn")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        StepRuntime(net, TrainConfig(amp=True), torch.device("cpu"))
+        StepRuntime(net, TrainConfig(amp=False), torch.device("cpu"))
+    messages = [str(w.message) for w in caught if issubclass(w.category, RuntimeWarning)]
+    assert len(messages) == (0 if native else 1)
+    assert all("without native bfloat16" in m and "--amp off" in m for m in messages)
+
+
 def test_speed_settings_are_checked() -> None:
     with pytest.raises(ValueError, match="threads"):
         TrainConfig(threads=-1)
