@@ -81,6 +81,7 @@ nav:
       - Augmentation: results/augment_walls.md
       - "Communication: the decision rule": results/communication.md
       - "Information ceiling (walls)": results/ceiling_walls.md
+      - "Learning curves (walls)": results/curves_walls.md
       - Speed: results/speed.md
   - Development: development.md
   - Changelog: changelog.md
