@@ -106,7 +106,7 @@ class StepRuntime:
     (compiled) forward, autocast (float16 with a gradient scaler on CUDA, bfloat16
     elsewhere). ``benchmarks/policy_speed.py`` times its steps. ``cfg.threads`` is
     applied by :func:`mrpp_agents.bc.train.train`
-    (:func:`mrpp_agents.evaluation.worlds.torch_threads`), not here."""
+    (:func:`mrpp_agents.runs.runtime.torch_threads`), not here."""
 
     def __init__(self, net: PolicyNet, cfg: TrainConfig, device: torch.device) -> None:
         self.device = device

@@ -2,8 +2,8 @@
 cloning, :mod:`mrpp_agents.bc.train`), ``finetune`` (PPO, :mod:`mrpp_agents.rl.finetune`) and
 ``dagger`` (:mod:`mrpp_agents.dagger`), each a parser builder for
 :data:`mrpp_agents.cli.AGENT_COMMANDS` with the spellings and help of its configuration's
-options (:data:`TRAIN_FLAGS`, :data:`FINETUNE_FLAGS`, :data:`DAGGER_FLAGS`, re-exported
-from :mod:`mrpp_agents.cli`), and the resume rule they share.
+options (:data:`TRAIN_FLAGS`, :data:`FINETUNE_FLAGS`, :data:`DAGGER_FLAGS`), and the
+resume rule they share.
 
 Resume (``train --resume``, ``finetune --resume``): with no settings given the stored
 run's settings are used (``config=None``); settings given on the command line are

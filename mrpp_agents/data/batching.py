@@ -1,7 +1,6 @@
 """Team samples and their flat batches: :class:`TeamSample` (one team snapshot as
 tensors), :class:`TeamBatch` (B of them as one graph) and :func:`collate_teams` (the
-``DataLoader`` collation); :func:`concat_batches` joins batches. Reading them from a data set: :mod:`mrpp_agents.data.loading` (which
-re-exports these names).
+``DataLoader`` collation); :func:`concat_batches` joins batches. Reading them from a data set: :mod:`mrpp_agents.data.loading`.
 
 Batch layout: FLAT (graph-library style), not padded
     A batch of B teams with K_b robots and E_b edges each is stored as ONE graph of

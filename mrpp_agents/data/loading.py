@@ -21,7 +21,7 @@ Pieces
 
 Batch layout
     FLAT (graph-library style), not padded: :mod:`mrpp_agents.data.batching` (which owns
-    :class:`TeamSample`, :class:`TeamBatch` and :func:`collate_teams`; re-exported here).
+    :class:`TeamSample`, :class:`TeamBatch` and :func:`collate_teams`).
 
 Worker safety and caching
     The dataset pickles only its plan (root folder, split, config, shard entries and an

@@ -61,7 +61,7 @@ Progress
 Modules
     This one owns :func:`evaluate` and :class:`EvaluationResult`; the worlds and the
     in-process episode loop are :mod:`mrpp_agents.evaluation.worlds`, the worker pool and the
-    progress bar :mod:`mrpp_agents.evaluation.workers` (their names are re-exported here).
+    progress bar :mod:`mrpp_agents.evaluation.workers`.
 """
 
 from __future__ import annotations

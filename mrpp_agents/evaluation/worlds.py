@@ -2,11 +2,11 @@
 
 :func:`evaluation_layouts` (map ``m`` of seed ``s``, never a training world),
 :func:`wrap_safety` / :func:`build_policy` (the safety layer, never around the expert),
-:func:`torch_threads` (torch's threads for a block), :func:`run_on_layouts` (one
-episode per world, with per-step and per-episode callbacks) and :func:`validation_score`
-(how fine-tuning and DAgger rank their validations). The choices are documented
-in :mod:`mrpp_agents.evaluation.closed_loop`, which re-exports these names; the worker processes that
-run them in parallel: :mod:`mrpp_agents.evaluation.workers`.
+:func:`run_on_layouts` (one episode per world, with per-step and per-episode
+callbacks) and :func:`validation_score` (how fine-tuning and DAgger rank their
+validations). The choices are documented in :mod:`mrpp_agents.evaluation.closed_loop`;
+the worker processes that run them in parallel: :mod:`mrpp_agents.evaluation.workers`;
+torch's threads for a block: :func:`mrpp_agents.runs.runtime.torch_threads`.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@ r"""The GeoGNN interaction layer (the paper, Fig. 3/4): :class:`GeoGNNLayer`, a 
 block whose continuous filter is the DimeConv of the Bessel and spherical bases
 (:mod:`.basis`), with its edge-basis ablations :data:`EDGE_BASES` and the unit-RMS gains
 of those bases. It implements the contract of :class:`~.interaction.InteractionLayer`;
-:mod:`.layers` re-exports these names beside the other GNNs' layers.
+:mod:`mrpp_agents.nn` exports these names beside the other GNNs' layers.
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ split at the radio into :meth:`~InteractionLayer.send` and
 initialisations :data:`INITS` and the ``"scaled"`` initialisation itself
 (:func:`scaled_init`, with the gains in front of a ReLU and of a shifted softplus).
 
-The concrete layers: :mod:`.layers` (GraphSAGE, MAGAT, g-GNN; it re-exports these names)
+The concrete layers: :mod:`.layers` (GraphSAGE, MAGAT, g-GNN)
 and :mod:`.geognn_layer` (GeoGNN).
 """
 

@@ -28,8 +28,7 @@ Modules
     The shared contract (:class:`InteractionLayer`, :data:`INITS`, the ``"scaled"``
     initialisation) lives in :mod:`.interaction` and GeoGNN's layer (with
     :data:`EDGE_BASES`) in :mod:`.geognn_layer`; this module holds the GraphSAGE, MAGAT
-    and g-GNN layers and re-exports every name above, so ``from mrpp_agents.nn.layers
-    import ...`` keeps working.
+    and g-GNN layers (every layer is importable from :mod:`mrpp_agents.nn`).
 """
 
 from __future__ import annotations

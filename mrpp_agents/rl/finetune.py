@@ -103,7 +103,7 @@ Choices (the issue leaves them open):
 Modules: this module builds the envs and the (Robot)PPO model, starts or resumes the run
 directory and runs ``model.learn``; the closed-loop validation, ``best.pt``/``eval.csv``/
 ``progress.json`` bookkeeping and the SB3 callbacks are :mod:`mrpp_agents.rl.validation`'s
-(``_Run``, ``EVAL_COLUMNS`` re-exported here), the resume state
+(``_Run``, ``EVAL_COLUMNS``), the resume state
 :mod:`mrpp_agents.rl.resume_state`'s and the progress bars :mod:`mrpp_agents.rl.progress`'s.
 """
 
