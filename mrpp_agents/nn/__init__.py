@@ -39,7 +39,7 @@ from .encoder import ActionMapper, MiniVGGEncoder
 from .geognn_layer import EDGE_BASES, GeoGNNLayer
 from .interaction import INITS, InteractionLayer
 from .layers import GGNNLayer, MAGATLayer, SAGELayer
-from .network import LEGACY_LAYER_OPTIONS, NETWORKS, PolicyNet
+from .network import LEGACY_LAYER_OPTIONS, NETWORKS, PAPER_ENCODER_CHANNELS, PolicyNet
 from .ops import ShiftedSoftplus, scatter_mean, scatter_sum, segment_softmax, ssp
 
 __all__ = [
@@ -48,6 +48,7 @@ __all__ = [
     "INITS",
     "LEGACY_LAYER_OPTIONS",
     "NETWORKS",
+    "PAPER_ENCODER_CHANNELS",
     "ActionMapper",
     "BesselBasis",
     "Envelope",

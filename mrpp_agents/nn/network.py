@@ -47,6 +47,7 @@ batch statistics, so the two differ there).
 from __future__ import annotations
 
 import inspect
+from collections.abc import Sequence
 from typing import Any
 
 import torch
@@ -58,9 +59,12 @@ from .inputs import check_graph, check_local_map
 from .interaction import InteractionLayer
 from .layers import GGNNLayer, MAGATLayer, SAGELayer
 
-__all__ = ["LEGACY_LAYER_OPTIONS", "NETWORKS", "PolicyNet"]
+__all__ = ["LEGACY_LAYER_OPTIONS", "NETWORKS", "PAPER_ENCODER_CHANNELS", "PolicyNet"]
 
 NETWORKS = ("cnn", "graphsage", "magat", "ggnn", "geognn")
+
+#: The Mini-VGG block widths of the paper (§IV-A), the default encoder.
+PAPER_ENCODER_CHANNELS = (32, 64, 128)
 
 _LAYERS: dict[str, type[InteractionLayer] | None] = {
     "cnn": None,
@@ -110,6 +114,11 @@ class PolicyNet(nn.Module):
         n_actions (int): number of actions. (default: :obj:`9`)
         r_com (float): communication radius in metres, the layers' cutoff ``c``.
             (default: :obj:`5.0`)
+        encoder_channels (Sequence[int]): the encoder's three block widths
+            (:class:`~.encoder.MiniVGGEncoder`). The default is the paper's Mini-VGG
+            (~55 MFLOP per robot forward); ``(16, 32, 64)`` costs ~3.6x less per training
+            step on a CPU (``benchmarks/encoder_cost.py``), an option beyond the paper.
+            (default: :data:`PAPER_ENCODER_CHANNELS`)
         **layer_options: options of the interaction layer (module table).
 
     Shapes:
@@ -127,6 +136,7 @@ class PolicyNet(nn.Module):
         map_size: int = 40,
         n_actions: int = 9,
         r_com: float = 5.0,
+        encoder_channels: Sequence[int] = PAPER_ENCODER_CHANNELS,
         **layer_options: Any,
     ) -> None:
         super().__init__()
@@ -156,7 +166,7 @@ class PolicyNet(nn.Module):
         self.name, self.hops, self.features = name, int(hops), features
         self.map_size, self.n_actions, self.r_com = map_size, n_actions, float(r_com)
         self.layer_options = options
-        self.encoder = MiniVGGEncoder(3, map_size, features)
+        self.encoder = MiniVGGEncoder(3, map_size, features, encoder_channels)
         self.layers = nn.ModuleList(self._make_layer() for _ in range(self.hops))
         self.mapper = ActionMapper(features, n_actions)
 
@@ -264,6 +274,7 @@ class PolicyNet(nn.Module):
             "map_size": self.map_size,
             "n_actions": self.n_actions,
             "r_com": self.r_com,
+            "encoder_channels": list(self.encoder.channels),
             **self.layer_options,
         }
 

@@ -376,3 +376,25 @@ def test_geognn_ablations_run():
         layer = GeoGNNLayer(128, R_COM, edge_basis=basis, envelope_exponent=6)
         out = layer(h, ei, ea)
         assert out.shape == h.shape and torch.isfinite(out).all()
+
+
+def test_encoder_channels_option_round_trips_and_old_configs_get_the_papers():
+    from mrpp_agents.nn import PAPER_ENCODER_CHANNELS
+
+    paper = PolicyNet("geognn", hops=1)
+    assert paper.encoder.channels == PAPER_ENCODER_CHANNELS == (32, 64, 128)
+    small = PolicyNet("geognn", hops=1, encoder_channels=(16, 32, 64))
+    cfg = json.loads(json.dumps(small.config()))
+    assert cfg["encoder_channels"] == [16, 32, 64]
+    twin = PolicyNet.from_config(cfg)
+    assert twin.encoder.channels == (16, 32, 64)
+    assert {k: v.shape for k, v in twin.state_dict().items()} == {
+        k: v.shape for k, v in small.state_dict().items()
+    }
+    n_small = sum(p.numel() for p in small.encoder.parameters())
+    assert n_small < sum(p.numel() for p in paper.encoder.parameters()) / 2
+    old = paper.config()
+    del old["encoder_channels"]  # a config written before the option existed
+    assert PolicyNet.from_config(old).encoder.channels == PAPER_ENCODER_CHANNELS
+    with pytest.raises(ValueError, match="channels"):
+        PolicyNet("cnn", encoder_channels=(16, 32))
