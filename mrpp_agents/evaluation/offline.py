@@ -4,7 +4,10 @@ regret, intervals over worlds).
 
 * :func:`network_predictions` — a :class:`~mrpp_agents.nn.PolicyNet`, batched over
   teams; ``drop_edges=True`` runs it with every communication link removed (the
-  edge-drop ablation: the direct evidence that a model uses its neighbours).
+  edge-drop ablation: the direct evidence that a model uses its neighbours);
+  ``neighbours="shuffled"`` runs it under the shuffled-neighbour control of
+  :mod:`mrpp_agents.data.controls` (every sender a robot of another world's snapshot),
+  as a network trained under that control is tested.
 * :func:`policy_predictions` — any :class:`~mrpp_agents.policies.protocol.Policy` (rule baselines,
   user policies), snapshot by snapshot, on the same robots in the same order.
 
@@ -20,6 +23,7 @@ import os
 import numpy as np
 import torch
 
+from mrpp_agents.data.controls import shuffled_batches
 from mrpp_agents.data.loading import TeamSnapshotDataset, make_loader
 from mrpp_agents.nn import PolicyNet
 from mrpp_agents.policies.protocol import Policy
@@ -36,13 +40,30 @@ def network_predictions(
     drop_edges: bool = False,
     device: str | torch.device = "cpu",
     batch_size: int = 64,
+    neighbours: str = "own",
 ) -> Predictions:
-    """Argmax actions of ``net`` (eval mode) for every live robot of ``split``."""
+    """Argmax actions of ``net`` (eval mode) for every live robot of ``split``.
+
+    ``neighbours``: ``"own"``, or ``"shuffled"`` (the control; deterministic: the
+    split's batches of ``batch_size`` teams in split order, each remapped by
+    :func:`~mrpp_agents.data.controls.shuffled_batches` at the network's hops).
+
+    Raises:
+        ValueError: another ``neighbours``, or ``"shuffled"`` for a network without
+            interaction layers (naming the value).
+    """
+    if neighbours not in ("own", "shuffled"):
+        raise ValueError(f"neighbours must be 'own' or 'shuffled', got {neighbours!r}")
+    if neighbours == "shuffled" and net.hops < 1:
+        raise ValueError(f"neighbours='shuffled' needs a GNN: {net.name!r} has no hops")
     was_training = net.training
     net.eval()
     actions, labels, costs, worlds = [], [], [], []
+    batches = make_loader(data, split, batch_size=batch_size, shuffle=False)
+    if neighbours == "shuffled":
+        batches = shuffled_batches(batches, net.hops)
     try:
-        for batch in make_loader(data, split, batch_size=batch_size, shuffle=False):
+        for batch in batches:
             batch = batch.to(device)
             edge_index, edge_attr = batch.edge_index, batch.edge_attr
             if drop_edges:

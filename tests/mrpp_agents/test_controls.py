@@ -255,3 +255,26 @@ def test_a_shuffled_run_reports_the_controls_metrics_and_is_no_policy(data, tmp_
 
     with pytest.raises(ValueError, match="open-loop control only"):
         resolve_init(run)
+
+
+def test_network_predictions_under_the_control_are_the_shuffled_batches_logits(tmp_path):
+    from mrpp_agents.evaluation.offline import network_predictions
+    from mrpp_agents.nn import PolicyNet
+
+    data = tiny_dataset(tmp_path)
+    torch.manual_seed(0)
+    net = PolicyNet("geognn", hops=1).eval()
+    own = network_predictions(net, data, "test")
+    shuffled = network_predictions(net, data, "test", neighbours="shuffled")
+    np.testing.assert_array_equal(shuffled.labels, own.labels)  # the same robots, in order
+    np.testing.assert_array_equal(shuffled.worlds, own.worlds)
+    loader = list(make_loader(data, "test", batch_size=64, shuffle=False))
+    with torch.no_grad():
+        logits = [net(b.local_map, b.edge_index, b.edge_attr) for b in shuffled_batches(loader, 1)]
+        plain = [net(b.local_map, b.edge_index, b.edge_attr) for b in loader]
+    np.testing.assert_array_equal(shuffled.actions, torch.cat(logits).argmax(1).numpy())
+    assert not torch.allclose(torch.cat(logits), torch.cat(plain))  # other senders, other logits
+    with pytest.raises(ValueError, match="neighbours"):
+        network_predictions(net, data, "test", neighbours="random")
+    with pytest.raises(ValueError, match="GNN"):
+        network_predictions(PolicyNet("cnn"), data, "test", neighbours="shuffled")
