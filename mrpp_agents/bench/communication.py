@@ -121,8 +121,8 @@ class CommunicationConfig:
         seeds: training seeds of every arm.
         epochs, iterations, batch_size, lr, weight_decay, augment: the
             :class:`~mrpp_agents.bc.config.TrainConfig` of every run (``epochs *
-            iterations`` optimizer steps of ``batch_size`` team snapshots; constant
-            Adam learning rate).
+            iterations`` optimizer steps of ``batch_size`` team snapshots; Adam at ``lr``
+            with BC's ``ReduceLROnPlateau`` on the validation loss).
         encoder_channels: the encoder's block widths (``(16, 32, 64)``: ~3x cheaper
             per CPU step than the paper's ``(32, 64, 128)``, chosen because the
             learning curves of ``results/curves_walls`` were still rising at the

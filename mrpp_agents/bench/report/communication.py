@@ -35,7 +35,7 @@ def render_communication(result: dict[str, Any], title: str = "") -> str:
         f"**Verdict: {decision['verdict']}** ({decision['reason']}).",
         "",
         f"Recipe: {steps} Adam steps of {cfg['batch_size']} team snapshots, lr {cfg['lr']} "
-        f"constant, weight decay {cfg['weight_decay']}, augmentation {cfg['augment']}, "
+        f"(ReduceLROnPlateau), weight decay {cfg['weight_decay']}, augmentation {cfg['augment']}, "
         f"encoder {tuple(cfg['encoder_channels'])}, GeoGNN {cfg['hops']} hops; seeds "
         f"{tuple(cfg['seeds'])} (finished per arm: {result['seeds']}); bootstrap "
         f"{cfg['samples']} resamples.",
