@@ -25,6 +25,10 @@ preset     what it runs
            features, so the paired comparisons are unaffected; the cache itself is
            computed in float32), and there is no DAgger stage (measured on its own: the
            ``dagger-gain`` preset below, ``results/dagger/``)
+``cpu-comm``  ``cpu`` without its bias against communication: stage 1 trains GeoGNN
+           (2 hops) end to end, with communication in the loop, and every head is
+           trained on *its* frozen encoder (``Preset.stage1_model``); everything else
+           as ``cpu``. Not run yet at its full size (hours on 2 cores)
 ``paper``  the full protocol (a GPU or a cluster): 10 000 snapshots per data set, hops 1–3,
            best of 5 seeds, 100 × 1000 iterations, 500 maps per map type
 =========  ==================================================================================
@@ -126,6 +130,10 @@ class Preset:
             protocol (:mod:`mrpp_agents.bench.records.frozen`): one CNN per data set is
             trained end to end with ``train``, its encoder's features cached, and every
             Table I cell trains only its model's head on them with this config.
+        stage1_model: frozen-encoder protocol only: the network whose encoder stage 1
+            trains end to end and freezes (``"cnn"``, each robot's own label, the
+            default; ``"geognn"`` at ``table2_hops``, communication in the loop, as in
+            ``cpu-comm``).
         head_variants: frozen-encoder protocol only: GeoGNN variants
             (:data:`ABLATION_VARIANTS`) also trained as Table I heads on every data set.
         table2_models: the models evaluated in closed loop (Table II); ``None`` = all of
@@ -167,6 +175,7 @@ class Preset:
     ceiling_labels: int = 1000
     edge_drop: bool = True
     head: HeadConfig | None = None
+    stage1_model: str = "cnn"
     head_variants: tuple[str, ...] = ()
     table2_models: tuple[str, ...] | None = None
     dagger: DaggerConfig | None = None
@@ -196,6 +205,7 @@ class Preset:
             object.__setattr__(self, name, tuple(values))
         if "table3" in self.tables:
             check_choice(_OWNER, "ablation_dataset", self.ablation_dataset, self.datasets)
+        check_choice(_OWNER, "stage1_model", self.stage1_model, NETWORKS)
         for name, needed in (("snapshots", paper), ("eval_maps", paper)):
             check_int(_OWNER, name, getattr(self, name), 1 if needed else 0)
         check_int(_OWNER, "eval_seed", self.eval_seed, 0)
@@ -354,12 +364,36 @@ class Preset:
 
 
 _OPTIONAL: dict[str, Any] = {
+    "stage1_model": "cnn",
     "tables": list(PAPER_TABLES),
     "eval_seed": 0,
     "finetune": None,
     "dagger_gain": None,
 }
 """The fields :meth:`Preset.to_json` leaves out at these values."""
+
+
+_CPU = Preset(
+    name="cpu",
+    datasets=tuple(sorted(DATASETS)),
+    snapshots=2500,
+    models=NETWORKS,
+    hops=(2,),
+    seeds=(0, 1, 2),
+    eval_maps=200,
+    eval_map_types=MAP_TYPES,
+    table2_hops=2,
+    ablation_dataset="simple-random",
+    ablation_hops=2,
+    ablation_variants=("none",),
+    env=EnvConfig(n_robots=15, n_obstacles=30),
+    train=TrainConfig(epochs=8, iterations=100, batch_size=16, amp=True),
+    head=HeadConfig(steps=1500, batch_size=16, eval_every=250),
+    head_variants=("fourier", "none"),
+    table2_models=("cnn", "geognn"),
+    speed_args=(("env", ("--steps", "1000")),),
+)
+"""The ``cpu`` preset (module table); ``cpu-comm`` is it with a GeoGNN stage 1."""
 
 
 PRESETS: dict[str, Preset] = {
@@ -407,26 +441,8 @@ PRESETS: dict[str, Preset] = {
         dagger=DaggerConfig(rounds=2, episodes_per_round=4, steps_per_round=50, val_maps=5),
         speed_args=(("env", ("--steps", "1000")),),
     ),
-    "cpu": Preset(
-        name="cpu",
-        datasets=tuple(sorted(DATASETS)),
-        snapshots=2500,
-        models=NETWORKS,
-        hops=(2,),
-        seeds=(0, 1, 2),
-        eval_maps=200,
-        eval_map_types=MAP_TYPES,
-        table2_hops=2,
-        ablation_dataset="simple-random",
-        ablation_hops=2,
-        ablation_variants=("none",),
-        env=EnvConfig(n_robots=15, n_obstacles=30),
-        train=TrainConfig(epochs=8, iterations=100, batch_size=16, amp=True),
-        head=HeadConfig(steps=1500, batch_size=16, eval_every=250),
-        head_variants=("fourier", "none"),
-        table2_models=("cnn", "geognn"),
-        speed_args=(("env", ("--steps", "1000")),),
-    ),
+    "cpu": _CPU,
+    "cpu-comm": dataclasses.replace(_CPU, name="cpu-comm", stage1_model="geognn"),
     "paper": Preset(
         name="paper",
         datasets=tuple(sorted(PAPER_DATASETS)),

@@ -1,9 +1,14 @@
 """Cells of the frozen-encoder protocol (presets with a ``head`` config, e.g. ``cpu``;
 :mod:`mrpp_agents.frozen`):
 
-* :class:`EncoderRecord` (stage 1) — per data set, the CNN trained end to end with the
-  preset's ``TrainConfig`` (seed 0), then its encoder's features cached for every split.
-  Reported in Table I as ``CNN (end to end)``.
+* :class:`EncoderRecord` (stage 1) — per data set, the preset's ``stage1_model`` (the CNN
+  by default: each robot's own label; ``geognn``: communication in the loop, at
+  ``table2_hops``) trained end to end with the preset's ``TrainConfig`` (seed 0), then
+  its encoder's features cached for every split. Reported in Table I as ``{model}
+  (end-to-end)``. Why the choice matters: an encoder trained for each robot's own move
+  need not keep what only a neighbour needs (the informant task under this protocol,
+  ``tests/mrpp_agents/nn/test_frozen_informant.py``: 0.50–0.75 against 0.98–1.00 with a
+  GeoGNN stage 1).
 * :class:`HeadRecord` (stage 2) — per data set × model (and GeoGNN variant) × seed, the
   model's head (interaction layers + action mapper; the CNN: its mapper alone) trained on
   that cache with the preset's ``HeadConfig``. Its key is the Table I key of
@@ -31,13 +36,14 @@ if TYPE_CHECKING:
     from mrpp_agents.bench.presets import Preset
 
 END_TO_END_ROW = "cnn (end-to-end)"
-"""Table I row of the stage-1 CNN."""
+"""Table I row of the default stage 1 (the CNN)."""
 
 
 @dataclass(frozen=True, kw_only=True)
 class EncoderRecord(TrainRecord):
-    """Stage 1 on ``data/<dataset>``: the CNN trained end to end into ``runs/<key>``,
-    its encoder's features cached in ``cache/<dataset>``.
+    """Stage 1 on ``data/<dataset>``: ``model`` at ``hops`` (the preset's
+    ``stage1_model``; the CNN at 0 hops by default) trained end to end into
+    ``runs/<key>``, its encoder's features cached in ``cache/<dataset>``.
 
     Key: ``encoder/{dataset}``. Results: those of a :class:`TrainRecord` plus
     ``cache_dir`` (relative to the bench folder).
@@ -58,13 +64,15 @@ class EncoderRecord(TrainRecord):
 
     @property
     def row(self) -> str:
-        return END_TO_END_ROW
+        return f"{self.model} (end-to-end)"
 
     @classmethod
     def plan(cls, preset: Preset, only: frozenset[str]) -> list[EncoderRecord]:
         if preset.head is None or not only & {"table1", "table2", "table3"}:
             return []
-        return [cls(table="table1", dataset=ds) for ds in preset.datasets]
+        model = preset.stage1_model
+        hops = 0 if model == "cnn" else preset.table2_hops
+        return [cls(table="table1", dataset=ds, model=model, hops=hops) for ds in preset.datasets]
 
     def run(self, ctx: RunContext) -> EncoderRecord:
         # lazy: torch (the records import without it)
@@ -74,9 +82,10 @@ class EncoderRecord(TrainRecord):
         data = ctx.root / "data" / self.dataset
         run_dir = ctx.root / "runs" / self.key
         result = train(
-            "cnn",
+            self.model,
             data,
             run_dir,
+            hops=self.hops or None,
             config=dataclasses.replace(ctx.preset.train, seed=self.seed),
             resume=(run_dir / "last.pt").exists(),
             progress=False,

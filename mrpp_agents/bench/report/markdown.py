@@ -16,7 +16,7 @@ from mrpp_agents.bench.report.dagger_gain import dagger_gain_md, dagger_gain_rep
 from mrpp_agents.bench.report.evidence import ceiling_md, comparisons_md, open_loop_md
 from mrpp_agents.bench.report.finetune_gain import finetune_md, finetune_report
 from mrpp_agents.bench.report.format import Footnotes, md_safe, md_table
-from mrpp_agents.bench.report.tables import table1_md, table2_md, table3_md
+from mrpp_agents.bench.report.tables import model_name, table1_md, table2_md, table3_md
 from mrpp_agents.bench.results import BenchResults
 from mrpp_agents.bench.speed import BENCHMARKS
 from mrpp_agents.bench.speed.report import Figure, format_value
@@ -48,7 +48,8 @@ def budget_line(preset: Preset) -> str:
     if preset.head is not None:
         h = preset.head
         training = (
-            f"the frozen-encoder protocol: one CNN per data set trained end to end for "
+            f"the frozen-encoder protocol: one {model_name(preset.stage1_model)} per data set "
+            f"trained end to end for "
             f"{training}, then every head trained on its cached encoder features for "
             f"{h.steps:,} steps × {h.batch_size} snapshots"
         )

@@ -74,3 +74,31 @@ def test_frozen_preset_end_to_end(tmp_path, monkeypatch) -> None:
     for row in ("| CNN (end to end)", "| GeoGNN (none)", "| CNN ", "| GeoGNN "):
         assert row in table1, row
     assert "| GeoGNN (dagger)" in md.split("## Table II")[1]
+
+
+def test_a_communicating_stage_1_freezes_a_geognns_encoder(tmp_path, monkeypatch) -> None:
+    """``stage1_model="geognn"`` (the ``cpu-comm`` preset): stage 1 is GeoGNN end to end
+    at ``table2_hops``, and every head is trained on *its* encoder's features."""
+    assert PRESETS["cpu-comm"].stage1_model == "geognn"
+    assert (
+        dataclasses.replace(PRESETS["cpu-comm"], name="cpu", stage1_model="cnn") == PRESETS["cpu"]
+    )
+    assert "stage1_model" not in PRESETS["cpu"].to_json()  # the cpu preset's hash is kept
+    with pytest.raises(ValueError, match="stage1_model"):
+        dataclasses.replace(TINY, stage1_model="lstm")
+    comm = dataclasses.replace(TINY, name="frozen-comm-smoke", seeds=(0,), stage1_model="geognn")
+    monkeypatch.setitem(harness.PRESETS, comm.name, comm)
+    results = run_bench(comm.name, only=("table1",), out=tmp_path, progress=False)
+    cells = {c["key"]: c for c in results["cells"]}
+    bad = {k: c["error"] for k, c in cells.items() if c["status"] != "ok"}
+    assert not bad, bad
+    encoder = cells["encoder/simple-random"]
+    assert encoder["model"] == "geognn" and encoder["hops"] == 1
+    stage1 = json.loads((tmp_path / encoder["run_dir"] / "config.json").read_text())
+    assert stage1["model"]["name"] == "geognn" and stage1["model"]["hops"] == 1
+    head = cells["table1/simple-random/cnn/h1/s0"]
+    cache = json.loads((tmp_path / encoder["cache_dir"] / "cache.json").read_text())
+    head_config = json.loads((tmp_path / head["run_dir"] / "config.json").read_text())
+    assert head_config["encoder"]["run"] == cache["encoder"]["run"]
+    md = (tmp_path / "tables.md").read_text()
+    assert "| GeoGNN (end to end)" in md and "one GeoGNN per data set" in md
