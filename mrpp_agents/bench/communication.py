@@ -56,6 +56,7 @@ from mrpp_agents.bench.paired import (
 )
 from mrpp_agents.nn import PAPER_ENCODER_CHANNELS
 from mrpp_agents.runs.checkpoint import read_json, read_run_config
+from mrpp_env._util.validation import check_int
 from mrpp_env.action_metrics import Predictions
 from mrpp_env.metrics import EpisodeRecord
 
@@ -152,9 +153,7 @@ class CommunicationConfig:
         if not self.seeds or len(set(self.seeds)) != len(self.seeds):
             raise ValueError(f"CommunicationConfig.seeds must be distinct, got {self.seeds}")
         for name in ("epochs", "iterations", "batch_size", "hops", "eval_maps", "samples"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"CommunicationConfig.{name} must be an int >= 1, got {value!r}")
+            check_int("CommunicationConfig", name, getattr(self, name), 1)
 
     def arm(self, name: str) -> Arm:
         """The arm ``name`` with this recipe's hops (a GNN's)."""
