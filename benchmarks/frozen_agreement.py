@@ -26,9 +26,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
 
+from mrpp_agents.bench.communication import ARMS, open_loop_predictions
 from mrpp_agents.bench.paired import open_loop_difference
 from mrpp_agents.runs.checkpoint import write_json_atomic
 
@@ -56,11 +58,10 @@ def _heads(data: Path, stage1: Path, out: Path, seeds: tuple[int, ...]) -> dict[
     return runs
 
 
-def _predictions(runs: list[Path], data: Path):
-    from mrpp_agents.evaluation.offline import network_predictions
-    from mrpp_agents.runs.checkpoint import load_network
-
-    return [network_predictions(load_network(r), data, "test") for r in runs]
+def _predictions(runs: list[Path], data: Path, model: str):
+    """Test predictions of each run, cached in its folder (the comparison's files)."""
+    arm = ARMS[model]
+    return [open_loop_predictions(r, data, arm)[""] for r in runs]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -74,13 +75,18 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     heads = _heads(args.data, args.stage1, args.out, tuple(args.seeds))
     e2e = {
-        m: sorted(p for p in args.e2e.glob(f"{m}-s*") if (p / "test_metrics.json").exists())
+        m: sorted(
+            p
+            for p in args.e2e.iterdir()
+            if re.fullmatch(rf"{m}-s\d+", p.name) and (p / "test_metrics.json").exists()
+        )
         for m in ("cnn", "geognn")
     }
-    frozen = open_loop_difference(_predictions(heads["cnn"], args.data),
-                                  _predictions(heads["geognn"], args.data))  # fmt: skip
-    end_to_end = open_loop_difference(_predictions(e2e["cnn"], args.data),
-                                      _predictions(e2e["geognn"], args.data))  # fmt: skip
+    frozen, end_to_end = (
+        open_loop_difference(_predictions(runs["cnn"], args.data, "cnn"),
+                             _predictions(runs["geognn"], args.data, "geognn"))
+        for runs in (heads, e2e)
+    )  # fmt: skip
     f, e = frozen["accuracy"], end_to_end["accuracy"]
     result = {
         "command": " ".join(["python", "benchmarks/frozen_agreement.py", *sys.argv[1:]]),
