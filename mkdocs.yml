@@ -79,7 +79,7 @@ nav:
       - The training return: results/rl_control.md
       - First release's fine-tuning: results/finetune_first_release.md
       - Augmentation: results/augment_walls.md
-      - "Communication: the decision rule": results/communication.md
+      - "Communication (walls-grid)": results/communication.md
       - "Information ceiling (walls)": results/ceiling_walls.md
       - "Learning curves (walls)": results/curves_walls.md
       - Speed: results/speed.md
