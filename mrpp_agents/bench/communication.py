@@ -188,9 +188,9 @@ class CommunicationConfig:
         return [(arm, seed) for seed in self.seeds for arm in ARMS]
 
 
-RUNTIME_FIELDS = ("threads", "channels_last", "device", "num_workers", "compile", "amp")
-"""Training fields a run may set freely: speed only (``amp`` changes numerics, so a
-run's ``amp`` is reported, and :func:`check_run` requires it off)."""
+RUNTIME_FIELDS = ("threads", "channels_last", "device", "num_workers", "compile")
+"""Training fields a run may set freely: speed only. ``amp`` is not one (it changes the
+numerics), so :func:`check_run` requires the recipe's (off)."""
 
 
 def run_dir(runs: str | os.PathLike, arm: str, seed: int) -> Path:
@@ -207,7 +207,7 @@ def check_run(path: Path, cfg: CommunicationConfig, arm: str, seed: int, data: P
     stored = read_run_config(path)
     want = dataclasses.asdict(cfg.train_config(arm, seed))
     for field, value in stored["training"].items():
-        if field in RUNTIME_FIELDS and field != "amp":
+        if field in RUNTIME_FIELDS:
             continue
         if field in want and value != want[field]:
             raise ValueError(f"{path}: training.{field} is {value!r}, the recipe's {want[field]!r}")
