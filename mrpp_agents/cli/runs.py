@@ -275,6 +275,10 @@ DAGGER_FLAGS: dict[str, Flag] = {
     "seed": Flag(help="seed of the collection worlds, the expert mixing and the data order"),
     "num_workers": Flag(names=("--loader-workers",), help="DataLoader worker processes"),
     "device": Flag(help="cpu or cuda[:i]"),
+    "augment": Flag(
+        help="d4: each training snapshot of the aggregate turned by a seeded random "
+        "symmetry of the square (give it to continue a run trained with it)"
+    ),
 }
 """Spellings and help of :class:`mrpp_agents.dagger.DaggerConfig` options."""
 

@@ -30,7 +30,15 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from mrpp_env._util.validation import check_bool, check_float, check_int, fail, from_fields
+from mrpp_agents.data.augment import AUGMENTATIONS, Augment
+from mrpp_env._util.validation import (
+    check_bool,
+    check_choice,
+    check_float,
+    check_int,
+    fail,
+    from_fields,
+)
 
 BETA_FORMS = "a number in [0, 1], 'exp:P' (P**k in round k) or a list 'B1,B2,...'"
 """The accepted ``beta`` forms, for messages and ``--help``."""
@@ -81,7 +89,13 @@ class DaggerConfig:
     every round: accuracy on the expert data set's val split, and closed-loop success
     on ``val_maps`` worlds of evaluation seed ``val_seed`` (never the test seed 0 of
     ``mrpp evaluate``), with the same ``safety``, in ``workers`` processes. ``seed``:
-    the collection worlds, the expert mixing and the data order.
+    the collection worlds, the expert mixing and the data order. ``augment``: ``"none"``
+    (default), or ``"d4"``: each drawn training snapshot of the aggregate (expert data
+    and collected states alike) turned by a seeded random symmetry of the square, as
+    ``TrainConfig.augment`` (:mod:`mrpp_agents.data.augment`). DAgger does not copy the
+    init's recipe: give ``augment="d4"`` to continue a run trained with it. Left out of
+    :meth:`to_json` at its default, so the stored settings of earlier runs (and the
+    bench presets' hashes) are unchanged.
     """
 
     rounds: int = 4
@@ -98,6 +112,7 @@ class DaggerConfig:
     seed: int = 0
     num_workers: int = 0
     device: str = "cpu"
+    augment: Augment = "none"
 
     def __post_init__(self) -> None:
         for name in ("rounds", "episodes_per_round", "steps_per_round", "batch_size"):
@@ -110,6 +125,7 @@ class DaggerConfig:
         check_float(_OWNER, "weight_decay", self.weight_decay, strict=False)
         check_bool(_OWNER, "safety", self.safety)
         beta_schedule(self.beta, self.rounds)
+        check_choice(_OWNER, "augment", self.augment, AUGMENTATIONS)
         if not isinstance(self.device, str):
             fail(_OWNER, "device", "a torch device name such as cpu or cuda", self.device)
         from mrpp_agents.runs.runtime import check_device
@@ -121,8 +137,12 @@ class DaggerConfig:
         return beta_schedule(self.beta, self.rounds)
 
     def to_json(self) -> dict[str, Any]:
-        """JSON-able fields (inverse of :meth:`from_json`)."""
-        return asdict(self)
+        """JSON-able fields (inverse of :meth:`from_json`); ``augment`` only when it is
+        not ``"none"``."""
+        out = asdict(self)
+        if out["augment"] == "none":
+            del out["augment"]
+        return out
 
     @classmethod
     def from_json(cls, data: Mapping[str, Any]) -> DaggerConfig:

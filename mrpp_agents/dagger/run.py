@@ -392,6 +392,7 @@ class _Loop:
             seed=cfg.seed,
             num_workers=cfg.num_workers,
             device=cfg.device,
+            augment=cfg.augment,
         )
         bar = tqdm(
             total=cfg.steps_per_round,

@@ -115,6 +115,28 @@ def test_same_seed_same_run(setup, tmp_path) -> None:
     }
 
 
+def test_augment_d4_trains_on_turned_snapshots_and_is_stored(setup, tmp_path) -> None:
+    """``augment="d4"`` changes only the training draws: the same collection with the
+    init's weights, other weights after training, bit-identical on a rerun; the default
+    stores no ``augment`` key (earlier runs and preset hashes unchanged)."""
+    data, bc = setup
+    one = DaggerConfig(**{**TINY.to_json(), "rounds": 1})
+    turned = DaggerConfig(**{**one.to_json(), "augment": "d4"})
+    dagger(bc, data, tmp_path / "plain", one, progress=False)
+    dagger(bc, data, tmp_path / "d4", turned, progress=False)
+    dagger(bc, data, tmp_path / "d4-again", turned, progress=False)
+    collected = ("episodes", "new_snapshots", "aggregate_snapshots", "on_policy_accuracy")
+    plain, d4 = _rows(tmp_path / "plain")[1], _rows(tmp_path / "d4")[1]
+    assert {k: plain[k] for k in collected} == {k: d4[k] for k in collected}
+    assert not _same_weights(_weights(tmp_path / "plain"), _weights(tmp_path / "d4"))
+    assert _same_weights(_weights(tmp_path / "d4"), _weights(tmp_path / "d4-again"))
+    stored = json.loads((tmp_path / "d4" / "config.json").read_text())["training"]["dagger"]
+    assert stored["augment"] == "d4" and DaggerConfig.from_json(stored) == turned
+    assert "augment" not in one.to_json()
+    with pytest.raises(ValueError, match="DaggerConfig.augment"):
+        DaggerConfig(augment="d8")
+
+
 def test_resume_after_a_round_and_mid_round_equals_one_run(setup, tmp_path, monkeypatch) -> None:
     data, bc = setup
     dagger(bc, data, tmp_path / "full", TINY, progress=False)
