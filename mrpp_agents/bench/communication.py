@@ -44,14 +44,13 @@ from pathlib import Path
 from typing import Any
 
 from mrpp_agents.bc.config import TrainConfig
+from mrpp_agents.bench.episodes import run_episodes
 from mrpp_agents.bench.paired import (
     PREDICTIONS_FILE,
     PREDICTIONS_NO_EDGES_FILE,
     closed_loop_difference,
-    load_episodes,
     load_predictions,
     open_loop_difference,
-    save_episodes,
     save_predictions,
 )
 from mrpp_agents.nn import PAPER_ENCODER_CHANNELS
@@ -315,26 +314,14 @@ def closed_loop_episodes(
 ) -> list[EpisodeRecord]:
     """A run's ``best.pt`` inside the safe execution on the comparison's
     ``cfg.eval_maps`` worlds (the data set's env config, evaluation stream
-    ``cfg.eval_seed``), cached in the run folder."""
+    ``cfg.eval_seed``), cached in the run folder (:func:`~mrpp_agents.bench.episodes.
+    run_episodes`)."""
+    from mrpp_env.datasets import DatasetReader
 
-    def run() -> list[EpisodeRecord]:
-        from mrpp_agents.evaluation.closed_loop import evaluate  # lazy: torch
-        from mrpp_agents.policies.registry import load_policy
-        from mrpp_env.datasets import DatasetReader
-
-        config = DatasetReader(data).config
-        result = evaluate(
-            load_policy(path),
-            map_type=config.map_type,
-            maps=cfg.eval_maps,
-            seed=cfg.eval_seed,
-            safety=True,
-            base_config=config,
-            progress=progress,
-        )
-        return list(result.records)
-
-    return _cached(path / EPISODES_FILE, run, save_episodes, load_episodes)
+    config = DatasetReader(data).config
+    return run_episodes(
+        path, EPISODES_FILE, config, cfg.eval_maps, cfg.eval_seed, progress=progress
+    )
 
 
 def decide(open_loop: dict[str, dict[str, dict[str, float]]], seeds: dict[str, int]) -> dict:

@@ -1,0 +1,68 @@
+"""A run's closed-loop episodes on a fixed sample of worlds, cached in its run folder.
+
+Every comparison that pairs policies per world (:func:`mrpp_agents.bench.paired.
+closed_loop_difference`) needs each network's episodes on the *same* worlds: the
+evaluation stream ``seed`` of :func:`mrpp_agents.evaluation.closed_loop.evaluate` with
+the same env config and map count. :func:`run_episodes` evaluates a run's ``best.pt``
+once and keeps the records in ``RUN/FILE`` (``.npz``, :func:`~mrpp_agents.bench.paired.
+save_episodes`), so a rerun of a comparison reads them instead of replaying the worlds.
+The file name must say which sample it holds (a different sample needs another name);
+:func:`run_episodes` refuses a cached file with another number of worlds.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from mrpp_agents.bench.paired import load_episodes, save_episodes
+from mrpp_env.config import EnvConfig
+from mrpp_env.metrics import EpisodeRecord
+
+__all__ = ["run_episodes"]
+
+
+def run_episodes(
+    run: str | os.PathLike,
+    file: str,
+    config: EnvConfig,
+    maps: int,
+    seed: int,
+    *,
+    safety: bool = True,
+    progress: bool = False,
+) -> list[EpisodeRecord]:
+    """``run``'s ``best.pt`` on ``maps`` worlds of ``config`` (its ``map_type``;
+    evaluation stream ``seed``), inside the safe sequential execution when ``safety``;
+    cached in ``run/file``.
+
+    Returns:
+        One :class:`~mrpp_env.metrics.EpisodeRecord` per world, in stream order.
+
+    Raises:
+        ValueError: the cached file holds another number of worlds (naming the file).
+    """
+    path = Path(run) / file
+    if path.exists():
+        records = load_episodes(path)
+        if len(records) != maps:
+            raise ValueError(
+                f"{path} holds {len(records)} worlds, not maps={maps}: a cache of another "
+                "sample (give another file name or delete it)"
+            )
+        return records
+    from mrpp_agents.evaluation.closed_loop import evaluate  # lazy: torch
+    from mrpp_agents.policies.registry import load_policy
+
+    result = evaluate(
+        load_policy(run),
+        map_type=config.map_type,
+        maps=maps,
+        seed=seed,
+        safety=safety,
+        base_config=config,
+        progress=progress,
+    )
+    records = list(result.records)
+    save_episodes(path, records)
+    return records
