@@ -133,6 +133,12 @@ class EnvConfig:
         robot tracking a goal knows where it is — the ``goal`` vector is the true offset
         and the border cell holds ``r_fov / distance`` (in (0, 1)), so the map encodes
         the distance too (:func:`mrpp_env.observation.decode_goal_channel`).
+        ``trail_length`` (beyond the paper; default 0: off, the paper's 3-channel map):
+        ``T > 0`` adds a 4th local-map channel, the robot's own trail — its positions
+        at the start of each of its last ``T`` steps, newest 1.0 down to ``1/T``
+        (:mod:`mrpp_env.observation`), a memory a policy can use against wandering and
+        oscillation. :attr:`map_channels` is then 4. ``to_dict`` leaves the field out
+        at 0, so default configs (data set manifests, presets) are unchanged.
     Expert
         ``planner`` "visibility" (exact geodesic over obstacles inflated by
         ``robot_radius + planner_margin``) or "grid" (the paper's planner on a
@@ -180,6 +186,7 @@ class EnvConfig:
     local_map_size: int = 40
     map_fov_arc: bool = False
     goal_observation: GoalObservation = "clipped"
+    trail_length: int = 0
     planner: Planner = "visibility"
     planner_margin: float = 0.1
     grid_resolution: float = 0.05
@@ -227,6 +234,7 @@ class EnvConfig:
         check_int(o, "local_map_size", self.local_map_size, 1)
         check_bool(o, "map_fov_arc", self.map_fov_arc)
         check_choice(o, "goal_observation", self.goal_observation, GOAL_OBSERVATIONS)
+        check_int(o, "trail_length", self.trail_length, 0)
         check_choice(o, "planner", self.planner, PLANNERS)
         check_float(o, "planner_margin", self.planner_margin, 0.0, strict=False)
         self._check_derived("grid_resolution", high=quarter)
@@ -256,15 +264,27 @@ class EnvConfig:
         """Edge length (metres) of one local-map cell: 2 r_fov / d."""
         return 2.0 * self.r_fov / self.local_map_size
 
+    @property
+    def map_channels(self) -> int:
+        """Channels ``C`` of the local map (``(C, d, d)``): 3 (obstacles, teammates,
+        goal), 4 with the own-trail channel (``trail_length > 0``)."""
+        return 3 if self.trail_length == 0 else 4
+
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dict of every field (``reward`` as a nested dict)."""
+        """JSON-ready dict of every field (``reward`` as a nested dict), except
+        ``trail_length`` when it is 0: fields added beyond the paper are left out at
+        their off value, so the dicts (and hashes) of existing configs stay the same."""
         out = dataclasses.asdict(self)
         out["obstacle_lengths"] = list(self.obstacle_lengths)
+        for name in OMITTED_AT_DEFAULT:
+            if out[name] == 0:
+                del out[name]
         return out
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> EnvConfig:
-        """Inverse of :meth:`to_dict`; unknown keys raise ``ValueError``."""
+        """Inverse of :meth:`to_dict` (a missing field takes its default); unknown keys
+        raise ``ValueError``."""
         data = dict(data)
         if "obstacle_lengths" in data:
             data["obstacle_lengths"] = tuple(data["obstacle_lengths"])
@@ -284,6 +304,9 @@ class EnvConfig:
             overrides["reward"] = RewardConfig.from_dict(reward)
         return dataclasses.replace(self, **overrides)
 
+
+OMITTED_AT_DEFAULT: tuple[str, ...] = ("trail_length",)
+"""Fields that :meth:`EnvConfig.to_dict` leaves out when they are 0 (off)."""
 
 STOP_ACTION: int = 8
 """Index of the stop action; 0..7 are the directions n·pi/4 counter-clockwise from +x."""

@@ -31,7 +31,12 @@ from mrpp_env.config import STOP_ACTION, EnvConfig
 from mrpp_env.geometry import ACTION_DIRECTIONS, obstacle_segments, wall_segments
 from mrpp_env.graph import CommGraph, communication_graph
 from mrpp_env.layout_check import validate_layout
-from mrpp_env.observation import ObservationBuilder, TeamObservation, observation_space
+from mrpp_env.observation import (
+    ObservationBuilder,
+    TeamObservation,
+    observation_space,
+    trail_positions,
+)
 from mrpp_env.physics import PhysicsWorld
 from mrpp_env.planner import DistanceField, build_distance_field, expert_actions
 from mrpp_env.rewards import revisited, shaped_rewards
@@ -62,8 +67,9 @@ class MRPPParallelEnv(ParallelEnv):
     :class:`mrpp_env.MRPPTeamEnv` ignores finished robots' entries in the same way.
 
     **Observations** — the per-agent ``Dict`` of :mod:`mrpp_env.observation`
-    (``local_map`` (3, d, d), ``lidar`` (R,), ``goal`` (2,), ``neighbor_mask`` (N,),
-    ``neighbor_offset`` (N, 2)), float32, world-aligned, relative to the robot.
+    (``local_map`` (C, d, d), ``lidar`` (R,), ``goal`` (2,), ``neighbor_mask`` (N,),
+    ``neighbor_offset`` (N, 2)), float32, world-aligned, relative to the robot; ``C`` is
+    3, or 4 with ``trail_length > 0`` (the robot's own trail, beyond the paper).
 
     **Dynamics** — pymunk contacts (:mod:`mrpp_env.physics`): unobstructed robots move
     exactly ``l_step``; blocked ones stop or slide; nothing penetrates by more than 1 cm
@@ -240,7 +246,9 @@ class MRPPParallelEnv(ParallelEnv):
         self._labels = np.full(n, -1, dtype=np.int64)
         self._distance = np.full(n, np.nan)
         self._update_expert(ids)
-        team = self._observer.build(self._positions, self._goals, self._active)
+        team = self._observer.build(
+            self._positions, self._goals, self._active, trails=self._trails(ids)
+        )
         if self.render_mode == "human":
             self.render()
         return self._split(team), self._infos(ids)
@@ -293,7 +301,11 @@ class MRPPParallelEnv(ParallelEnv):
         observer_mask = np.zeros(cfg.n_robots, dtype=bool)
         observer_mask[live] = True
         team = self._observer.build(
-            self._positions, self._goals, self._active, observers=observer_mask
+            self._positions,
+            self._goals,
+            self._active,
+            observers=observer_mask,
+            trails=self._trails(live),
         )
         observations = self._split(team)
         infos = self._infos(live)
@@ -348,6 +360,12 @@ class MRPPParallelEnv(ParallelEnv):
             self._distance[ids] = self._field.distance(pos, ids)
         self._labels[ids[self._reached[ids]]] = STOP_ACTION
 
+    def _trails(self, ids: np.ndarray) -> np.ndarray | None:
+        """(K, T, 2) trails of robots ``ids`` (:mod:`mrpp_env.observation`), None when
+        ``trail_length`` is 0 (nothing is computed then)."""
+        length = self.config.trail_length
+        return trail_positions(self._trajectories, ids, length) if length else None
+
     def _split(self, team: TeamObservation) -> dict[str, dict[str, np.ndarray]]:
         return {self.possible_agents[i]: team.agent(row) for row, i in enumerate(team.robot_ids)}
 
@@ -394,6 +412,15 @@ class MRPPParallelEnv(ParallelEnv):
         """(N,) bool robots that reached their goal (a copy)."""
         self._require_reset("reached")
         return self._reached.copy()
+
+    @property
+    def trails(self) -> np.ndarray:
+        """(N, T, 2) float64 each robot's positions at the start of its last ``T =
+        trail_length`` steps, column ``k-1`` the one ``k`` steps ago, NaN where it has
+        fewer (what map channel 3 draws; (N, 0, 2) when ``trail_length`` is 0)."""
+        self._require_reset("trails")
+        n, length = self.config.n_robots, self.config.trail_length
+        return trail_positions(self._trajectories, np.arange(n), length)
 
     @property
     def distance_field(self) -> DistanceField:

@@ -7,14 +7,17 @@ ever observed, so translating the world leaves every observation unchanged):
 =================  ============  ==========================================================
 key                shape         meaning
 =================  ============  ==========================================================
-``local_map``      (3, d, d)     ch 0 obstacle boundary: cells of lidar hit points (plus,
+``local_map``      (C, d, d)     ch 0 obstacle boundary: cells of lidar hit points (plus,
                                  with ``map_fov_arc``, the end points of rays that hit
                                  nothing, i.e. the field-of-view arc); ch 1 live teammates
                                  within ``r_fov`` in line of sight (obstacles occlude,
                                  teammates do not), the cell of their centre; ch 2 the goal
                                  cell when ``|goal| <= r_fov``, else the outermost cell of
                                  the map along the goal bearing (value 1, or with
-                                 ``goal_observation="exact"`` ``r_fov / |goal|``).
+                                 ``goal_observation="exact"`` ``r_fov / |goal|``);
+                                 ch 3, only with ``trail_length = T > 0`` (beyond the
+                                 paper): the robot's own trail (below). ``C`` =
+                                 ``config.map_channels``: 3, or 4 with the trail.
 ``lidar``          (R,)          ranges in metres, ``lidar_range`` where nothing is hit.
 ``goal``           (2,)          (dx, dy) to the goal in metres, shortened to length
                                  ``r_fov`` when farther (direction only outside the FOV;
@@ -29,6 +32,16 @@ robot with cells of ``2·r_fov/d`` metres; ``col`` grows with +x (east) and ``ro
 with +y (north), so cell ``(row, col)`` spans x ∈ [-r_fov + col·cell, -r_fov +
 (col+1)·cell) and likewise y with ``row``. Points on the far border fall in the last
 cell. Cells hold 1.0 where marked, else 0.0.
+
+Own trail (channel 3, ``trail_length = T > 0``): the robot's positions at the *start* of
+each of its last ``T`` steps — after step ``t-1``, ``t-2``, …, ``t-T`` when it is about
+to take step ``t+1`` (never the current position) — as offsets from its current centre,
+in the cells above (points off the map are not drawn). Age ``k`` (1 = the previous
+position) is drawn with value ``1 - (k-1)/T`` (newest 1.0, oldest ``1/T``); where ages
+share a cell the larger value stays. A robot with fewer than ``T`` past steps draws what
+it has; at reset the trail is empty. ``trails`` arrays hold those positions as (K, T, 2)
+world points, age ``k`` in column ``k-1``, NaN where there is none
+(:func:`trail_positions`).
 """
 
 from __future__ import annotations
@@ -60,7 +73,7 @@ def observation_space(config: EnvConfig) -> spaces.Dict:
     goal_reach = config.r_fov if config.goal_observation == "clipped" else config.arena_size
     return spaces.Dict(
         {
-            "local_map": spaces.Box(0.0, 1.0, shape=(3, d, d), dtype=np.float32),
+            "local_map": spaces.Box(0.0, 1.0, shape=(config.map_channels, d, d), dtype=np.float32),
             "lidar": spaces.Box(
                 0.0, config.lidar_range, shape=(config.lidar_rays,), dtype=np.float32
             ),
@@ -77,7 +90,7 @@ class TeamObservation:
 
     Attributes:
         robot_ids: (K,) int64 indices (into ``possible_agents``) of the live robots.
-        local_map: (K, 3, d, d) float32.
+        local_map: (K, C, d, d) float32, ``C = config.map_channels``.
         lidar: (K, R) float32 metres.
         goal: (K, 2) float32 metres.
         neighbor_mask: (K, N) float32.
@@ -139,6 +152,48 @@ def _rasterise_kernel(
                 if 0 <= cx < d and 0 <= cy < d:
                     out[row, 1, cy, cx] = 1.0
         out[row, 2, goal_cells[row, 1], goal_cells[row, 0]] = goal_values[row]
+
+
+@njit
+def _trail_kernel(offsets, half, out):
+    k_rows, length = offsets.shape[0], offsets.shape[1]
+    d = out.shape[2]
+    cell = 2.0 * half / d
+    for row in range(k_rows):
+        for age in range(length):  # column ``age`` is age ``age + 1``
+            x = offsets[row, age, 0]
+            y = offsets[row, age, 1]
+            if not (math.isfinite(x) and math.isfinite(y)):
+                continue
+            cx = _cell(x, half, cell, d)
+            cy = _cell(y, half, cell, d)
+            if 0 <= cx < d and 0 <= cy < d:
+                value = 1.0 - age / length
+                if value > out[row, 3, cy, cx]:
+                    out[row, 3, cy, cx] = value
+
+
+def trail_positions(trajectories, ids: np.ndarray, length: int) -> np.ndarray:
+    """The trails of robots ``ids`` (module docstring, "Own trail") from their
+    trajectories.
+
+    Args:
+        trajectories: per robot, its positions so far (its start first, the current
+            position last), each (2,) metres.
+        ids: (K,) int robots.
+        length: ``T``.
+
+    Returns:
+        (K, T, 2) float64 world points: column ``k-1`` the position ``k`` steps ago,
+        NaN where the robot has fewer than ``k`` steps.
+    """
+    ids = np.asarray(ids, dtype=np.int64)
+    out = np.full((len(ids), length, 2), np.nan)
+    for row, i in enumerate(ids):
+        past = trajectories[i][-1 - length : -1][::-1]  # newest (age 1) first
+        if len(past):
+            out[row, : len(past)] = np.asarray(past, dtype=np.float64)
+    return out
 
 
 def goal_cells(goal_offsets: np.ndarray, r_fov: float, d: int) -> np.ndarray:
@@ -253,6 +308,7 @@ class ObservationBuilder:
         goals: np.ndarray,
         active: np.ndarray,
         observers: np.ndarray | None = None,
+        trails: np.ndarray | None = None,
     ) -> TeamObservation:
         """Observe the robots (:meth:`sense`, then :func:`assemble_observations`).
 
@@ -263,13 +319,17 @@ class ObservationBuilder:
                 and map channel 1.
             observers: (N,) bool robots to observe for; default ``active`` (the env
                 also observes for robots that finished in this step).
+            trails: (K, T, 2) float64 trails of the observers (module docstring; needed
+                when ``config.trail_length > 0``, ignored otherwise).
 
         Returns:
             The observers' :class:`TeamObservation` (rows in robot-index order).
         """
         ids = np.flatnonzero(active if observers is None else observers).astype(np.int64)
         lidar, visible = self.sense(positions, active, ids)
-        return assemble_observations(self.config, positions, goals, active, ids, lidar, visible)
+        return assemble_observations(
+            self.config, positions, goals, active, ids, lidar, visible, trails
+        )
 
 
 def assemble_observations(
@@ -280,6 +340,7 @@ def assemble_observations(
     ids: np.ndarray,
     lidar: np.ndarray,
     visible: np.ndarray,
+    trails: np.ndarray | None = None,
 ) -> TeamObservation:
     """Observations from the raw sensing of :meth:`ObservationBuilder.sense`.
 
@@ -294,6 +355,12 @@ def assemble_observations(
         ids: (K,) int observers.
         lidar: (K, R) float32 ranges in metres.
         visible: (K, N) bool teammates drawn in map channel 1.
+        trails: (K, T, 2) float64 world points of the observers' trails (module
+            docstring, "Own trail"; NaN rows where there is none), with ``T =
+            config.trail_length``; required when it is > 0, ignored at 0.
+
+    Raises:
+        ValueError: ``trails`` missing or of another shape while ``trail_length > 0``.
     """
     cfg = config
     ids = np.asarray(ids, dtype=np.int64)
@@ -304,7 +371,8 @@ def assemble_observations(
     teammate = np.asarray(active)[None, :] & (ids[:, None] != np.arange(n)[None, :])
     neighbor = teammate & (dist < cfg.r_com)
     goal = np.asarray(goals, dtype=np.float64)[ids] - positions[ids]
-    maps = np.zeros((len(ids), 3, cfg.local_map_size, cfg.local_map_size), dtype=np.float32)
+    d = cfg.local_map_size
+    maps = np.zeros((len(ids), cfg.map_channels, d, d), dtype=np.float32)
     cos_t, sin_t = ray_directions(cfg.lidar_rays)
     _rasterise_kernel(
         np.ascontiguousarray(lidar, dtype=np.float64),
@@ -319,6 +387,8 @@ def assemble_observations(
         float(cfg.r_fov),
         maps,
     )
+    if cfg.trail_length:
+        _draw_trails(cfg, positions[ids], trails, maps)
     goal_len = np.hypot(goal[:, 0], goal[:, 1])
     scale = np.minimum(1.0, cfg.r_fov / np.maximum(goal_len, 1e-12))
     if cfg.goal_observation == "exact":
@@ -334,3 +404,18 @@ def assemble_observations(
         neighbor_mask=neighbor.astype(np.float32),
         neighbor_offset=np.where(neighbor[..., None], offsets, 0.0).astype(np.float32),
     )
+
+
+def _draw_trails(
+    config: EnvConfig, centres: np.ndarray, trails: np.ndarray | None, maps: np.ndarray
+) -> None:
+    """Channel 3 of ``maps`` (K, 4, d, d) from ``trails`` (K, T, 2) around ``centres``."""
+    shape = (len(centres), config.trail_length, 2)
+    if trails is None or np.shape(trails) != shape:
+        got = None if trails is None else np.shape(trails)
+        raise ValueError(
+            f"EnvConfig.trail_length={config.trail_length} needs trails of shape {shape} "
+            f"(K observers, T, 2), got {got}"
+        )
+    offsets = np.asarray(trails, dtype=np.float64) - centres[:, None, :]
+    _trail_kernel(np.ascontiguousarray(offsets), float(config.r_fov), maps)

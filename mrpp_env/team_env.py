@@ -8,7 +8,8 @@ agent:
 ===================  ===============  ==========================================================
 observation key      shape            meaning
 ===================  ===============  ==========================================================
-``local_map``        (N, 3, d, d)     row ``i``: robot ``i``'s local map (zeros once finished)
+``local_map``        (N, C, d, d)     row ``i``: robot ``i``'s local map (zeros once finished;
+                                      ``C = config.map_channels``)
 ``lidar``            (N, R)           metres
 ``goal``             (N, 2)           metres, relative to the robot
 ``neighbor_mask``    (N, N)           row ``i`` = robot ``i``'s ``neighbor_mask``

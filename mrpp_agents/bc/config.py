@@ -90,7 +90,7 @@ RESUMABLE: dict[str, str] = {
 """The :class:`TrainConfig` fields a resume may change, and what that means."""
 
 
-_ENV_DERIVED = ("name", "hops", "map_size", "n_actions", "r_com")
+_ENV_DERIVED = ("name", "hops", "map_size", "n_actions", "r_com", "in_channels")
 """Keys of :meth:`PolicyNet.config` that are not options (set from the data set)."""
 
 
@@ -124,12 +124,27 @@ class ModelSpec:
         return cls(name, stored.get("hops", 2) if hops is None else hops, options)
 
     def build(self, env: EnvConfig) -> PolicyNet:
-        """The network for observations of ``env`` (map size, actions, r_com)."""
+        """The network for observations of ``env`` (map size, map channels, actions,
+        r_com).
+
+        Raises:
+            ValueError: ``options`` name an ``in_channels`` other than the data set's
+                ``env.map_channels`` (naming both and ``EnvConfig.trail_length``).
+        """
+        options = dict(self.options)
+        channels = options.pop("in_channels", env.map_channels)
+        if channels != env.map_channels:
+            raise ValueError(
+                f"PolicyNet.in_channels={channels!r}, but the data set's local maps have "
+                f"{env.map_channels} channels (EnvConfig.trail_length={env.trail_length}): "
+                "train on a data set of the network's map channels"
+            )
         return PolicyNet(
             self.name,
             hops=self.hops,
             map_size=env.local_map_size,
             n_actions=env.n_actions,
             r_com=env.r_com,
-            **dict(self.options),
+            in_channels=channels,
+            **options,
         )

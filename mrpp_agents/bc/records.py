@@ -43,15 +43,22 @@ TEST_FILE = "test_metrics.json"
 
 
 def data_record(data: Path) -> dict[str, Any]:
-    """``config.json``'s ``"data"``: the folder, the data set's name, its manifest's hash."""
+    """``config.json``'s ``"data"``: the folder, the data set's name, its manifest's hash
+    and, for a data set with the own-trail channel, its ``trail_length`` (the env
+    observation the network needs in closed loop; absent at 0, so other runs' records
+    are unchanged)."""
     from mrpp_env.datasets import DatasetReader
     from mrpp_env.datasets.writer import MANIFEST
 
-    return {
+    reader = DatasetReader(data)
+    record = {
         "root": str(data.resolve()),
-        "dataset": str(DatasetReader(data).manifest["dataset"]),
+        "dataset": str(reader.manifest["dataset"]),
         "manifest_sha256": sha256_file(data / MANIFEST),
     }
+    if reader.config.trail_length:
+        record["trail_length"] = reader.config.trail_length
+    return record
 
 
 def check_same_run(

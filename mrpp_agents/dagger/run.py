@@ -99,8 +99,9 @@ def _read_data(data: Path) -> DatasetReader:
 
 def _check_compatible(net: PolicyNet, init: str, config: EnvConfig, data: Path) -> None:
     """Refuse an init network built for other observations than the data set's."""
-    net_config = net.config()
+    net_config = {"in_channels": 3, **net.config()}  # config() omits the default 3
     wanted = {
+        "in_channels": config.map_channels,
         "map_size": config.local_map_size,
         "n_actions": config.n_actions,
         "r_com": config.r_com,

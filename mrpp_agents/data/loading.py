@@ -137,7 +137,7 @@ class TeamSnapshotDataset(Dataset):
         if arrays is not None:
             self._cache.move_to_end(shard)
             return arrays
-        arrays = load_checked_shard(self.root, self.entries[shard], self.verify_files)
+        arrays = load_checked_shard(self.root, self.entries[shard], self.verify_files, self._config)
         self._cache[shard] = arrays
         while len(self._cache) > self.cache_shards:
             self._cache.popitem(last=False)

@@ -84,6 +84,7 @@ from mrpp_agents.evaluation.workers import (
 )
 from mrpp_agents.evaluation.worlds import (
     evaluation_layouts,
+    policy_env_config,
     run_on_layouts,
     wrap_safety,
 )
@@ -194,7 +195,9 @@ def evaluate(
         workers: processes (results do not depend on it).
         gif: write ``episode_{k}.gif`` of the first ``gif`` maps into ``out``.
         out: folder for ``evaluation.json`` (and the GIFs).
-        base_config: env parameters other than the map type (default ``EnvConfig()``).
+        base_config: env parameters other than the map type (default ``EnvConfig()``);
+            a policy trained with the own-trail channel adds its ``trail_length``
+            (:func:`~mrpp_agents.evaluation.worlds.policy_env_config`).
         device: where a trained network runs (``cuda`` needs a CUDA build and GPU).
         progress: show the progress bar.
         threads: torch threads per process (default 1; None leaves torch's setting).
@@ -224,6 +227,7 @@ def evaluate(
     check_device(device, f"{_OWNER}.device")
     config = (base_config or mrpp_env.EnvConfig()).replace(map_type=map_type)
     resolved = resolve_policy(policy, config, device)
+    config = policy_env_config(resolved, config)  # e.g. a run's trail_length
     labels = resolved.uses_expert_labels if expert_labels is None else expert_labels
     config = config.replace(expert_labels=labels)
     runner, applied, note = wrap_safety(resolved, config, safety)

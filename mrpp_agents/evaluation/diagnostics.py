@@ -52,7 +52,7 @@ class TeamTensors:
     """One team snapshot as network inputs.
 
     Attributes:
-        local_map: (n, 3, d, d) float32 local maps of the live robots.
+        local_map: (n, C, d, d) float32 local maps of the live robots.
         edge_index: (2, E) int64 communication graph (row 0 source, row 1 target).
         edge_attr: (E, 2) float32 ``(r [m], theta [rad])``.
     """

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -49,6 +50,39 @@ def evaluation_layouts(
         mrpp_env.generate_world(config, np.random.default_rng([seed, EVAL_STREAM, m]))
         for m in range(first, first + maps)
     ]
+
+
+def policy_env_config(policy: Policy, config: mrpp_env.EnvConfig) -> mrpp_env.EnvConfig:
+    """``config`` with the fields the policy's network needs (``env_overrides`` of the
+    policy or of the policies it wraps, e.g. a run's ``trail_length``), checked against
+    the network's ``in_channels``.
+
+    Raises:
+        ValueError: ``config`` sets such a field to another non-default value, or the
+            network reads another number of map channels than ``config`` gives (naming
+            the fields and values).
+    """
+    inner: Any = policy
+    while inner is not None and not hasattr(inner, "env_overrides"):
+        inner = getattr(inner, "policy", None)
+    if inner is None:
+        return config
+    defaults = mrpp_env.EnvConfig()
+    for key, value in inner.env_overrides.items():
+        given = getattr(config, key)
+        if given != value and given != getattr(defaults, key):
+            raise ValueError(
+                f"EnvConfig.{key}={given!r}, but the policy was trained with {key}={value!r}"
+            )
+        config = config.replace(**{key: value})
+    channels = getattr(getattr(inner, "net", None), "in_channels", None)
+    if channels is not None and channels != config.map_channels:
+        raise ValueError(
+            f"the policy's network reads {channels} local-map channels, the env gives "
+            f"{config.map_channels} (EnvConfig.trail_length={config.trail_length}): give "
+            "the trail_length it was trained with (--env trail_length=T)"
+        )
+    return config
 
 
 def wrap_safety(

@@ -3,7 +3,7 @@
 ``mrpp export --policy RUN --out DIR`` (:func:`export_policy`) writes, for the network
 of a run directory (or a shipped pretrained name)::
 
-    DIR/encode.onnx          local_map (n, 3, d, d) float32 -> h (n, F)
+    DIR/encode.onnx          local_map (n, C, d, d) float32 -> h (n, F)   C = in_channels
     DIR/hop{l}_send.onnx     h (n, F) -> message (n, M)         what a robot broadcasts
     DIR/hop{l}_receive.onnx  h (1, F), messages (E, M), edge_attr (E, 2) -> h (1, F)
     DIR/decide.onnx          h (n, F) -> logits (n, n_actions)

@@ -52,7 +52,7 @@ def _random_team(net: PolicyNet, robots: int, seed: int) -> tuple[Tensor, Tensor
     0-4 in-neighbours, one robot with none)."""
     g = torch.Generator().manual_seed(seed)
     d = net.map_size
-    maps = (torch.rand(robots, 3, d, d, generator=g) < 0.15).float()
+    maps = (torch.rand(robots, net.in_channels, d, d, generator=g) < 0.15).float()
     pairs = [(j, i) for i in range(1, robots) for j in range(robots) if j != i]
     keep = torch.rand(len(pairs), generator=g) < min(1.0, 3.0 / max(robots - 1, 1))
     edges = [p for p, k in zip(pairs, keep.tolist()) if k]

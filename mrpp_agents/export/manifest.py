@@ -5,7 +5,7 @@ Layout (:data:`FORMAT` 2)::
 
     format    2
     model     PolicyNet.config() of the exported network (name, hops, features,
-              map_size, n_actions, r_com, layer options)
+              map_size, n_actions, r_com, in_channels when not 3, layer options)
     stages    {"encode": FILE, "hops": [{"send": FILE, "receive": FILE,
                "message_channels": M}, ...], "decide": FILE}; one hop entry per
               model.hops (none for "cnn")
@@ -165,6 +165,8 @@ def read_manifest(folder: Path, checked: bool = True) -> dict[str, Any]:
     for key in ("hops", "features", "map_size", "n_actions"):
         if _field(path, model, key, "int", "model.") < (0 if key == "hops" else 1):
             raise ExportError(f"{path}: model.{key} must be positive, got {model[key]}")
+    if "in_channels" in model and _field(path, model, "in_channels", "int", "model.") < 1:
+        raise ExportError(f"{path}: model.in_channels must be positive, got {model['in_channels']}")
     stages = stage_fields(path, _field(path, data, "stages", "object"), model["hops"])
     seen: dict[str, str] = {}
     for field, name in stages.items():

@@ -73,7 +73,8 @@ class RobotRuntime:
         return len(self._hops)
 
     def encode(self, local_map: np.ndarray) -> np.ndarray:
-        """(n, 3, d, d) float32 maps -> (n, F) features."""
+        """(n, C, d, d) float32 maps (``C = model.in_channels``, 3 when absent) -> (n, F)
+        features."""
         return self._encode.run(None, {"local_map": np.asarray(local_map, np.float32)})[0]
 
     def send(self, hop: int, h: np.ndarray) -> np.ndarray:
@@ -122,7 +123,7 @@ class RobotRuntime:
         local_map = np.asarray(local_map, np.float32)
         edge_index, edge_attr = np.asarray(edge_index), np.asarray(edge_attr, np.float32)
         model = self.manifest["model"]
-        check_local_map(torch.from_numpy(local_map), model["map_size"])
+        check_local_map(torch.from_numpy(local_map), model["map_size"], model.get("in_channels", 3))
         n = local_map.shape[0]
         check_graph(n, torch.as_tensor(edge_index), torch.from_numpy(edge_attr))
         if n == 0:
@@ -151,7 +152,8 @@ def time_robot_decision(runtime: RobotRuntime, neighbours: int = 4, repeats: int
     ``neighbours`` heard at every hop, on random inputs, after a warm-up."""
     model = runtime.manifest["model"]
     rng = np.random.default_rng(0)
-    local_map = (rng.random((3, model["map_size"], model["map_size"])) < 0.15).astype(np.float32)
+    shape = (model.get("in_channels", 3), model["map_size"], model["map_size"])
+    local_map = (rng.random(shape) < 0.15).astype(np.float32)
     heard = [
         (rng.standard_normal((neighbours, h["message_channels"])).astype(np.float32),
          rng.random((neighbours, 2)).astype(np.float32))

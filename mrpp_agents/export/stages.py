@@ -132,10 +132,10 @@ def write_stages(net: PolicyNet, folder: Path) -> tuple[dict[str, Any], dict[str
     Returns:
         the manifest's ``stages`` and ``inputs`` entries (:mod:`.manifest`).
     """
-    d, f = net.map_size, net.features
+    d, f, c = net.map_size, net.features, net.in_channels
     n_dyn = {"local_map": {0: "n"}, "h": {0: "n"}, "message": {0: "n"}, "logits": {0: "n"}}
     with torch.no_grad():
-        _export(_Encode(net), (torch.zeros(1, 3, d, d),), folder / "encode.onnx",
+        _export(_Encode(net), (torch.zeros(1, c, d, d),), folder / "encode.onnx",
                 ["local_map", "h"], n_dyn)  # fmt: skip
         _export(_Decide(net), (torch.zeros(1, f),), folder / "decide.onnx",
                 ["h", "logits"], n_dyn)  # fmt: skip
@@ -153,7 +153,7 @@ def write_stages(net: PolicyNet, folder: Path) -> tuple[dict[str, Any], dict[str
                          "message_channels": int(layer.message_channels)})  # fmt: skip
     stages = {"encode": "encode.onnx", "hops": hops, "decide": "decide.onnx"}
     inputs = {
-        "encode": {"local_map": [1, 3, d, d]},
+        "encode": {"local_map": [1, c, d, d]},
         "send": {"h": [1, f]},
         "receive": {"h": [1, f], "messages": ["E", "M"], "edge_attr": ["E", 2]},
         "decide": {"h": [1, f]},

@@ -220,7 +220,11 @@ def _train_head(spec, cache, record, splits, run, cfg, stored, changed, progress
         map_size=stage1.map_size,
         n_actions=stage1.n_actions,
         r_com=stage1.r_com,
-        **{"encoder_channels": stage1.encoder.channels, **dict(spec.options)},
+        **{
+            "encoder_channels": stage1.encoder.channels,
+            "in_channels": stage1.in_channels,
+            **dict(spec.options),
+        },
     )
     net.encoder.load_state_dict(stage1.encoder.state_dict())
     net.encoder.requires_grad_(False)

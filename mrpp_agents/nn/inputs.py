@@ -19,16 +19,17 @@ _INDEX_DTYPES = (torch.int64, torch.int32)
 _ROWS = ("sources", "targets")
 
 
-def check_local_map(local_map: Tensor, map_size: int) -> None:
-    """``local_map`` is (n, 3, map_size, map_size) for some n ≥ 0.
+def check_local_map(local_map: Tensor, map_size: int, channels: int = 3) -> None:
+    """``local_map`` is (n, channels, map_size, map_size) for some n ≥ 0 (``channels``:
+    the network's ``in_channels``, 3, or 4 with the own-trail channel).
 
     Raises:
         ValueError: another shape, e.g. ``local_map must have shape (n, 3, 16, 16),
             got (3, 3, 8, 8)``.
     """
-    if local_map.dim() != 4 or tuple(local_map.shape[1:]) != (3, map_size, map_size):
+    if local_map.dim() != 4 or tuple(local_map.shape[1:]) != (channels, map_size, map_size):
         raise ValueError(
-            f"local_map must have shape (n, 3, {map_size}, {map_size}), "
+            f"local_map must have shape (n, {channels}, {map_size}, {map_size}), "
             f"got {tuple(local_map.shape)}"
         )
 

@@ -119,10 +119,14 @@ class PolicyNet(nn.Module):
             (~55 MFLOP per robot forward); ``(16, 32, 64)`` costs ~3.6x less per training
             step on a CPU (``benchmarks/encoder_cost.py``), an option beyond the paper.
             (default: :data:`PAPER_ENCODER_CHANNELS`)
+        in_channels (int): local-map channels ``C``: 3 (the paper's), 4 for maps with
+            the own-trail channel (``EnvConfig.trail_length > 0``, beyond the paper).
+            :meth:`config` records it only when it is not 3, so the configs of existing
+            runs are unchanged and a config without it rebuilds 3. (default: :obj:`3`)
         **layer_options: options of the interaction layer (module table).
 
     Shapes:
-        - **inputs:** ``local_map`` :math:`(n, 3, d, d)` float32, ``edge_index``
+        - **inputs:** ``local_map`` :math:`(n, C, d, d)` float32 (``C = in_channels``), ``edge_index``
           :math:`(2, E)` int64 (row 0 source ``j``, row 1 target ``i``), ``edge_attr``
           :math:`(E, 2)` float32 (r metres, theta radians)
         - **output:** logits :math:`(n, n_{actions})`
@@ -137,6 +141,7 @@ class PolicyNet(nn.Module):
         n_actions: int = 9,
         r_com: float = 5.0,
         encoder_channels: Sequence[int] = PAPER_ENCODER_CHANNELS,
+        in_channels: int = 3,
         **layer_options: Any,
     ) -> None:
         super().__init__()
@@ -150,6 +155,7 @@ class PolicyNet(nn.Module):
             ("features", features),
             ("map_size", map_size),
             ("n_actions", n_actions),
+            ("in_channels", in_channels),
         ):
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{arg} must be a positive int, got {value!r}")
@@ -166,7 +172,8 @@ class PolicyNet(nn.Module):
         self.name, self.hops, self.features = name, int(hops), features
         self.map_size, self.n_actions, self.r_com = map_size, n_actions, float(r_com)
         self.layer_options = options
-        self.encoder = MiniVGGEncoder(3, map_size, features, encoder_channels)
+        self.in_channels = in_channels
+        self.encoder = MiniVGGEncoder(in_channels, map_size, features, encoder_channels)
         self.layers = nn.ModuleList(self._make_layer() for _ in range(self.hops))
         self.mapper = ActionMapper(features, n_actions)
 
@@ -189,7 +196,7 @@ class PolicyNet(nn.Module):
     # -- the three stages ------------------------------------------------------------------
 
     def encode(self, local_map: Tensor) -> Tensor:
-        """Observation features, (n, 3, d, d) -> (n, F)."""
+        """Observation features, (n, C, d, d) -> (n, F)."""
         return self.encoder(local_map)
 
     def interact(self, h: Tensor, edge_index: Tensor, edge_attr: Tensor) -> Tensor:
@@ -214,7 +221,7 @@ class PolicyNet(nn.Module):
             ValueError: a ``local_map`` of another map size or a bad graph
                 (:mod:`.inputs`).
         """
-        check_local_map(local_map, self.map_size)
+        check_local_map(local_map, self.map_size, self.in_channels)
         return self.decide(self.interact(self.encode(local_map), edge_index, edge_attr))
 
     def decentralised_forward(
@@ -231,7 +238,7 @@ class PolicyNet(nn.Module):
 
         Shapes and errors: as :meth:`forward`.
         """
-        check_local_map(local_map, self.map_size)
+        check_local_map(local_map, self.map_size, self.in_channels)
         n = local_map.shape[0]
         check_graph(n, edge_index, edge_attr)
         src, dst = edge_index[0], edge_index[1]
@@ -275,6 +282,7 @@ class PolicyNet(nn.Module):
             "n_actions": self.n_actions,
             "r_com": self.r_com,
             "encoder_channels": list(self.encoder.channels),
+            **({} if self.in_channels == 3 else {"in_channels": self.in_channels}),
             **self.layer_options,
         }
 

@@ -221,7 +221,7 @@ class FunctionPolicy(Policy):
     """Wrap a per-robot function ``fn(obs) -> (9,) scores``; robots act independently.
 
     Args:
-        fn: called with one robot's observation dict (keys ``local_map`` (3, d, d),
+        fn: called with one robot's observation dict (keys ``local_map`` (C, d, d),
             ``lidar`` (R,), ``goal`` (2,), ``neighbor_mask`` (N,), ``neighbor_offset``
             (N, 2); float32, metres, world-aligned); returns 9 scores (any array-like).
         name: shown in ``repr``.
@@ -295,7 +295,7 @@ class TorchPolicy(Policy):
 
     ``net(local_map, edge_index, edge_attr) -> logits`` with
 
-    * ``local_map``: (n, 3, d, d) float32, the live robots' local maps stacked in graph
+    * ``local_map``: (n, C, d, d) float32, the live robots' local maps stacked in graph
       node order (``graph.agents``);
     * ``edge_index``: (2, E) int64, ``graph.edge_index`` (row 0 source j, row 1 target i);
     * ``edge_attr``: (E, 2) float32, ``graph.edge_attr`` = ``(r_ij [m], theta_ij [rad])``;
@@ -311,14 +311,19 @@ class TorchPolicy(Policy):
         net: the ``torch.nn.Module``.
         device: where inputs are placed (``"cpu"``, ``"cuda"``, a ``torch.device``); the
             module is moved there once, at construction.
+        env_overrides: :class:`~mrpp_env.EnvConfig` fields the network's observations
+            need (a run trained with the own-trail channel: ``{"trail_length": T}``,
+            from its ``config.json``); an evaluation builds its env with them
+            (:func:`mrpp_agents.evaluation.worlds.policy_env_config`). Default none.
     """
 
-    def __init__(self, net, device: Any = "cpu"):
+    def __init__(self, net, device: Any = "cpu", env_overrides: Mapping[str, Any] | None = None):
         torch = _import_torch()
         if not isinstance(net, torch.nn.Module):
             raise ValueError(f"TorchPolicy needs a torch.nn.Module, got {type(net).__name__}")
         self.device = torch.device(device)
         self.net = net.to(self.device)
+        self.env_overrides: dict[str, Any] = dict(env_overrides or {})
 
     def logits(self, observations, graph: CommGraph) -> np.ndarray:
         """(n, 9) float64 logits of ``graph.agents`` in node order."""

@@ -137,14 +137,21 @@ def load_policy(run_dir: str | os.PathLike, device: str = "cpu", which: str = BE
     """The trained policy of a run directory (:mod:`mrpp_agents.runs.checkpoint`) or of a
     shipped pretrained name (:data:`mrpp_agents.policies.pretrained.PRETRAINED`).
 
+    A run trained on a data set with the own-trail channel records its
+    ``trail_length`` (``config.json`` ``data``); the policy carries it as
+    ``env_overrides`` so that an evaluation observes the channel.
+
     Raises:
         ValueError: the run was trained with shuffled neighbours (:func:`check_closed_loop`).
     """
     dev = check_device(device)
     path = resolve_run_dir(run_dir)
-    check_closed_loop(path)
+    config = read_run_config(path)
+    check_closed_loop(path, config)
     net = load_network(path, which=which, device=dev)
-    return TorchPolicy(net, device=dev)
+    data = config.get("data") if isinstance(config.get("data"), dict) else {}
+    overrides = {"trail_length": data["trail_length"]} if "trail_length" in data else {}
+    return TorchPolicy(net, device=dev, env_overrides=overrides)
 
 
 def _is_import_spec(text: str) -> bool:

@@ -6,7 +6,7 @@ messages over the team graph, exactly as :class:`mrpp_agents.policies.protocol.T
 
 .. code-block:: text
 
-    local_map (B, N, 3, d, d) --encoder--> h0 (B·N, F) --hops x layer(edges of live robots)-->
+    local_map (B, N, C, d, d) --encoder--> h0 (B·N, F) --hops x layer(edges of live robots)-->
     h (B·N, F) --+--> mapper (BC weights) --> logits (B, N, 9) --> MultiCategorical (actor)
                  +--> stop-grad, masked mean/max pool over live robots --> MLP --> V (critic)
 
@@ -58,16 +58,16 @@ from mrpp_agents.nn.encoder import ActionMapper
 from mrpp_env.config import STOP_ACTION
 
 
-def _team_size(observation_space: spaces.Dict) -> tuple[int, int]:
-    """``(N, d)`` of a :func:`mrpp_env.team_env.team_observation_space`."""
+def _team_size(observation_space: spaces.Dict) -> tuple[int, int, int]:
+    """``(N, C, d)`` of a :func:`mrpp_env.team_env.team_observation_space`."""
     if not isinstance(observation_space, spaces.Dict) or "active" not in observation_space.spaces:
         raise ValueError(
             "the team policy needs the observation space of mrpp_env.MRPPTeamEnv "
             f"(a Dict with 'local_map', 'neighbor_mask', 'neighbor_offset', 'active'), "
             f"got {observation_space}"
         )
-    n, _, d, _ = observation_space["local_map"].shape
-    return int(n), int(d)
+    n, c, d, _ = observation_space["local_map"].shape
+    return int(n), int(c), int(d)
 
 
 def team_graph(
@@ -117,10 +117,15 @@ class TeamGraphExtractor(BaseFeaturesExtractor):
         net_config: dict[str, Any],
         freeze_encoder: bool = True,
     ) -> None:
-        n, d = _team_size(observation_space)
+        n, c, d = _team_size(observation_space)
         net = PolicyNet.from_config(net_config)
         if net.map_size != d:
             raise ValueError(f"net_config map_size {net.map_size} != the env's local_map_size {d}")
+        if net.in_channels != c:
+            raise ValueError(
+                f"net_config in_channels {net.in_channels} != the env's {c} local-map "
+                "channels (EnvConfig.trail_length: 0 gives 3 channels, > 0 gives 4)"
+            )
         super().__init__(observation_space, features_dim=n * net.features + n)
         self.n_robots, self.features = n, net.features
         self.freeze_encoder = bool(freeze_encoder)
@@ -245,7 +250,7 @@ class TeamGNNPolicy(ActorCriticPolicy):
         value_hidden: Sequence[int] = (256, 256),
         **kwargs: Any,
     ) -> None:
-        n, _ = _team_size(observation_space)
+        n, _, _ = _team_size(observation_space)
         n_actions = int(net_config.get("n_actions", 9))
         if (
             not isinstance(action_space, spaces.MultiDiscrete)

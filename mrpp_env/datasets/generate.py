@@ -27,7 +27,10 @@ Sample
     expert label, its geodesic distance to goal and the geodesic cost of each of its 9
     actions (:func:`mrpp_env.planner.expert_decisions`: ``l_step + d`` after the move,
     ``inf`` for a colliding move; the tie-aware accuracy and the regret of a prediction
-    are read from them). Observations (local maps included)
+    are read from them); with ``trail_length = T > 0`` also its own trail (``trail``,
+    (N, T, 2) world points, NaN where none: the local map's channel 3; a "snapshot"
+    team stands at its starts, so its trails are empty: use ``source="rollout"`` to
+    learn from them). Observations (local maps included)
     and the communication graph are re-assembled from these at load time, bit-exactly
     (:func:`mrpp_env.observation.assemble_observations`): storing the 3×40×40 maps would
     cost 19 KB per robot, the lidar costs ~0.7 KB per robot after shuffle + zlib.

@@ -49,6 +49,9 @@ class Snapshot:
             (:func:`mrpp_env.planner.expert_decisions`; ``inf`` for a colliding move,
             nan rows for inactive robots).
         step: env step of the state (0 for "snapshot" data sets).
+        trail: (N, T, 2) float64 each robot's own trail (world points, NaN where none;
+            :mod:`mrpp_env.observation`) when ``config.trail_length = T > 0``, else
+            None.
     """
 
     config: EnvConfig
@@ -64,6 +67,7 @@ class Snapshot:
     distance: np.ndarray
     costs: np.ndarray
     step: int
+    trail: np.ndarray | None = None
 
     @property
     def robot_ids(self) -> np.ndarray:
@@ -81,6 +85,7 @@ class Snapshot:
             ids,
             self.lidar[ids],
             self.visible[ids],
+            None if self.trail is None else self.trail[ids],
         )
 
     def graph(self) -> CommGraph:
@@ -138,7 +143,7 @@ class DatasetReader:
         """The arrays of one shard (validated; cached by file name)."""
         name = entry["file"]
         if name not in self._cache:
-            self._cache[name] = load_checked_shard(self.root, entry, self.verify_files)
+            self._cache[name] = load_checked_shard(self.root, entry, self.verify_files, self.config)
         return self._cache[name]
 
     @cached_property
@@ -158,11 +163,15 @@ class DatasetReader:
 
 
 def load_checked_shard(
-    root: str | os.PathLike, entry: dict[str, Any], verify_files: bool = True
+    root: str | os.PathLike,
+    entry: dict[str, Any],
+    verify_files: bool = True,
+    config: EnvConfig | None = None,
 ) -> dict[str, np.ndarray]:
     """Read the shard of manifest ``entry`` under ``root``, checking it against the
-    manifest (file SHA-256 when ``verify_files``, snapshot count) on top of the shard's
-    own validation. Raises :class:`ShardError` naming the file."""
+    manifest (file SHA-256 when ``verify_files``, snapshot count; with the data set's
+    ``config``, the trail array, :func:`check_trail_arrays`) on top of the shard's own
+    validation. Raises :class:`ShardError` naming the file."""
     path = Path(root) / entry["file"]
     if verify_files and path.exists() and file_sha256(path) != entry["sha256"]:
         raise ShardError(f"{path}: file checksum differs from the manifest")
@@ -171,7 +180,24 @@ def load_checked_shard(
         raise ShardError(
             f"{path}: {len(arrays['labels'])} snapshots, manifest says {entry['snapshots']}"
         )
+    if config is not None:
+        check_trail_arrays(path, config, arrays)
     return arrays
+
+
+def check_trail_arrays(path: Path | str, config: EnvConfig, arrays: dict[str, np.ndarray]) -> None:
+    """A shard holds the ``"trail"`` array (S, N, T, 2) exactly when ``config.trail_length
+    = T > 0``. Raises :class:`ShardError` naming the file, the field and the values."""
+    length, trail = config.trail_length, arrays.get("trail")
+    if not length and trail is None:
+        return
+    want = (len(arrays["labels"]), config.n_robots, length, 2)
+    if trail is None or trail.shape != want:
+        got = None if trail is None else tuple(trail.shape)
+        raise ShardError(
+            f"{path}: EnvConfig.trail_length={length} needs a trail array of shape "
+            f"{want if length else None}, the shard has {got}; {REGENERATE_HINT}"
+        )
 
 
 def snapshot_from_arrays(config: EnvConfig, arrays: dict[str, np.ndarray], row: int) -> Snapshot:
@@ -191,4 +217,5 @@ def snapshot_from_arrays(config: EnvConfig, arrays: dict[str, np.ndarray], row: 
         distance=arrays["distance"][row],
         costs=arrays["costs"][row],
         step=int(arrays["step"][row]),
+        trail=arrays["trail"][row] if "trail" in arrays else None,
     )

@@ -47,7 +47,8 @@ def rollout_record(
         field, state.positions, np.arange(config.n_robots), layout.obstacles, config
     )
     return team_record(config, builder, layout.starts, state.positions, layout.goals,
-                       state.active, state.labels, state.distance, costs, step)  # fmt: skip
+                       state.active, state.labels, state.distance, costs, step,
+                       state.trails)  # fmt: skip
 
 
 def team_record(
@@ -61,6 +62,7 @@ def team_record(
     distance: np.ndarray,
     costs: np.ndarray,
     step: int,
+    trails: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """The arrays of one stored team state (the module's "Sample"), N robots.
 
@@ -71,6 +73,9 @@ def team_record(
         active: (N,) bool live robots.
         labels: (N,) expert actions; distance: (N,) metres; costs: (N, 9) metres.
         step: env step of the state.
+        trails: (N, T, 2) metres, each robot's own trail (:attr:`MRPPParallelEnv.trails`,
+            NaN where none; default: none, a team at its starts). Stored as ``"trail"``
+            only when ``config.trail_length = T > 0``, so other records are unchanged.
 
     Rows of inactive robots hold zeros / -1 / nan.
     """
@@ -90,7 +95,24 @@ def team_record(
         "distance": np.where(active, distance, np.nan).astype(np.float32),
         "costs": np.where(active[:, None], costs, np.nan).astype(np.float32),
         "step": np.int32(step),
-    }
+    } | _trail_record(config, active, trails)
+
+
+def _trail_record(config: EnvConfig, active: np.ndarray, trails: np.ndarray | None) -> dict:
+    """``{"trail": (N, T, 2) float64}`` (NaN rows for inactive robots), or ``{}`` when
+    ``trail_length`` is 0."""
+    n, length = config.n_robots, config.trail_length
+    if not length:
+        return {}
+    if trails is None:
+        return {"trail": np.full((n, length, 2), np.nan)}
+    trails = np.asarray(trails, dtype=np.float64)
+    if trails.shape != (n, length, 2):
+        raise ValueError(
+            f"trails must have shape (n_robots, trail_length, 2) = ({n}, {length}, 2), "
+            f"got {trails.shape}"
+        )
+    return {"trail": np.where(np.asarray(active, dtype=bool)[:, None, None], trails, np.nan)}
 
 
 def world_snapshots(
@@ -172,6 +194,8 @@ class RolloutState:
         distance: (N,) float64 geodesic distance to goal in metres, nan for finished
             robots.
         field: the world's distance field (the expert's; for the action costs).
+        trails: (N, T, 2) float64 :attr:`MRPPParallelEnv.trails` (``T =
+            trail_length``, (N, 0, 2) when it is 0).
     """
 
     step: int
@@ -180,6 +204,7 @@ class RolloutState:
     labels: np.ndarray
     distance: np.ndarray
     field: Any
+    trails: np.ndarray
 
 
 def policy_rollout(
@@ -205,7 +230,7 @@ def policy_rollout(
             labels[i] = infos[agent]["expert_action"]
             distance[i] = infos[agent]["distance_to_goal"]
         yield RolloutState(
-            env.num_steps, env.positions, active, labels, distance, env.distance_field
+            env.num_steps, env.positions, active, labels, distance, env.distance_field, env.trails
         )
         live = env.agents
         if policy is None:

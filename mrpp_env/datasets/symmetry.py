@@ -31,9 +31,10 @@ action / expert label ``a`` (0-8)       ``(det·a + 2q) mod 8`` for a move (dire
                                         ``a·π/4``), stop (8) stays 8, -1 (no robot) stays -1
 ``costs`` (…, 9) per action             columns permuted as the actions
 ``distance`` (geodesic, metres)         unchanged
-``local_map`` (…, 3, d, d)              cell ``(row, col)`` (centre ``(x, y)``, ``col``
+``local_map`` (…, C, d, d)              cell ``(row, col)`` (centre ``(x, y)``, ``col``
                                         with +x, ``row`` with +y) moves to the cell of
-                                        centre ``M_g (x, y)``; every channel alike
+                                        centre ``M_g (x, y)``; every channel alike (the
+                                        own-trail channel 3 too)
 ``lidar`` (…, R)                        ray ``k`` (angle ``2πk/R``) ↦ ray
                                         ``(det·k + q·R/4) mod R``; ``R % 4 == 0`` needed
 ``goal`` (…, 2), ``neighbor_offset``    ``v ↦ M_g v`` (entries 0 / ±1: exact in float32)
@@ -45,7 +46,7 @@ graph ``edge_attr`` (E, 2) ``(r, θ)``   ``r`` unchanged, ``θ ↦ det·θ + q·
                                         ulp of the atan2 of the transformed offset; at
                                         ±π either sign may come out, as in the env)
 world points (starts, positions,        ``p ↦ c + M_g (p - c)`` about the arena centre
-goals) (…, 2)                           ``c = (W/2, W/2)``
+goals, trail) (…, 2)                    ``c = (W/2, W/2)`` (NaN trail points stay NaN)
 obstacles (M, 5) ``[cx, cy, l, w, a]``  centre as a point, ``a ↦ det·a + q·π/2 mod 2π``
 ======================================  ===================================================
 
@@ -302,8 +303,8 @@ def transform_layout(layout: WorldLayout, g: Symmetry, arena_size: float) -> Wor
 
 
 def transform_snapshot(snapshot: Snapshot, g: Symmetry) -> Snapshot:
-    """The stored team state of the transformed world: obstacles, starts, positions and
-    goals about the arena centre, lidar rays re-indexed, ``visible`` / ``active`` /
+    """The stored team state of the transformed world: obstacles, starts, positions,
+    goals and trails about the arena centre, lidar rays re-indexed, ``visible`` / ``active`` /
     ``distance`` kept, labels and costs permuted. Its :meth:`~Snapshot.observations`
     are re-assembled by the env's rasteriser; the identity returns ``snapshot`` (module docstring: they follow the env's
     cell-border convention) and its :meth:`~Snapshot.graph` from the mapped positions.
@@ -320,6 +321,7 @@ def transform_snapshot(snapshot: Snapshot, g: Symmetry) -> Snapshot:
         starts=g.points(snapshot.starts, w),
         positions=g.points(snapshot.positions, w),
         goals=g.points(snapshot.goals, w),
+        trail=None if snapshot.trail is None else g.points(snapshot.trail, w),
         lidar=g.lidar(snapshot.lidar),
         labels=g.labels(snapshot.labels),
         costs=g.per_action(snapshot.costs),
