@@ -14,6 +14,8 @@ Metrics (DESIGN.md §7), per episode:
 * ``collisions_per_robot`` — robot-steps with ``collided`` / robots.
 * ``makespan`` — steps until the last robot reached its goal (``max_cycles`` if any
   failed).
+* ``revisit_rate`` — mean over robots of the share of their steps that were revisits
+  (:mod:`mrpp_env.metrics`; the window is ``config.reward.revisit_window``).
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ import numpy as np
 
 from mrpp_env import metrics
 from mrpp_env.metrics import EpisodeRecord
+from mrpp_env.rewards import revisited
 
 TeamPolicy = Callable[[Mapping[str, Any], Mapping[str, Mapping[str, Any]]], Mapping[str, int]]
 
@@ -49,6 +52,7 @@ class EpisodeMetrics:
     flowtime_increase_all: float
     collisions_per_robot: float
     makespan: int
+    revisit_rate: float
     steps: int
     mean_path_length: float
     mean_expert_length: float
@@ -66,6 +70,7 @@ class EpisodeMetrics:
             flowtime_increase_all=metrics.flowtime_increase(one, "all"),
             collisions_per_robot=metrics.collisions_per_robot(one),
             makespan=record.makespan,
+            revisit_rate=metrics.revisit_rate(one),
             steps=record.steps,
             mean_path_length=float(record.path_length.mean()),
             mean_expert_length=float(record.expert_length.mean()),
@@ -103,6 +108,10 @@ def run_episode(
     path_length = np.zeros(n)
     collisions = np.zeros(n, dtype=np.int64)
     reach_step = np.full(n, -1, dtype=np.int64)
+    revisits = np.zeros(n, dtype=np.int64)
+    robot_steps = np.zeros(n, dtype=np.int64)
+    trajectories = [[p] for p in env.positions]
+    window = env.config.reward.revisit_window
     policy_seconds, decisions = 0.0, 0
     if frames is not None:
         frames.append(env.render())
@@ -118,8 +127,12 @@ def run_episode(
         policy_seconds += time.perf_counter() - tick
         decisions += len(live)
         observations, _, terminations, _, infos = env.step(actions)
+        positions = env.positions
         for agent, info in infos.items():
             i = env.possible_agents.index(agent)
+            trajectories[i].append(positions[i])
+            robot_steps[i] += 1
+            revisits[i] += revisited(trajectories[i], env.config.l_step, window)
             path_length[i] = info["path_length"]
             collisions[i] += int(info["collided"])
             if terminations[agent]:
@@ -140,6 +153,8 @@ def run_episode(
         max_cycles=env.config.max_cycles,
         policy_seconds=policy_seconds,
         decisions=decisions,
+        revisits=revisits,
+        robot_steps=robot_steps,
     )
     return EpisodeMetrics.from_record(record, time.perf_counter() - start)
 

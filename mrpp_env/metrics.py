@@ -15,6 +15,11 @@ is a function of a sequence of records (one per map):
 * ``collisions_per_robot`` — robot-steps with ``collided`` / robots.
 * ``makespan`` — mean over maps of the step at which the last robot arrived
   (``max_cycles`` on maps where some robot failed).
+* ``revisit_rate`` — per robot, the share of its steps that were *revisits* (it moved
+  and ended within ``l_step / 2`` of where it was 2 to ``revisit_window`` steps before:
+  :class:`~mrpp_env.config.RewardConfig`'s measure, :func:`mrpp_env.rewards.revisited`),
+  mean over the robots of all maps; wandering and oscillation show up here, beside SR
+  (NaN for records that do not hold revisit counts, such as older saved reports).
 * ``decision_latency_ms`` — wall time of the policy call per team step, and per robot
   decision (``"robot"``).
 
@@ -44,6 +49,9 @@ class EpisodeRecord:
         max_cycles: the lifetime.
         policy_seconds: total wall time spent in the policy.
         decisions: robot decisions taken (sum over steps of live robots).
+        revisits: (N,) int steps of each robot that were revisits (module docstring),
+            or None when not recorded.
+        robot_steps: (N,) int steps each robot took (while live), or None.
     """
 
     reached: np.ndarray
@@ -55,10 +63,21 @@ class EpisodeRecord:
     max_cycles: int
     policy_seconds: float = 0.0
     decisions: int = 0
+    revisits: np.ndarray | None = None
+    robot_steps: np.ndarray | None = None
 
     @property
     def n_robots(self) -> int:
         return len(self.reached)
+
+    @property
+    def revisit_rate(self) -> np.ndarray:
+        """(N,) share of each robot's steps that were revisits (NaN for a robot that
+        took no step, or all NaN when not recorded)."""
+        if self.revisits is None or self.robot_steps is None:
+            return np.full(self.n_robots, np.nan)
+        steps = np.asarray(self.robot_steps, dtype=np.float64)
+        return np.where(steps > 0, np.asarray(self.revisits) / np.maximum(steps, 1.0), np.nan)
 
     @property
     def increase(self) -> np.ndarray:
@@ -100,6 +119,22 @@ def makespan(records: Sequence[EpisodeRecord]) -> float:
     return float(np.mean([r.makespan for r in records]))
 
 
+def revisit_rate(records: Sequence[EpisodeRecord]) -> float:
+    """Mean over the robots of all maps of :attr:`EpisodeRecord.revisit_rate` (robots
+    that took no step left out; NaN when no record holds revisit counts)."""
+    rates = np.concatenate([r.revisit_rate for r in records]) if records else np.array([])
+    rates = rates[np.isfinite(rates)]
+    return float(rates.mean()) if len(rates) else float("nan")
+
+
+def count_revisits(trajectory: Sequence[np.ndarray], step: float, window: int) -> int:
+    """Steps of ``trajectory`` (positions, the start first, metres) that were revisits
+    (:func:`mrpp_env.rewards.revisited` of every prefix)."""
+    from mrpp_env.rewards import revisited
+
+    return sum(revisited(list(trajectory[: k + 1]), step, window) for k in range(len(trajectory)))
+
+
 def decision_latency_ms(records: Sequence[EpisodeRecord], per: str = "step") -> float:
     """Policy wall time per team step (``per="step"``) or per robot decision."""
     seconds = sum(r.policy_seconds for r in records)
@@ -114,6 +149,7 @@ METRICS: dict[str, Callable[[Sequence[EpisodeRecord]], float]] = {
     "all_success_rate": all_success_rate,
     "collisions_per_robot": collisions_per_robot,
     "makespan": makespan,
+    "revisit_rate": revisit_rate,
     "decision_latency_ms_step": lambda r: decision_latency_ms(r, "step"),
     "decision_latency_ms_robot": lambda r: decision_latency_ms(r, "robot"),
 }

@@ -74,6 +74,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 import mrpp_env
 from mrpp_agents.evaluation.workers import (
     BLOCK_MAPS,
@@ -146,6 +148,7 @@ class EvaluationResult:
                     "collisions": r.collisions.tolist(),
                     "reach_step": r.reach_step.tolist(),
                     "steps": r.steps,
+                    **_revisit_fields(r),
                 }
                 for r in self.records
             ],
@@ -292,6 +295,18 @@ def evaluate(
             with torch_threads(threads):
                 _write_gifs(runner, config, seed, min(gif, maps), out)
     return result
+
+
+def _revisit_fields(record: EpisodeRecord) -> dict[str, Any]:
+    """``per_map``'s revisit counts and the map's revisit rate (when recorded)."""
+    if record.revisits is None or record.robot_steps is None:
+        return {}
+    rates = record.revisit_rate
+    return {
+        "revisits": record.revisits.tolist(),
+        "robot_steps": record.robot_steps.tolist(),
+        "revisit_rate": float(np.nanmean(rates)) if np.isfinite(rates).any() else None,
+    }
 
 
 def _named(error: PolicyOutputError, spec: str) -> PolicyOutputError:

@@ -193,10 +193,11 @@ def check_trail_arrays(path: Path | str, config: EnvConfig, arrays: dict[str, np
         return
     want = (len(arrays["labels"]), config.n_robots, length, 2)
     if trail is None or trail.shape != want:
-        got = None if trail is None else tuple(trail.shape)
+        got = "none" if trail is None else f"one of shape {tuple(trail.shape)}"
+        need = f"a trail array of shape {want}" if length else "no trail array"
         raise ShardError(
-            f"{path}: EnvConfig.trail_length={length} needs a trail array of shape "
-            f"{want if length else None}, the shard has {got}; {REGENERATE_HINT}"
+            f"{path}: EnvConfig.trail_length={length} needs {need}, the shard has {got}; "
+            f"{REGENERATE_HINT}"
         )
 
 
