@@ -63,6 +63,31 @@ def test_exported_stages_equal_the_network(name, tmp_path) -> None:
     assert np.allclose(alone, ref, atol=1e-5) and len(sent) == net.hops
 
 
+def test_export_with_the_trail_channel(tmp_path) -> None:
+    """A 4-channel network (own trail) exports with (1, 4, d, d) maps and its runtime
+    checks that shape as the network does."""
+    pytest.importorskip("onnxruntime")
+    pytest.importorskip("onnx")
+    from mrpp_agents.export import RobotRuntime, _random_team, export_network
+
+    torch.manual_seed(0)
+    net = PolicyNet("graphsage", hops=1, features=16, map_size=16, in_channels=4).eval()
+    result = export_network(net, tmp_path)
+    assert result.error <= 1e-5
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    assert manifest["model"]["in_channels"] == 4
+    assert manifest["inputs"]["encode"]["local_map"] == [1, 4, 16, 16]
+    runtime = RobotRuntime(tmp_path)
+    maps, edge_index, edge_attr = _random_team(net, 5, seed=1)
+    assert maps.shape[1] == 4
+    with torch.no_grad():
+        want = net(maps, edge_index, edge_attr).numpy()
+    got = runtime.team_logits(maps.numpy(), edge_index.numpy(), edge_attr.numpy())
+    assert np.abs(got - want).max() <= 1e-5 * max(1.0, np.abs(want).max())
+    with pytest.raises(ValueError, match=r"local_map must have shape \(n, 4, 16, 16\)"):
+        runtime.team_logits(maps[:, :3].numpy(), edge_index.numpy(), edge_attr.numpy())
+
+
 def test_export_of_a_run_through_the_command(tmp_path, capsys) -> None:
     pytest.importorskip("onnxruntime")
     pytest.importorskip("onnx")

@@ -398,3 +398,25 @@ def test_encoder_channels_option_round_trips_and_old_configs_get_the_papers():
     assert PolicyNet.from_config(old).encoder.channels == PAPER_ENCODER_CHANNELS
     with pytest.raises(ValueError, match="channels"):
         PolicyNet("cnn", encoder_channels=(16, 32))
+
+
+def test_in_channels_option_for_the_trail_channel():
+    """4 map channels (``EnvConfig.trail_length > 0``): built, checked, recorded only when
+    not 3 (old configs and default configs are unchanged and rebuild 3)."""
+    import torch
+
+    net = PolicyNet("geognn", hops=1, features=16, map_size=SMALL_MAP, in_channels=4)
+    maps = torch.rand(3, 4, SMALL_MAP, SMALL_MAP)
+    edge_index, edge_attr = no_edges()
+    assert net(maps, edge_index, edge_attr).shape == (3, 9)
+    cfg = json.loads(json.dumps(net.config()))
+    assert cfg["in_channels"] == 4
+    assert PolicyNet.from_config(cfg).encoder.convs[0].in_channels == 4
+    assert "in_channels" not in PolicyNet("cnn").config()  # the paper's 3: not recorded
+    assert PolicyNet.from_config(PolicyNet("cnn").config()).in_channels == 3
+    with pytest.raises(ValueError, match=r"local_map must have shape \(n, 4, 16, 16\)"):
+        net(maps[:, :3], edge_index, edge_attr)
+    with pytest.raises(ValueError, match=r"local_map must have shape \(n, 3, 16, 16\)"):
+        PolicyNet("cnn", map_size=SMALL_MAP)(maps, edge_index, edge_attr)
+    with pytest.raises(ValueError, match="in_channels must be a positive int"):
+        PolicyNet("cnn", in_channels=0)
