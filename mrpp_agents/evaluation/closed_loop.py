@@ -74,6 +74,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 import mrpp_env
 from mrpp_agents.evaluation.workers import (
     BLOCK_MAPS,
@@ -84,6 +86,7 @@ from mrpp_agents.evaluation.workers import (
 )
 from mrpp_agents.evaluation.worlds import (
     evaluation_layouts,
+    policy_env_config,
     run_on_layouts,
     wrap_safety,
 )
@@ -145,6 +148,7 @@ class EvaluationResult:
                     "collisions": r.collisions.tolist(),
                     "reach_step": r.reach_step.tolist(),
                     "steps": r.steps,
+                    **_revisit_fields(r),
                 }
                 for r in self.records
             ],
@@ -194,7 +198,9 @@ def evaluate(
         workers: processes (results do not depend on it).
         gif: write ``episode_{k}.gif`` of the first ``gif`` maps into ``out``.
         out: folder for ``evaluation.json`` (and the GIFs).
-        base_config: env parameters other than the map type (default ``EnvConfig()``).
+        base_config: env parameters other than the map type (default ``EnvConfig()``);
+            a policy trained with the own-trail channel adds its ``trail_length``
+            (:func:`~mrpp_agents.evaluation.worlds.policy_env_config`).
         device: where a trained network runs (``cuda`` needs a CUDA build and GPU).
         progress: show the progress bar.
         threads: torch threads per process (default 1; None leaves torch's setting).
@@ -224,6 +230,7 @@ def evaluate(
     check_device(device, f"{_OWNER}.device")
     config = (base_config or mrpp_env.EnvConfig()).replace(map_type=map_type)
     resolved = resolve_policy(policy, config, device)
+    config = policy_env_config(resolved, config)  # e.g. a run's trail_length
     labels = resolved.uses_expert_labels if expert_labels is None else expert_labels
     config = config.replace(expert_labels=labels)
     runner, applied, note = wrap_safety(resolved, config, safety)
@@ -288,6 +295,18 @@ def evaluate(
             with torch_threads(threads):
                 _write_gifs(runner, config, seed, min(gif, maps), out)
     return result
+
+
+def _revisit_fields(record: EpisodeRecord) -> dict[str, Any]:
+    """``per_map``'s revisit counts and the map's revisit rate (when recorded)."""
+    if record.revisits is None or record.robot_steps is None:
+        return {}
+    rates = record.revisit_rate
+    return {
+        "revisits": record.revisits.tolist(),
+        "robot_steps": record.robot_steps.tolist(),
+        "revisit_rate": float(np.nanmean(rates)) if np.isfinite(rates).any() else None,
+    }
 
 
 def _named(error: PolicyOutputError, spec: str) -> PolicyOutputError:
