@@ -69,6 +69,7 @@ EPISODES_FILE = "episodes.npz"
 
 _PRED_FIELDS = ("actions", "labels", "costs", "worlds")
 _EPISODE_FIELDS = ("reached", "path_length", "expert_length", "collisions", "reach_step")
+_OPTIONAL_EPISODE_FIELDS = ("revisits", "robot_steps")
 
 
 # --------------------------------------------------------------------------- artifacts
@@ -92,6 +93,9 @@ def save_episodes(path: str | os.PathLike, records: Sequence[EpisodeRecord]) -> 
     arrays["max_cycles"] = np.array([r.max_cycles for r in records], dtype=np.int64)
     arrays["policy_seconds"] = np.array([r.policy_seconds for r in records])
     arrays["decisions"] = np.array([r.decisions for r in records], dtype=np.int64)
+    for name in _OPTIONAL_EPISODE_FIELDS:  # stored only when every record holds them
+        if records and all(getattr(r, name) is not None for r in records):
+            arrays[name] = np.stack([np.asarray(getattr(r, name)) for r in records])
     _save_npz(path, arrays)
 
 
@@ -102,10 +106,13 @@ def load_episodes(path: str | os.PathLike, max_cycles: int | None = None) -> lis
     ``path_length``, ``expert_length``, ``collisions``, ``reach_step`` and ``steps``).
     A report holds no lifetime unless it has a ``max_cycles`` key; ``max_cycles`` gives
     it otherwise (``ValueError`` naming the file when neither does). A report's records
-    have no ``policy_seconds`` / ``decisions`` (0)."""
+    have no ``policy_seconds`` / ``decisions`` (0). The revisit counts
+    (``revisits``, ``robot_steps``) are read when the file has them (``None``
+    otherwise: files written before they were recorded)."""
     if Path(path).suffix == ".json":
         return _episodes_from_report(Path(path), max_cycles)
     with np.load(path, allow_pickle=False) as d:
+        optional = [name for name in _OPTIONAL_EPISODE_FIELDS if name in d.files]
         return [
             EpisodeRecord(
                 reached=d["reached"][m],
@@ -117,6 +124,7 @@ def load_episodes(path: str | os.PathLike, max_cycles: int | None = None) -> lis
                 max_cycles=int(d["max_cycles"][m]),
                 policy_seconds=float(d["policy_seconds"][m]),
                 decisions=int(d["decisions"][m]),
+                **{name: d[name][m] for name in optional},
             )
             for m in range(len(d["steps"]))
         ]
