@@ -44,6 +44,10 @@ class EpisodeRecord:
         max_cycles: the lifetime.
         policy_seconds: total wall time spent in the policy.
         decisions: robot decisions taken (sum over steps of live robots).
+        execution: what the execution layer reported for the episode (the closed-loop
+            evaluation sets it to
+            :meth:`mrpp_agents.policies.safety.SafeSequentialPolicy.end_episode`'s report:
+            hold and deadlock counts); None when there is none.
     """
 
     reached: np.ndarray
@@ -55,6 +59,7 @@ class EpisodeRecord:
     max_cycles: int
     policy_seconds: float = 0.0
     decisions: int = 0
+    execution: dict | None = None
 
     @property
     def n_robots(self) -> int:

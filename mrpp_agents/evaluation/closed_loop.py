@@ -26,6 +26,12 @@ Safety layer
       teammates, so it does collide with them; ``EvaluationResult.safety`` is then
       False and ``notes`` says so (also printed by :meth:`EvaluationResult.table`);
     * a policy that already is a ``SafeSequentialPolicy`` (not wrapped twice).
+
+    Each map's record then carries the layer's episode report (``execution``: how often
+    it held a robot whose move was safe in hindsight, how often it turned a move into
+    stop, and the robots that waited on each other until the end — deadlocks; see
+    :mod:`mrpp_agents.policies.safety`); :attr:`EvaluationResult.execution` sums them
+    over maps, and the JSON has both (``execution``, ``per_map[m]["execution"]``).
 Expert labels
     The env computes the expert's labels into ``infos`` only for policies that read
     them (``Policy.uses_expert_labels``; ``expert_labels=True`` forces them on, for a
@@ -124,7 +130,19 @@ class EvaluationResult:
     threads: int | None = 1
     notes: tuple[str, ...] = field(default=())
 
+    @property
+    def execution(self) -> dict[str, int] | None:
+        """The safety layer's counts summed over maps (every numeric field of the per-map
+        ``execution`` reports; ``maps`` counts the reports); None without the layer."""
+        reports = [r.execution for r in self.records if r.execution is not None]
+        if not reports:
+            return None
+        keys = [k for k, v in reports[0].items() if isinstance(v, int)]
+        return {"maps": len(reports), **{k: sum(int(r[k]) for r in reports) for k in keys}}
+
     def to_json(self) -> dict[str, Any]:
+        execution = self.execution
+        extra = {} if execution is None else {"execution": execution}
         return {
             "policy": self.policy,
             "map_type": self.map_type,
@@ -137,6 +155,7 @@ class EvaluationResult:
             "threads": self.threads,
             "notes": list(self.notes),
             "summary": self.summary,
+            **extra,
             "per_map": [
                 {
                     "reached": r.reached.tolist(),
@@ -145,6 +164,7 @@ class EvaluationResult:
                     "collisions": r.collisions.tolist(),
                     "reach_step": r.reach_step.tolist(),
                     "steps": r.steps,
+                    **({} if r.execution is None else {"execution": r.execution}),
                 }
                 for r in self.records
             ],
@@ -158,6 +178,13 @@ class EvaluationResult:
         for name, m in self.summary.items():
             lines.append(
                 f"{name:<28} {m['value']:>10.4f}   [{m['ci_low']:.4f}, {m['ci_high']:.4f}]"
+            )
+        ex = self.execution
+        if ex is not None:
+            lines.append(
+                f"safety layer: {ex['changed']} of {ex['decisions']} decisions changed, "
+                f"{ex['held_free']} of them safe in hindsight, {ex['stopped']} turned into stop; "
+                f"{ex['deadlocked_robots']} robots deadlocked in {ex['deadlock_groups']} groups"
             )
         return "\n".join(lines)
 

@@ -11,6 +11,7 @@ torch's threads for a block: :func:`mrpp_agents.runs.runtime.torch_threads`.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 
@@ -111,7 +112,10 @@ def run_on_layouts(
     """One episode of ``policy`` (reset before each) per world, in order, in this process.
 
     ``on_step()`` is called after every team step and ``on_episode(record)`` after every
-    episode (progress reporting; both optional).
+    episode (progress reporting; both optional). A
+    :class:`~mrpp_agents.policies.safety.SafeSequentialPolicy`'s episode report
+    (:meth:`~mrpp_agents.policies.safety.SafeSequentialPolicy.end_episode`: holds and
+    deadlocks) goes into each record's ``execution``.
 
     Raises:
         PolicyOutputError: the policy returned a bad action dict or bad scores
@@ -123,6 +127,8 @@ def run_on_layouts(
     for layout in layouts:
         policy.reset()
         record = mrpp_env.run_episode(env, runner, options={"layout": layout}).record
+        if isinstance(policy, SafeSequentialPolicy):
+            record = dataclasses.replace(record, execution=policy.end_episode())
         records.append(record)
         if on_episode is not None:
             on_episode(record)

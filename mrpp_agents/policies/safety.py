@@ -65,8 +65,9 @@ right behind a teammate is invisible to rule 1.
 
 from __future__ import annotations
 
-from collections import deque
-from collections.abc import Mapping
+from collections import Counter, deque
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -79,6 +80,24 @@ from mrpp_env.graph import CommGraph
 
 RULES: tuple[str, ...] = ("static", "dynamic", "loops")
 """Names of the three rules, as used in :attr:`SafeSequentialPolicy.stats`."""
+
+HOLD_COUNTS: tuple[str, ...] = (
+    "changed",
+    "held_free",
+    *(f"held_free_{rule}" for rule in RULES),
+    "stopped",
+    "stopped_free",
+)
+"""Per-decision hold counters of :attr:`SafeSequentialPolicy.execution_stats` (module docs)."""
+
+DEADLOCK_COUNTS: tuple[str, ...] = (
+    "episodes",
+    "waiting",
+    "deadlocked_robots",
+    "deadlock_groups",
+    "deadlocked_steps",
+)
+"""Per-episode counters of :attr:`SafeSequentialPolicy.execution_stats` (module docs)."""
 
 _EPS = 1e-6  # metres: float32 observations, exact-contact slack
 _TEAMMATE_HIT_SLACK = 5e-3  # metres: a lidar hit this close to a teammate's disc is the teammate
@@ -160,6 +179,64 @@ def lidar_clear_moves(
     return ok
 
 
+@dataclass(frozen=True)
+class Deadlock:
+    """A group of robots that waited on each other until the episode ended.
+
+    Attributes:
+        robots: the group's agents, sorted by name.
+        onset: the first step (0-based call of the episode) from which every member
+            waited at every step, held only by members.
+    """
+
+    robots: tuple[str, ...]
+    onset: int
+
+
+def find_deadlocks(waits: Sequence[Mapping[str, frozenset[str]]], steps: int) -> list[Deadlock]:
+    """The deadlocked groups of an episode (module docs, "Deadlock").
+
+    Args:
+        waits: per step of the episode, in order, ``{agent: blockers}`` for every robot
+            that *waited* at that step (blockers: the agents rule 2 held it for).
+        steps: the shortest wait that counts (``deadlock_steps``).
+
+    Returns:
+        The groups (connected components of the blocked-by relation inside the
+        deadlocked set), ordered by their first robot.
+    """
+    if steps < 1:
+        raise ValueError(f"find_deadlocks.steps must be >= 1, got {steps!r}")
+    if len(waits) < steps:
+        return []
+    window = waits[-steps:]
+    members = set(window[0]).intersection(*window[1:])
+    while True:  # greatest set closed under blocked-by over the window
+        keep = {a for a in members if all(w[a] <= members for w in window)}
+        if keep == members:
+            break
+        members = keep
+    groups: list[Deadlock] = []
+    left = set(members)
+    while left:
+        group, todo = set(), [min(left)]
+        while todo:  # connected component (blocked-by taken both ways)
+            a = todo.pop()
+            if a in group:
+                continue
+            group.add(a)
+            todo += [b for w in window for b in w[a]]
+            todo += [b for b in left if any(a in w[b] for w in window)]
+        left -= group
+        onset = len(waits) - steps
+        while onset > 0 and all(
+            a in waits[onset - 1] and waits[onset - 1][a] <= group for a in group
+        ):
+            onset -= 1
+        groups.append(Deadlock(tuple(sorted(group)), onset))
+    return groups
+
+
 class SafeSequentialPolicy(Policy):
     """The paper's sequential action generation around ``policy`` (see the module docs).
 
@@ -195,6 +272,7 @@ class SafeSequentialPolicy(Policy):
         dynamic_margin: float = 0.05,
         loop_window: int = 4,
         loop_tolerance: float = 0.1,
+        deadlock_steps: int = 10,
     ) -> None:
         if not isinstance(policy, Policy):
             raise ValueError(
@@ -210,6 +288,12 @@ class SafeSequentialPolicy(Policy):
             raise ValueError(f"loop_tolerance must be a finite number >= 0, got {loop_tolerance!r}")
         if isinstance(loop_window, bool) or not isinstance(loop_window, int) or loop_window < 1:
             raise ValueError(f"loop_window must be an int >= 1, got {loop_window!r}")
+        if (
+            isinstance(deadlock_steps, bool)
+            or not isinstance(deadlock_steps, int)
+            or deadlock_steps < 1
+        ):
+            raise ValueError(f"deadlock_steps must be an int >= 1, got {deadlock_steps!r}")
         self.policy = policy
         self.config = config or EnvConfig()
         self.static = bool(static)
@@ -219,9 +303,14 @@ class SafeSequentialPolicy(Policy):
         self.dynamic_margin = float(dynamic_margin)
         self.loop_window = loop_window
         self.loop_tolerance = float(loop_tolerance)
+        self.deadlock_steps = deadlock_steps
         self._moves = ACTION_DIRECTIONS * self.config.l_step  # (9, 2) metres
         self.stats: dict[str, int] = {}
+        self.execution_stats: dict[str, int] = {}
         self.last_fired: dict[str, tuple[str, ...]] = {}
+        self._episode: dict[str, int] = dict.fromkeys(("decisions", *HOLD_COUNTS), 0)
+        self._waits: list[dict[str, frozenset[str]]] = []
+        self._held_free: Counter[str] = Counter()
         self.reset_stats()
         self._odometry: dict[str, np.ndarray] = {}
         self._history: dict[str, deque[np.ndarray]] = {}
@@ -233,8 +322,11 @@ class SafeSequentialPolicy(Policy):
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
-        """New episode: clear every robot's odometry and loop memory; reset the wrapped
-        policy. :attr:`stats` are kept (see :meth:`reset_stats`)."""
+        """New episode: close the running one (:meth:`end_episode`, if it has steps), clear
+        every robot's odometry and loop memory; reset the wrapped policy. :attr:`stats`
+        and :attr:`execution_stats` are kept (see :meth:`reset_stats`)."""
+        if self._waits:
+            self.end_episode()
         self._odometry.clear()
         self._history.clear()
         self._pending.clear()
@@ -242,8 +334,37 @@ class SafeSequentialPolicy(Policy):
         self.policy.reset()
 
     def reset_stats(self) -> None:
-        """Zero :attr:`stats`."""
+        """Zero :attr:`stats` and :attr:`execution_stats`."""
         self.stats = {"decisions": 0, **dict.fromkeys(RULES, 0)}
+        self.execution_stats = dict.fromkeys((*HOLD_COUNTS, *DEADLOCK_COUNTS), 0)
+
+    def end_episode(self) -> dict[str, Any]:
+        """Close the running episode: its report, added to :attr:`execution_stats`.
+
+        Call it after the episode's last step (:meth:`reset` calls it for an episode
+        left open). The report has the :data:`HOLD_COUNTS` of the episode, ``steps``
+        (calls), ``decisions``, ``waiting`` (robot-steps), ``deadlocked_robots``,
+        ``deadlock_groups``, ``deadlocked_steps`` and ``deadlocks``: one ``{"robots":
+        [agent, ...], "onset": step}`` per group (:func:`find_deadlocks`)."""
+        groups = find_deadlocks(self._waits, self.deadlock_steps)
+        report: dict[str, Any] = {
+            "steps": len(self._waits),
+            **self._episode,
+            "waiting": sum(len(w) for w in self._waits),
+            "deadlocked_robots": sum(len(g.robots) for g in groups),
+            "deadlock_groups": len(groups),
+            "deadlocked_steps": sum(len(g.robots) * (len(self._waits) - g.onset) for g in groups),
+            "deadlocks": [{"robots": list(g.robots), "onset": g.onset} for g in groups],
+            "held_free_by_robot": dict(sorted(self._held_free.items())),
+            "waiting_by_robot": dict(sorted(Counter(a for w in self._waits for a in w).items())),
+        }
+        self.execution_stats["episodes"] += 1
+        for key in (*HOLD_COUNTS, *DEADLOCK_COUNTS[1:]):
+            self.execution_stats[key] += report[key]
+        self._episode = dict.fromkeys(("decisions", *HOLD_COUNTS), 0)
+        self._waits = []
+        self._held_free = Counter()
+        return report
 
     def _restart(self, agent: str) -> None:
         self._odometry[agent] = np.zeros(2)
@@ -276,22 +397,30 @@ class SafeSequentialPolicy(Policy):
         mates = np.asarray(obs["neighbor_offset"], dtype=np.float64)[mask]
         return lidar_clear_moves(obs["lidar"], self.config, self.static_margin, exclude=mates)
 
-    def dynamic_safe(self, obs: Mapping[str, np.ndarray], decided: Mapping[int, int]) -> np.ndarray:
-        """Rule 2 for one robot: (9,) bool, True where the move keeps clear of every
-        neighbour; ``decided`` maps the robot indices that already chose (higher
-        priority) to their actions, other neighbours are taken as standing still."""
-        mask = np.flatnonzero(np.asarray(obs["neighbor_mask"]) > 0)
-        ok = np.ones(N_ACTIONS, dtype=bool)
-        if not len(mask):
-            return ok
+    def dynamic_conflicts(
+        self, obs: Mapping[str, np.ndarray], decided: Mapping[int, int]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Rule 2's test per neighbour: ``(ids, conflict)`` with ``ids`` the (J,) indices of
+        the robot's neighbours and ``conflict`` (8, J) bool, True where move ``a`` fails the
+        swept test against neighbour ``j`` (``decided`` as in :meth:`dynamic_safe`)."""
+        ids = np.flatnonzero(np.asarray(obs["neighbor_mask"]) > 0)
+        if not len(ids):
+            return ids, np.zeros((STOP_ACTION, 0), dtype=bool)
         cfg = self.config
-        offsets = np.asarray(obs["neighbor_offset"], dtype=np.float64)[mask]  # (J, 2)
-        their = np.stack([self._moves[decided.get(int(j), STOP_ACTION)] for j in mask])
+        offsets = np.asarray(obs["neighbor_offset"], dtype=np.float64)[ids]  # (J, 2)
+        their = np.stack([self._moves[decided.get(int(j), STOP_ACTION)] for j in ids])
         limit = (
             np.minimum(2.0 * cfg.robot_radius + self.dynamic_margin, np.hypot(*offsets.T)) - _EPS
         )
         ends = offsets[None] + their[None] - self._moves[:STOP_ACTION, None]  # (8, J, 2)
-        ok[:STOP_ACTION] = ~(_origin_to_segments(offsets[None], ends) < limit).any(axis=1)
+        return ids, _origin_to_segments(offsets[None], ends) < limit
+
+    def dynamic_safe(self, obs: Mapping[str, np.ndarray], decided: Mapping[int, int]) -> np.ndarray:
+        """Rule 2 for one robot: (9,) bool, True where the move keeps clear of every
+        neighbour; ``decided`` maps the robot indices that already chose (higher
+        priority) to their actions, other neighbours are taken as standing still."""
+        ok = np.ones(N_ACTIONS, dtype=bool)
+        ok[:STOP_ACTION] = ~self.dynamic_conflicts(obs, decided)[1].any(axis=1)
         return ok
 
     def loop_free(self, agent: str) -> np.ndarray:
@@ -354,6 +483,8 @@ class SafeSequentialPolicy(Policy):
 
         decided: dict[int, int] = {}
         out: dict[str, tuple[int, np.ndarray]] = {}
+        seen: dict[str, tuple[np.ndarray, np.ndarray | None, tuple[str, ...]]] = {}
+        waiting: dict[str, frozenset[int]] = {}
         self.last_fired = {}
         owner = f"{policy_label(self.policy)} (scores given to SafeSequentialPolicy.choose())"
         for agent in sorted(observations, key=priority):
@@ -364,11 +495,13 @@ class SafeSequentialPolicy(Policy):
             allowed = np.ones(N_ACTIONS, dtype=bool)
             choice = int(rank[0])
             fired = []
+            clear = None  # rule 1's mask, kept for the hold accounting
             for rule in RULES:
                 if not getattr(self, rule):
                     continue
                 if rule == "static":
-                    allowed &= self.static_safe(obs)
+                    clear = self.static_safe(obs)
+                    allowed &= clear
                 elif rule == "dynamic":
                     allowed &= self.dynamic_safe(obs, decided)
                 else:
@@ -379,8 +512,62 @@ class SafeSequentialPolicy(Policy):
                     choice = int(next(a for a in rank if allowed[a]))  # stop always allowed
             self.stats["decisions"] += 1
             self.last_fired[agent] = tuple(fired)
+            if choice == STOP_ACTION and rank[0] != STOP_ACTION and self.dynamic:
+                blockers = self._blockers(obs, decided, rank, clear)
+                if blockers:
+                    waiting[agent] = blockers
+            seen[agent] = (rank, clear, tuple(fired))
             decided[priority(agent)] = choice
             travelled = (infos.get(agent) or {}).get("path_length")
             self._pending[agent] = (choice, None if travelled is None else float(travelled))
             out[agent] = (choice, allowed)
+        self._account(observations, decided, seen, out)
+        names = {priority(a): a for a in observations}
+        self._waits.append({a: frozenset(names[j] for j in b) for a, b in waiting.items()})
         return out
+
+    # ------------------------------------------------------- hold accounting
+    def _blockers(
+        self,
+        obs: Mapping[str, np.ndarray],
+        decided: Mapping[int, int],
+        rank: np.ndarray,
+        clear: np.ndarray | None,
+    ) -> frozenset[int]:
+        """Indices of the neighbours that rule 2 held a stopped robot for: those against
+        which some move ranked above stop and clear of rule 1 fails rule 2's test (with the
+        decisions known when the robot decided)."""
+        above = rank[: int(np.flatnonzero(rank == STOP_ACTION)[0])]
+        if clear is not None:
+            above = above[clear[above]]
+        ids, conflict = self.dynamic_conflicts(obs, decided)
+        if not len(above) or not len(ids):
+            return frozenset()
+        return frozenset(int(j) for j in ids[conflict[above].any(axis=0)])
+
+    def _account(
+        self,
+        observations: Mapping[str, Any],
+        decided: Mapping[int, int],
+        seen: Mapping[str, tuple[np.ndarray, np.ndarray | None, tuple[str, ...]]],
+        out: Mapping[str, tuple[int, np.ndarray]],
+    ) -> None:
+        """The hold counters of one step (module docs, "Holds"), once every robot decided."""
+        counts = self._episode
+        counts["decisions"] += len(seen)
+        for agent, (rank, clear, fired) in seen.items():
+            top, choice = int(rank[0]), out[agent][0]
+            if choice == top:
+                continue
+            obs = observations[agent]
+            if clear is None:
+                clear = self.static_safe(obs)
+            free = bool(clear[top] and self.dynamic_safe(obs, decided)[top])
+            counts["changed"] += 1
+            counts["held_free"] += free
+            if free:
+                self._held_free[agent] += 1
+            counts[f"held_free_{fired[0]}"] += free
+            if choice == STOP_ACTION:
+                counts["stopped"] += 1
+                counts["stopped_free"] += free
