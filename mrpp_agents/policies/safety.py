@@ -81,6 +81,10 @@ from mrpp_env.graph import CommGraph
 RULES: tuple[str, ...] = ("static", "dynamic", "loops")
 """Names of the three rules, as used in :attr:`SafeSequentialPolicy.stats`."""
 
+PRIORITIES: tuple[str, ...] = ("index", "rotate")
+"""Decision orders of rule 2 (``priority``): fixed index order (the paper's) or rotated
+by one robot every step."""
+
 HOLD_COUNTS: tuple[str, ...] = (
     "changed",
     "held_free",
@@ -273,6 +277,8 @@ class SafeSequentialPolicy(Policy):
         loop_window: int = 4,
         loop_tolerance: float = 0.1,
         deadlock_steps: int = 10,
+        priority: str = "index",
+        yield_after: int | None = None,
     ) -> None:
         if not isinstance(policy, Policy):
             raise ValueError(
@@ -294,6 +300,12 @@ class SafeSequentialPolicy(Policy):
             or deadlock_steps < 1
         ):
             raise ValueError(f"deadlock_steps must be an int >= 1, got {deadlock_steps!r}")
+        if priority not in PRIORITIES:
+            raise ValueError(f"priority must be one of {PRIORITIES}, got {priority!r}")
+        if yield_after is not None and (
+            isinstance(yield_after, bool) or not isinstance(yield_after, int) or yield_after < 1
+        ):
+            raise ValueError(f"yield_after must be None or an int >= 1, got {yield_after!r}")
         self.policy = policy
         self.config = config or EnvConfig()
         self.static = bool(static)
@@ -304,6 +316,8 @@ class SafeSequentialPolicy(Policy):
         self.loop_window = loop_window
         self.loop_tolerance = float(loop_tolerance)
         self.deadlock_steps = deadlock_steps
+        self.priority = priority
+        self.yield_after = yield_after
         self._moves = ACTION_DIRECTIONS * self.config.l_step  # (9, 2) metres
         self.stats: dict[str, int] = {}
         self.execution_stats: dict[str, int] = {}
@@ -487,12 +501,23 @@ class SafeSequentialPolicy(Policy):
         waiting: dict[str, frozenset[int]] = {}
         self.last_fired = {}
         owner = f"{policy_label(self.policy)} (scores given to SafeSequentialPolicy.choose())"
-        for agent in sorted(observations, key=priority):
+        order = sorted(observations, key=priority)
+        if self.priority == "rotate" and order:
+            shift = len(self._waits) % len(order)  # calls so far this episode
+            order = order[shift:] + order[:shift]
+        for agent in order:
             if agent not in scores:
                 raise PolicyOutputError(owner, f"returned no scores for live agent {agent!r}")
             obs = observations[agent]
             rank = ranking(check_scores(agent, scores[agent], owner))
             allowed = np.ones(N_ACTIONS, dtype=bool)
+            top = rank
+            if (
+                self.yield_after is not None
+                and top[0] != STOP_ACTION
+                and self._waited(agent) >= self.yield_after
+            ):
+                rank = np.concatenate([rank[rank != STOP_ACTION], [STOP_ACTION]])  # stop last
             choice = int(rank[0])
             fired = []
             clear = None  # rule 1's mask, kept for the hold accounting
@@ -512,11 +537,11 @@ class SafeSequentialPolicy(Policy):
                     choice = int(next(a for a in rank if allowed[a]))  # stop always allowed
             self.stats["decisions"] += 1
             self.last_fired[agent] = tuple(fired)
-            if choice == STOP_ACTION and rank[0] != STOP_ACTION and self.dynamic:
-                blockers = self._blockers(obs, decided, rank, clear)
+            if choice == STOP_ACTION and top[0] != STOP_ACTION and self.dynamic:
+                blockers = self._blockers(obs, decided, top, clear)
                 if blockers:
                     waiting[agent] = blockers
-            seen[agent] = (rank, clear, tuple(fired))
+            seen[agent] = (top, clear, tuple(fired))
             decided[priority(agent)] = choice
             travelled = (infos.get(agent) or {}).get("path_length")
             self._pending[agent] = (choice, None if travelled is None else float(travelled))
@@ -527,6 +552,15 @@ class SafeSequentialPolicy(Policy):
         return out
 
     # ------------------------------------------------------- hold accounting
+    def _waited(self, agent: str) -> int:
+        """How many of the last calls in a row ``agent`` waited (module docs, "Deadlock")."""
+        count = 0
+        for step in reversed(self._waits):
+            if agent not in step:
+                break
+            count += 1
+        return count
+
     def _blockers(
         self,
         obs: Mapping[str, np.ndarray],

@@ -1,0 +1,297 @@
+"""How often does the safe sequential execution hold a robot whose move was safe, and
+do robots deadlock? (issue 29, item 3)
+
+Command (``results/execution/holds.json`` and ``results/execution/REPORT.md``)::
+
+    PYTHONPATH=. OMP_NUM_THREADS=1 python benchmarks/execution_holds.py --maps 50
+
+Runs each policy of ``--policies`` (default: the walls-grid runs ``cnn-s0`` and
+``geognn-s0`` of ``--runs`` and the shipped ``cnn-pretrained`` / ``geognn-pretrained``)
+inside :class:`~mrpp_agents.policies.safety.SafeSequentialPolicy`, once per execution
+variant of ``--variants`` (:data:`VARIANTS`; ``paper`` is the layer's default, the
+paper's rule), on the first ``--maps`` evaluation worlds of seed 0 of two world kinds:
+
+* ``complex``: the default env, ``map_type="complex"``;
+* ``walls``: the env config of the walls-grid data set (``--data``: 45 wall segments,
+  grid placement) — the worlds the comparison of ``benchmarks/communication.py`` ran.
+
+Every evaluation is :func:`mrpp_agents.evaluation.closed_loop.evaluate` in this one
+process with one torch thread; its report (``EvaluationResult.to_json``, with the
+layer's per-map ``execution`` counts) is cached under ``results/execution/cache/`` and
+reused. Per (policy, worlds, variant) the JSON gives the success rate, the hold counters
+of :mod:`mrpp_agents.policies.safety` as rates per robot decision, the deadlocks, and
+which share of the robots that missed their goal they explain: deadlocked at the end,
+held at least once although their move was safe, waited (rule 2 made them stop) at
+least once, and wandered (covered >= 80 % of ``max_cycles · l_step``, as in
+``benchmarks/failure_modes.py``). Every variant other than ``paper`` is compared with
+``paper`` on the same worlds: candidate − paper with the paired bootstrap over worlds of
+:func:`mrpp_agents.bench.paired.closed_loop_difference`, per policy and pooled over the
+policies (the policies as the "seeds" of its two-level bootstrap).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from pathlib import Path
+from typing import Any
+
+import mrpp_env
+from mrpp_agents.bench.paired import closed_loop_difference, load_episodes
+from mrpp_agents.evaluation.closed_loop import evaluate
+from mrpp_agents.policies.registry import resolve_policy
+from mrpp_agents.policies.safety import HOLD_COUNTS, RULES, SafeSequentialPolicy
+
+OUT = Path("results/execution")
+
+VARIANTS: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "rotate": {"priority": "rotate"},
+    "yield": {"yield_after": 4},
+}
+"""Execution variants: keyword arguments of :class:`SafeSequentialPolicy`."""
+
+DEFAULT_POLICIES = ("cnn-s0", "geognn-s0", "cnn-pretrained", "geognn-pretrained")
+WANDER = 0.8
+
+
+def world_config(kind: str, data: Path) -> mrpp_env.EnvConfig:
+    """The env config of a world kind (module docstring)."""
+    if kind == "complex":
+        return mrpp_env.EnvConfig(map_type="complex")
+    if kind == "walls":
+        from mrpp_env.datasets import DatasetReader
+
+        return DatasetReader(data).config
+    raise ValueError(f"execution_holds: unknown world kind {kind!r} (complex, walls)")
+
+
+def policy_spec(name: str, runs: Path) -> str:
+    """A run folder under ``runs`` when there is one, else the name (a shipped policy)."""
+    return str(runs / name) if (runs / name).is_dir() else name
+
+
+def run_one(name: str, spec: str, kind: str, config, variant: str, maps: int) -> Path:
+    """The cached report of one evaluation (computed when missing)."""
+    path = OUT / "cache" / f"{name}__{kind}__{variant}__{maps}.json"
+    if path.exists():
+        return path
+    inner = resolve_policy(spec, config)
+    wrapped = SafeSequentialPolicy(inner, config, **VARIANTS[variant])
+    start = time.perf_counter()
+    result = evaluate(
+        wrapped,
+        config.map_type,
+        maps=maps,
+        seed=0,
+        base_config=config,
+        progress=False,
+        threads=1,
+    )
+    report = result.to_json()
+    report["spec"] = spec
+    report["variant"] = {variant: VARIANTS[variant]}
+    report["max_cycles"] = config.max_cycles
+    report["seconds"] = time.perf_counter() - start
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(report) + "\n")
+    return path
+
+
+def analyse(report: dict, l_step: float) -> dict[str, Any]:
+    """Success, hold rates and what share of the failed robots they explain."""
+    ex = report["execution"]
+    per_map = report["per_map"]
+    decisions = max(1, ex["decisions"])
+    rows = {"failed": 0, "deadlocked": 0, "held_free": 0, "waited": 0, "wandered": 0}
+    robots = 0
+    longest = report["max_cycles"] * l_step
+    for m in per_map:
+        e = m["execution"]
+        dead = {a for g in e["deadlocks"] for a in g["robots"]}
+        for i, reached in enumerate(m["reached"]):
+            robots += 1
+            if reached:
+                continue
+            agent = f"robot_{i}"
+            rows["failed"] += 1
+            rows["deadlocked"] += agent in dead
+            rows["held_free"] += e["held_free_by_robot"].get(agent, 0) > 0
+            rows["waited"] += e["waiting_by_robot"].get(agent, 0) > 0
+            rows["wandered"] += m["path_length"][i] >= WANDER * longest
+    failed = max(1, rows["failed"])
+    return {
+        "success_rate": report["summary"]["success_rate"]["value"],
+        "robots": robots,
+        "failed": rows["failed"],
+        "decisions": ex["decisions"],
+        "counts": {
+            k: ex[k]
+            for k in (
+                *HOLD_COUNTS,
+                "waiting",
+                "deadlocked_robots",
+                "deadlock_groups",
+                "deadlocked_steps",
+            )
+        },
+        "per_decision": {k: ex[k] / decisions for k in (*HOLD_COUNTS, "waiting")},
+        "held_free_share_of_changed": ex["held_free"] / max(1, ex["changed"]),
+        "failed_share": {
+            k: rows[k] / failed for k in ("deadlocked", "held_free", "waited", "wandered")
+        },
+        "maps_with_deadlock": sum(bool(m["execution"]["deadlocks"]) for m in per_map),
+        "seconds": report.get("seconds"),
+    }
+
+
+def fmt_ci(d: dict[str, float], scale: float = 100.0) -> str:
+    return f"{scale * d['value']:+.1f} [{scale * d['ci_low']:+.1f}, {scale * d['ci_high']:+.1f}]"
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--maps", type=int, default=50)
+    parser.add_argument("--policies", nargs="+", default=list(DEFAULT_POLICIES))
+    parser.add_argument("--worlds", nargs="+", default=["complex", "walls"])
+    parser.add_argument("--variants", nargs="+", default=["paper"], choices=sorted(VARIANTS))
+    parser.add_argument("--runs", type=Path, default=Path("/work/runs/comm"))
+    parser.add_argument("--data", type=Path, default=Path("/work/data/walls-grid-10k"))
+    args = parser.parse_args(argv)
+    if "paper" not in args.variants:
+        args.variants.insert(0, "paper")
+
+    cells: dict[str, dict[str, dict[str, Any]]] = {}
+    paths: dict[tuple[str, str, str], Path] = {}
+    for kind in args.worlds:
+        config = world_config(kind, args.data)
+        for variant in args.variants:
+            for name in args.policies:
+                spec = policy_spec(name, args.runs)
+                path = run_one(name, spec, kind, config, variant, args.maps)
+                paths[name, kind, variant] = path
+                report = json.loads(path.read_text())
+                cell = analyse(report, config.l_step)
+                cells.setdefault(kind, {}).setdefault(variant, {})[name] = cell
+                print(
+                    kind,
+                    variant,
+                    name,
+                    f"SR {cell['success_rate']:.3f}",
+                    f"held_free/dec {cell['per_decision']['held_free']:.3f}",
+                    f"deadlocked {cell['counts']['deadlocked_robots']}",
+                    flush=True,
+                )
+
+    differences: dict[str, dict[str, dict[str, Any]]] = {}
+    for kind in args.worlds:
+        for variant in args.variants:
+            if variant == "paper":
+                continue
+            base = [load_episodes(paths[n, kind, "paper"]) for n in args.policies]
+            cand = [load_episodes(paths[n, kind, variant]) for n in args.policies]
+            out = {n: closed_loop_difference(b, c) for n, b, c in zip(args.policies, base, cand)}
+            out["pooled"] = closed_loop_difference(base, cand)
+            differences.setdefault(kind, {})[variant] = out
+
+    result = {
+        "command": "PYTHONPATH=. OMP_NUM_THREADS=1 python benchmarks/execution_holds.py "
+        + " ".join(argv if argv is not None else __import__("sys").argv[1:]),
+        "machine": f"{platform.node()} {platform.processor() or platform.machine()}, "
+        "1 process, 1 torch thread (shared 2-core machine)",
+        "maps": args.maps,
+        "seed": 0,
+        "variants": {v: VARIANTS[v] for v in args.variants},
+        "cells": cells,
+        "differences": differences,
+    }
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / "holds.json").write_text(json.dumps(result, indent=1) + "\n")
+    write_report(OUT / "REPORT.md", report_markdown(result, args))
+    return result
+
+
+BEGIN, END = "<!-- tables: written by benchmarks/execution_holds.py -->", "<!-- /tables -->"
+
+
+def write_report(path: Path, tables: str) -> None:
+    """Write ``tables`` between the markers of ``path``, keeping the text around them."""
+    block = f"{BEGIN}\n{tables}{END}\n"
+    text = path.read_text() if path.exists() else ""
+    if BEGIN in text and END in text:
+        head, rest = text.split(BEGIN, 1)
+        text = head + block + rest.split(END, 1)[1].lstrip("\n")
+    else:
+        text = block + text
+    path.write_text(text)
+
+
+def report_markdown(result: dict[str, Any], args) -> str:
+    lines = [
+        "# Holds and deadlocks of the safe sequential execution (issue 29, item 3)",
+        "",
+        f"Command: `{result['command']}`  ",
+        f"Machine: {result['machine']}.  ",
+        f"Worlds: the first {result['maps']} evaluation worlds of seed 0 per kind "
+        "(`complex`: default env; `walls`: the walls-grid data set's env).",
+        "",
+        'Counters (per robot decision; `mrpp_agents/policies/safety.py`, "Holds"): '
+        "*changed* = executed action differs from the policy's top action; *held free* = "
+        "changed although the top action was collision-free given the final moves of all "
+        "neighbours and the lidar (split by the rule that rejected it); *stopped* = a "
+        "move turned into stop; *waiting* = stopped by rule 2 (robot-steps). "
+        "*Deadlocked* = robots that waited, held only by each other, for at least the "
+        'last 10 steps of the episode ("Deadlock"). Failed shares: of the robots that '
+        "missed their goal, the share deadlocked at the end / held free at least once / "
+        "waited at least once / wandered (path >= 80 % of the longest possible).",
+        "",
+    ]
+    for kind, variants in result["cells"].items():
+        lines += [f"## {kind}", ""]
+        lines.append(
+            "| variant | policy | SR | changed | held free | by static | by dynamic | by loops "
+            "| stopped | stopped free | waiting | deadlocked robots (groups) | failed: "
+            "deadlocked | failed: held free | failed: waited | failed: wandered |"
+        )
+        lines.append("|" + "---|" * 16)
+        for variant, cells in variants.items():
+            for name, c in cells.items():
+                pd, fs = c["per_decision"], c["failed_share"]
+                held = [f"{100 * pd[f'held_free_{r}']:.2f} %" for r in RULES]
+                lines.append(
+                    f"| {variant} | {name} | {100 * c['success_rate']:.1f} % "
+                    f"| {100 * pd['changed']:.1f} % | {100 * pd['held_free']:.2f} % | "
+                    + " | ".join(held)
+                    + f" | {100 * pd['stopped']:.2f} % | {100 * pd['stopped_free']:.2f} % "
+                    f"| {100 * pd['waiting']:.2f} % "
+                    f"| {c['counts']['deadlocked_robots']} ({c['counts']['deadlock_groups']}) "
+                    f"| {100 * fs['deadlocked']:.1f} % | {100 * fs['held_free']:.1f} % "
+                    f"| {100 * fs['waited']:.1f} % | {100 * fs['wandered']:.1f} % |"
+                )
+        lines.append("")
+    if result["differences"]:
+        lines += [
+            "## Variants against the paper's rule (candidate − paper, same worlds)",
+            "",
+            "Percentage points, 95 % paired bootstrap interval over worlds "
+            "(`closed_loop_difference`; pooled: the policies as seeds).",
+            "",
+            "| worlds | variant | policy | success rate | all home | collisions/robot |",
+            "|---|---|---|---|---|---|",
+        ]
+        for kind, variants in result["differences"].items():
+            for variant, per in variants.items():
+                for name, d in per.items():
+                    lines.append(
+                        f"| {kind} | {variant} | {name} | {fmt_ci(d['success_rate'])} "
+                        f"| {fmt_ci(d['all_success_rate'])} "
+                        f"| {fmt_ci(d['collisions_per_robot'], 1.0)} |"
+                    )
+        lines.append("")
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    main()
