@@ -50,6 +50,8 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "paper": {},
     "rotate": {"priority": "rotate"},
     "yield": {"yield_after": 4},
+    "no-loops": {"loops": False},
+    "loop-window-1": {"loop_window": 1},
 }
 """Execution variants: keyword arguments of :class:`SafeSequentialPolicy`."""
 
@@ -101,31 +103,42 @@ def run_one(name: str, spec: str, kind: str, config, variant: str, maps: int) ->
 
 
 def analyse(report: dict, l_step: float) -> dict[str, Any]:
-    """Success, hold rates and what share of the failed robots they explain."""
+    """Success, hold rates and what share of the failed robots they explain (with the
+    same shares among the robots that reached their goal, for contrast)."""
     ex = report["execution"]
     per_map = report["per_map"]
     decisions = max(1, ex["decisions"])
-    rows = {"failed": 0, "deadlocked": 0, "held_free": 0, "waited": 0, "wandered": 0}
-    robots = 0
+    keys = ("deadlocked", "held_free", "waited", "wandered")
+    rows = {
+        side: dict.fromkeys((*keys, "robots", "held_free_steps", "live_steps"), 0)
+        for side in ("failed", "reached")
+    }
     longest = report["max_cycles"] * l_step
     for m in per_map:
         e = m["execution"]
         dead = {a for g in e["deadlocks"] for a in g["robots"]}
         for i, reached in enumerate(m["reached"]):
-            robots += 1
-            if reached:
-                continue
             agent = f"robot_{i}"
-            rows["failed"] += 1
-            rows["deadlocked"] += agent in dead
-            rows["held_free"] += e["held_free_by_robot"].get(agent, 0) > 0
-            rows["waited"] += e["waiting_by_robot"].get(agent, 0) > 0
-            rows["wandered"] += m["path_length"][i] >= WANDER * longest
-    failed = max(1, rows["failed"])
+            row = rows["reached" if reached else "failed"]
+            held = e["held_free_by_robot"].get(agent, 0)
+            row["robots"] += 1
+            row["held_free_steps"] += held
+            row["live_steps"] += m["reach_step"][i] if reached else m["steps"]
+            row["deadlocked"] += agent in dead
+            row["held_free"] += held > 0
+            row["waited"] += e["waiting_by_robot"].get(agent, 0) > 0
+            row["wandered"] += m["path_length"][i] >= WANDER * longest
+
+    def shares(row: dict[str, int]) -> dict[str, float]:
+        n = max(1, row["robots"])
+        return {k: row[k] / n for k in keys} | {
+            "held_free_per_step": row["held_free_steps"] / max(1, row["live_steps"])
+        }
+
     return {
         "success_rate": report["summary"]["success_rate"]["value"],
-        "robots": robots,
-        "failed": rows["failed"],
+        "robots": rows["failed"]["robots"] + rows["reached"]["robots"],
+        "failed": rows["failed"]["robots"],
         "decisions": ex["decisions"],
         "counts": {
             k: ex[k]
@@ -139,10 +152,10 @@ def analyse(report: dict, l_step: float) -> dict[str, Any]:
         },
         "per_decision": {k: ex[k] / decisions for k in (*HOLD_COUNTS, "waiting")},
         "held_free_share_of_changed": ex["held_free"] / max(1, ex["changed"]),
-        "failed_share": {
-            k: rows[k] / failed for k in ("deadlocked", "held_free", "waited", "wandered")
-        },
+        "failed_share": shares(rows["failed"]),
+        "reached_share": shares(rows["reached"]),
         "maps_with_deadlock": sum(bool(m["execution"]["deadlocks"]) for m in per_map),
+        "collisions_per_robot": report["summary"]["collisions_per_robot"]["value"],
         "seconds": report.get("seconds"),
     }
 
@@ -253,9 +266,10 @@ def report_markdown(result: dict[str, Any], args) -> str:
         lines.append(
             "| variant | policy | SR | changed | held free | by static | by dynamic | by loops "
             "| stopped | stopped free | waiting | deadlocked robots (groups) | failed: "
-            "deadlocked | failed: held free | failed: waited | failed: wandered |"
+            "deadlocked | failed: held free | failed: waited | failed: wandered "
+            "| held free per live step, failed / reached robots | collisions per robot |"
         )
-        lines.append("|" + "---|" * 16)
+        lines.append("|" + "---|" * 18)
         for variant, cells in variants.items():
             for name, c in cells.items():
                 pd, fs = c["per_decision"], c["failed_share"]
@@ -268,7 +282,10 @@ def report_markdown(result: dict[str, Any], args) -> str:
                     f"| {100 * pd['waiting']:.2f} % "
                     f"| {c['counts']['deadlocked_robots']} ({c['counts']['deadlock_groups']}) "
                     f"| {100 * fs['deadlocked']:.1f} % | {100 * fs['held_free']:.1f} % "
-                    f"| {100 * fs['waited']:.1f} % | {100 * fs['wandered']:.1f} % |"
+                    f"| {100 * fs['waited']:.1f} % | {100 * fs['wandered']:.1f} % "
+                    f"| {100 * fs['held_free_per_step']:.1f} % / "
+                    f"{100 * c['reached_share']['held_free_per_step']:.1f} % "
+                    f"| {c['collisions_per_robot']:.4f} |"
                 )
         lines.append("")
     if result["differences"]:

@@ -35,7 +35,14 @@ positions:
    ``j``'s decided end point (or current position)", which also catches robots crossing
    mid-step; the ``|o_j|`` term again lets robots already in contact separate. Because
    every robot keeps clear of the *current* positions of the robots that decide after
-   it, those can always stop safely, and so the greedy order never dead-locks.
+   it, those can always stop safely, and so the greedy order never runs out of safe
+   actions. It can still leave robots *waiting on each other* for ever (a deadlock:
+   "Deadlock" below). ``priority="rotate"`` rotates the order by one robot every step
+   (at call ``t`` of the episode the robot at position ``t mod n``, from 0, of the ``n``
+   live robots in index order decides first, then the rest in index order, wrapping
+   round); any order per step
+   keeps the safety argument, since it only needs *some* total order in which each
+   robot avoids the decided moves before it and the current positions after it.
 3. **Local-loop avoidance** (``loops=True``). Each robot dead-reckons its own position
    (odometry of its executed moves, in its own start frame; the commanded move is scaled
    by the distance it actually travelled, read from ``infos[agent]["path_length"]`` when
@@ -46,12 +53,65 @@ positions:
    nowhere), so when no move passes, the robot waits: "unless no alternative is safe"
    never has to keep the looping move, because stop always remains.
 
+**Yielding** (``yield_after=h``, off by default). A robot that *waited* (below) at each
+of its last ``h`` steps, and whose policy still wants to move, ranks stop last for this
+decision: it takes the best move that passes rules 1–3, in its policy's order, and
+stops only when none does. With ``h >= loop_window`` the loop memory of a waiting robot
+holds only its current position, so backing away is no longer a loop.
+
 A rule switched off passes every action. :attr:`SafeSequentialPolicy.stats` counts, per
 robot decision, how often each rule replaced the action it was handed (rule 1 the
 policy's top action, rule 2 rule 1's choice, rule 3 rule 2's choice); ``decisions``
-counts robot decisions. :meth:`~SafeSequentialPolicy.reset_stats` zeroes them;
+counts robot decisions. :meth:`~SafeSequentialPolicy.reset_stats` zeroes them (and
+:attr:`~SafeSequentialPolicy.execution_stats`, "Holds");
 :meth:`~SafeSequentialPolicy.reset` (new episode) clears the odometry but keeps the
 counts, so they can accumulate over an evaluation.
+
+Holds
+    :attr:`SafeSequentialPolicy.execution_stats` adds, over the calls since
+    :meth:`~SafeSequentialPolicy.reset_stats`, what the rules cost. Once every robot of
+    a step has decided, each robot whose executed action differs from its policy's top
+    action (``changed``) is re-checked in hindsight: its top action against rule 1's
+    lidar test and rule 2's swept test with the *final* moves of all its neighbours,
+    higher and lower priority (a lower-priority neighbour that moved away is no longer
+    in the way). ``held_free`` counts the changed decisions whose top action passed both
+    — the execution held a robot whose move was collision-free —, split by the rule
+    that rejected the top action (``held_free_static`` is 0 by construction: rule 1 is
+    its own hindsight test; ``held_free_dynamic``: rule 2's "undecided neighbours stand
+    still" was too cautious; ``held_free_loops``: a safe move refused as a loop).
+    ``stopped`` counts the decisions that turned a move into stop, ``stopped_free`` those
+    of them whose move was safe in hindsight. Per episode (:meth:`end_episode`; the
+    evaluation puts its report into each map's record): the same counts, ``waiting``
+    (robot-steps of waiting, below), ``deadlocked_robots``, ``deadlock_groups`` and
+    ``deadlocked_steps`` (robot-steps from each group's onset to the episode's end),
+    per-robot ``held_free_by_robot`` / ``waiting_by_robot``, and the groups; the
+    ``episodes`` counter counts the closed episodes.
+Deadlock
+    A robot *waits* at a step when its policy's top action is a move, its executed
+    action is stop, and rule 2 held it: some move ranked above stop by its policy and
+    clear of rule 1 fails rule 2's test against some neighbour, given the decisions
+    known when it decided. Those neighbours are its *blockers* at that step. With
+    ``h = deadlock_steps`` (default 10), the *deadlocked* robots of an episode are the
+    largest set ``D`` such that every member waited at each of the episode's last ``h``
+    steps and all its blockers at those steps are in ``D``
+    (:func:`find_deadlocks`): robots that wait on each other, and on nothing else, until
+    the episode ends (it ended by truncation: they were still live). Every member has a
+    blocker in ``D``, so ``D`` holds a cycle of the blocked-by relation. A *group* is a
+    connected component of that relation inside ``D``; its *onset* is the first step
+    from which all its members waited, held only by members, until the end. A robot held
+    by a teammate that does not wait (its policy stops it, or it is parked at its goal
+    and so a static obstacle) is not deadlocked: that is a stall, not mutual waiting.
+
+    Under index priority a deadlock needs robots whose every escape move (side step,
+    back-off) ranks below stop in their policy or is blocked: e.g. two robots meeting
+    head-on in a corridor one robot wide, each blocked by the other's *current* position
+    — no priority order resolves that (the robot deciding first always sees the other
+    standing), so ``priority="rotate"`` does not remove deadlocks. ``yield_after``
+    does: after ``h`` waits every member of a group takes its best safe move, so a group
+    can only stay waiting if all its members are boxed in (every move blocked by
+    obstacles, teammates or, for ``h < loop_window``, the loop rule) at each of its
+    yield steps. What it does not prevent is a *livelock*: robots that yield, meet again
+    and yield again; the detector does not count those (they do not wait at every step).
 
 The wrapper's own :meth:`~SafeSequentialPolicy.scores` are the wrapped scores with
 every action ranked above the chosen one set to ``-inf``, so ``argmax`` gives the safe
@@ -258,9 +318,19 @@ class SafeSequentialPolicy(Policy):
         loop_window: how many past step-start positions each robot remembers (default 4).
         loop_tolerance: metres; a move ending this close to a remembered position is a
             loop (default 0.1).
+        deadlock_steps: the shortest wait, in steps up to the episode's end, that counts
+            as a deadlock (default 10; module docs, "Deadlock").
+        priority: rule 2's decision order, ``"index"`` (the paper's, default) or
+            ``"rotate"`` (:data:`PRIORITIES`).
+        yield_after: None (default, the paper's rule) or ``h >= 1``: a robot that waited
+            ``h`` steps in a row takes its best safe move instead of stopping (module
+            docs, "Yielding"). Its action is then no longer the top-ranked allowed one,
+            so do not train through it (:mod:`mrpp_agents.rl.shield`).
 
     Attributes:
         stats: ``{"decisions", "static", "dynamic", "loops"}`` counts (see module docs).
+        execution_stats: :data:`HOLD_COUNTS` and :data:`DEADLOCK_COUNTS` (module docs,
+            "Holds").
         last_fired: per agent of the last call, the rules that replaced its action.
     """
 
@@ -332,7 +402,10 @@ class SafeSequentialPolicy(Policy):
 
     def __repr__(self) -> str:
         on = [r for r in RULES if getattr(self, r)]
-        return f"SafeSequentialPolicy({self.policy!r}, rules={on})"
+        extra = "" if self.priority == "index" else f", priority={self.priority!r}"
+        if self.yield_after is not None:
+            extra += f", yield_after={self.yield_after}"
+        return f"SafeSequentialPolicy({self.policy!r}, rules={on}{extra})"
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
