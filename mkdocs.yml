@@ -82,6 +82,7 @@ nav:
       - "Communication (walls-grid)": results/communication.md
       - "Information ceiling (walls)": results/ceiling_walls.md
       - "Learning curves (walls)": results/curves_walls.md
+      - "Holds and deadlocks (safe execution)": results/execution.md
       - Speed: results/speed.md
   - Development: development.md
   - Changelog: changelog.md

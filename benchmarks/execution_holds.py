@@ -52,6 +52,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "yield": {"yield_after": 4},
     "no-loops": {"loops": False},
     "loop-window-1": {"loop_window": 1},
+    "loop-window-8": {"loop_window": 8},
 }
 """Execution variants: keyword arguments of :class:`SafeSequentialPolicy`."""
 
