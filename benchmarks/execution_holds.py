@@ -1,15 +1,21 @@
 """How often does the safe sequential execution hold a robot whose move was safe, and
 do robots deadlock? (issue 29, item 3)
 
-Command (``results/execution/holds.json`` and ``results/execution/REPORT.md``)::
+Commands (``results/execution/holds.json`` and the tables of
+``results/execution/REPORT.md``; then the confirmation of the best loop variant on fresh
+worlds, ``holds-seed1.json`` and ``confirm-seed1.md``)::
 
-    PYTHONPATH=. OMP_NUM_THREADS=1 python benchmarks/execution_holds.py --maps 50
+    PYTHONPATH=. OMP_NUM_THREADS=1 python benchmarks/execution_holds.py --maps 50 \
+        --variants paper yield no-loops loop-window-1 loop-window-8
+    PYTHONPATH=. OMP_NUM_THREADS=1 python benchmarks/execution_holds.py --maps 50 \
+        --seed 1 --policies cnn-s0 geognn-s0 --variants paper loop-window-8
 
 Runs each policy of ``--policies`` (default: the walls-grid runs ``cnn-s0`` and
 ``geognn-s0`` of ``--runs`` and the shipped ``cnn-pretrained`` / ``geognn-pretrained``)
 inside :class:`~mrpp_agents.policies.safety.SafeSequentialPolicy`, once per execution
 variant of ``--variants`` (:data:`VARIANTS`; ``paper`` is the layer's default, the
-paper's rule), on the first ``--maps`` evaluation worlds of seed 0 of two world kinds:
+paper's rule, always run), on the first ``--maps`` evaluation worlds of ``--seed``
+(default 0) of two world kinds:
 
 * ``complex``: the default env, ``map_type="complex"``;
 * ``walls``: the env config of the walls-grid data set (``--data``: 45 wall segments,
@@ -76,9 +82,12 @@ def policy_spec(name: str, runs: Path) -> str:
     return str(runs / name) if (runs / name).is_dir() else name
 
 
-def run_one(name: str, spec: str, kind: str, config, variant: str, maps: int) -> Path:
+def run_one(
+    name: str, spec: str, kind: str, config, variant: str, maps: int, seed: int = 0
+) -> Path:
     """The cached report of one evaluation (computed when missing)."""
-    path = OUT / "cache" / f"{name}__{kind}__{variant}__{maps}.json"
+    tail = f"__seed{seed}" if seed else ""
+    path = OUT / "cache" / f"{name}__{kind}__{variant}__{maps}{tail}.json"
     if path.exists():
         return path
     inner = resolve_policy(spec, config)
@@ -88,7 +97,7 @@ def run_one(name: str, spec: str, kind: str, config, variant: str, maps: int) ->
         wrapped,
         config.map_type,
         maps=maps,
-        seed=0,
+        seed=seed,
         base_config=config,
         progress=False,
         threads=1,
@@ -168,6 +177,13 @@ def fmt_ci(d: dict[str, float], scale: float = 100.0) -> str:
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--maps", type=int, default=50)
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="evaluation seed (0: holds.json and REPORT.md; other seeds, fresh worlds to "
+        "confirm a variant: holds-seed{S}.json and confirm-seed{S}.md)",
+    )
     parser.add_argument("--policies", nargs="+", default=list(DEFAULT_POLICIES))
     parser.add_argument("--worlds", nargs="+", default=["complex", "walls"])
     parser.add_argument("--variants", nargs="+", default=["paper"], choices=sorted(VARIANTS))
@@ -184,7 +200,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         for variant in args.variants:
             for name in args.policies:
                 spec = policy_spec(name, args.runs)
-                path = run_one(name, spec, kind, config, variant, args.maps)
+                path = run_one(name, spec, kind, config, variant, args.maps, args.seed)
                 paths[name, kind, variant] = path
                 report = json.loads(path.read_text())
                 cell = analyse(report, config.l_step)
@@ -216,14 +232,18 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "machine": f"{platform.node()} {platform.processor() or platform.machine()}, "
         "1 process, 1 torch thread (shared 2-core machine)",
         "maps": args.maps,
-        "seed": 0,
+        "seed": args.seed,
         "variants": {v: VARIANTS[v] for v in args.variants},
         "cells": cells,
         "differences": differences,
     }
     OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "holds.json").write_text(json.dumps(result, indent=1) + "\n")
-    write_report(OUT / "REPORT.md", report_markdown(result, args))
+    if args.seed == 0:
+        (OUT / "holds.json").write_text(json.dumps(result, indent=1) + "\n")
+        write_report(OUT / "REPORT.md", report_markdown(result, args))
+    else:
+        (OUT / f"holds-seed{args.seed}.json").write_text(json.dumps(result, indent=1) + "\n")
+        (OUT / f"confirm-seed{args.seed}.md").write_text(report_markdown(result, args))
     return result
 
 
@@ -248,7 +268,7 @@ def report_markdown(result: dict[str, Any], args) -> str:
         "",
         f"Command: `{result['command']}`  ",
         f"Machine: {result['machine']}.  ",
-        f"Worlds: the first {result['maps']} evaluation worlds of seed 0 per kind "
+        f"Worlds: the first {result['maps']} evaluation worlds of seed {result['seed']} per kind "
         "(`complex`: default env; `walls`: the walls-grid data set's env).",
         "",
         'Counters (per robot decision; `mrpp_agents/policies/safety.py`, "Holds"): '
