@@ -31,8 +31,10 @@ held at least once although their move was safe, waited (rule 2 made them stop) 
 least once, and wandered (covered >= 80 % of ``max_cycles · l_step``, as in
 ``benchmarks/failure_modes.py``). Every variant other than ``paper`` is compared with
 ``paper`` on the same worlds: candidate − paper with the paired bootstrap over worlds of
-:func:`mrpp_agents.bench.paired.closed_loop_difference`, per policy and pooled over the
-policies (the policies as the "seeds" of its two-level bootstrap).
+:func:`mrpp_agents.bench.paired.closed_loop_difference` per policy, and pooled over the
+policies by :func:`pooled_difference` (per world the mean over policies of the paired
+difference, bootstrap over worlds; the two-level bootstrap would resample the policies
+as if they were seeds of one network, and they differ far more than seeds do).
 """
 
 from __future__ import annotations
@@ -43,6 +45,8 @@ import platform
 import time
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 import mrpp_env
 from mrpp_agents.bench.paired import closed_loop_difference, load_episodes
@@ -170,6 +174,29 @@ def analyse(report: dict, l_step: float) -> dict[str, Any]:
     }
 
 
+def pooled_difference(base: list, cand: list, samples: int = 1000, seed: int = 0) -> dict:
+    """Success rate (and all-home rate) candidate − paper over every policy: per world
+    the mean over policies of the paired difference, with a 95 % percentile interval of
+    the bootstrap over worlds (a drawn world brings all its policies). The policies are
+    paired on the same worlds, so they are not resampled."""
+
+    def per_world(side: list, metric: str) -> np.ndarray:  # (policies, worlds)
+        if metric == "success_rate":
+            return np.array([[r.reached.mean() for r in records] for records in side])
+        return np.array([[float(r.reached.all()) for r in records] for records in side])
+
+    rng = np.random.default_rng(seed)
+    worlds = len(base[0])
+    picks = rng.integers(0, worlds, size=(samples, worlds))
+    out = {}
+    for metric in ("success_rate", "all_success_rate"):
+        diff = (per_world(cand, metric) - per_world(base, metric)).mean(axis=0)  # (worlds,)
+        boot = diff[picks].mean(axis=1)
+        low, high = np.percentile(boot, [2.5, 97.5])
+        out[metric] = {"value": float(diff.mean()), "ci_low": float(low), "ci_high": float(high)}
+    return out
+
+
 def fmt_ci(d: dict[str, float], scale: float = 100.0) -> str:
     return f"{scale * d['value']:+.1f} [{scale * d['ci_low']:+.1f}, {scale * d['ci_high']:+.1f}]"
 
@@ -223,7 +250,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             base = [load_episodes(paths[n, kind, "paper"]) for n in args.policies]
             cand = [load_episodes(paths[n, kind, variant]) for n in args.policies]
             out = {n: closed_loop_difference(b, c) for n, b, c in zip(args.policies, base, cand)}
-            out["pooled"] = closed_loop_difference(base, cand)
+            out["pooled"] = pooled_difference(base, cand)
             differences.setdefault(kind, {})[variant] = out
 
     result = {
@@ -314,7 +341,8 @@ def report_markdown(result: dict[str, Any], args) -> str:
             "## Variants against the paper's rule (candidate − paper, same worlds)",
             "",
             "Percentage points, 95 % paired bootstrap interval over worlds "
-            "(`closed_loop_difference`; pooled: the policies as seeds).",
+            "(`closed_loop_difference` per policy; pooled: the mean over the policies of "
+            "the per-world difference, bootstrap over worlds).",
             "",
             "| worlds | variant | policy | success rate | all home | collisions/robot |",
             "|---|---|---|---|---|---|",
@@ -322,10 +350,11 @@ def report_markdown(result: dict[str, Any], args) -> str:
         for kind, variants in result["differences"].items():
             for variant, per in variants.items():
                 for name, d in per.items():
+                    collisions = d.get("collisions_per_robot")
                     lines.append(
                         f"| {kind} | {variant} | {name} | {fmt_ci(d['success_rate'])} "
                         f"| {fmt_ci(d['all_success_rate'])} "
-                        f"| {fmt_ci(d['collisions_per_robot'], 1.0)} |"
+                        f"| {'' if collisions is None else fmt_ci(collisions, 1.0)} |"
                     )
         lines.append("")
     return "\n".join(lines) + "\n"
