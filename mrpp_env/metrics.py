@@ -52,6 +52,10 @@ class EpisodeRecord:
         revisits: (N,) int steps of each robot that were revisits (module docstring),
             or None when not recorded.
         robot_steps: (N,) int steps each robot took (while live), or None.
+        execution: what the execution layer reported for the episode (the closed-loop
+            evaluation sets it to
+            :meth:`mrpp_agents.policies.safety.SafeSequentialPolicy.end_episode`'s report:
+            hold and deadlock counts); None when there is none.
     """
 
     reached: np.ndarray
@@ -65,6 +69,7 @@ class EpisodeRecord:
     decisions: int = 0
     revisits: np.ndarray | None = None
     robot_steps: np.ndarray | None = None
+    execution: dict | None = None
 
     @property
     def n_robots(self) -> int:
