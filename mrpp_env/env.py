@@ -29,6 +29,7 @@ from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 from mrpp_env.aec import MRPPAECEnv, check_action
 from mrpp_env.config import STOP_ACTION, EnvConfig
 from mrpp_env.geometry import ACTION_DIRECTIONS, obstacle_segments, wall_segments
+from mrpp_env.global_state import global_state, state_space
 from mrpp_env.graph import CommGraph, communication_graph
 from mrpp_env.layout_check import validate_layout
 from mrpp_env.observation import (
@@ -149,7 +150,7 @@ class MRPPParallelEnv(ParallelEnv):
         self.action_spaces = {
             a: spaces.Discrete(self.config.n_actions) for a in self.possible_agents
         }
-        self.state_space = _state_space(self.config)
+        self.state_space = state_space(self.config)
         self.lidar_robot: int = 0
         """Index of the robot whose lidar :meth:`render` draws."""
         self._np_random: np.random.Generator | None = None
@@ -431,10 +432,7 @@ class MRPPParallelEnv(ParallelEnv):
     def state(self) -> np.ndarray:
         """Global state for centralised critics, float32 (see the class docstring)."""
         self._require_reset("state()")
-        robots = np.column_stack([self._positions, self._goals, self._active.astype(np.float64)])
-        obs = self.layout.obstacles
-        rows = np.column_stack([obs[:, :4], np.cos(obs[:, 4]), np.sin(obs[:, 4])])
-        return np.concatenate([robots.ravel(), rows.ravel()]).astype(np.float32)
+        return global_state(self._positions, self._goals, self._active, self.layout.obstacles)
 
     # ------------------------------------------------------------- rendering
     def render(self) -> np.ndarray | None:
@@ -482,21 +480,6 @@ class MRPPParallelEnv(ParallelEnv):
         if self._viewer is not None:
             self._viewer.close()
             self._viewer = None
-
-
-def _state_space(config: EnvConfig) -> spaces.Box:
-    w = config.arena_size
-    n, m = config.n_robots, config.n_obstacles
-    robot_low = np.tile([0.0, 0.0, 0.0, 0.0, 0.0], n)
-    robot_high = np.tile([w, w, w, w, 1.0], n)
-    big = 2.0 * w
-    obstacle_low = np.tile([-big, -big, 0.0, 0.0, -1.0, -1.0], m)
-    obstacle_high = np.tile([big, big, big, big, 1.0, 1.0], m)
-    return spaces.Box(
-        np.concatenate([robot_low, obstacle_low]).astype(np.float32),
-        np.concatenate([robot_high, obstacle_high]).astype(np.float32),
-        dtype=np.float32,
-    )
 
 
 def parallel_env(

@@ -37,7 +37,7 @@ positions:
    every robot keeps clear of the *current* positions of the robots that decide after
    it, those can always stop safely, and so the greedy order never runs out of safe
    actions. It can still leave robots *waiting on each other* for ever (a deadlock:
-   "Deadlock" below). ``priority="rotate"`` rotates the order by one robot every step
+   "Deadlock" in :mod:`mrpp_agents.policies.deadlock`). ``priority="rotate"`` rotates the order by one robot every step
    (at call ``t`` of the episode the robot at position ``t mod n``, from 0, of the ``n``
    live robots in index order decides first, then the rest in index order, wrapping
    round); any order per step
@@ -63,55 +63,15 @@ A rule switched off passes every action. :attr:`SafeSequentialPolicy.stats` coun
 robot decision, how often each rule replaced the action it was handed (rule 1 the
 policy's top action, rule 2 rule 1's choice, rule 3 rule 2's choice); ``decisions``
 counts robot decisions. :meth:`~SafeSequentialPolicy.reset_stats` zeroes them (and
-:attr:`~SafeSequentialPolicy.execution_stats`, "Holds");
+:attr:`~SafeSequentialPolicy.execution_stats`);
 :meth:`~SafeSequentialPolicy.reset` (new episode) clears the odometry but keeps the
 counts, so they can accumulate over an evaluation.
 
-Holds
-    :attr:`SafeSequentialPolicy.execution_stats` adds, over the calls since
-    :meth:`~SafeSequentialPolicy.reset_stats`, what the rules cost. Once every robot of
-    a step has decided, each robot whose executed action differs from its policy's top
-    action (``changed``) is re-checked in hindsight: its top action against rule 1's
-    lidar test and rule 2's swept test with the *final* moves of all its neighbours,
-    higher and lower priority (a lower-priority neighbour that moved away is no longer
-    in the way). ``held_free`` counts the changed decisions whose top action passed both
-    — the execution held a robot whose move was collision-free —, split by the rule
-    that rejected the top action (``held_free_static`` is 0 by construction: rule 1 is
-    its own hindsight test; ``held_free_dynamic``: rule 2's "undecided neighbours stand
-    still" was too cautious; ``held_free_loops``: a safe move refused as a loop).
-    ``stopped`` counts the decisions that turned a move into stop, ``stopped_free`` those
-    of them whose move was safe in hindsight. Per episode (:meth:`end_episode`; the
-    evaluation puts its report into each map's record): the same counts, ``waiting``
-    (robot-steps of waiting, below), ``deadlocked_robots``, ``deadlock_groups`` and
-    ``deadlocked_steps`` (robot-steps from each group's onset to the episode's end),
-    per-robot ``held_free_by_robot`` / ``waiting_by_robot``, and the groups; the
-    ``episodes`` counter counts the closed episodes.
-Deadlock
-    A robot *waits* at a step when its policy's top action is a move, its executed
-    action is stop, and rule 2 held it: some move ranked above stop by its policy and
-    clear of rule 1 fails rule 2's test against some neighbour, given the decisions
-    known when it decided. Those neighbours are its *blockers* at that step. With
-    ``h = deadlock_steps`` (default 10), the *deadlocked* robots of an episode are the
-    largest set ``D`` such that every member waited at each of the episode's last ``h``
-    steps and all its blockers at those steps are in ``D``
-    (:func:`find_deadlocks`): robots that wait on each other, and on nothing else, until
-    the episode ends (it ended by truncation: they were still live). Every member has a
-    blocker in ``D``, so ``D`` holds a cycle of the blocked-by relation. A *group* is a
-    connected component of that relation inside ``D``; its *onset* is the first step
-    from which all its members waited, held only by members, until the end. A robot held
-    by a teammate that does not wait (its policy stops it, or it is parked at its goal
-    and so a static obstacle) is not deadlocked: that is a stall, not mutual waiting.
-
-    Under index priority a deadlock needs robots whose every escape move (side step,
-    back-off) ranks below stop in their policy or is blocked: e.g. two robots meeting
-    head-on in a corridor one robot wide, each blocked by the other's *current* position
-    — no priority order resolves that (the robot deciding first always sees the other
-    standing), so ``priority="rotate"`` does not remove deadlocks. ``yield_after``
-    does: after ``h`` waits every member of a group takes its best safe move, so a group
-    can only stay waiting if all its members are boxed in (every move blocked by
-    obstacles, teammates or, for ``h < loop_window``, the loop rule) at each of its
-    yield steps. What it does not prevent is a *livelock*: robots that yield, meet again
-    and yield again; the detector does not count those (they do not wait at every step).
+Holds and deadlocks: :attr:`SafeSequentialPolicy.execution_stats` and
+:meth:`~SafeSequentialPolicy.end_episode` count what the rules cost (moves held although
+they were safe in hindsight, moves turned into stop, robots waiting on each other until
+the episode ends); every counter and the deadlock definition are in
+:mod:`mrpp_agents.policies.deadlock`.
 
 The wrapper's own :meth:`~SafeSequentialPolicy.scores` are the wrapped scores with
 every action ranked above the chosen one set to ``-inf``, so ``argmax`` gives the safe
@@ -126,12 +86,13 @@ right behind a teammate is invisible to rule 1.
 from __future__ import annotations
 
 from collections import Counter, deque
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
+from mrpp_agents.policies.clearance import lidar_clear_moves, origin_to_segments
+from mrpp_agents.policies.deadlock import DEADLOCK_COUNTS, HOLD_COUNTS, find_deadlocks
 from mrpp_agents.policies.output import PolicyOutputError, policy_label
 from mrpp_agents.policies.protocol import N_ACTIONS, STOP_ACTION, Policy, check_scores, ranking
 from mrpp_env.config import EnvConfig
@@ -145,160 +106,7 @@ PRIORITIES: tuple[str, ...] = ("index", "rotate")
 """Decision orders of rule 2 (``priority``): fixed index order (the paper's) or rotated
 by one robot every step."""
 
-HOLD_COUNTS: tuple[str, ...] = (
-    "changed",
-    "held_free",
-    *(f"held_free_{rule}" for rule in RULES),
-    "stopped",
-    "stopped_free",
-)
-"""Per-decision hold counters of :attr:`SafeSequentialPolicy.execution_stats` (module docs)."""
-
-DEADLOCK_COUNTS: tuple[str, ...] = (
-    "episodes",
-    "waiting",
-    "deadlocked_robots",
-    "deadlock_groups",
-    "deadlocked_steps",
-)
-"""Per-episode counters of :attr:`SafeSequentialPolicy.execution_stats` (module docs)."""
-
 _EPS = 1e-6  # metres: float32 observations, exact-contact slack
-_TEAMMATE_HIT_SLACK = 5e-3  # metres: a lidar hit this close to a teammate's disc is the teammate
-
-
-def _segment_distance(points: np.ndarray, ends: np.ndarray) -> np.ndarray:
-    """Distance from each point to each segment ``[0, end]``.
-
-    Args:
-        points: (P, 2) metres.
-        ends: (A, 2) metres, segment end points (start at the origin).
-
-    Returns:
-        (A, P) metres.
-    """
-    length2 = np.einsum("ad,ad->a", ends, ends)  # (A,)
-    dot = ends @ points.T  # (A, P)
-    t = np.clip(dot / np.maximum(length2, 1e-300)[:, None], 0.0, 1.0)
-    closest = t[..., None] * ends[:, None, :]  # (A, P, 2)
-    return np.hypot(*(points[None] - closest).transpose(2, 0, 1))
-
-
-def _origin_to_segments(starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
-    """Distance from the origin to each segment ``[starts[...], ends[...]]``.
-
-    Args:
-        starts, ends: (..., 2) metres (broadcast against each other).
-
-    Returns:
-        (...) metres.
-    """
-    starts, ends = np.broadcast_arrays(starts, ends)
-    d = ends - starts
-    length2 = np.einsum("...d,...d->...", d, d)
-    t = np.clip(-np.einsum("...d,...d->...", starts, d) / np.maximum(length2, 1e-300), 0.0, 1.0)
-    closest = starts + t[..., None] * d
-    return np.hypot(closest[..., 0], closest[..., 1])
-
-
-def lidar_clear_moves(
-    lidar: np.ndarray,
-    config: EnvConfig,
-    margin: float,
-    exclude: np.ndarray | None = None,
-) -> np.ndarray:
-    """Which moves keep clear of the points a robot's lidar hits (rule 1's geometry).
-
-    A move ``a`` sweeps the robot centre along ``[0, l_step·u_a]``; it is blocked when a
-    hit point ``p`` (ray ``k`` at angle ``2·pi·k/R``, range < ``lidar_range``) has
-    ``dist(p, segment) < min(robot_radius + margin, |p|)`` (a robot in contact may still
-    move away).
-
-    Args:
-        lidar: (R,) ranges in metres.
-        config: the env config (``l_step``, ``robot_radius``, ``lidar_range``).
-        margin: clearance in metres beyond ``robot_radius``.
-        exclude: optional (K, 2) offsets of discs (teammates) whose hits are ignored.
-
-    Returns:
-        (9,) bool, True where the move is clear; stop is always True.
-    """
-    ranges = np.asarray(lidar, dtype=np.float64)
-    reach = config.l_step + config.robot_radius + margin
-    hit = ranges < min(config.lidar_range * (1.0 - 1e-6), reach + _EPS)
-    ok = np.ones(N_ACTIONS, dtype=bool)
-    if not hit.any():
-        return ok
-    angles = np.flatnonzero(hit) * (2.0 * np.pi / len(ranges))
-    points = ranges[hit, None] * np.stack([np.cos(angles), np.sin(angles)], axis=1)
-    if exclude is not None and len(exclude):
-        gap = np.hypot(*(points[:, None, :] - exclude[None, :, :]).transpose(2, 0, 1))
-        points = points[~(gap < config.robot_radius + _TEAMMATE_HIT_SLACK).any(axis=1)]
-        if not len(points):
-            return ok
-    limit = np.minimum(config.robot_radius + margin, np.hypot(*points.T)) - _EPS
-    moves = ACTION_DIRECTIONS[:STOP_ACTION] * config.l_step
-    dist = _segment_distance(points, moves)  # (8, P)
-    ok[:STOP_ACTION] = ~(dist < limit[None, :]).any(axis=1)
-    return ok
-
-
-@dataclass(frozen=True)
-class Deadlock:
-    """A group of robots that waited on each other until the episode ended.
-
-    Attributes:
-        robots: the group's agents, sorted by name.
-        onset: the first step (0-based call of the episode) from which every member
-            waited at every step, held only by members.
-    """
-
-    robots: tuple[str, ...]
-    onset: int
-
-
-def find_deadlocks(waits: Sequence[Mapping[str, frozenset[str]]], steps: int) -> list[Deadlock]:
-    """The deadlocked groups of an episode (module docs, "Deadlock").
-
-    Args:
-        waits: per step of the episode, in order, ``{agent: blockers}`` for every robot
-            that *waited* at that step (blockers: the agents rule 2 held it for).
-        steps: the shortest wait that counts (``deadlock_steps``).
-
-    Returns:
-        The groups (connected components of the blocked-by relation inside the
-        deadlocked set), ordered by their first robot.
-    """
-    if steps < 1:
-        raise ValueError(f"find_deadlocks.steps must be >= 1, got {steps!r}")
-    if len(waits) < steps:
-        return []
-    window = waits[-steps:]
-    members = set(window[0]).intersection(*window[1:])
-    while True:  # greatest set closed under blocked-by over the window
-        keep = {a for a in members if all(w[a] <= members for w in window)}
-        if keep == members:
-            break
-        members = keep
-    groups: list[Deadlock] = []
-    left = set(members)
-    while left:
-        group, todo = set(), [min(left)]
-        while todo:  # connected component (blocked-by taken both ways)
-            a = todo.pop()
-            if a in group:
-                continue
-            group.add(a)
-            todo += [b for w in window for b in w[a]]
-            todo += [b for b in left if any(a in w[b] for w in window)]
-        left -= group
-        onset = len(waits) - steps
-        while onset > 0 and all(
-            a in waits[onset - 1] and waits[onset - 1][a] <= group for a in group
-        ):
-            onset -= 1
-        groups.append(Deadlock(tuple(sorted(group)), onset))
-    return groups
 
 
 class SafeSequentialPolicy(Policy):
@@ -319,7 +127,7 @@ class SafeSequentialPolicy(Policy):
         loop_tolerance: metres; a move ending this close to a remembered position is a
             loop (default 0.1).
         deadlock_steps: the shortest wait, in steps up to the episode's end, that counts
-            as a deadlock (default 10; module docs, "Deadlock").
+            as a deadlock (default 10; :mod:`mrpp_agents.policies.deadlock`).
         priority: rule 2's decision order, ``"index"`` (the paper's, default) or
             ``"rotate"`` (:data:`PRIORITIES`).
         yield_after: None (default, the paper's rule) or ``h >= 1``: a robot that waited
@@ -500,7 +308,7 @@ class SafeSequentialPolicy(Policy):
             np.minimum(2.0 * cfg.robot_radius + self.dynamic_margin, np.hypot(*offsets.T)) - _EPS
         )
         ends = offsets[None] + their[None] - self._moves[:STOP_ACTION, None]  # (8, J, 2)
-        return ids, _origin_to_segments(offsets[None], ends) < limit
+        return ids, origin_to_segments(offsets[None], ends) < limit
 
     def dynamic_safe(self, obs: Mapping[str, np.ndarray], decided: Mapping[int, int]) -> np.ndarray:
         """Rule 2 for one robot: (9,) bool, True where the move keeps clear of every
@@ -626,7 +434,7 @@ class SafeSequentialPolicy(Policy):
 
     # ------------------------------------------------------- hold accounting
     def _waited(self, agent: str) -> int:
-        """How many of the last calls in a row ``agent`` waited (module docs, "Deadlock")."""
+        """How many of the last calls in a row ``agent`` waited (:mod:`mrpp_agents.policies.deadlock`)."""
         count = 0
         for step in reversed(self._waits):
             if agent not in step:

@@ -7,14 +7,9 @@ import numpy as np
 import pytest
 
 import mrpp_env
+from mrpp_agents.policies.deadlock import HOLD_COUNTS, Deadlock, find_deadlocks
 from mrpp_agents.policies.protocol import FunctionPolicy, Policy, ranking
-from mrpp_agents.policies.safety import (
-    HOLD_COUNTS,
-    RULES,
-    Deadlock,
-    SafeSequentialPolicy,
-    find_deadlocks,
-)
+from mrpp_agents.policies.safety import RULES, SafeSequentialPolicy
 from mrpp_env.geometry import ACTION_DIRECTIONS
 
 EAST, NORTH, STOP = 0, 2, 8
