@@ -51,8 +51,8 @@ import numpy as np
 import mrpp_env
 from mrpp_agents.bench.paired import closed_loop_difference, load_episodes
 from mrpp_agents.evaluation.closed_loop import evaluate
-from mrpp_agents.policies.registry import resolve_policy
 from mrpp_agents.policies.deadlock import HOLD_COUNTS
+from mrpp_agents.policies.registry import resolve_policy
 from mrpp_agents.policies.safety import RULES, SafeSequentialPolicy
 
 OUT = Path("results/execution")

@@ -33,8 +33,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from mrpp_agents.policies.protocol import N_ACTIONS, STOP_ACTION, Policy
 from mrpp_agents.policies.clearance import lidar_clear_moves
+from mrpp_agents.policies.protocol import N_ACTIONS, STOP_ACTION, Policy
 from mrpp_env.config import EnvConfig
 from mrpp_env.geometry import ACTION_DIRECTIONS
 
