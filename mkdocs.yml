@@ -83,6 +83,7 @@ nav:
       - "Information ceiling (walls)": results/ceiling_walls.md
       - "Learning curves (walls)": results/curves_walls.md
       - "Holds and deadlocks (safe execution)": results/execution.md
+      - "Trail memory under BC (walls-grid)": results/memory.md
       - Speed: results/speed.md
   - Development: development.md
   - Changelog: changelog.md
