@@ -58,11 +58,12 @@ def same_states(trail: Path, plain: Path) -> None:
                     raise ValueError(f"{trail} vs {plain}: {split} shard array {key!r} differs")
 
 
-def anatomy(records: list[EpisodeRecord]) -> dict[str, float]:
-    """Success, revisit rate and the share of failed robots that wandered."""
+def anatomy(records: list[EpisodeRecord], l_step: float) -> dict[str, float]:
+    """Success, revisit rate and the share of failed robots that wandered (moved at least
+    ``WANDER`` of ``max_cycles * l_step`` metres)."""
     reached = np.concatenate([r.reached for r in records])
     path = np.concatenate([r.path_length for r in records])
-    longest = records[0].max_cycles * 0.5  # l_step of every registered data set
+    longest = records[0].max_cycles * l_step
     failed = ~reached
     return {
         "success_rate": float(reached.mean()),
@@ -129,7 +130,10 @@ def main(argv: list[str] | None = None) -> int:
             "trail - plain": closed_loop_difference(
                 episodes["plain"], episodes["trail"], args.samples
             ),
-            "per_seed": {arm: [anatomy(e) for e in eps] for arm, eps in episodes.items()},
+            "per_seed": {
+                arm: [anatomy(e, DatasetReader(arms[arm][0]).config.l_step) for e in eps]
+                for arm, eps in episodes.items()
+            },
             "summary": {
                 arm: [summarize(e)["success_rate"]["value"] for e in eps]
                 for arm, eps in episodes.items()

@@ -39,6 +39,7 @@ from typing import Any
 from mrpp_agents.bench.episodes import run_episodes
 from mrpp_agents.bench.paired import closed_loop_difference
 from mrpp_agents.dagger.config import DaggerConfig
+from mrpp_agents.data.augment import AUGMENTATIONS
 from mrpp_env._util.validation import check_choice, check_int
 from mrpp_env.config import EnvConfig
 from mrpp_env.metrics import EpisodeRecord
@@ -88,7 +89,7 @@ class DaggerBudget:
             check_int(owner, name, getattr(self, name), 1)
         check_int(owner, "val_seed", self.val_seed, 0)
         check_int(owner, "test_seed", self.test_seed, 0)
-        check_choice(owner, "augment", self.augment, ("none", "d4"))
+        check_choice(owner, "augment", self.augment, AUGMENTATIONS)
         if self.val_seed == self.test_seed:
             raise ValueError(
                 f"DaggerBudget.val_seed must differ from test_seed (both {self.val_seed}): "
