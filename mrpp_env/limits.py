@@ -96,6 +96,8 @@ class ConfigFields(Protocol):
     @property
     def local_map_size(self) -> int: ...
     @property
+    def map_channels(self) -> int: ...
+    @property
     def lidar_rays(self) -> int: ...
     @property
     def planner(self) -> str: ...
@@ -142,12 +144,16 @@ def memory_estimate(config: ConfigFields) -> dict[str, tuple[float, str]]:
     """
     n = float(config.n_robots)
     d = float(config.local_map_size)
+    c = float(config.map_channels)
     rays = float(config.lidar_rays)
     m = float(config.n_obstacles)
     # Observation spaces (one per agent, low and high), the team env's stacked space, one
     # step's observations and the team env's copies: float32 unless noted.
     out = {
-        "local_map_size": (84.0 * n * d * d, "3·d² float32 local-map cells per robot"),
+        "local_map_size": (
+            28.0 * c * n * d * d,
+            f"{config.map_channels}·d² float32 local-map cells per robot",
+        ),
         "lidar_rays": (36.0 * n * rays + 32.0 * rays, "lidar ranges and ray tables"),
         "n_robots": (170.0 * n * n, "N × N neighbour arrays (observations, graph)"),
     }

@@ -263,7 +263,7 @@ def _train(
     bar = tqdm(
         total=cfg.epochs * cfg.iterations,
         initial=start_epoch * cfg.iterations,
-        desc=f"train {spec.name} h{spec.hops}",
+        desc=f"train {spec.name} h{net.hops}",
         unit="it",
         disable=not progress,
     )

@@ -149,6 +149,14 @@ def test_big_but_feasible_world_passes_every_limit() -> None:
     assert limits.free_fraction(default, 0.3) == pytest.approx(0.8, abs=0.05)
 
 
+def test_memory_estimate_counts_the_trail_channel() -> None:
+    """The local-map term scales with ``map_channels``: the trail adds a fourth."""
+    plain = limits.memory_estimate(EnvConfig())["local_map_size"]
+    trail = limits.memory_estimate(EnvConfig(trail_length=10))["local_map_size"]
+    assert trail[0] == pytest.approx(plain[0] * 4 / 3)
+    assert trail[1].startswith("4·d²") and plain[1].startswith("3·d²")
+
+
 def test_memory_limit_is_a_module_constant(monkeypatch) -> None:
     monkeypatch.setattr(limits, "MEMORY_LIMIT_BYTES", 2**20)
     with pytest.raises(ValueError, match=r"EnvConfig\.local_map_size=400 .* 0\.000977 GiB"):
