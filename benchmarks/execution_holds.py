@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 
 import mrpp_env
+from mrpp_agents.bench.anatomy import WANDER
 from mrpp_agents.bench.paired import closed_loop_difference, load_episodes
 from mrpp_agents.evaluation.closed_loop import evaluate
 from mrpp_agents.policies.deadlock import HOLD_COUNTS
@@ -68,7 +69,6 @@ VARIANTS: dict[str, dict[str, Any]] = {
 """Execution variants: keyword arguments of :class:`SafeSequentialPolicy`."""
 
 DEFAULT_POLICIES = ("cnn-s0", "geognn-s0", "cnn-pretrained", "geognn-pretrained")
-WANDER = 0.8
 
 
 def world_config(kind: str, data: Path) -> mrpp_env.EnvConfig:

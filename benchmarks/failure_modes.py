@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mrpp_agents.bench.anatomy import STALL, WANDER, path_shares
 from mrpp_agents.evaluation.worlds import evaluation_layouts
 from mrpp_env import EnvConfig
 
@@ -52,12 +53,10 @@ def failure_modes(report: dict, wander: float, stall: float) -> dict[str, float]
     expert = robot_column(report, "expert_length", float)
     failed = ~reached
     n_failed = int(failed.sum())
-    share = (lambda mask: float(mask[failed].mean())) if n_failed else (lambda mask: float("nan"))
     return {
         "robots": int(len(reached)),
         "failed": n_failed,
-        "wandered": share(path >= wander * longest),
-        "stalled": share(path < stall * longest),
+        **path_shares(path, failed, longest, wander, stall),
         "expert_m_failed": float(np.median(expert[failed])) if n_failed else float("nan"),
         "expert_m_succeeded": float(np.median(expert[reached])) if reached.any() else float("nan"),
     }
@@ -104,8 +103,8 @@ def failure_by_detour(
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("reports", nargs="+", type=Path, help="evaluation JSON files")
-    parser.add_argument("--wander", type=float, default=0.8)
-    parser.add_argument("--stall", type=float, default=0.2)
+    parser.add_argument("--wander", type=float, default=WANDER)
+    parser.add_argument("--stall", type=float, default=STALL)
     args = parser.parse_args()
     print(
         f"| report | robots | failed | wandered (path ≥ {args.wander:g} × longest) | "

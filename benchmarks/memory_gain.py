@@ -22,7 +22,7 @@ execution on the same ``--maps`` worlds of the data set's config (evaluation str
 world identity checked) the success rate, all-robots-home rate, flowtime and makespan
 with the same two-level interval; beside them each arm's revisit rate and the failure
 anatomy (the share of failed robots that kept moving for >= 80 % of the episode: they
-wandered) per seed. Closed-loop episodes and predictions are cached in the run folders.
+wandered; :mod:`mrpp_agents.bench.anatomy`) per seed. Closed-loop episodes and predictions are cached in the run folders.
 """
 
 from __future__ import annotations
@@ -34,15 +34,13 @@ from pathlib import Path
 
 import numpy as np
 
+from mrpp_agents.bench.anatomy import failure_anatomy
 from mrpp_agents.bench.communication import ARMS, open_loop_predictions
-from mrpp_agents.bench.episodes import run_episodes
+from mrpp_agents.bench.episodes import episodes_cache_file, run_episodes
 from mrpp_agents.bench.paired import closed_loop_difference, open_loop_difference
 from mrpp_agents.runs.checkpoint import read_json
 from mrpp_env.datasets import DatasetReader
-from mrpp_env.metrics import EpisodeRecord, revisit_rate, summarize
-
-EPISODES = "episodes-memory-{maps}.npz"
-WANDER = 0.8
+from mrpp_env.metrics import summarize
 
 
 def same_states(trail: Path, plain: Path) -> None:
@@ -56,24 +54,6 @@ def same_states(trail: Path, plain: Path) -> None:
             for key in set(da) & set(db):
                 if not np.array_equal(da[key], db[key], equal_nan=True):
                     raise ValueError(f"{trail} vs {plain}: {split} shard array {key!r} differs")
-
-
-def anatomy(records: list[EpisodeRecord], l_step: float) -> dict[str, float]:
-    """Success, revisit rate and the share of failed robots that wandered (moved at least
-    ``WANDER`` of ``max_cycles * l_step`` metres)."""
-    reached = np.concatenate([r.reached for r in records])
-    path = np.concatenate([r.path_length for r in records])
-    longest = records[0].max_cycles * l_step
-    failed = ~reached
-    return {
-        "success_rate": float(reached.mean()),
-        "all_home": float(np.mean([r.reached.all() for r in records])),
-        "revisit_rate": revisit_rate(records),
-        "failed": int(failed.sum()),
-        "wandered_share_of_failed": float((path[failed] >= WANDER * longest).mean())
-        if failed.any()
-        else float("nan"),
-    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -115,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
             arm: [
                 run_episodes(
                     r,
-                    EPISODES.format(maps=args.maps),
+                    episodes_cache_file(DatasetReader(data).config, args.maps, 0),
                     DatasetReader(data).config,
                     args.maps,
                     0,
@@ -131,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
                 episodes["plain"], episodes["trail"], args.samples
             ),
             "per_seed": {
-                arm: [anatomy(e, DatasetReader(arms[arm][0]).config.l_step) for e in eps]
+                arm: [failure_anatomy(e, DatasetReader(arms[arm][0]).config.l_step) for e in eps]
                 for arm, eps in episodes.items()
             },
             "summary": {

@@ -36,7 +36,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from mrpp_agents.bench.episodes import run_episodes
+from mrpp_agents.bench.anatomy import failure_anatomy
+from mrpp_agents.bench.episodes import episodes_cache_file, run_episodes
 from mrpp_agents.bench.paired import closed_loop_difference
 from mrpp_agents.dagger.config import DaggerConfig
 from mrpp_agents.data.augment import AUGMENTATIONS
@@ -177,7 +178,7 @@ def extend_run(
 
 def episodes_file(config: EnvConfig, budget: DaggerBudget) -> str:
     """The cache file of a run's test episodes on ``config``'s worlds."""
-    return f"episodes-test-{config.map_type}-{budget.test_maps}-seed{budget.test_seed}.npz"
+    return episodes_cache_file(config, budget.test_maps, budget.test_seed)
 
 
 def _episodes(
@@ -204,7 +205,9 @@ def compare(
     progress: bool = False,
 ) -> dict[str, Any]:
     """DAgger − BC on each test sample of ``configs`` (``{label: env config}``), the
-    training seeds of both sides resampled with the worlds; with each run's rounds."""
+    training seeds of both sides resampled with the worlds; with each run's rounds and
+    each side's failure anatomy per seed (:func:`mrpp_agents.bench.anatomy.
+    failure_anatomy`: before = BC, after = DAgger)."""
     bc, dagger_runs = [Path(p) for p in bc], [Path(p) for p in dagger_runs]
     out: dict[str, Any] = {
         "budget": dataclasses.asdict(budget),
@@ -225,5 +228,9 @@ def compare(
             "dagger - bc": closed_loop_difference(
                 base, cand, budget.samples, budget.bootstrap_seed
             ),
+            "anatomy": {
+                "bc": [failure_anatomy(e, config.l_step) for e in base],
+                "dagger": [failure_anatomy(e, config.l_step) for e in cand],
+            },
         }
     return out

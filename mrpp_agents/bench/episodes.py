@@ -12,6 +12,8 @@ The file name must say which sample it holds (a different sample needs another n
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 from pathlib import Path
 
@@ -19,7 +21,17 @@ from mrpp_agents.bench.paired import load_episodes, save_episodes
 from mrpp_env.config import EnvConfig
 from mrpp_env.metrics import EpisodeRecord
 
-__all__ = ["run_episodes"]
+__all__ = ["run_episodes", "episodes_cache_file"]
+
+
+def episodes_cache_file(config: EnvConfig, maps: int, seed: int) -> str:
+    """The cache file name of a run's episodes on ``maps`` worlds of ``config`` (its map
+    type and the first 10 hex digits of the SHA-256 of its ``to_dict()``: two configs of
+    one map type never share a cache), evaluation stream ``seed``. Shared by the
+    comparisons that test on the same sample, so a run's episodes are played once."""
+    text = json.dumps(config.to_dict(), sort_keys=True)
+    digest = hashlib.sha256(text.encode()).hexdigest()[:10]
+    return f"episodes-test-{config.map_type}-{digest}-{maps}-seed{seed}.npz"
 
 
 def run_episodes(

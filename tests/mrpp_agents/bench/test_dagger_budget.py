@@ -105,3 +105,7 @@ def test_extended_run_equals_one_planned_up_front_and_pairs_with_bc(setup, tmp_p
     assert (bc / episodes_file(ENV, TINY)).is_file()
     assert (tmp_path / "grown" / episodes_file(ENV, TINY)).is_file()
     assert result["dagger"][0]["stop"] == reason
+    # the anatomy per side and seed agrees with the paired difference (one seed, equal teams)
+    before, after = test["anatomy"]["bc"][0], test["anatomy"]["dagger"][0]
+    assert after["success_rate"] - before["success_rate"] == pytest.approx(diff["value"])
+    assert before["robots"] == after["robots"] == 3 * ENV.n_robots
