@@ -44,7 +44,7 @@ from pathlib import Path
 from typing import Any
 
 from mrpp_agents.bc.config import TrainConfig
-from mrpp_agents.bench.episodes import run_episodes
+from mrpp_agents.bench.episodes import episodes_cache_file, run_episodes
 from mrpp_agents.bench.paired import (
     PREDICTIONS_FILE,
     PREDICTIONS_NO_EDGES_FILE,
@@ -76,9 +76,6 @@ __all__ = [
 
 MIN_SEEDS = 3
 """Training seeds per arm the decision needs (issue 28)."""
-
-EPISODES_FILE = "episodes-eval.npz"
-"""A run's closed-loop episodes on the comparison's worlds (in its run folder)."""
 
 
 @dataclass(frozen=True)
@@ -314,14 +311,14 @@ def closed_loop_episodes(
 ) -> list[EpisodeRecord]:
     """A run's ``best.pt`` inside the safe execution on the comparison's
     ``cfg.eval_maps`` worlds (the data set's env config, evaluation stream
-    ``cfg.eval_seed``), cached in the run folder (:func:`~mrpp_agents.bench.episodes.
-    run_episodes`)."""
+    ``cfg.eval_seed``), cached in the run folder under
+    :func:`~mrpp_agents.bench.episodes.episodes_cache_file`'s name (shared with the other
+    comparisons that test on the same worlds)."""
     from mrpp_env.datasets import DatasetReader
 
     config = DatasetReader(data).config
-    return run_episodes(
-        path, EPISODES_FILE, config, cfg.eval_maps, cfg.eval_seed, progress=progress
-    )
+    file = episodes_cache_file(config, cfg.eval_maps, cfg.eval_seed)
+    return run_episodes(path, file, config, cfg.eval_maps, cfg.eval_seed, progress=progress)
 
 
 def decide(open_loop: dict[str, dict[str, dict[str, float]]], seeds: dict[str, int]) -> dict:

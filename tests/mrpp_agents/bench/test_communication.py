@@ -14,6 +14,8 @@ pytest.importorskip("torch")
 from checkpoint_support import tiny_dataset  # noqa: E402
 
 from mrpp_agents.bench import communication as comm  # noqa: E402
+from mrpp_agents.bench.episodes import episodes_cache_file  # noqa: E402
+from mrpp_env.datasets import DatasetReader  # noqa: E402
 
 TINY = comm.CommunicationConfig(
     seeds=(0, 1),
@@ -89,8 +91,9 @@ def test_compare_pairs_every_arm_on_the_same_robots_and_worlds(sweep):
     assert result["decision"]["verdict"] == "undecided"  # 2 < MIN_SEEDS seeds
     closed = result["closed_loop"]
     assert closed["seeds"] == {"cnn": 2, "geognn": 2} and closed["maps"] == 2
-    assert (runs / "geognn-s1" / comm.EPISODES_FILE).exists()
-    assert not (runs / "geognn-shuffled-s0" / comm.EPISODES_FILE).exists()  # open loop only
+    cache = episodes_cache_file(DatasetReader(data).config, TINY.eval_maps, TINY.eval_seed)
+    assert (runs / "geognn-s1" / cache).exists()
+    assert not (runs / "geognn-shuffled-s0" / cache).exists()  # open loop only
     again = comm.compare(TINY, data, runs)["closed_loop"]  # from the caches (NaN-aware)
     assert json.dumps(again, sort_keys=True) == json.dumps(closed, sort_keys=True)
 
