@@ -21,7 +21,7 @@ from mrpp_agents.bench.paired import load_episodes, save_episodes
 from mrpp_env.config import EnvConfig
 from mrpp_env.metrics import EpisodeRecord
 
-__all__ = ["run_episodes", "episodes_cache_file"]
+__all__ = ["episodes_cache_file", "policy_episodes", "run_episodes"]
 
 
 def episodes_cache_file(config: EnvConfig, maps: int, seed: int) -> str:
@@ -76,5 +76,42 @@ def run_episodes(
         progress=progress,
     )
     records = list(result.records)
+    save_episodes(path, records)
+    return records
+
+
+def policy_episodes(
+    policy: str | os.PathLike,
+    config: EnvConfig,
+    maps: int,
+    seed: int,
+    cache: str | os.PathLike,
+    *,
+    progress: bool = False,
+) -> list[EpisodeRecord]:
+    """The episodes of ``policy`` on ``maps`` worlds of ``config`` (stream ``seed``),
+    inside the safe execution: a run folder through :func:`run_episodes` (cached in the
+    run folder), or a named policy of :func:`mrpp_agents.policies.registry.resolve_policy`
+    (``"expert"``, ``"greedy-safe"``, a shipped pretrained name; cached in
+    ``cache/<name>--<file>``; the expert runs without the layer, as every evaluation
+    does)."""
+    file = episodes_cache_file(config, maps, seed)
+    if Path(policy).is_dir():
+        return run_episodes(policy, file, config, maps, seed, progress=progress)
+    path = Path(cache) / f"{policy}--{file}"
+    if path.exists():
+        return load_episodes(path)
+    from mrpp_agents.evaluation.closed_loop import evaluate  # lazy: torch
+
+    result = evaluate(
+        str(policy),
+        map_type=config.map_type,
+        maps=maps,
+        seed=seed,
+        base_config=config,
+        progress=progress,
+    )
+    records = list(result.records)
+    path.parent.mkdir(parents=True, exist_ok=True)
     save_episodes(path, records)
     return records

@@ -1,0 +1,64 @@
+"""The closed-loop table (mrpp_agents.bench.closed_loop_table, benchmarks/closed_loop_table.py):
+runs and rules on the same worlds, means over seeds, differences to the baseline, caches."""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from checkpoint_support import started_run  # noqa: E402
+
+import mrpp_env  # noqa: E402
+from mrpp_agents.bench.closed_loop_table import closed_loop_table, markdown  # noqa: E402
+from mrpp_agents.bench.episodes import episodes_cache_file  # noqa: E402
+from mrpp_agents.nn import PolicyNet  # noqa: E402
+
+ENV = mrpp_env.EnvConfig(n_robots=4, n_obstacles=8, max_cycles=12)
+ROOT = Path(__file__).resolve().parents[3]
+
+
+def _runs(tmp_path: Path) -> list[Path]:
+    runs = []
+    for seed in (0, 1):
+        torch.manual_seed(seed)
+        started_run(tmp_path / f"cnn-s{seed}", PolicyNet("cnn", hops=0, map_size=40))
+        runs.append(tmp_path / f"cnn-s{seed}")
+    return runs
+
+
+def test_table_pairs_runs_and_rules_on_the_same_worlds(tmp_path) -> None:
+    runs = _runs(tmp_path)
+    arms = {"BC": runs, "expert": ["expert"], "greedy-safe": ["greedy-safe"]}
+    table = closed_loop_table(arms, ENV, 3, 0, tmp_path / "cache", baseline="BC", samples=50)
+    bc = table["arms"]["BC"]
+    assert len(bc["per_seed"]) == 2 and bc["per_seed"][0]["robots"] == 3 * ENV.n_robots
+    mean_sr = (bc["per_seed"][0]["success_rate"] + bc["per_seed"][1]["success_rate"]) / 2
+    assert bc["mean"]["success_rate"] == pytest.approx(mean_sr)
+    expert = table["arms"]["expert"]["mean"]["success_rate"]
+    diff = table["differences"]["expert"]["success_rate"]
+    assert diff["value"] == pytest.approx(expert - mean_sr)  # equal teams on every map
+    assert diff["ci_low"] <= diff["value"] <= diff["ci_high"]
+    assert set(table["differences"]) == {"expert", "greedy-safe"}
+    file = episodes_cache_file(ENV, 3, 0)
+    assert (tmp_path / "cache" / f"expert--{file}").is_file() and (runs[1] / file).is_file()
+    again = closed_loop_table(arms, ENV, 3, 0, tmp_path / "cache", baseline="BC", samples=50)
+    assert json.dumps(again, sort_keys=True) == json.dumps(table, sort_keys=True)
+    text = markdown(table)
+    assert "| BC | 2 |" in text and "| expert |" in text and "arm − BC" in text
+
+
+def test_bad_baseline_and_bad_arm_are_named(tmp_path) -> None:
+    with pytest.raises(ValueError, match="baseline='DAgger'"):
+        closed_loop_table({"BC": ["expert"]}, ENV, 1, 0, tmp_path, baseline="DAgger")
+    spec = importlib.util.spec_from_file_location("clt", ROOT / "benchmarks/closed_loop_table.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.parse_arm("BC=a,b") == ("BC", ["a", "b"])
+    with pytest.raises(argparse.ArgumentTypeError, match="LABEL=POLICY"):
+        module.parse_arm("BC")
