@@ -84,6 +84,7 @@ nav:
       - "Learning curves (walls)": results/curves_walls.md
       - "Holds and deadlocks (safe execution)": results/execution.md
       - "Trail memory under BC (walls-grid)": results/memory.md
+      - "Closed loop: DAgger at budget": results/closed_loop.md
       - Speed: results/speed.md
   - Development: development.md
   - Changelog: changelog.md
