@@ -6,10 +6,11 @@ Command (one table per data set; the test worlds are the data set's env config):
     python benchmarks/closed_loop_table.py --data DATA --maps 200 --seed 0 \\
         --arm expert=expert --arm greedy-safe=greedy-safe \\
         --arm BC=RUNS/cnn-s0,RUNS/cnn-s1,RUNS/cnn-s2 --arm DAgger=DRUNS/s0,DRUNS/s1,DRUNS/s2 \\
-        --baseline BC --out results/closed_loop/walls-grid
+        --baseline BC --pair DAgger+trail:DAgger --out results/closed_loop/walls-grid
 
 ``--arm LABEL=P1,P2,...``: the policies of one arm (run folders, the training seeds of
-one recipe, or registry names). Writes ``table.json`` (every seed's numbers, the
+one recipe, or registry names); ``--baseline B``: every other arm − B; ``--pair C:B``: a
+further difference C − B. Writes ``table.json`` (every seed's numbers, the
 differences with their intervals) and ``table.md``; the named policies' episodes are
 cached in ``OUT/cache``, the runs' in their folders. Run with ``OMP_NUM_THREADS=1``
 beside other jobs.
@@ -35,11 +36,26 @@ def parse_arm(text: str) -> tuple[str, list[str]]:
     return label, names
 
 
+def parse_pair(text: str) -> tuple[str, str]:
+    """``"CAND:BASE"`` → ``("CAND", "BASE")`` (a clear error otherwise)."""
+    cand, sep, base = text.partition(":")
+    if not sep or not cand or not base:
+        raise argparse.ArgumentTypeError(f"--pair must be CANDIDATE:BASELINE, got {text!r}")
+    return cand, base
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--data", required=True, help="data set whose env config is tested")
     parser.add_argument("--arm", type=parse_arm, action="append", required=True)
-    parser.add_argument("--baseline", default=None)
+    parser.add_argument("--baseline", default=None, help="every other arm minus this one")
+    parser.add_argument(
+        "--pair",
+        type=parse_pair,
+        action="append",
+        default=[],
+        help="CAND:BASE, a further difference",
+    )
     parser.add_argument("--maps", type=int, default=200)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--samples", type=int, default=1000)
@@ -51,7 +67,15 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     config = DatasetReader(args.data).config
     table = closed_loop_table(
-        arms, config, args.maps, args.seed, out / "cache", args.baseline, args.samples, True
+        arms,
+        config,
+        args.maps,
+        args.seed,
+        out / "cache",
+        args.baseline,
+        args.samples,
+        True,
+        args.pair,
     )
     table["data"] = str(args.data)
     table["command"] = "python benchmarks/closed_loop_table.py " + " ".join(sys.argv[1:])

@@ -9,7 +9,8 @@ Per arm: the mean over its seeds of the success rate, all robots home, flowtime 
 of the robots that arrive, revisit rate and the failure anatomy
 (:func:`mrpp_agents.bench.anatomy.failure_anatomy`: wandered / stalled shares of the
 failed robots), each seed's values beside; and for every arm but the ``baseline``, arm −
-baseline with the two-level bootstrap over both sides' seeds and the worlds
+baseline — and any further ``pairs`` (candidate, baseline) — with the two-level
+bootstrap over both sides' seeds and the worlds
 (:func:`mrpp_agents.bench.paired.closed_loop_difference`).
 """
 
@@ -51,6 +52,7 @@ def closed_loop_table(
     baseline: str | None = None,
     samples: int = 1000,
     progress: bool = False,
+    pairs: Sequence[tuple[str, str]] = (),
 ) -> dict[str, Any]:
     """Every arm's episodes, anatomy and difference to ``baseline`` (module docstring).
 
@@ -58,14 +60,19 @@ def closed_loop_table(
         arms: ``{label: [policy, ...]}``; a policy is a run folder or a registry name.
         config, maps, seed: the test worlds.
         cache: folder for the named policies' episodes (runs cache in their folders).
-        baseline: the arm the others are compared with (``None``: no differences).
+        baseline: the arm every other arm is compared with (``None``: none).
+        pairs: further ``(candidate, baseline)`` comparisons of two arms.
 
     Returns:
         ``{"maps", "seed", "env", "arms": {label: {"policies", "per_seed", "mean"}},
-        "baseline", "differences": {label: {metric: {"value", "ci_low", "ci_high"}}}}``.
+        "baseline", "differences": {"cand − base": {metric: {"value", "ci_low",
+        "ci_high"}}}}``.
     """
-    if baseline is not None and baseline not in arms:
-        raise ValueError(f"closed_loop_table: baseline={baseline!r} is not an arm {list(arms)}")
+    compared = [(label, baseline) for label in arms if baseline is not None and label != baseline]
+    compared += [tuple(p) for p in pairs if tuple(p) not in compared]
+    for name, label in [("baseline", baseline)] + [("pairs", x) for p in pairs for x in p]:
+        if label is not None and label not in arms:
+            raise ValueError(f"closed_loop_table: {name} names {label!r}, not an arm {list(arms)}")
     episodes = {
         label: [policy_episodes(p, config, maps, seed, cache, progress=progress) for p in ps]
         for label, ps in arms.items()
@@ -87,12 +94,9 @@ def closed_loop_table(
         }
     out["baseline"] = baseline
     out["differences"] = {}
-    if baseline is not None:
-        for label, seeds in episodes.items():
-            if label == baseline:
-                continue
-            diff = closed_loop_difference(episodes[baseline], seeds, samples)
-            out["differences"][label] = {k: diff[k] for k in DIFFERENCES}
+    for cand, base in compared:
+        diff = closed_loop_difference(episodes[base], episodes[cand], samples)
+        out["differences"][f"{cand} − {base}"] = {k: diff[k] for k in DIFFERENCES}
     return out
 
 
@@ -108,16 +112,14 @@ def _points(d: Mapping[str, float]) -> str:
 
 
 def markdown(table: Mapping[str, Any]) -> str:
-    """The table (means over seeds) and, when there is a baseline, arm − baseline in
-    points with 95 % intervals."""
+    """The table (means over seeds) and the differences in points with 95 % intervals."""
     head = "| arm | seeds | " + " | ".join(title for _, title in COLUMNS) + " |"
     lines = [head, "|---" * (len(COLUMNS) + 2) + "|"]
     for label, arm in table["arms"].items():
         cells = [f"{arm['mean'][k]:.3f}" for k, _ in COLUMNS]
         lines.append(f"| {label} | {len(arm['per_seed'])} | " + " | ".join(cells) + " |")
     if table["differences"]:
-        base = table["baseline"]
-        lines += ["", f"| arm − {base} | SR | all home | FT (common) |", "|---|---|---|---|"]
+        lines += ["", "| difference | SR | all home | FT (common) |", "|---|---|---|---|"]
         for label, d in table["differences"].items():
             lines.append(f"| {label} | " + " | ".join(_points(d[k]) for k in DIFFERENCES) + " |")
     return "\n".join(lines) + "\n"

@@ -35,30 +35,44 @@ def _runs(tmp_path: Path) -> list[Path]:
 def test_table_pairs_runs_and_rules_on_the_same_worlds(tmp_path) -> None:
     runs = _runs(tmp_path)
     arms = {"BC": runs, "expert": ["expert"], "greedy-safe": ["greedy-safe"]}
-    table = closed_loop_table(arms, ENV, 3, 0, tmp_path / "cache", baseline="BC", samples=50)
+    pairs = [("expert", "greedy-safe")]
+    table = closed_loop_table(
+        arms, ENV, 3, 0, tmp_path / "cache", baseline="BC", samples=50, pairs=pairs
+    )
     bc = table["arms"]["BC"]
     assert len(bc["per_seed"]) == 2 and bc["per_seed"][0]["robots"] == 3 * ENV.n_robots
     mean_sr = (bc["per_seed"][0]["success_rate"] + bc["per_seed"][1]["success_rate"]) / 2
     assert bc["mean"]["success_rate"] == pytest.approx(mean_sr)
     expert = table["arms"]["expert"]["mean"]["success_rate"]
-    diff = table["differences"]["expert"]["success_rate"]
+    diff = table["differences"]["expert − BC"]["success_rate"]
     assert diff["value"] == pytest.approx(expert - mean_sr)  # equal teams on every map
     assert diff["ci_low"] <= diff["value"] <= diff["ci_high"]
-    assert set(table["differences"]) == {"expert", "greedy-safe"}
+    assert set(table["differences"]) == {"expert − BC", "greedy-safe − BC", "expert − greedy-safe"}
+    rule = table["arms"]["greedy-safe"]["mean"]["success_rate"]
+    assert table["differences"]["expert − greedy-safe"]["success_rate"]["value"] == pytest.approx(
+        expert - rule
+    )
     file = episodes_cache_file(ENV, 3, 0)
     assert (tmp_path / "cache" / f"expert--{file}").is_file() and (runs[1] / file).is_file()
-    again = closed_loop_table(arms, ENV, 3, 0, tmp_path / "cache", baseline="BC", samples=50)
+    again = closed_loop_table(
+        arms, ENV, 3, 0, tmp_path / "cache", baseline="BC", samples=50, pairs=pairs
+    )
     assert json.dumps(again, sort_keys=True) == json.dumps(table, sort_keys=True)
     text = markdown(table)
-    assert "| BC | 2 |" in text and "| expert |" in text and "arm − BC" in text
+    assert "| BC | 2 |" in text and "| expert |" in text and "| expert − BC |" in text
 
 
 def test_bad_baseline_and_bad_arm_are_named(tmp_path) -> None:
-    with pytest.raises(ValueError, match="baseline='DAgger'"):
+    with pytest.raises(ValueError, match="baseline names 'DAgger'"):
         closed_loop_table({"BC": ["expert"]}, ENV, 1, 0, tmp_path, baseline="DAgger")
+    with pytest.raises(ValueError, match="pairs names 'X'"):
+        closed_loop_table({"BC": ["expert"]}, ENV, 1, 0, tmp_path, pairs=[("BC", "X")])
     spec = importlib.util.spec_from_file_location("clt", ROOT / "benchmarks/closed_loop_table.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     assert module.parse_arm("BC=a,b") == ("BC", ["a", "b"])
     with pytest.raises(argparse.ArgumentTypeError, match="LABEL=POLICY"):
         module.parse_arm("BC")
+    assert module.parse_pair("a:b") == ("a", "b")
+    with pytest.raises(argparse.ArgumentTypeError, match="CANDIDATE:BASELINE"):
+        module.parse_pair("ab")

@@ -1,0 +1,41 @@
+#!/bin/bash
+# Issue 29 item 2: the runs and tables of REPORT.md. Resumable: rerun it (every BC run, DAgger run and
+# episode cache resumes). Run from the repository root; DATA and RUNS default to ./data and ./runs.
+# The walls BC runs are those of results/memory/run.sh (RUNS/memory).
+set -e
+export OMP_NUM_THREADS=1
+DATA=${DATA:-data}; R=${RUNS:-runs}
+RECIPE="--epochs 30 --iterations 100 --batch-size 16 --lr 1e-3 --amp off --channels-last on --threads 1 --augment d4 --option encoder_channels=[16,32,64]"
+gen() {  # gen DATASET OUT [ENV...]
+  [ -f $2/manifest.json ] || mrpp generate --dataset $1 --snapshots 10000 --seed 0 --source rollout \
+    --snapshots-per-world 16 ${3:+--env $3} --out $2
+}
+gen walls-grid $DATA/walls-grid-rollout; gen walls-grid $DATA/walls-grid-rollout-trail10 trail_length=10
+gen complex-random $DATA/complex-random-rollout
+bc() {  # bc DATA OUT SEED
+  [ -f $2/test_metrics.json ] && return; RES=; [ -f $2/last.pt ] && RES=--resume
+  mrpp train --model cnn --data $1 --out $2 $RECIPE --seed $3 $RES
+}
+dg() {  # dg DATA INIT OUT SEED
+  python benchmarks/dagger_budget.py run --data $1 --init $2 --out $3 --seed $4
+}
+for s in 0 1 2; do
+  bc $DATA/walls-grid-rollout $R/memory/cnn-plain-s$s $s
+  bc $DATA/walls-grid-rollout-trail10 $R/memory/cnn-trail-s$s $s
+  dg $DATA/walls-grid-rollout $R/memory/cnn-plain-s$s $R/dagger29/plain-s$s $s
+  dg $DATA/walls-grid-rollout-trail10 $R/memory/cnn-trail-s$s $R/dagger29/trail-s$s $s
+  bc $DATA/complex-random-rollout $R/dagger29/bc-complex-plain-s$s $s
+  dg $DATA/complex-random-rollout $R/dagger29/bc-complex-plain-s$s $R/dagger29/dg-complex-plain-s$s $s
+done
+arms() {  # arms PREFIX-OF-RUN... -> comma list of seeds 0,1,2
+  echo "$1-s0,$1-s1,$1-s2"
+}
+python benchmarks/closed_loop_table.py --data $DATA/walls-grid-rollout --maps 200 --seed 0 \
+  --arm expert=expert --arm greedy-safe=greedy-safe \
+  --arm BC=$(arms $R/memory/cnn-plain) --arm "BC+trail=$(arms $R/memory/cnn-trail)" \
+  --arm DAgger=$(arms $R/dagger29/plain) --arm "DAgger+trail=$(arms $R/dagger29/trail)" \
+  --baseline BC --pair DAgger+trail:DAgger --out results/closed_loop/walls-grid
+python benchmarks/closed_loop_table.py --data $DATA/complex-random-rollout --maps 200 --seed 0 \
+  --arm expert=expert --arm greedy-safe=greedy-safe \
+  --arm BC=$(arms $R/dagger29/bc-complex-plain) --arm DAgger=$(arms $R/dagger29/dg-complex-plain) \
+  --baseline BC --out results/closed_loop/complex
