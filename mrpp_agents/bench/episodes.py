@@ -91,13 +91,21 @@ def policy_episodes(
 ) -> list[EpisodeRecord]:
     """The episodes of ``policy`` on ``maps`` worlds of ``config`` (stream ``seed``),
     inside the safe execution: a run folder through :func:`run_episodes` (cached in the
-    run folder), or a named policy of :func:`mrpp_agents.policies.registry.resolve_policy`
+    run folder; a run trained with the own-trail channel plays on ``config`` with its
+    ``trail_length``, as every evaluation of it does, and its cache is named by that
+    config — the same worlds), or a named policy of :func:`mrpp_agents.policies.registry.resolve_policy`
     (``"expert"``, ``"greedy-safe"``, a shipped pretrained name; cached in
     ``cache/<name>--<file>``; the expert runs without the layer, as every evaluation
     does)."""
-    file = episodes_cache_file(config, maps, seed)
     if Path(policy).is_dir():
+        from mrpp_agents.runs.checkpoint import read_run_config
+
+        data = read_run_config(policy).get("data")
+        if isinstance(data, dict) and "trail_length" in data:
+            config = config.replace(trail_length=data["trail_length"])
+        file = episodes_cache_file(config, maps, seed)
         return run_episodes(policy, file, config, maps, seed, progress=progress)
+    file = episodes_cache_file(config, maps, seed)
     path = Path(cache) / f"{policy}--{file}"
     if path.exists():
         return load_episodes(path)

@@ -76,3 +76,21 @@ def test_bad_baseline_and_bad_arm_are_named(tmp_path) -> None:
     assert module.parse_pair("a:b") == ("a", "b")
     with pytest.raises(argparse.ArgumentTypeError, match="CANDIDATE:BASELINE"):
         module.parse_pair("ab")
+
+
+def test_a_trail_run_plays_and_caches_on_its_trail_config(tmp_path) -> None:
+    """A run trained with the own-trail channel plays the table's worlds with its
+    ``trail_length`` (4 map channels) and its cache is named by that config."""
+    from mrpp_agents.bench.episodes import policy_episodes
+    from mrpp_agents.runs.checkpoint import BEST_FILE
+    from mrpp_agents.runs.rundir import RunDir
+
+    torch.manual_seed(0)
+    net = PolicyNet("cnn", hops=0, map_size=40, in_channels=4)
+    run = RunDir(tmp_path / "trail")
+    run.start({"model": net.config(), "training": {}, "data": {"trail_length": 3}}, {})
+    run.save(BEST_FILE, net.state_dict())
+    records = policy_episodes(tmp_path / "trail", ENV, 2, 0, tmp_path / "cache")
+    assert len(records) == 2
+    assert (tmp_path / "trail" / episodes_cache_file(ENV.replace(trail_length=3), 2, 0)).is_file()
+    assert not (tmp_path / "trail" / episodes_cache_file(ENV, 2, 0)).exists()
