@@ -54,7 +54,14 @@ def run_episodes(
     Raises:
         ValueError: the cached file holds another number of worlds (naming the file).
     """
-    path = Path(run) / file
+    return _cached(Path(run) / file, str(run), config, maps, seed, safety, progress)
+
+
+def _cached(
+    path: Path, policy: str, config: EnvConfig, maps: int, seed: int, safety: bool, progress: bool
+) -> list[EpisodeRecord]:
+    """The episodes in ``path``, or ``policy`` (what ``resolve_policy`` accepts) played
+    and saved there; a cached file of another number of worlds is refused."""
     if path.exists():
         records = load_episodes(path)
         if len(records) != maps:
@@ -64,10 +71,9 @@ def run_episodes(
             )
         return records
     from mrpp_agents.evaluation.closed_loop import evaluate  # lazy: torch
-    from mrpp_agents.policies.registry import load_policy
 
     result = evaluate(
-        load_policy(run),
+        policy,
         map_type=config.map_type,
         maps=maps,
         seed=seed,
@@ -75,6 +81,7 @@ def run_episodes(
         base_config=config,
         progress=progress,
     )
+    path.parent.mkdir(parents=True, exist_ok=True)
     records = list(result.records)
     save_episodes(path, records)
     return records
@@ -106,20 +113,6 @@ def policy_episodes(
         file = episodes_cache_file(config, maps, seed)
         return run_episodes(policy, file, config, maps, seed, progress=progress)
     file = episodes_cache_file(config, maps, seed)
-    path = Path(cache) / f"{policy}--{file}"
-    if path.exists():
-        return load_episodes(path)
-    from mrpp_agents.evaluation.closed_loop import evaluate  # lazy: torch
-
-    result = evaluate(
-        str(policy),
-        map_type=config.map_type,
-        maps=maps,
-        seed=seed,
-        base_config=config,
-        progress=progress,
+    return _cached(
+        Path(cache) / f"{policy}--{file}", str(policy), config, maps, seed, True, progress
     )
-    records = list(result.records)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    save_episodes(path, records)
-    return records
