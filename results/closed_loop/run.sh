@@ -34,7 +34,7 @@ python benchmarks/closed_loop_table.py --data $DATA/walls-grid-rollout --maps 20
   --arm expert=expert --arm greedy-safe=greedy-safe \
   --arm BC=$(arms $R/memory/cnn-plain) --arm "BC+trail=$(arms $R/memory/cnn-trail)" \
   --arm DAgger=$(arms $R/dagger29/plain) --arm "DAgger+trail=$(arms $R/dagger29/trail)" \
-  --baseline BC --pair DAgger+trail:DAgger --out results/closed_loop/walls-grid
+  --baseline BC --pair DAgger+trail:DAgger --pair DAgger+trail:BC+trail --out results/closed_loop/walls-grid
 python benchmarks/closed_loop_table.py --data $DATA/complex-random-rollout --maps 200 --seed 0 \
   --arm expert=expert --arm greedy-safe=greedy-safe \
   --arm BC=$(arms $R/dagger29/bc-complex-plain) --arm DAgger=$(arms $R/dagger29/dg-complex-plain) \
