@@ -105,11 +105,10 @@ def policy_episodes(
     ``cache/<name>--<file>``; the expert runs without the layer, as every evaluation
     does)."""
     if Path(policy).is_dir():
+        from mrpp_agents.policies.registry import run_env_overrides
         from mrpp_agents.runs.checkpoint import read_run_config
 
-        data = read_run_config(policy).get("data")
-        if isinstance(data, dict) and "trail_length" in data:
-            config = config.replace(trail_length=data["trail_length"])
+        config = config.replace(**run_env_overrides(read_run_config(policy)))
         file = episodes_cache_file(config, maps, seed)
         return run_episodes(policy, file, config, maps, seed, progress=progress)
     file = episodes_cache_file(config, maps, seed)

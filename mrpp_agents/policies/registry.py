@@ -48,7 +48,7 @@ import importlib.util
 import inspect
 import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -149,9 +149,15 @@ def load_policy(run_dir: str | os.PathLike, device: str = "cpu", which: str = BE
     config = read_run_config(path)
     check_closed_loop(path, config)
     net = load_network(path, which=which, device=dev)
+    return TorchPolicy(net, device=dev, env_overrides=run_env_overrides(config))
+
+
+def run_env_overrides(config: Mapping[str, Any]) -> dict[str, Any]:
+    """The :class:`~mrpp_env.EnvConfig` fields a run's network needs, from its
+    ``config.json`` (``config``): ``{"trail_length": T}`` for a run trained with the
+    own-trail channel (recorded under ``data``), else ``{}``."""
     data = config.get("data") if isinstance(config.get("data"), dict) else {}
-    overrides = {"trail_length": data["trail_length"]} if "trail_length" in data else {}
-    return TorchPolicy(net, device=dev, env_overrides=overrides)
+    return {"trail_length": data["trail_length"]} if "trail_length" in data else {}
 
 
 def _is_import_spec(text: str) -> bool:
