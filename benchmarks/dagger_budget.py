@@ -5,6 +5,9 @@ Commands (the protocol: :mod:`mrpp_agents.bench.dagger_budget`; every step resum
 
     # one DAgger run per BC seed (seed k from the k-th --init), each to its stop
     python benchmarks/dagger_budget.py run --data DATA --init RUNS/cnn-s0 --out DRUNS/cnn-s0 --seed 0
+    # its step control: BC continued for the same rounds and steps on the expert data alone
+    python benchmarks/dagger_budget.py run --data DATA --init RUNS/cnn-s0 --out CRUNS/cnn-s0 --seed 0 \\
+        --step-control-of DRUNS/cnn-s0
     # DAgger - BC on the test worlds of the data set's env config
     python benchmarks/dagger_budget.py compare --data DATA \\
         --bc RUNS/cnn-s0 RUNS/cnn-s1 RUNS/cnn-s2 --dagger DRUNS/cnn-s0 DRUNS/cnn-s1 DRUNS/cnn-s2 \\
@@ -29,7 +32,7 @@ import json
 import sys
 from pathlib import Path
 
-from mrpp_agents.bench.dagger_budget import DaggerBudget, compare, extend_run
+from mrpp_agents.bench.dagger_budget import DaggerBudget, compare, extend_run, step_control
 from mrpp_env.datasets import DatasetReader
 
 _FLAGS = (
@@ -83,6 +86,13 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--out", required=True)
     run.add_argument("--seed", type=int, required=True)
     run.add_argument("--workers", type=int, default=1)
+    run.add_argument(
+        "--step-control-of",
+        metavar="DRUN",
+        default=None,
+        help="run the step control of this finished DAgger run (same rounds, steps and "
+        "validation on the expert data alone); --init and --seed as for DRUN",
+    )
     cmp_ = sub.add_parser("compare", help="DAgger - BC on the test worlds")
     cmp_.add_argument("--bc", nargs="+", required=True)
     cmp_.add_argument("--dagger", nargs="+", required=True)
@@ -95,6 +105,8 @@ def main(argv: list[str] | None = None) -> int:
     budget = budget_of(args)
     config = DatasetReader(args.data).config
     if args.command == "run":
+        if args.step_control_of is not None:
+            budget = step_control(budget, args.step_control_of)
         rows, reason = extend_run(args.init, args.data, args.out, budget, args.seed, args.workers)
         print(json.dumps({"out": args.out, "rounds": len(rows) - 1, "stop": reason}))
         return 0

@@ -15,6 +15,10 @@ The protocol (:class:`DaggerBudget`, the defaults are the issue's minimum):
   the best round by the validation score (what ``best.pt`` holds: success rate on
   ``val_maps`` worlds of evaluation stream ``val_seed``, flowtime as tie-break) is at
   least ``patience`` rounds old — or at ``max_rounds``.
+* **Step control** (:func:`step_control`): DAgger also gives each network more Adam
+  steps; the control continues the same BC run for the same rounds, steps, validation
+  and selection on the expert data alone, so DAgger − control removes only the
+  on-policy data.
 * **Test, paired** (:func:`compare`): each BC run's and each DAgger run's ``best.pt``
   on the same ``test_maps`` worlds of evaluation stream ``test_seed`` (never used for a
   selection) of each given env config, inside the safe execution; DAgger − BC with the
@@ -45,7 +49,15 @@ from mrpp_env._util.validation import check_choice, check_int
 from mrpp_env.config import EnvConfig
 from mrpp_env.metrics import EpisodeRecord
 
-__all__ = ["DaggerBudget", "compare", "extend_run", "read_rounds", "stop_reason", "episodes_file"]
+__all__ = [
+    "DaggerBudget",
+    "compare",
+    "episodes_file",
+    "extend_run",
+    "read_rounds",
+    "step_control",
+    "stop_reason",
+]
 
 ROUNDS_FILE = "rounds.csv"
 
@@ -55,7 +67,8 @@ class DaggerBudget:
     """The DAgger protocol's settings (module docstring).
 
     Attributes:
-        episodes_per_round: collection episodes per round (fresh training worlds).
+        episodes_per_round: collection episodes per round (fresh training worlds);
+            0 in a step control (:func:`step_control`).
         steps_per_round: Adam steps on the aggregate per round.
         batch_size, lr, weight_decay, augment: the BC step recipe, continued.
         val_maps, val_seed: validation worlds of every round (selection of ``best.pt``).
@@ -84,8 +97,9 @@ class DaggerBudget:
 
     def __post_init__(self) -> None:
         owner = "DaggerBudget"
-        for name in ("episodes_per_round", "steps_per_round", "batch_size", "val_maps"):
+        for name in ("steps_per_round", "batch_size", "val_maps"):
             check_int(owner, name, getattr(self, name), 1)
+        check_int(owner, "episodes_per_round", self.episodes_per_round, 0)
         for name in ("min_aggregate", "patience", "max_rounds", "test_maps", "samples"):
             check_int(owner, name, getattr(self, name), 1)
         check_int(owner, "val_seed", self.val_seed, 0)
@@ -145,6 +159,31 @@ def stop_reason(rows: Sequence[Mapping[str, Any]], budget: DaggerBudget) -> str 
             f"better score, aggregate {aggregate} >= {budget.min_aggregate}"
         )
     return None
+
+
+def step_control(budget: DaggerBudget, dagger_run: str | os.PathLike) -> DaggerBudget:
+    """The budget of the **step control** of a finished DAgger run: the same rounds
+    (``max_rounds`` = the run's last round), Adam steps, validation and selection, with
+    nothing collected (``episodes_per_round=0``: every round trains on the expert data
+    alone). Started from the same BC run with the same seed, it continues BC for DAgger's
+    number of steps: DAgger − its step control is the gain of the on-policy data alone.
+
+    Raises:
+        ValueError: ``dagger_run`` has no rounds or has not stopped under ``budget``.
+    """
+    rows = read_rounds(dagger_run)
+    if stop_reason(rows, budget) is None:
+        raise ValueError(
+            f"step_control: {dagger_run} has not stopped under this budget "
+            f"({len(rows)} rounds in {ROUNDS_FILE}); finish it first"
+        )
+    # min_aggregate above any data set: the control stops only at the run's last round
+    return dataclasses.replace(
+        budget,
+        episodes_per_round=0,
+        max_rounds=int(rows[-1]["round"]),
+        min_aggregate=2**62,
+    )
 
 
 def extend_run(

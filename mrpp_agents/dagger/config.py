@@ -96,6 +96,12 @@ class DaggerConfig:
     init's recipe: give ``augment="d4"`` to continue a run trained with it. Left out of
     :meth:`to_json` at its default, so the stored settings of earlier runs (and the
     bench presets' hashes) are unchanged.
+
+    ``episodes_per_round=0`` is the **step control** of a DAgger run: the same rounds,
+    Adam steps, validation and selection, on the expert data set's train split alone
+    (nothing is collected, so ``beta`` and ``safety`` act only on validation). It
+    continues BC for DAgger's number of steps, the control that removes only the
+    on-policy data (issue 29).
     """
 
     rounds: int = 4
@@ -115,8 +121,9 @@ class DaggerConfig:
     augment: Augment = "none"
 
     def __post_init__(self) -> None:
-        for name in ("rounds", "episodes_per_round", "steps_per_round", "batch_size"):
+        for name in ("rounds", "steps_per_round", "batch_size"):
             check_int(_OWNER, name, getattr(self, name), 1)
+        check_int(_OWNER, "episodes_per_round", self.episodes_per_round, 0)
         for name in ("val_maps", "workers"):
             check_int(_OWNER, name, getattr(self, name), 1)
         for name in ("val_seed", "seed", "num_workers"):
@@ -131,6 +138,11 @@ class DaggerConfig:
         from mrpp_agents.runs.runtime import check_device
 
         check_device(self.device, f"{_OWNER}.device")
+
+    @property
+    def collects(self) -> bool:
+        """Whether the rounds collect on-policy states (``False``: the step control)."""
+        return self.episodes_per_round > 0
 
     def betas(self) -> tuple[float, ...]:
         """``(beta_1, ..., beta_rounds)``."""

@@ -18,7 +18,7 @@ from mrpp_agents.bc.config import TrainConfig
 from mrpp_agents.bc.records import check_same_run, data_record, tensorboard_writer
 from mrpp_agents.bc.steps import split_metrics as offline
 from mrpp_agents.bc.steps import train_epoch
-from mrpp_agents.dagger.collect import collect_round, round_plan, state_sha256
+from mrpp_agents.dagger.collect import Collection, collect_round, round_plan, state_sha256
 from mrpp_agents.dagger.config import RESUMABLE, DaggerConfig
 from mrpp_agents.dagger.provenance import round_records, run_sha256, verify_round
 from mrpp_agents.data.loading import MultiRootDataset, make_loader
@@ -257,7 +257,8 @@ class _Loop:
         }
 
     def _finished(self) -> range:
-        return range(1, self.done + 1)
+        """The finished rounds that own a data folder (none in a step control)."""
+        return range(1, self.done + 1) if self.cfg.collects else range(0)
 
     def _check_rounds(self, records: list[dict[str, str]] | None) -> None:
         """Verify every finished round's folder against this run
@@ -310,7 +311,10 @@ class _Loop:
 
     # ------------------------------------------------------------------ phases
     def _roots(self, through: int) -> list[Path]:
-        return [self.data, *(round_folder(self.run, k) for k in range(1, through + 1))]
+        """The aggregate after round ``through``: the expert data and every round's
+        collection (the expert data alone in a step control)."""
+        rounds = range(1, through + 1) if self.cfg.collects else range(0)
+        return [self.data, *(round_folder(self.run, k) for k in rounds)]
 
     def _validate(self) -> dict[str, Any]:
         """Accuracy on the expert val split and closed-loop success on the val worlds."""
@@ -375,14 +379,21 @@ class _Loop:
             "seconds": round(time.perf_counter() - started, 2),
         }
 
+    def _collect(self, k: int) -> Collection | None:
+        """Round ``k``'s on-policy states with the current weights (``None`` in a step
+        control, which collects nothing)."""
+        if not self.cfg.collects:
+            return None
+        plan = self._plan(k, state_sha256(self.net.state_dict()))
+        return collect_round(
+            self.net, round_folder(self.run, k), plan, self.env_config, self.progress
+        )
+
     def _round(self, k: int) -> dict[str, Any]:
         cfg = self.cfg
         started = time.perf_counter()
         # ------------------------------------------------------------ 1. collect
-        plan = self._plan(k, state_sha256(self.net.state_dict()))
-        collected = collect_round(
-            self.net, round_folder(self.run, k), plan, self.env_config, self.progress
-        )
+        collected = self._collect(k)
         # ------------------------------------------------------------ 2. train
         aggregate = MultiRootDataset(self._roots(k), "train")
         steps = TrainConfig(
@@ -408,11 +419,11 @@ class _Loop:
         return {
             "round": k,
             "beta": self.betas[k - 1],
-            "episodes": collected.episodes,
-            "new_snapshots": collected.snapshots,
+            "episodes": collected.episodes if collected else 0,
+            "new_snapshots": collected.snapshots if collected else 0,
             "aggregate_snapshots": len(aggregate),
-            "on_policy_accuracy": collected.on_policy_accuracy,
-            "executed_expert": collected.executed_expert,
+            "on_policy_accuracy": collected.on_policy_accuracy if collected else math.nan,
+            "executed_expert": collected.executed_expert if collected else math.nan,
             "train_loss": fit["loss"],
             "train_accuracy": fit["accuracy"],
             **self._validate(),

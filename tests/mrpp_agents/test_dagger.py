@@ -166,6 +166,52 @@ def test_resume_after_a_round_and_mid_round_equals_one_run(setup, tmp_path, monk
         assert _shard_hashes(tmp_path / name) == _shard_hashes(tmp_path / "full"), name
 
 
+def test_step_control_continues_bc_on_the_expert_data_alone(setup, tmp_path) -> None:
+    """``episodes_per_round=0``: the same rounds, steps and validation with nothing
+    collected — weights equal to BC's ``best.pt`` continued by the same Adam steps on
+    the expert train split (what removes only DAgger's on-policy data)."""
+    from mrpp_agents.bc.steps import train_epoch
+    from mrpp_agents.runs.checkpoint import load_network
+    from mrpp_agents.runs.rundir import deterministic
+
+    data, bc = setup
+    control = DaggerConfig(**{**TINY.to_json(), "episodes_per_round": 0})
+    assert not control.collects and TINY.collects
+    dagger(bc, data, tmp_path / "control", control, progress=False)
+    rows = _rows(tmp_path / "control")
+    expert_train = DatasetReader(data).split_size("train")
+    assert [int(r["round"]) for r in rows] == [0, 1, 2]
+    assert {int(r["aggregate_snapshots"]) for r in rows} == {expert_train}
+    assert {int(r["new_snapshots"]) for r in rows} == {0}
+    assert all(r["on_policy_accuracy"] == "nan" for r in rows[1:])
+    assert not (tmp_path / "control" / "data").exists() or not any(
+        (tmp_path / "control" / "data").iterdir()
+    )
+    # the same steps by hand: BC's network, one Adam, train_epoch per round on the expert data
+    with deterministic("cpu"):
+        net = load_network(bc, "best.pt")
+        opt = torch.optim.Adam(net.parameters(), lr=control.lr, weight_decay=control.weight_decay)
+        steps = TrainConfig(
+            iterations=control.steps_per_round,
+            batch_size=control.batch_size,
+            lr=control.lr,
+            weight_decay=control.weight_decay,
+            seed=control.seed,
+        )
+        expert = MultiRootDataset([data], "train")
+        for k in (1, 2):
+            train_epoch(net, opt, expert, steps, k, torch.device("cpu"), None)
+    assert _same_weights(_weights(tmp_path / "control"), net.state_dict())
+    # a resumed control equals one run
+    one = DaggerConfig(**{**control.to_json(), "rounds": 1})
+    dagger(bc, data, tmp_path / "split", one, progress=False)
+    dagger(bc, data, tmp_path / "split", {"rounds": 2}, resume=True, progress=False)
+    assert _rows(tmp_path / "split") == rows
+    assert _same_weights(_weights(tmp_path / "split"), net.state_dict())
+    with pytest.raises(ValueError, match="DaggerConfig.episodes_per_round"):
+        DaggerConfig(episodes_per_round=-1)
+
+
 def test_resume_refuses_settings_it_cannot_honour(setup, tmp_path) -> None:
     data, bc = setup
     dagger(

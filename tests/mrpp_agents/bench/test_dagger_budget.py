@@ -18,6 +18,7 @@ from mrpp_agents.bench.dagger_budget import (  # noqa: E402
     episodes_file,
     extend_run,
     read_rounds,
+    step_control,
     stop_reason,
 )
 from mrpp_agents.dagger import dagger  # noqa: E402
@@ -109,3 +110,18 @@ def test_extended_run_equals_one_planned_up_front_and_pairs_with_bc(setup, tmp_p
     before, after = test["anatomy"]["bc"][0], test["anatomy"]["dagger"][0]
     assert after["success_rate"] - before["success_rate"] == pytest.approx(diff["value"])
     assert before["robots"] == after["robots"] == 3 * ENV.n_robots
+
+
+def test_step_control_runs_the_dagger_runs_rounds_on_the_expert_data(setup, tmp_path) -> None:
+    data, bc = setup
+    with pytest.raises(ValueError, match="has not stopped"):
+        step_control(TINY, tmp_path / "nothing")
+    rows, _ = extend_run(bc, data, tmp_path / "dagger", TINY, seed=0, progress=False)
+    control = step_control(TINY, tmp_path / "dagger")
+    assert control.episodes_per_round == 0 and control.max_rounds == int(rows[-1]["round"])
+    got, reason = extend_run(bc, data, tmp_path / "control", control, seed=0, progress=False)
+    assert [r["round"] for r in got] == [r["round"] for r in rows]
+    assert "max_rounds" in reason
+    assert {r["aggregate_snapshots"] for r in got} == {rows[0]["aggregate_snapshots"]}
+    # round 0 is the same BC network on the same validation worlds
+    assert got[0]["val_success_rate"] == rows[0]["val_success_rate"]
