@@ -47,6 +47,8 @@ MAP_TYPES: tuple[str, ...] = ("simple", "complex")
 PLACEMENTS: tuple[str, ...] = ("random", "grid")
 PLANNERS: tuple[str, ...] = ("visibility", "grid")
 GOAL_OBSERVATIONS: tuple[str, ...] = ("clipped", "exact")
+ExpertKnowledge = Literal["full", "own", "own-memory"]
+EXPERT_KNOWLEDGE: tuple[str, ...] = ("full", "own", "own-memory")
 
 
 @dataclass(frozen=True)
@@ -149,7 +151,12 @@ class EnvConfig:
         goals with a 0.02 m margin, 94.9 % with 0.05 m, 96.9 % with 0.1 m
         (``python benchmarks/expert_success.py`` reruns this). ``expert_labels``
         computes the expert action of every live robot each step into ``infos`` (9
-        distance queries per robot).
+        distance queries per robot). ``expert_knowledge`` (beyond the paper, a
+        diagnostic; :mod:`mrpp_env.knowledge`): "full" (default) plans the labels on the
+        global map; "own" with only the obstacles the robot's lidar hits now;
+        "own-memory" with those it has hit at any step of the episode (one planner
+        build per live robot per step). The geodesic distances (rewards, metrics) stay
+        global. ``to_dict`` leaves it out at "full".
     Limits (:mod:`mrpp_env.limits`; a ``ValueError`` naming the field, at once)
         *Memory*: a config whose estimated working set (observation spaces and
         observations, lidar, N × N neighbour arrays, the planner, the grid-placement
@@ -191,6 +198,7 @@ class EnvConfig:
     planner_margin: float = 0.1
     grid_resolution: float = 0.05
     expert_labels: bool = True
+    expert_knowledge: ExpertKnowledge = "full"
     physics_substeps: int = 20
     settle_substeps: int = 3
     physics_fast_path: bool = True
@@ -233,6 +241,7 @@ class EnvConfig:
         check_float(o, "r_com", self.r_com, 0.0)
         check_int(o, "local_map_size", self.local_map_size, 1)
         check_bool(o, "map_fov_arc", self.map_fov_arc)
+        check_choice(o, "expert_knowledge", self.expert_knowledge, EXPERT_KNOWLEDGE)
         check_choice(o, "goal_observation", self.goal_observation, GOAL_OBSERVATIONS)
         check_int(o, "trail_length", self.trail_length, 0)
         check_choice(o, "planner", self.planner, PLANNERS)
@@ -271,13 +280,14 @@ class EnvConfig:
         return 3 if self.trail_length == 0 else 4
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dict of every field (``reward`` as a nested dict), except
-        ``trail_length`` when it is 0: fields added beyond the paper are left out at
-        their off value, so the dicts (and hashes) of existing configs stay the same."""
+        """JSON-ready dict of every field (``reward`` as a nested dict), except those of
+        :data:`OMITTED_AT_DEFAULT` at their off value (``trail_length`` 0,
+        ``expert_knowledge`` "full"): fields added beyond the paper are left out there,
+        so the dicts (and hashes) of existing configs stay the same."""
         out = dataclasses.asdict(self)
         out["obstacle_lengths"] = list(self.obstacle_lengths)
-        for name in OMITTED_AT_DEFAULT:
-            if out[name] == 0:
+        for name, off in OMITTED_AT_DEFAULT.items():
+            if out[name] == off:
                 del out[name]
         return out
 
@@ -305,8 +315,8 @@ class EnvConfig:
         return dataclasses.replace(self, **overrides)
 
 
-OMITTED_AT_DEFAULT: tuple[str, ...] = ("trail_length",)
-"""Fields that :meth:`EnvConfig.to_dict` leaves out when they are 0 (off)."""
+OMITTED_AT_DEFAULT: dict[str, Any] = {"trail_length": 0, "expert_knowledge": "full"}
+"""Fields that :meth:`EnvConfig.to_dict` leaves out at these (off) values."""
 
 STOP_ACTION: int = 8
 """Index of the stop action; 0..7 are the directions n·pi/4 counter-clockwise from +x."""

@@ -31,6 +31,7 @@ from mrpp_env.config import STOP_ACTION, EnvConfig
 from mrpp_env.geometry import ACTION_DIRECTIONS, obstacle_segments, wall_segments
 from mrpp_env.global_state import global_state, state_space
 from mrpp_env.graph import CommGraph, communication_graph
+from mrpp_env.knowledge import knowing_expert_action, obstacles_hit
 from mrpp_env.layout_check import validate_layout
 from mrpp_env.observation import (
     ObservationBuilder,
@@ -246,10 +247,12 @@ class MRPPParallelEnv(ParallelEnv):
         ids = np.arange(n)
         self._labels = np.full(n, -1, dtype=np.int64)
         self._distance = np.full(n, np.nan)
+        self._known = np.zeros((n, len(layout.obstacles)), dtype=bool)
         self._update_expert(ids)
         team = self._observer.build(
             self._positions, self._goals, self._active, trails=self._trails(ids)
         )
+        self._relabel_knowing(team)
         if self.render_mode == "human":
             self.render()
         return self._split(team), self._infos(ids)
@@ -308,6 +311,7 @@ class MRPPParallelEnv(ParallelEnv):
             observers=observer_mask,
             trails=self._trails(live),
         )
+        self._relabel_knowing(team)
         observations = self._split(team)
         infos = self._infos(live)
         self.agents = [a for a in names if not (terminations[a] or truncations[a])]
@@ -360,6 +364,25 @@ class MRPPParallelEnv(ParallelEnv):
         else:
             self._distance[ids] = self._field.distance(pos, ids)
         self._labels[ids[self._reached[ids]]] = STOP_ACTION
+
+    def _relabel_knowing(self, team: TeamObservation) -> None:
+        """With ``expert_knowledge`` other than "full", replace the label of every
+        observed live robot by the knowing expert's (:mod:`mrpp_env.knowledge`), from
+        the lidar of ``team`` (the observation it labels)."""
+        knowledge = self.config.expert_knowledge
+        if knowledge == "full" or not self.config.expert_labels:
+            return
+        obstacles = self.layout.obstacles
+        for row, i in enumerate(team.robot_ids):
+            if not self._active[i]:
+                continue  # reached: its label stays stop
+            hit = obstacles_hit(self._positions[i], team.lidar[row], obstacles, self.config)
+            if knowledge == "own-memory":
+                self._known[i] |= hit
+                hit = self._known[i]
+            self._labels[i] = knowing_expert_action(
+                self._positions[i], self._goals[i], obstacles[hit], self.config
+            )
 
     def _trails(self, ids: np.ndarray) -> np.ndarray | None:
         """(K, T, 2) trails of robots ``ids`` (:mod:`mrpp_env.observation`), None when

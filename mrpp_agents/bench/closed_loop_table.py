@@ -1,7 +1,8 @@
 """The closed-loop table: policies on the same test worlds, with their failure anatomy.
 
 Issue 29's table (README "Closed loop"): each *arm* is a label and one or more policies
-(the training seeds of one recipe, or a rule: ``expert``, ``greedy-safe``), all played
+(the training seeds of one recipe, or a rule: ``expert``, ``greedy-safe``, the knowing
+experts ``expert-own``, ``expert-own-memory``), all played
 inside the safe sequential execution on the same ``maps`` worlds of one env config
 (evaluation stream ``seed``; :func:`mrpp_agents.bench.episodes.policy_episodes`, cached).
 

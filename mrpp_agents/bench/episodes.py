@@ -21,7 +21,12 @@ from mrpp_agents.bench.paired import load_episodes, save_episodes
 from mrpp_env.config import EnvConfig
 from mrpp_env.metrics import EpisodeRecord
 
-__all__ = ["episodes_cache_file", "policy_episodes", "run_episodes"]
+__all__ = ["KNOWING_EXPERTS", "episodes_cache_file", "policy_episodes", "run_episodes"]
+
+
+KNOWING_EXPERTS: dict[str, str] = {"expert-own": "own", "expert-own-memory": "own-memory"}
+"""Rule names of :func:`policy_episodes` for the expert that plans with only what the
+robot knows (``EnvConfig.expert_knowledge``)."""
 
 
 def episodes_cache_file(config: EnvConfig, maps: int, seed: int) -> str:
@@ -103,7 +108,9 @@ def policy_episodes(
     config — the same worlds), or a named policy of :func:`mrpp_agents.policies.registry.resolve_policy`
     (``"expert"``, ``"greedy-safe"``, a shipped pretrained name; cached in
     ``cache/<name>--<file>``; the expert runs without the layer, as every evaluation
-    does)."""
+    does), or a knowing expert of :data:`KNOWING_EXPERTS` (the expert on ``config`` with
+    that ``expert_knowledge``, :mod:`mrpp_env.knowledge`: what the information of the
+    robot's own view allows)."""
     if Path(policy).is_dir():
         from mrpp_agents.policies.registry import run_env_overrides
         from mrpp_agents.runs.checkpoint import read_run_config
@@ -111,7 +118,8 @@ def policy_episodes(
         config = config.replace(**run_env_overrides(read_run_config(policy)))
         file = episodes_cache_file(config, maps, seed)
         return run_episodes(policy, file, config, maps, seed, progress=progress)
+    name = str(policy)
+    if name in KNOWING_EXPERTS:
+        config, name = config.replace(expert_knowledge=KNOWING_EXPERTS[name]), "expert"
     file = episodes_cache_file(config, maps, seed)
-    return _cached(
-        Path(cache) / f"{policy}--{file}", str(policy), config, maps, seed, True, progress
-    )
+    return _cached(Path(cache) / f"{policy}--{file}", name, config, maps, seed, True, progress)

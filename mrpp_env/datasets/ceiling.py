@@ -49,9 +49,9 @@ import numpy as np
 from mrpp_env.action_metrics import Predictions, bootstrap, paired_difference
 from mrpp_env.config import EnvConfig
 from mrpp_env.datasets.reader import DatasetReader, Snapshot
-from mrpp_env.geometry import clearance_to_static, point_rectangle_distance
+from mrpp_env.geometry import clearance_to_static
+from mrpp_env.knowledge import knowing_expert_action, obstacles_hit
 from mrpp_env.observation import decode_goal_channel
-from mrpp_env.planner import build_distance_field, expert_decisions
 
 __all__ = [
     "GOALS",
@@ -64,25 +64,15 @@ __all__ = [
 
 KNOWLEDGE: tuple[str, ...] = ("own", "1-hop", "2-hop", "full")
 GOALS: tuple[str, ...] = ("exact", "observed")
-_HIT_TOLERANCE = 1e-3  # metres between a lidar end point and the obstacle outline it hit
 _PULL_BACK = 0.1  # metres per step when a clipped target is not free
 
 
 def hits_by_obstacle(snapshot: Snapshot, robot: int) -> np.ndarray:
-    """(M,) bool: the obstacles ``robot``'s stored lidar hits."""
-    cfg = snapshot.config
-    ranges = snapshot.lidar[robot].astype(np.float64)
-    hit = ranges < cfg.lidar_range * (1.0 - 1e-6)
-    seen = np.zeros(len(snapshot.obstacles), dtype=bool)
-    if not hit.any() or not len(seen):
-        return seen
-    angles = np.flatnonzero(hit) * (2.0 * np.pi / cfg.lidar_rays)
-    points = snapshot.positions[robot] + ranges[hit, None] * np.stack(
-        [np.cos(angles), np.sin(angles)], axis=1
+    """(M,) bool: the obstacles ``robot``'s stored lidar hits
+    (:func:`mrpp_env.knowledge.obstacles_hit`)."""
+    return obstacles_hit(
+        snapshot.positions[robot], snapshot.lidar[robot], snapshot.obstacles, snapshot.config
     )
-    gap = np.abs(point_rectangle_distance(points, snapshot.obstacles))  # (P, M)
-    seen[(gap < _HIT_TOLERANCE).any(axis=0)] = True
-    return seen
 
 
 def _team_hops(snapshot: Snapshot) -> np.ndarray:
@@ -135,9 +125,7 @@ def relabel(snapshot: Snapshot, robot: int, known: np.ndarray, goal: str, goal_c
         target = _free_target(position, target, cfg, obstacles)
     elif goal != "exact":
         raise ValueError(f"goal must be one of {GOALS}, got {goal!r}")
-    field = build_distance_field(cfg, obstacles, target[None])
-    actions, _, _ = expert_decisions(field, position[None], np.zeros(1, int), obstacles, cfg)
-    return int(actions[0])
+    return knowing_expert_action(position, target, obstacles, cfg)
 
 
 @dataclass(frozen=True)

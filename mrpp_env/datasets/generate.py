@@ -296,6 +296,11 @@ def generate_dataset(
     from tqdm.auto import tqdm
 
     config = dataset_config(dataset, base_config)
+    if config.expert_knowledge != "full":
+        raise ValueError(
+            "base_config.expert_knowledge must be 'full' for a data set (its labels are "
+            f"the global expert's), got {config.expert_knowledge!r}"
+        )
     if source not in SOURCES:
         raise ValueError(f"source must be one of {SOURCES}, got {source!r}")
     if not isinstance(workers, int) or workers < 1:

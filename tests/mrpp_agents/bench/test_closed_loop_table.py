@@ -8,6 +8,7 @@ import importlib.util
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch")
@@ -94,3 +95,24 @@ def test_a_trail_run_plays_and_caches_on_its_trail_config(tmp_path) -> None:
     assert len(records) == 2
     assert (tmp_path / "trail" / episodes_cache_file(ENV.replace(trail_length=3), 2, 0)).is_file()
     assert not (tmp_path / "trail" / episodes_cache_file(ENV, 2, 0)).exists()
+
+
+def test_knowing_experts_play_the_same_worlds_with_their_knowledge(tmp_path) -> None:
+    """``expert-own`` / ``expert-own-memory``: the expert on the table's worlds with that
+    ``expert_knowledge`` (the same worlds: the same global routes), cached apart."""
+    from mrpp_agents.bench.episodes import policy_episodes
+
+    # long walls: what lies beyond the 5 m lidar matters (small obstacles never do here)
+    walls = ENV.replace(map_type="complex", n_obstacles=20, obstacle_lengths=(3.0, 4.0, 5.0))
+    walls = walls.replace(max_cycles=30)
+    full = policy_episodes("expert", walls, 3, 0, tmp_path / "cache")
+    for name, knowledge in (("expert-own", "own"), ("expert-own-memory", "own-memory")):
+        records = policy_episodes(name, walls, 3, 0, tmp_path / "cache")
+        assert [r.expert_length.tolist() for r in records] == [
+            r.expert_length.tolist() for r in full
+        ]
+        file = episodes_cache_file(walls.replace(expert_knowledge=knowledge), 3, 0)
+        assert (tmp_path / "cache" / f"{name}--{file}").is_file()
+    own = policy_episodes("expert-own", walls, 3, 0, tmp_path / "cache")
+    # another expert: other moves on the same worlds
+    assert any(not np.array_equal(a.path_length, b.path_length) for a, b in zip(full, own))
