@@ -16,7 +16,6 @@ The per-agent action check and the AEC form's class (:class:`MRPPAECEnv`, built 
 
 from __future__ import annotations
 
-import reprlib
 import warnings
 from collections.abc import Mapping
 from typing import Any
@@ -31,8 +30,8 @@ from mrpp_env.config import STOP_ACTION, EnvConfig
 from mrpp_env.geometry import ACTION_DIRECTIONS, obstacle_segments, wall_segments
 from mrpp_env.global_state import global_state, state_space
 from mrpp_env.graph import CommGraph, communication_graph
-from mrpp_env.knowledge import knowing_expert_action, obstacles_hit
-from mrpp_env.layout_check import validate_layout
+from mrpp_env.knowledge import KnowingExpert
+from mrpp_env.layout_check import check_reset_options, world_from_options
 from mrpp_env.observation import (
     ObservationBuilder,
     TeamObservation,
@@ -40,15 +39,13 @@ from mrpp_env.observation import (
     trail_positions,
 )
 from mrpp_env.physics import PhysicsWorld
-from mrpp_env.planner import DistanceField, build_distance_field, expert_actions
+from mrpp_env.planner import DistanceField, expert_actions
 from mrpp_env.rewards import revisited, shaped_rewards
-from mrpp_env.world import WorldLayout, generate_world_with_field
+from mrpp_env.world import WorldLayout
 
 RENDER_MODES: tuple[str, ...] = ("human", "rgb_array")
 STATE_ROBOT_FIELDS: tuple[str, ...] = ("x", "y", "goal_x", "goal_y", "active")
 STATE_OBSTACLE_FIELDS: tuple[str, ...] = ("cx", "cy", "length", "width", "cos", "sin")
-RESET_OPTIONS: tuple[str, ...] = ("layout", "validate_layout")
-"""Keys that ``reset(options=...)`` understands (others are ignored with a warning)."""
 
 
 class MRPPParallelEnv(ParallelEnv):
@@ -191,34 +188,10 @@ class MRPPParallelEnv(ParallelEnv):
         (a list, a string, a number) is a ``ValueError`` naming its type and value.
         """
         cfg = self.config
-        if options is not None and not isinstance(options, Mapping):
-            raise ValueError(
-                "reset(options=...) must be a dict (or None), got "
-                f"{type(options).__name__} {reprlib.repr(options)}"
-            )
-        options = dict(options or {})
-        unknown = sorted(set(options) - set(RESET_OPTIONS))
-        if unknown:  # a warning, not an error: PettingZoo's own checker passes extra keys
-            warnings.warn(
-                f"reset options has unknown key(s) {unknown}, ignored; known: "
-                f"{list(RESET_OPTIONS)}",
-                stacklevel=2,
-            )
+        options = check_reset_options(options)
         if seed is not None:
             self._np_random = np.random.default_rng(seed)
-        layout = options.get("layout")
-        if layout is None:
-            layout, field = generate_world_with_field(cfg, self.np_random)
-        else:
-            if not isinstance(layout, WorldLayout):
-                raise ValueError(f"options['layout'] must be a WorldLayout, got {layout!r}")
-            check = options.get("validate_layout", True)
-            if not isinstance(check, bool):
-                raise ValueError(f"options['validate_layout'] must be a bool, got {check!r}")
-            layout.check_compatible(cfg)
-            field = build_distance_field(cfg, layout.obstacles, layout.goals)
-            if check:
-                validate_layout(layout, cfg, field)
+        layout, field = world_from_options(cfg, options, lambda: self.np_random)
         self.layout = layout
         self._field: DistanceField = field
         self._physics = PhysicsWorld(
@@ -247,12 +220,12 @@ class MRPPParallelEnv(ParallelEnv):
         ids = np.arange(n)
         self._labels = np.full(n, -1, dtype=np.int64)
         self._distance = np.full(n, np.nan)
-        self._known = np.zeros((n, len(layout.obstacles)), dtype=bool)
+        self._knowing = KnowingExpert(cfg, layout)  # expert_knowledge's labels
         self._update_expert(ids)
         team = self._observer.build(
             self._positions, self._goals, self._active, trails=self._trails(ids)
         )
-        self._relabel_knowing(team)
+        self._knowing.relabel(team, self._positions, self._active, self._labels)
         if self.render_mode == "human":
             self.render()
         return self._split(team), self._infos(ids)
@@ -311,7 +284,7 @@ class MRPPParallelEnv(ParallelEnv):
             observers=observer_mask,
             trails=self._trails(live),
         )
-        self._relabel_knowing(team)
+        self._knowing.relabel(team, self._positions, self._active, self._labels)
         observations = self._split(team)
         infos = self._infos(live)
         self.agents = [a for a in names if not (terminations[a] or truncations[a])]
@@ -364,25 +337,6 @@ class MRPPParallelEnv(ParallelEnv):
         else:
             self._distance[ids] = self._field.distance(pos, ids)
         self._labels[ids[self._reached[ids]]] = STOP_ACTION
-
-    def _relabel_knowing(self, team: TeamObservation) -> None:
-        """With ``expert_knowledge`` other than "full", replace the label of every
-        observed live robot by the knowing expert's (:mod:`mrpp_env.knowledge`), from
-        the lidar of ``team`` (the observation it labels)."""
-        knowledge = self.config.expert_knowledge
-        if knowledge == "full" or not self.config.expert_labels:
-            return
-        obstacles = self.layout.obstacles
-        for row, i in enumerate(team.robot_ids):
-            if not self._active[i]:
-                continue  # reached: its label stays stop
-            hit = obstacles_hit(self._positions[i], team.lidar[row], obstacles, self.config)
-            if knowledge == "own-memory":
-                self._known[i] |= hit
-                hit = self._known[i]
-            self._labels[i] = knowing_expert_action(
-                self._positions[i], self._goals[i], obstacles[hit], self.config
-            )
 
     def _trails(self, ids: np.ndarray) -> np.ndarray | None:
         """(K, T, 2) trails of robots ``ids`` (:mod:`mrpp_env.observation`), None when

@@ -29,8 +29,15 @@ import numpy as np
 from mrpp_env.config import EXPERT_KNOWLEDGE, EnvConfig
 from mrpp_env.geometry import point_rectangle_distance
 from mrpp_env.planner import build_distance_field, expert_decisions
+from mrpp_env.world import WorldLayout
 
-__all__ = ["EXPERT_KNOWLEDGE", "HIT_TOLERANCE", "knowing_expert_action", "obstacles_hit"]
+__all__ = [
+    "EXPERT_KNOWLEDGE",
+    "HIT_TOLERANCE",
+    "knowing_expert_action",
+    "obstacles_hit",
+    "KnowingExpert",
+]
 
 HIT_TOLERANCE = 1e-3
 """Metres between a lidar end point and the obstacle outline it hit."""
@@ -74,3 +81,43 @@ def knowing_expert_action(
         field, np.asarray(position)[None], np.zeros(1, np.int64), obstacles, config
     )
     return int(actions[0])
+
+
+class KnowingExpert:
+    """The env's labels under ``config.expert_knowledge`` other than "full", for one
+    episode on ``layout`` (create one at every reset): :meth:`relabel` after each
+    observation. With "full" (or without ``expert_labels``) it does nothing.
+
+    Attributes:
+        known: (N, M) bool, with "own-memory" every obstacle each robot has hit this
+            episode so far (all False at reset).
+    """
+
+    def __init__(self, config: EnvConfig, layout: WorldLayout) -> None:
+        self.config, self.layout = config, layout
+        self.known = np.zeros((len(layout.starts), len(layout.obstacles)), dtype=bool)
+        self.active = config.expert_knowledge != "full" and config.expert_labels
+
+    def relabel(self, team, positions: np.ndarray, live: np.ndarray, labels: np.ndarray) -> None:
+        """Replace the label of every observed live robot by the knowing expert's.
+
+        Args:
+            team: the :class:`~mrpp_env.observation.TeamObservation` just built (its
+                ``robot_ids`` rows and their ``lidar``): the state the labels are for.
+            positions: (N, 2) robot positions in metres.
+            live: (N,) bool robots still driving (one that reached its goal keeps its
+                stop label).
+            labels: (N,) int64 expert labels, updated in place.
+        """
+        if not self.active:
+            return
+        obstacles, config = self.layout.obstacles, self.config
+        for row, i in enumerate(team.robot_ids):
+            if not live[i]:
+                continue
+            hit = obstacles_hit(positions[i], team.lidar[row], obstacles, config)
+            if config.expert_knowledge == "own-memory":
+                self.known[i] |= hit
+                hit = self.known[i]
+            target = self.layout.goals[i]
+            labels[i] = knowing_expert_action(positions[i], target, obstacles[hit], config)

@@ -32,13 +32,18 @@ Choices
 
 from __future__ import annotations
 
+import reprlib
+import warnings
+from collections.abc import Callable, Mapping
+from typing import Any
+
 import numpy as np
 
 from mrpp_env.config import EnvConfig
 from mrpp_env.errors import LayoutError
 from mrpp_env.geometry import point_rectangle_distance
 from mrpp_env.planner import DistanceField, build_distance_field
-from mrpp_env.world import WorldLayout
+from mrpp_env.world import WorldLayout, generate_world_with_field
 
 CONTACT_TOLERANCE: float = 0.01
 """Metres of overlap tolerated between a robot disc and an obstacle, a wall or another
@@ -147,3 +152,47 @@ def validate_layout(
             f"{config.robot_radius + config.planner_margin} m); {len(unreachable)} robot(s) "
             "affected."
         )
+
+
+RESET_OPTIONS: tuple[str, ...] = ("layout", "validate_layout")
+"""Keys that ``reset(options=...)`` understands (others are ignored with a warning)."""
+
+
+def check_reset_options(options: Any) -> dict[str, Any]:
+    """``reset(options=...)`` as a dict: ``None`` → ``{}``; anything but a mapping is a
+    ``ValueError`` naming its type and value; an unknown key is warned about (at the
+    caller of ``reset``) and ignored — PettingZoo's own checker passes extra keys."""
+    if options is not None and not isinstance(options, Mapping):
+        raise ValueError(
+            "reset(options=...) must be a dict (or None), got "
+            f"{type(options).__name__} {reprlib.repr(options)}"
+        )
+    options = dict(options or {})
+    unknown = sorted(set(options) - set(RESET_OPTIONS))
+    if unknown:
+        warnings.warn(
+            f"reset options has unknown key(s) {unknown}, ignored; known: {list(RESET_OPTIONS)}",
+            stacklevel=3,
+        )
+    return options
+
+
+def world_from_options(
+    config: EnvConfig, options: Mapping[str, Any], rng: Callable[[], np.random.Generator]
+) -> tuple[WorldLayout, DistanceField]:
+    """The world of a reset and its distance field: ``options["layout"]`` (checked with
+    :func:`validate_layout` unless ``options["validate_layout"]`` is False; sizes and
+    bounds always), or a new world drawn from ``rng()``."""
+    layout = options.get("layout")
+    if layout is None:
+        return generate_world_with_field(config, rng())
+    if not isinstance(layout, WorldLayout):
+        raise ValueError(f"options['layout'] must be a WorldLayout, got {layout!r}")
+    check = options.get("validate_layout", True)
+    if not isinstance(check, bool):
+        raise ValueError(f"options['validate_layout'] must be a bool, got {check!r}")
+    layout.check_compatible(config)
+    field = build_distance_field(config, layout.obstacles, layout.goals)
+    if check:
+        validate_layout(layout, config, field)
+    return layout, field

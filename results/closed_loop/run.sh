@@ -11,31 +11,42 @@ gen() {  # gen DATASET OUT [ENV...]
     --snapshots-per-world 16 ${3:+--env $3} --out $2
 }
 gen walls-grid $DATA/walls-grid-rollout; gen walls-grid $DATA/walls-grid-rollout-trail10 trail_length=10
-gen complex-random $DATA/complex-random-rollout
+gen complex-random $DATA/complex-random-rollout; gen complex-random $DATA/complex-random-rollout-trail10 trail_length=10
 bc() {  # bc DATA OUT SEED
   [ -f $2/test_metrics.json ] && return; RES=; [ -f $2/last.pt ] && RES=--resume
   mrpp train --model cnn --data $1 --out $2 $RECIPE --seed $3 $RES
 }
-dg() {  # dg DATA INIT OUT SEED
-  python benchmarks/dagger_budget.py run --data $1 --init $2 --out $3 --seed $4
+dg() {  # dg DATA INIT OUT SEED [--step-control-of DRUN]
+  python benchmarks/dagger_budget.py run --data $1 --init $2 --out $3 --seed $4 ${5:+--step-control-of $5}
 }
 for s in 0 1 2; do
   bc $DATA/walls-grid-rollout $R/memory/cnn-plain-s$s $s
   bc $DATA/walls-grid-rollout-trail10 $R/memory/cnn-trail-s$s $s
   dg $DATA/walls-grid-rollout $R/memory/cnn-plain-s$s $R/dagger29/plain-s$s $s
   dg $DATA/walls-grid-rollout-trail10 $R/memory/cnn-trail-s$s $R/dagger29/trail-s$s $s
-  bc $DATA/complex-random-rollout $R/dagger29/bc-complex-plain-s$s $s
-  dg $DATA/complex-random-rollout $R/dagger29/bc-complex-plain-s$s $R/dagger29/dg-complex-plain-s$s $s
+  # the step control of DAgger + trail (REPORT.md, question 2): the same rounds on the expert data alone
+  dg $DATA/walls-grid-rollout-trail10 $R/memory/cnn-trail-s$s $R/dagger29/sc-walls-trail-s$s $s $R/dagger29/trail-s$s
+  for arm in plain trail; do
+    D=$DATA/complex-random-rollout; [ $arm = trail ] && D=$D-trail10
+    bc $D $R/dagger29/bc-complex-$arm-s$s $s
+    dg $D $R/dagger29/bc-complex-$arm-s$s $R/dagger29/dg-complex-$arm-s$s $s
+  done
 done
 arms() {  # arms PREFIX-OF-RUN... -> comma list of seeds 0,1,2
   echo "$1-s0,$1-s1,$1-s2"
 }
 python benchmarks/closed_loop_table.py --data $DATA/walls-grid-rollout --maps 200 --seed 0 \
   --arm expert=expert --arm greedy-safe=greedy-safe \
+  --arm expert-own=expert-own --arm expert-own-memory=expert-own-memory \
   --arm BC=$(arms $R/memory/cnn-plain) --arm "BC+trail=$(arms $R/memory/cnn-trail)" \
   --arm DAgger=$(arms $R/dagger29/plain) --arm "DAgger+trail=$(arms $R/dagger29/trail)" \
-  --baseline BC --pair DAgger+trail:DAgger --pair DAgger+trail:BC+trail --out results/closed_loop/walls-grid
+  --arm "BC+trail continued=$(arms $R/dagger29/sc-walls-trail)" \
+  --baseline BC --pair DAgger+trail:DAgger --pair DAgger+trail:BC+trail \
+  --pair "DAgger+trail:BC+trail continued" --pair "BC+trail continued:BC+trail" \
+  --pair expert-own:DAgger+trail --pair expert-own-memory:expert-own --out results/closed_loop/walls-grid
 python benchmarks/closed_loop_table.py --data $DATA/complex-random-rollout --maps 200 --seed 0 \
   --arm expert=expert --arm greedy-safe=greedy-safe \
+  --arm expert-own=expert-own --arm expert-own-memory=expert-own-memory \
   --arm BC=$(arms $R/dagger29/bc-complex-plain) --arm DAgger=$(arms $R/dagger29/dg-complex-plain) \
-  --baseline BC --out results/closed_loop/complex
+  --arm "BC+trail=$(arms $R/dagger29/bc-complex-trail)" --arm "DAgger+trail=$(arms $R/dagger29/dg-complex-trail)" \
+  --baseline BC --pair DAgger+trail:DAgger --pair DAgger+trail:BC+trail --out results/closed_loop/complex-random

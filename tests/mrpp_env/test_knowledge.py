@@ -62,7 +62,7 @@ def test_memory_is_the_union_of_every_scan_and_labels_follow_it() -> None:
     union = np.zeros(1, dtype=bool)
     for move in [EAST] * 6 + [WEST] * 6:
         union |= obstacles_hit(env._positions[0], obs["robot_0"]["lidar"], LAYOUT.obstacles, CONFIG)
-        assert np.array_equal(env._known[0], union)
+        assert np.array_equal(env._knowing.known[0], union)
         expected = knowing_expert_action(
             env._positions[0], LAYOUT.goals[0], LAYOUT.obstacles[union], CONFIG
         )
