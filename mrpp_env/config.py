@@ -47,8 +47,8 @@ MAP_TYPES: tuple[str, ...] = ("simple", "complex")
 PLACEMENTS: tuple[str, ...] = ("random", "grid")
 PLANNERS: tuple[str, ...] = ("visibility", "grid")
 GOAL_OBSERVATIONS: tuple[str, ...] = ("clipped", "exact")
-ExpertKnowledge = Literal["full", "own", "own-memory"]
-EXPERT_KNOWLEDGE: tuple[str, ...] = ("full", "own", "own-memory")
+ExpertKnowledge = Literal["full", "own", "own-memory", "1-hop", "1-hop-memory"]
+EXPERT_KNOWLEDGE: tuple[str, ...] = ("full", "own", "own-memory", "1-hop", "1-hop-memory")
 
 
 @dataclass(frozen=True)
@@ -154,8 +154,9 @@ class EnvConfig:
         distance queries per robot). ``expert_knowledge`` (beyond the paper, a
         diagnostic; :mod:`mrpp_env.knowledge`): "full" (default) plans the labels on the
         global map; "own" with only the obstacles the robot's lidar hits now;
-        "own-memory" with those it has hit at any step of the episode (one planner
-        build per live robot per step). The geodesic distances (rewards, metrics) stay
+        "own-memory" with those it has hit at any step of the episode, "1-hop" /
+        "1-hop-memory" with its communication neighbours' hits too (one planner build
+        per live robot per step). The geodesic distances (rewards, metrics) stay
         global. ``to_dict`` leaves it out at "full".
     Limits (:mod:`mrpp_env.limits`; a ``ValueError`` naming the field, at once)
         *Memory*: a config whose estimated working set (observation spaces and

@@ -11,12 +11,16 @@ knowledge       obstacles the planner knows
 ``own``         those the robot's lidar hits *now* (a memoryless own view)
 ``own-memory``  those its lidar has hit at any step of the episode so far (a perfect
                 map memory of the robot's own view)
+``1-hop``       those its own lidar and its communication neighbours' lidars hit now
+                (one hop of shared current views)
+``1-hop-memory`` those its own and its neighbours' lidars have hit at any step so far
+                (each step's shared views remembered; memories are not forwarded)
 ==============  ======================================================================
 
 Played in closed loop, ``own`` measures what a memoryless policy with a perfect
-imitation of the expert on its own view could reach, and ``own-memory`` what a map
-memory would add: what the information of the local view allows, not what a network
-learns. The choices of :mod:`mrpp_env.datasets.ceiling` hold (the same functions): an
+imitation of the expert on its own view could reach, ``own-memory`` what a map
+memory would add, and the ``1-hop`` forms what one hop of communication would add:
+what the information allows, not what a network learns. The choices of :mod:`mrpp_env.datasets.ceiling` hold (the same functions): an
 obstacle is known **whole** once any ray hits it; the arena walls are always known;
 teammates are not obstacles to the expert. The goal is the true goal (the knowing
 expert knows where its goal is, as the ``goal_observation="exact"`` observation says).
@@ -89,8 +93,8 @@ class KnowingExpert:
     observation. With "full" (or without ``expert_labels``) it does nothing.
 
     Attributes:
-        known: (N, M) bool, with "own-memory" every obstacle each robot has hit this
-            episode so far (all False at reset).
+        known: (N, M) bool, with a "-memory" knowledge every obstacle each robot has
+            known this episode so far (all False at reset).
     """
 
     def __init__(self, config: EnvConfig, layout: WorldLayout) -> None:
@@ -103,7 +107,8 @@ class KnowingExpert:
 
         Args:
             team: the :class:`~mrpp_env.observation.TeamObservation` just built (its
-                ``robot_ids`` rows and their ``lidar``): the state the labels are for.
+                ``robot_ids`` rows, their ``lidar`` and ``neighbor_mask``): the state
+                the labels are for.
             positions: (N, 2) robot positions in metres.
             live: (N,) bool robots still driving (one that reached its goal keeps its
                 stop label).
@@ -112,11 +117,20 @@ class KnowingExpert:
         if not self.active:
             return
         obstacles, config = self.layout.obstacles, self.config
-        for row, i in enumerate(team.robot_ids):
-            if not live[i]:
-                continue
-            hit = obstacles_hit(positions[i], team.lidar[row], obstacles, config)
-            if config.expert_knowledge == "own-memory":
+        knowledge = config.expert_knowledge
+        rows = [r for r, i in enumerate(team.robot_ids) if live[i]]
+        hits = {
+            r: obstacles_hit(positions[team.robot_ids[r]], team.lidar[r], obstacles, config)
+            for r in rows
+        }
+        row_of = {int(team.robot_ids[r]): r for r in rows}
+        for row in rows:
+            i = team.robot_ids[row]
+            hit = hits[row]
+            if knowledge.startswith("1-hop"):  # neighbours are live robots: all observed
+                for j in np.flatnonzero(team.neighbor_mask[row]):
+                    hit = hit | hits[row_of[int(j)]]
+            if knowledge.endswith("memory"):
                 self.known[i] |= hit
                 hit = self.known[i]
             target = self.layout.goals[i]

@@ -24,7 +24,12 @@ from mrpp_env.metrics import EpisodeRecord
 __all__ = ["KNOWING_EXPERTS", "episodes_cache_file", "policy_episodes", "run_episodes"]
 
 
-KNOWING_EXPERTS: dict[str, str] = {"expert-own": "own", "expert-own-memory": "own-memory"}
+KNOWING_EXPERTS: dict[str, str] = {
+    "expert-own": "own",
+    "expert-own-memory": "own-memory",
+    "expert-1-hop": "1-hop",
+    "expert-1-hop-memory": "1-hop-memory",
+}
 """Rule names of :func:`policy_episodes` for the expert that plans with only what the
 robot knows (``EnvConfig.expert_knowledge``)."""
 

@@ -93,3 +93,20 @@ def test_bad_knowledge_and_data_sets_are_clear_errors(tmp_path) -> None:
             "simple-grid", 4, tmp_path / "d", base_config=EnvConfig(expert_knowledge="own")
         )
     assert not (tmp_path / "d").exists()
+
+
+def test_one_hop_knows_what_a_neighbour_sees() -> None:
+    """A teammate 4 m east (within r_com) sees the wall: with ``1-hop`` the west robot
+    plans round it before its own lidar reaches it; with ``own`` it heads straight."""
+    layout = WorldLayout(
+        LAYOUT.obstacles,
+        np.array([[3.0, 10.0], [7.0, 10.0]]),
+        np.array([[17.0, 10.0], [17.0, 2.0]]),
+    )
+    labels = {}
+    for knowledge in ("full", "own", "1-hop", "1-hop-memory"):
+        env = MRPPParallelEnv(CONFIG.replace(n_robots=2, expert_knowledge=knowledge))
+        _, infos = env.reset(seed=0, options={"layout": layout})
+        labels[knowledge] = infos["robot_0"]["expert_action"]
+    assert labels["own"] == EAST
+    assert labels["1-hop"] == labels["1-hop-memory"] == labels["full"] != EAST
