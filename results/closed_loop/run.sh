@@ -38,15 +38,18 @@ arms() {  # arms PREFIX-OF-RUN... -> comma list of seeds 0,1,2
 python benchmarks/closed_loop_table.py --data $DATA/walls-grid-rollout --maps 200 --seed 0 \
   --arm expert=expert --arm greedy-safe=greedy-safe \
   --arm expert-own=expert-own --arm expert-own-memory=expert-own-memory \
+  --arm expert-1-hop=expert-1-hop --arm expert-1-hop-memory=expert-1-hop-memory \
   --arm BC=$(arms $R/memory/cnn-plain) --arm "BC+trail=$(arms $R/memory/cnn-trail)" \
   --arm DAgger=$(arms $R/dagger29/plain) --arm "DAgger+trail=$(arms $R/dagger29/trail)" \
   --arm "BC+trail continued=$(arms $R/dagger29/sc-walls-trail)" \
   --baseline BC --pair DAgger+trail:DAgger --pair DAgger+trail:BC+trail \
   --pair "DAgger+trail:BC+trail continued" --pair "BC+trail continued:BC+trail" \
-  --pair expert-own:DAgger+trail --pair expert-own-memory:expert-own --out results/closed_loop/walls-grid
+  --pair expert-own:DAgger+trail --pair expert-own-memory:expert-own --pair expert-1-hop:expert-own \
+  --out results/closed_loop/walls-grid
 python benchmarks/closed_loop_table.py --data $DATA/complex-random-rollout --maps 200 --seed 0 \
   --arm expert=expert --arm greedy-safe=greedy-safe \
   --arm expert-own=expert-own --arm expert-own-memory=expert-own-memory \
   --arm BC=$(arms $R/dagger29/bc-complex-plain) --arm DAgger=$(arms $R/dagger29/dg-complex-plain) \
   --arm "BC+trail=$(arms $R/dagger29/bc-complex-trail)" --arm "DAgger+trail=$(arms $R/dagger29/dg-complex-trail)" \
-  --baseline BC --pair DAgger+trail:DAgger --pair DAgger+trail:BC+trail --out results/closed_loop/complex-random
+  --baseline BC --pair DAgger+trail:DAgger --pair DAgger+trail:BC+trail --pair expert-own:DAgger \
+  --out results/closed_loop/complex-random
