@@ -4,25 +4,26 @@ The expert of :mod:`mrpp_env.planner` plans on the global map. A policy sees its
 lidar and local map; the *knowing expert* plans with only the obstacles the robot knows
 (``EnvConfig.expert_knowledge``, beyond the paper, a diagnostic):
 
-==============  ======================================================================
-knowledge       obstacles the planner knows
-==============  ======================================================================
-``full``        every obstacle of the world (the paper's expert, the default)
-``own``         those the robot's lidar hits *now* (a memoryless own view)
-``own-memory``  those its lidar has hit at any step of the episode so far (a perfect
-                map memory of the robot's own view)
-``1-hop``       those its own lidar and its communication neighbours' lidars hit now
-                (one hop of shared current views)
-``1-hop-memory`` those its own and its neighbours' lidars have hit at any step so far
-                (each step's shared views remembered; memories are not forwarded)
-==============  ======================================================================
+================  ====================================================================
+knowledge         obstacles the planner knows
+================  ====================================================================
+``full``          every obstacle of the world (the paper's expert, the default)
+``own``           those the robot's lidar hits *now* (a memoryless own view)
+``own-memory``    those its lidar has hit at any step of the episode so far (a perfect
+                  map memory of the robot's own view)
+``1-hop``         those its own lidar and its communication neighbours' lidars hit now
+                  (one hop of shared current views)
+``1-hop-memory``  those its own and its neighbours' lidars have hit at any step so far
+                  (each step's shared views remembered; memories are not forwarded)
+================  ====================================================================
 
 Played in closed loop, ``own`` measures what a memoryless policy with a perfect
 imitation of the expert on its own view could reach, ``own-memory`` what a map
 memory would add, and the ``1-hop`` forms what one hop of communication would add:
-what the information allows, not what a network learns. The choices of :mod:`mrpp_env.datasets.ceiling` hold (the same functions): an
-obstacle is known **whole** once any ray hits it; the arena walls are always known;
-teammates are not obstacles to the expert. The goal is the true goal (the knowing
+what the information allows, not what a network learns. The choices of
+:mod:`mrpp_env.datasets.ceiling` hold (the same functions): an obstacle is known
+**whole** once any ray hits it; the arena walls are always known; teammates are not
+obstacles to the expert. The goal is the true goal (the knowing
 expert knows where its goal is, as the ``goal_observation="exact"`` observation says).
 """
 
