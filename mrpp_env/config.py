@@ -24,6 +24,7 @@ field names are rejected rather than ignored.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -141,6 +142,12 @@ class EnvConfig:
         (:mod:`mrpp_env.observation`), a memory a policy can use against wandering and
         oscillation. :attr:`map_channels` is then 4. ``to_dict`` leaves the field out
         at 0, so default configs (data set manifests, presets) are unchanged.
+        ``memory_scale`` (beyond the paper; default 0: off): ``S > 0`` adds a local-map
+        channel (after the trail's), the robot's *obstacle memory* — every lidar hit
+        it has recorded in the episode (this step's included), drawn on a d × d map
+        around it with cells ``S`` times the local map's, so it covers ``±S·r_fov``
+        (:mod:`mrpp_env.obstacle_memory`): a map memory of its own view, which the
+        knowing expert ``"own-memory"`` measures. ``to_dict`` leaves it out at 0.
     Expert
         ``planner`` "visibility" (exact geodesic over obstacles inflated by
         ``robot_radius + planner_margin``) or "grid" (the paper's planner on a
@@ -195,6 +202,7 @@ class EnvConfig:
     map_fov_arc: bool = False
     goal_observation: GoalObservation = "clipped"
     trail_length: int = 0
+    memory_scale: int = 0
     planner: Planner = "visibility"
     planner_margin: float = 0.1
     grid_resolution: float = 0.05
@@ -245,6 +253,7 @@ class EnvConfig:
         check_choice(o, "expert_knowledge", self.expert_knowledge, EXPERT_KNOWLEDGE)
         check_choice(o, "goal_observation", self.goal_observation, GOAL_OBSERVATIONS)
         check_int(o, "trail_length", self.trail_length, 0)
+        check_int(o, "memory_scale", self.memory_scale, 0)
         check_choice(o, "planner", self.planner, PLANNERS)
         check_float(o, "planner_margin", self.planner_margin, 0.0, strict=False)
         self._check_derived("grid_resolution", high=quarter)
@@ -277,13 +286,36 @@ class EnvConfig:
     @property
     def map_channels(self) -> int:
         """Channels ``C`` of the local map (``(C, d, d)``): 3 (obstacles, teammates,
-        goal), 4 with the own-trail channel (``trail_length > 0``)."""
-        return 3 if self.trail_length == 0 else 4
+        goal), one more with the own-trail channel (``trail_length > 0``) and one more
+        with the obstacle memory (``memory_scale > 0``)."""
+        return 3 + int(self.trail_length > 0) + int(self.memory_scale > 0)
+
+    @property
+    def trail_channel(self) -> int | None:
+        """Index of the own-trail channel (3), None when ``trail_length`` is 0."""
+        return 3 if self.trail_length else None
+
+    @property
+    def memory_channel(self) -> int | None:
+        """Index of the obstacle-memory channel (the last one), None when
+        ``memory_scale`` is 0."""
+        return self.map_channels - 1 if self.memory_scale else None
+
+    @property
+    def memory_grid_size(self) -> int:
+        """``G``: cells per side of the world grid that stores the obstacle memory,
+        ``ceil(arena_size / map_cell_size)`` (:mod:`mrpp_env.obstacle_memory`)."""
+        return max(1, math.ceil(self.arena_size / self.map_cell_size - 1e-9))
+
+    def channel_fields(self) -> str:
+        """The fields that set :attr:`map_channels`, for messages:
+        ``"trail_length=T, memory_scale=S"``."""
+        return ", ".join(f"{name}={getattr(self, name)!r}" for name in OBSERVATION_EXTRAS)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict of every field (``reward`` as a nested dict), except those of
-        :data:`OMITTED_AT_DEFAULT` at their off value (``trail_length`` 0,
-        ``expert_knowledge`` "full"): fields added beyond the paper are left out there,
+        :data:`OMITTED_AT_DEFAULT` at their off value (``trail_length`` and
+        ``memory_scale`` 0, ``expert_knowledge`` "full"): fields added beyond the paper are left out there,
         so the dicts (and hashes) of existing configs stay the same."""
         out = dataclasses.asdict(self)
         out["obstacle_lengths"] = list(self.obstacle_lengths)
@@ -316,8 +348,17 @@ class EnvConfig:
         return dataclasses.replace(self, **overrides)
 
 
-OMITTED_AT_DEFAULT: dict[str, Any] = {"trail_length": 0, "expert_knowledge": "full"}
+OMITTED_AT_DEFAULT: dict[str, Any] = {
+    "trail_length": 0,
+    "memory_scale": 0,
+    "expert_knowledge": "full",
+}
 """Fields that :meth:`EnvConfig.to_dict` leaves out at these (off) values."""
+
+OBSERVATION_EXTRAS: tuple[str, ...] = ("trail_length", "memory_scale")
+"""The observation fields beyond the paper that a network's input depends on (extra
+local-map channels): a run trained with them records them, and its policy carries them
+into every env it is evaluated in (``mrpp_agents.policies.registry``)."""
 
 STOP_ACTION: int = 8
 """Index of the stop action; 0..7 are the directions n·pi/4 counter-clockwise from +x."""

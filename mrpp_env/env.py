@@ -25,6 +25,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
+from mrpp_env import obstacle_memory
 from mrpp_env.aec import MRPPAECEnv, check_action
 from mrpp_env.config import STOP_ACTION, EnvConfig
 from mrpp_env.geometry import ACTION_DIRECTIONS, obstacle_segments, wall_segments
@@ -68,7 +69,8 @@ class MRPPParallelEnv(ParallelEnv):
     **Observations** — the per-agent ``Dict`` of :mod:`mrpp_env.observation`
     (``local_map`` (C, d, d), ``lidar`` (R,), ``goal`` (2,), ``neighbor_mask`` (N,),
     ``neighbor_offset`` (N, 2)), float32, world-aligned, relative to the robot; ``C`` is
-    3, or 4 with ``trail_length > 0`` (the robot's own trail, beyond the paper).
+    3, plus one with ``trail_length > 0`` (the robot's own trail) and one with
+    ``memory_scale > 0`` (its obstacle memory), both beyond the paper.
 
     **Dynamics** — pymunk contacts (:mod:`mrpp_env.physics`): unobstructed robots move
     exactly ``l_step``; blocked ones stop or slide; nothing penetrates by more than 1 cm
@@ -215,6 +217,7 @@ class MRPPParallelEnv(ParallelEnv):
         self._path_length = np.zeros(n, dtype=np.float64)
         self._collided = np.zeros(n, dtype=bool)
         self._trajectories: list[list[np.ndarray]] = [[p.copy()] for p in self._positions]
+        self._memory = obstacle_memory.empty(cfg) if cfg.memory_scale else None
         self.num_steps = 0
         self.agents = list(self.possible_agents)
         ids = np.arange(n)
@@ -223,7 +226,7 @@ class MRPPParallelEnv(ParallelEnv):
         self._knowing = KnowingExpert(cfg, layout)  # expert_knowledge's labels
         self._update_expert(ids)
         team = self._observer.build(
-            self._positions, self._goals, self._active, trails=self._trails(ids)
+            self._positions, self._goals, self._active, None, self._trails(ids), self._memory
         )
         self._knowing.relabel(team, self._positions, self._active, self._labels)
         if self.render_mode == "human":
@@ -283,6 +286,7 @@ class MRPPParallelEnv(ParallelEnv):
             self._active,
             observers=observer_mask,
             trails=self._trails(live),
+            memory=self._memory,
         )
         self._knowing.relabel(team, self._positions, self._active, self._labels)
         observations = self._split(team)
@@ -399,6 +403,15 @@ class MRPPParallelEnv(ParallelEnv):
         self._require_reset("trails")
         n, length = self.config.n_robots, self.config.trail_length
         return trail_positions(self._trajectories, np.arange(n), length)
+
+    @property
+    def memory(self) -> np.ndarray:
+        """(N, G, G) bool each robot's obstacle memory (:mod:`mrpp_env.obstacle_memory`;
+        what the memory channel draws), a copy; (N, 0, 0) when ``memory_scale`` is 0."""
+        self._require_reset("memory")
+        if self._memory is None:
+            return np.zeros((self.config.n_robots, 0, 0), dtype=np.bool_)
+        return self._memory.copy()
 
     @property
     def distance_field(self) -> DistanceField:

@@ -98,6 +98,10 @@ class ConfigFields(Protocol):
     @property
     def map_channels(self) -> int: ...
     @property
+    def memory_scale(self) -> int: ...
+    @property
+    def memory_grid_size(self) -> int: ...
+    @property
     def lidar_rays(self) -> int: ...
     @property
     def planner(self) -> str: ...
@@ -139,8 +143,9 @@ def memory_estimate(config: ConfigFields) -> dict[str, tuple[float, str]]:
 
     Returns:
         ``{field: (bytes, what)}`` for ``local_map_size``, ``lidar_rays``, ``n_robots``,
-        ``n_obstacles`` (visibility planner) or ``grid_resolution`` (grid planner) and,
-        for grid placement, ``arena_size`` (the start lattice).
+        ``n_obstacles`` (visibility planner) or ``grid_resolution`` (grid planner), with
+        the obstacle memory ``memory_scale`` (``N·G²`` bools, the env's and a copy per
+        stored state) and, for grid placement, ``arena_size`` (the start lattice).
     """
     n = float(config.n_robots)
     d = float(config.local_map_size)
@@ -163,6 +168,12 @@ def memory_estimate(config: ConfigFields) -> dict[str, tuple[float, str]]:
     else:
         cells = (config.arena_size / config.grid_resolution) ** 2
         out["grid_resolution"] = (cells * (8.0 * n + 25.0), "grid planner fields (one per goal)")
+    if config.memory_scale:
+        g = float(config.memory_grid_size)
+        out["memory_scale"] = (
+            4.0 * n * g * g,
+            f"obstacle memory, {config.memory_grid_size}² cells per robot",
+        )
     if config.placement == "grid":
         k = _lattice_points(config)
         out["arena_size"] = (

@@ -16,8 +16,12 @@ key                shape         meaning
                                  the map along the goal bearing (value 1, or with
                                  ``goal_observation="exact"`` ``r_fov / |goal|``);
                                  ch 3, only with ``trail_length = T > 0`` (beyond the
-                                 paper): the robot's own trail (below). ``C`` =
-                                 ``config.map_channels``: 3, or 4 with the trail.
+                                 paper): the robot's own trail (below); last, only
+                                 with ``memory_scale = S > 0`` (beyond the paper):
+                                 its obstacle memory at ``S`` times the cell size
+                                 (:mod:`mrpp_env.obstacle_memory`). ``C`` =
+                                 ``config.map_channels``: 3, +1 with the trail, +1
+                                 with the memory.
 ``lidar``          (R,)          ranges in metres, ``lidar_range`` where nothing is hit.
 ``goal``           (2,)          (dx, dy) to the goal in metres, shortened to length
                                  ``r_fov`` when farther (direction only outside the FOV;
@@ -52,6 +56,7 @@ from dataclasses import dataclass
 import numpy as np
 from gymnasium import spaces
 
+from mrpp_env import obstacle_memory
 from mrpp_env._jit import njit
 from mrpp_env.config import EnvConfig
 from mrpp_env.lidar import lidar_scan, line_of_sight, ray_directions
@@ -152,6 +157,22 @@ def _rasterise_kernel(
                 if 0 <= cx < d and 0 <= cy < d:
                     out[row, 1, cy, cx] = 1.0
         out[row, 2, goal_cells[row, 1], goal_cells[row, 0]] = goal_values[row]
+
+
+@njit
+def _memory_kernel(memory, centres, cell_world, half, channel, out):
+    d = out.shape[2]
+    cell = 2.0 * half / d
+    g = memory.shape[1]
+    for row in range(memory.shape[0]):
+        for line in range(g):
+            for col in range(g):
+                if not memory[row, line, col]:
+                    continue
+                cx = _cell((col + 0.5) * cell_world - centres[row, 0], half, cell, d)
+                cy = _cell((line + 0.5) * cell_world - centres[row, 1], half, cell, d)
+                if 0 <= cx < d and 0 <= cy < d:
+                    out[row, channel, cy, cx] = 1.0
 
 
 @njit
@@ -309,6 +330,7 @@ class ObservationBuilder:
         active: np.ndarray,
         observers: np.ndarray | None = None,
         trails: np.ndarray | None = None,
+        memory: np.ndarray | None = None,
     ) -> TeamObservation:
         """Observe the robots (:meth:`sense`, then :func:`assemble_observations`).
 
@@ -321,14 +343,23 @@ class ObservationBuilder:
                 also observes for robots that finished in this step).
             trails: (K, T, 2) float64 trails of the observers (module docstring; needed
                 when ``config.trail_length > 0``, ignored otherwise).
+            memory: (N, G, G) bool the team's obstacle memory (needed when
+                ``config.memory_scale > 0``, ignored otherwise): the observers' hits
+                of this scan are added to it **in place** before it is drawn.
 
         Returns:
             The observers' :class:`TeamObservation` (rows in robot-index order).
         """
         ids = np.flatnonzero(active if observers is None else observers).astype(np.int64)
         lidar, visible = self.sense(positions, active, ids)
+        rows = None
+        if self.config.memory_scale:
+            if memory is None:
+                raise ValueError("EnvConfig.memory_scale > 0 needs the team's memory")
+            obstacle_memory.remember(memory, self.config, positions, ids, lidar)
+            rows = memory[ids]
         return assemble_observations(
-            self.config, positions, goals, active, ids, lidar, visible, trails
+            self.config, positions, goals, active, ids, lidar, visible, trails, rows
         )
 
 
@@ -341,6 +372,7 @@ def assemble_observations(
     lidar: np.ndarray,
     visible: np.ndarray,
     trails: np.ndarray | None = None,
+    memory: np.ndarray | None = None,
 ) -> TeamObservation:
     """Observations from the raw sensing of :meth:`ObservationBuilder.sense`.
 
@@ -358,9 +390,13 @@ def assemble_observations(
         trails: (K, T, 2) float64 world points of the observers' trails (module
             docstring, "Own trail"; NaN rows where there is none), with ``T =
             config.trail_length``; required when it is > 0, ignored at 0.
+        memory: (K, G, G) bool the observers' obstacle memories
+            (:mod:`mrpp_env.obstacle_memory`, this scan's hits included); required when
+            ``config.memory_scale > 0``, ignored at 0.
 
     Raises:
-        ValueError: ``trails`` missing or of another shape while ``trail_length > 0``.
+        ValueError: ``trails`` / ``memory`` missing or of another shape while
+            ``trail_length`` / ``memory_scale`` is > 0.
     """
     cfg = config
     ids = np.asarray(ids, dtype=np.int64)
@@ -389,6 +425,8 @@ def assemble_observations(
     )
     if cfg.trail_length:
         _draw_trails(cfg, positions[ids], trails, maps)
+    if cfg.memory_scale:
+        _draw_memory(cfg, positions[ids], memory, maps)
     goal_len = np.hypot(goal[:, 0], goal[:, 1])
     scale = np.minimum(1.0, cfg.r_fov / np.maximum(goal_len, 1e-12))
     if cfg.goal_observation == "exact":
@@ -419,3 +457,25 @@ def _draw_trails(
         )
     offsets = np.asarray(trails, dtype=np.float64) - centres[:, None, :]
     _trail_kernel(np.ascontiguousarray(offsets), float(config.r_fov), maps)
+
+
+def _draw_memory(
+    config: EnvConfig, centres: np.ndarray, memory: np.ndarray | None, maps: np.ndarray
+) -> None:
+    """The memory channel of ``maps`` (K, C, d, d) from ``memory`` (K, G, G)."""
+    g = config.memory_grid_size
+    shape = (len(centres), g, g)
+    if memory is None or np.shape(memory) != shape:
+        got = None if memory is None else np.shape(memory)
+        raise ValueError(
+            f"EnvConfig.memory_scale={config.memory_scale} needs obstacle memories of shape "
+            f"{shape} (K observers, G, G), got {got}"
+        )
+    _memory_kernel(
+        np.ascontiguousarray(memory, dtype=np.bool_),
+        np.ascontiguousarray(centres, dtype=np.float64),
+        config.arena_size / g,
+        float(config.memory_scale * config.r_fov),
+        config.memory_channel,
+        maps,
+    )

@@ -129,14 +129,14 @@ class ModelSpec:
 
         Raises:
             ValueError: ``options`` name an ``in_channels`` other than the data set's
-                ``env.map_channels`` (naming both and ``EnvConfig.trail_length``).
+                ``env.map_channels`` (naming both and the fields that set it).
         """
         options = dict(self.options)
         channels = options.pop("in_channels", env.map_channels)
         if channels != env.map_channels:
             raise ValueError(
                 f"PolicyNet.in_channels={channels!r}, but the data set's local maps have "
-                f"{env.map_channels} channels (EnvConfig.trail_length={env.trail_length}): "
+                f"{env.map_channels} channels (EnvConfig {env.channel_fields()}): "
                 "train on a data set of the network's map channels"
             )
         return PolicyNet(

@@ -16,6 +16,7 @@ from typing import Any
 
 from mrpp_agents.runs.checkpoint import sha256_file
 from mrpp_agents.runs.rundir import ResumeError, RunDir, log_update
+from mrpp_env.config import OBSERVATION_EXTRAS
 
 __all__ = [
     "METRICS_FILE",
@@ -44,9 +45,10 @@ TEST_FILE = "test_metrics.json"
 
 def data_record(data: Path) -> dict[str, Any]:
     """``config.json``'s ``"data"``: the folder, the data set's name, its manifest's hash
-    and, for a data set with the own-trail channel, its ``trail_length`` (the env
-    observation the network needs in closed loop; absent at 0, so other runs' records
-    are unchanged)."""
+    and, for a data set with extra map channels, the fields that add them
+    (:data:`mrpp_env.config.OBSERVATION_EXTRAS`: ``trail_length``, ``memory_scale``;
+    the env observation the network needs in closed loop; absent at 0, so other runs'
+    records are unchanged)."""
     from mrpp_env.datasets import DatasetReader
     from mrpp_env.datasets.writer import MANIFEST
 
@@ -56,8 +58,9 @@ def data_record(data: Path) -> dict[str, Any]:
         "dataset": str(reader.manifest["dataset"]),
         "manifest_sha256": sha256_file(data / MANIFEST),
     }
-    if reader.config.trail_length:
-        record["trail_length"] = reader.config.trail_length
+    for name in OBSERVATION_EXTRAS:
+        if getattr(reader.config, name):
+            record[name] = getattr(reader.config, name)
     return record
 
 

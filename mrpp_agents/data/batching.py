@@ -36,7 +36,8 @@ Batch layout: FLAT (graph-library style), not padded
 
     and per-robot outputs line up with ``labels`` (sum K,) for cross-entropy. The CNN
     encoder runs on ``local_map`` (sum K, C, d, d) as one image batch (``C`` = the data
-    set's ``EnvConfig.map_channels``: 3, or 4 with the own-trail channel).
+    set's ``EnvConfig.map_channels``: 3, +1 with the own trail, +1 with the obstacle
+    memory).
 """
 
 from __future__ import annotations
@@ -72,7 +73,8 @@ class TeamSample:
     Attributes:
         robot_ids: (K,) int64 index of each node among the N robots (``possible_agents``).
         local_map: (K, C, d, d) float32 local maps (obstacles, teammates, goal in {0, 1};
-            with ``trail_length > 0`` also the own trail, values in (0, 1]).
+            with ``trail_length > 0`` also the own trail, values in (0, 1]; with
+            ``memory_scale > 0`` the obstacle memory in {0, 1}).
         lidar: (K, R) float32 ranges in metres.
         goal: (K, 2) float32 (dx, dy) to the goal in metres, clipped to length r_fov.
         neighbor_mask: (K, N) float32 1 for live teammates closer than r_com.

@@ -226,7 +226,7 @@ def evaluate(
         gif: write ``episode_{k}.gif`` of the first ``gif`` maps into ``out``.
         out: folder for ``evaluation.json`` (and the GIFs).
         base_config: env parameters other than the map type (default ``EnvConfig()``);
-            a policy trained with the own-trail channel adds its ``trail_length``
+            a policy trained with extra map channels adds their fields
             (:func:`~mrpp_agents.evaluation.worlds.policy_env_config`).
         device: where a trained network runs (``cuda`` needs a CUDA build and GPU).
         progress: show the progress bar.

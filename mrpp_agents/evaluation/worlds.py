@@ -55,7 +55,8 @@ def evaluation_layouts(
 
 def policy_env_config(policy: Policy, config: mrpp_env.EnvConfig) -> mrpp_env.EnvConfig:
     """``config`` with the fields the policy's network needs (``env_overrides`` of the
-    policy or of the policies it wraps, e.g. a run's ``trail_length``), checked against
+    policy or of the policies it wraps, e.g. a run's ``trail_length`` or
+    ``memory_scale``), checked against
     the network's ``in_channels``.
 
     Raises:
@@ -80,8 +81,8 @@ def policy_env_config(policy: Policy, config: mrpp_env.EnvConfig) -> mrpp_env.En
     if channels is not None and channels != config.map_channels:
         raise ValueError(
             f"the policy's network reads {channels} local-map channels, the env gives "
-            f"{config.map_channels} (EnvConfig.trail_length={config.trail_length}): give "
-            "the trail_length it was trained with (--env trail_length=T)"
+            f"{config.map_channels} (EnvConfig {config.channel_fields()}): give the "
+            "fields it was trained with (--env trail_length=T, --env memory_scale=S)"
         )
     return config
 

@@ -119,8 +119,9 @@ class PolicyNet(nn.Module):
             (~55 MFLOP per robot forward); ``(16, 32, 64)`` costs ~3.6x less per training
             step on a CPU (``benchmarks/encoder_cost.py``), an option beyond the paper.
             (default: :data:`PAPER_ENCODER_CHANNELS`)
-        in_channels (int): local-map channels ``C``: 3 (the paper's), 4 for maps with
-            the own-trail channel (``EnvConfig.trail_length > 0``, beyond the paper).
+        in_channels (int): local-map channels ``C``: 3 (the paper's), one more for
+            each channel beyond the paper (the own trail, ``EnvConfig.trail_length >
+            0``; the obstacle memory, ``EnvConfig.memory_scale > 0``).
             :meth:`config` records it only when it is not 3, so the configs of existing
             runs are unchanged and a config without it rebuilds 3. (default: :obj:`3`)
         **layer_options: options of the interaction layer (module table).

@@ -58,7 +58,7 @@ from mrpp_agents.policies.protocol import ExpertPolicy, Policy, TeamFunctionPoli
 from mrpp_agents.policies.rules import GreedyPolicy
 from mrpp_agents.runs.checkpoint import BEST_FILE, CONFIG_FILE, load_network, read_run_config
 from mrpp_agents.runs.runtime import check_device
-from mrpp_env.config import EnvConfig
+from mrpp_env.config import OBSERVATION_EXTRAS, EnvConfig
 
 NAMED_POLICIES: dict[str, Callable[[EnvConfig], Policy]] = {
     "expert": lambda config: ExpertPolicy(),
@@ -137,9 +137,10 @@ def load_policy(run_dir: str | os.PathLike, device: str = "cpu", which: str = BE
     """The trained policy of a run directory (:mod:`mrpp_agents.runs.checkpoint`) or of a
     shipped pretrained name (:data:`mrpp_agents.policies.pretrained.PRETRAINED`).
 
-    A run trained on a data set with the own-trail channel records its
-    ``trail_length`` (``config.json`` ``data``); the policy carries it as
-    ``env_overrides`` so that an evaluation observes the channel.
+    A run trained on a data set with extra map channels (the own trail, the obstacle
+    memory) records their fields (``trail_length``, ``memory_scale``: ``config.json``
+    ``data``); the policy carries them as ``env_overrides`` so that an evaluation
+    observes the channels.
 
     Raises:
         ValueError: the run was trained with shuffled neighbours (:func:`check_closed_loop`).
@@ -154,10 +155,11 @@ def load_policy(run_dir: str | os.PathLike, device: str = "cpu", which: str = BE
 
 def run_env_overrides(config: Mapping[str, Any]) -> dict[str, Any]:
     """The :class:`~mrpp_env.EnvConfig` fields a run's network needs, from its
-    ``config.json`` (``config``): ``{"trail_length": T}`` for a run trained with the
-    own-trail channel (recorded under ``data``), else ``{}``."""
+    ``config.json`` (``config``): those of :data:`mrpp_env.config.OBSERVATION_EXTRAS`
+    it recorded under ``data`` (``{"trail_length": T}`` for a run trained with the
+    own-trail channel, ``{"memory_scale": S}`` with the obstacle memory), else ``{}``."""
     data = config.get("data") if isinstance(config.get("data"), dict) else {}
-    return {"trail_length": data["trail_length"]} if "trail_length" in data else {}
+    return {name: data[name] for name in OBSERVATION_EXTRAS if name in data}
 
 
 def _is_import_spec(text: str) -> bool:

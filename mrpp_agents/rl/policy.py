@@ -124,7 +124,8 @@ class TeamGraphExtractor(BaseFeaturesExtractor):
         if net.in_channels != c:
             raise ValueError(
                 f"net_config in_channels {net.in_channels} != the env's {c} local-map "
-                "channels (EnvConfig.trail_length: 0 gives 3 channels, > 0 gives 4)"
+                "channels (EnvConfig.map_channels: 3, +1 with trail_length > 0, +1 with "
+                "memory_scale > 0)"
             )
         super().__init__(observation_space, features_dim=n * net.features + n)
         self.n_robots, self.features = n, net.features

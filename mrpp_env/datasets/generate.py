@@ -30,7 +30,10 @@ Sample
     are read from them); with ``trail_length = T > 0`` also its own trail (``trail``,
     (N, T, 2) world points, NaN where none: the local map's channel 3; a "snapshot"
     team stands at its starts, so its trails are empty: use ``source="rollout"`` to
-    learn from them). Observations (local maps included)
+    learn from them); with ``memory_scale > 0`` also its obstacle memory (``memory``,
+    the (G, G) grid of :mod:`mrpp_env.obstacle_memory` bit-packed, (N, ceil(G²/8)) uint8:
+    the memory channel; a "snapshot" team remembers only its first scan). Observations
+    (local maps included)
     and the communication graph are re-assembled from these at load time, bit-exactly
     (:func:`mrpp_env.observation.assemble_observations`): storing the 3×40×40 maps would
     cost 19 KB per robot, the lidar costs ~0.7 KB per robot after shuffle + zlib.

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from mrpp_env import obstacle_memory
 from mrpp_env.config import EnvConfig
 from mrpp_env.datasets.shards import (
     FORMAT_VERSION,
@@ -52,6 +53,9 @@ class Snapshot:
         trail: (N, T, 2) float64 each robot's own trail (world points, NaN where none;
             :mod:`mrpp_env.observation`) when ``config.trail_length = T > 0``, else
             None.
+        memory: (N, G, G) bool each robot's obstacle memory
+            (:mod:`mrpp_env.obstacle_memory`, this state's scan included) when
+            ``config.memory_scale > 0``, else None.
     """
 
     config: EnvConfig
@@ -68,6 +72,7 @@ class Snapshot:
     costs: np.ndarray
     step: int
     trail: np.ndarray | None = None
+    memory: np.ndarray | None = None
 
     @property
     def robot_ids(self) -> np.ndarray:
@@ -86,6 +91,7 @@ class Snapshot:
             self.lidar[ids],
             self.visible[ids],
             None if self.trail is None else self.trail[ids],
+            None if self.memory is None else self.memory[ids],
         )
 
     def graph(self) -> CommGraph:
@@ -170,7 +176,7 @@ def load_checked_shard(
 ) -> dict[str, np.ndarray]:
     """Read the shard of manifest ``entry`` under ``root``, checking it against the
     manifest (file SHA-256 when ``verify_files``, snapshot count; with the data set's
-    ``config``, the trail array, :func:`check_trail_arrays`) on top of the shard's own
+    ``config``, the trail and memory arrays, :func:`check_history_arrays`) on top of the shard's own
     validation. Raises :class:`ShardError` naming the file."""
     path = Path(root) / entry["file"]
     if verify_files and path.exists() and file_sha256(path) != entry["sha256"]:
@@ -181,24 +187,33 @@ def load_checked_shard(
             f"{path}: {len(arrays['labels'])} snapshots, manifest says {entry['snapshots']}"
         )
     if config is not None:
-        check_trail_arrays(path, config, arrays)
+        check_history_arrays(path, config, arrays)
     return arrays
 
 
-def check_trail_arrays(path: Path | str, config: EnvConfig, arrays: dict[str, np.ndarray]) -> None:
+def check_history_arrays(
+    path: Path | str, config: EnvConfig, arrays: dict[str, np.ndarray]
+) -> None:
     """A shard holds the ``"trail"`` array (S, N, T, 2) exactly when ``config.trail_length
-    = T > 0``. Raises :class:`ShardError` naming the file, the field and the values."""
-    length, trail = config.trail_length, arrays.get("trail")
-    if not length and trail is None:
-        return
-    want = (len(arrays["labels"]), config.n_robots, length, 2)
-    if trail is None or trail.shape != want:
-        got = "none" if trail is None else f"one of shape {tuple(trail.shape)}"
-        need = f"a trail array of shape {want}" if length else "no trail array"
-        raise ShardError(
-            f"{path}: EnvConfig.trail_length={length} needs {need}, the shard has {got}; "
-            f"{REGENERATE_HINT}"
-        )
+    = T > 0`` and the ``"memory"`` array (S, N, ceil(G²/8)) uint8 exactly when
+    ``config.memory_scale > 0``. Raises :class:`ShardError` naming the file, the field
+    and the values."""
+    s, n, g = len(arrays["labels"]), config.n_robots, config.memory_grid_size
+    wanted = {
+        "trail": ("trail_length", config.trail_length, (s, n, config.trail_length, 2)),
+        "memory": ("memory_scale", config.memory_scale, (s, n, (g * g + 7) // 8)),
+    }
+    for key, (name, value, want) in wanted.items():
+        array = arrays.get(key)
+        if not value and array is None:
+            continue
+        if array is None or array.shape != want:
+            got = "none" if array is None else f"one of shape {tuple(array.shape)}"
+            need = f"a {key} array of shape {want}" if value else f"no {key} array"
+            raise ShardError(
+                f"{path}: EnvConfig.{name}={value} needs {need}, the shard has {got}; "
+                f"{REGENERATE_HINT}"
+            )
 
 
 def snapshot_from_arrays(config: EnvConfig, arrays: dict[str, np.ndarray], row: int) -> Snapshot:
@@ -219,4 +234,9 @@ def snapshot_from_arrays(config: EnvConfig, arrays: dict[str, np.ndarray], row: 
         costs=arrays["costs"][row],
         step=int(arrays["step"][row]),
         trail=arrays["trail"][row] if "trail" in arrays else None,
+        memory=(
+            obstacle_memory.unpack(arrays["memory"][row], config.memory_grid_size)
+            if "memory" in arrays
+            else None
+        ),
     )

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from mrpp_env import obstacle_memory
 from mrpp_env.config import EnvConfig
 from mrpp_env.env import MRPPParallelEnv
 from mrpp_env.errors import WorldGenerationError
@@ -48,7 +49,7 @@ def rollout_record(
     )
     return team_record(config, builder, layout.starts, state.positions, layout.goals,
                        state.active, state.labels, state.distance, costs, step,
-                       state.trails)  # fmt: skip
+                       state.trails, state.memory)  # fmt: skip
 
 
 def team_record(
@@ -63,6 +64,7 @@ def team_record(
     costs: np.ndarray,
     step: int,
     trails: np.ndarray | None = None,
+    memory: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """The arrays of one stored team state (the module's "Sample"), N robots.
 
@@ -76,26 +78,34 @@ def team_record(
         trails: (N, T, 2) metres, each robot's own trail (:attr:`MRPPParallelEnv.trails`,
             NaN where none; default: none, a team at its starts). Stored as ``"trail"``
             only when ``config.trail_length = T > 0``, so other records are unchanged.
+        memory: (N, G, G) bool each robot's obstacle memory with this state's scan
+            (:attr:`MRPPParallelEnv.memory`; default: a team at its starts, whose memory
+            is the scan of this state, as at ``reset``). Stored bit-packed as
+            ``"memory"`` (N, ceil(G²/8)) uint8 only when ``config.memory_scale > 0``.
 
-    Rows of inactive robots hold zeros / -1 / nan.
+    Rows of inactive robots hold zeros / -1 / nan (and an empty memory).
     """
     n, rays = config.n_robots, config.lidar_rays
     ids = np.flatnonzero(active)
     lidar = np.zeros((n, rays), dtype=np.float32)
     visible = np.zeros((n, n), dtype=bool)
     lidar[ids], visible[ids] = builder.sense(positions, active, ids)
-    return {
-        "starts": np.asarray(starts, dtype=np.float64),
-        "positions": np.asarray(positions, dtype=np.float64),
-        "goals": np.asarray(goals, dtype=np.float64),
-        "active": np.asarray(active, dtype=bool),
-        "lidar": lidar,
-        "visible": visible,
-        "labels": np.where(active, labels, -1).astype(np.int8),
-        "distance": np.where(active, distance, np.nan).astype(np.float32),
-        "costs": np.where(active[:, None], costs, np.nan).astype(np.float32),
-        "step": np.int32(step),
-    } | _trail_record(config, active, trails)
+    return (
+        {
+            "starts": np.asarray(starts, dtype=np.float64),
+            "positions": np.asarray(positions, dtype=np.float64),
+            "goals": np.asarray(goals, dtype=np.float64),
+            "active": np.asarray(active, dtype=bool),
+            "lidar": lidar,
+            "visible": visible,
+            "labels": np.where(active, labels, -1).astype(np.int8),
+            "distance": np.where(active, distance, np.nan).astype(np.float32),
+            "costs": np.where(active[:, None], costs, np.nan).astype(np.float32),
+            "step": np.int32(step),
+        }
+        | _trail_record(config, active, trails)
+        | _memory_record(config, ids, positions, lidar, memory)
+    )
 
 
 def _trail_record(config: EnvConfig, active: np.ndarray, trails: np.ndarray | None) -> dict:
@@ -113,6 +123,31 @@ def _trail_record(config: EnvConfig, active: np.ndarray, trails: np.ndarray | No
             f"got {trails.shape}"
         )
     return {"trail": np.where(np.asarray(active, dtype=bool)[:, None, None], trails, np.nan)}
+
+
+def _memory_record(
+    config: EnvConfig,
+    ids: np.ndarray,
+    positions: np.ndarray,
+    lidar: np.ndarray,
+    memory: np.ndarray | None,
+) -> dict:
+    """``{"memory": (N, B) uint8}`` (the live robots' rows, the others empty), or ``{}``
+    when ``memory_scale`` is 0; ``memory`` None: the memory of this scan alone."""
+    if not config.memory_scale:
+        return {}
+    kept = obstacle_memory.empty(config)
+    if memory is None:
+        obstacle_memory.remember(kept, config, positions, ids, lidar[ids])
+    else:
+        memory = np.asarray(memory, dtype=np.bool_)
+        if memory.shape != kept.shape:
+            raise ValueError(
+                f"memory must have shape (n_robots, G, G) = {kept.shape} (G = "
+                f"EnvConfig.memory_grid_size), got {memory.shape}"
+            )
+        kept[ids] = memory[ids]
+    return {"memory": obstacle_memory.pack(kept)}
 
 
 def world_snapshots(
@@ -196,6 +231,8 @@ class RolloutState:
         field: the world's distance field (the expert's; for the action costs).
         trails: (N, T, 2) float64 :attr:`MRPPParallelEnv.trails` (``T =
             trail_length``, (N, 0, 2) when it is 0).
+        memory: (N, G, G) bool :attr:`MRPPParallelEnv.memory` ((N, 0, 0) when
+            ``memory_scale`` is 0).
     """
 
     step: int
@@ -205,6 +242,7 @@ class RolloutState:
     distance: np.ndarray
     field: Any
     trails: np.ndarray
+    memory: np.ndarray
 
 
 def policy_rollout(
@@ -230,7 +268,14 @@ def policy_rollout(
             labels[i] = infos[agent]["expert_action"]
             distance[i] = infos[agent]["distance_to_goal"]
         yield RolloutState(
-            env.num_steps, env.positions, active, labels, distance, env.distance_field, env.trails
+            env.num_steps,
+            env.positions,
+            active,
+            labels,
+            distance,
+            env.distance_field,
+            env.trails,
+            env.memory,
         )
         live = env.agents
         if policy is None:

@@ -48,6 +48,9 @@ graph ``edge_attr`` (E, 2) ``(r, θ)``   ``r`` unchanged, ``θ ↦ det·θ + q·
 world points (starts, positions,        ``p ↦ c + M_g (p - c)`` about the arena centre
 goals, trail) (…, 2)                    ``c = (W/2, W/2)`` (NaN trail points stay NaN)
 obstacles (M, 5) ``[cx, cy, l, w, a]``  centre as a point, ``a ↦ det·a + q·π/2 mod 2π``
+obstacle ``memory`` (…, G, G)           re-indexed like a local map about the arena centre
+                                        (the grid tiles ``[0, W]²``, so cells map onto
+                                        cells; :mod:`mrpp_env.obstacle_memory`)
 ======================================  ===================================================
 
 Two ways to transform a stored team state (:class:`~mrpp_env.datasets.Snapshot`):
@@ -304,7 +307,8 @@ def transform_layout(layout: WorldLayout, g: Symmetry, arena_size: float) -> Wor
 
 def transform_snapshot(snapshot: Snapshot, g: Symmetry) -> Snapshot:
     """The stored team state of the transformed world: obstacles, starts, positions,
-    goals and trails about the arena centre, lidar rays re-indexed, ``visible`` / ``active`` /
+    goals and trails about the arena centre, the obstacle memory's grid re-indexed about
+    it, lidar rays re-indexed, ``visible`` / ``active`` /
     ``distance`` kept, labels and costs permuted. Its :meth:`~Snapshot.observations`
     are re-assembled by the env's rasteriser; the identity returns ``snapshot`` (module docstring: they follow the env's
     cell-border convention) and its :meth:`~Snapshot.graph` from the mapped positions.
@@ -322,6 +326,7 @@ def transform_snapshot(snapshot: Snapshot, g: Symmetry) -> Snapshot:
         positions=g.points(snapshot.positions, w),
         goals=g.points(snapshot.goals, w),
         trail=None if snapshot.trail is None else g.points(snapshot.trail, w),
+        memory=None if snapshot.memory is None else g.local_map(snapshot.memory),
         lidar=g.lidar(snapshot.lidar),
         labels=g.labels(snapshot.labels),
         costs=g.per_action(snapshot.costs),

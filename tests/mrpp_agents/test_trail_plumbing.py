@@ -1,7 +1,8 @@
-"""The own-trail channel from data set to closed loop: ``mrpp generate --env
-trail_length=T`` → ``mrpp train`` builds a 4-channel network and records T → the
-evaluation observes the channel; mismatched networks and data are refused naming the
-field and values."""
+"""The channels beyond the paper (the own trail, the obstacle memory) from data set to
+closed loop: ``mrpp generate --env trail_length=T --env memory_scale=S`` → ``mrpp
+train`` builds a network of that many channels and records the fields → the evaluation
+observes the channels; mismatched networks and data are refused naming the fields and
+values."""
 
 from __future__ import annotations
 
@@ -28,6 +29,9 @@ TRAIL = mrpp_env.EnvConfig(trail_length=6)
 def test_model_spec_takes_the_channels_from_the_data_set() -> None:
     assert ModelSpec("cnn").build(mrpp_env.EnvConfig()).in_channels == 3
     assert ModelSpec("cnn").build(TRAIL).in_channels == 4
+    assert ModelSpec("cnn").build(TRAIL.replace(memory_scale=2)).in_channels == 5
+    with pytest.raises(ValueError, match=r"5 channels .*trail_length=6, memory_scale=2"):
+        ModelSpec("cnn", options={"in_channels": 4}).build(TRAIL.replace(memory_scale=2))
     with pytest.raises(ValueError, match=r"in_channels=3, but .* 4 channels .*trail_length=6"):
         ModelSpec("cnn", options={"in_channels": 3}).build(TRAIL)
 
@@ -46,7 +50,11 @@ def test_evaluation_env_follows_the_policy() -> None:
     assert policy_env_config(plain, mrpp_env.EnvConfig()) == mrpp_env.EnvConfig()
 
 
-def test_generate_train_evaluate_with_the_trail(tmp_path, capsys) -> None:
+@pytest.mark.parametrize(
+    "extras", [{"trail_length": 6}, {"trail_length": 6, "memory_scale": 2}], ids=["trail", "both"]
+)
+def test_generate_train_evaluate_with_the_extra_channels(tmp_path, capsys, extras) -> None:
+    channels = 3 + len(extras)
     data = tmp_path / "data"
     code = env_main(
         [
@@ -55,7 +63,7 @@ def test_generate_train_evaluate_with_the_trail(tmp_path, capsys) -> None:
             "--snapshots", "20",
             "--source", "rollout",
             "--out", str(data),
-            "--env", "trail_length=6",
+            *[arg for key, value in extras.items() for arg in ("--env", f"{key}={value}")],
             "--env", "n_robots=3",
             "--env", "n_obstacles=6",
             "--env", "local_map_size=16",
@@ -63,14 +71,16 @@ def test_generate_train_evaluate_with_the_trail(tmp_path, capsys) -> None:
     )  # fmt: skip
     assert code == 0
     capsys.readouterr()
-    assert json.loads((data / "manifest.json").read_text())["config"]["trail_length"] == 6
+    manifest = json.loads((data / "manifest.json").read_text())
+    assert {key: manifest["config"][key] for key in extras} == extras
     run = tmp_path / "run"
     config = TrainConfig(epochs=1, iterations=2, batch_size=4, seed=0)
     train("cnn", data, run, config=config, model_options={"features": 16}, progress=False)
     stored = json.loads((run / "config.json").read_text())
-    assert stored["model"]["in_channels"] == 4 and stored["data"]["trail_length"] == 6
+    assert stored["model"]["in_channels"] == channels
+    assert {key: stored["data"][key] for key in extras} == extras
     policy = load_policy(run)
-    assert policy.net.in_channels == 4 and policy.env_overrides == {"trail_length": 6}
+    assert policy.net.in_channels == channels and policy.env_overrides == extras
     base = mrpp_env.EnvConfig(n_robots=3, n_obstacles=6, local_map_size=16, max_cycles=5)
     result = evaluate(str(run), "simple", maps=1, base_config=base, progress=False)
     assert result.records[0].steps >= 1 and "revisit_rate" in result.summary

@@ -10,7 +10,7 @@ import pytest
 import mrpp_env
 from mrpp_env import EnvConfig
 from mrpp_env.datasets import DatasetReader, generate_dataset
-from mrpp_env.datasets.reader import Snapshot, check_trail_arrays
+from mrpp_env.datasets.reader import Snapshot, check_history_arrays
 from mrpp_env.datasets.shards import ShardError
 from mrpp_env.datasets.sources import snapshot_builder, team_record
 from mrpp_env.datasets.symmetry import ELEMENTS, transform_observation, transform_snapshot
@@ -193,13 +193,13 @@ def test_rollout_data_set_stores_trails_that_reassemble_the_env_maps(tmp_path) -
 
 def test_shard_trail_array_is_validated() -> None:
     arrays = {"labels": np.zeros((2, 3), dtype=np.int8)}
-    check_trail_arrays("x.shard", EnvConfig(), arrays)  # no trail, none wanted
+    check_history_arrays("x.shard", EnvConfig(), arrays)  # no trail, none wanted
     with pytest.raises(ShardError, match=r"x.shard: EnvConfig.trail_length=4 needs a trail"):
-        check_trail_arrays("x.shard", EnvConfig(n_robots=3, trail_length=4), arrays)
+        check_history_arrays("x.shard", EnvConfig(n_robots=3, trail_length=4), arrays)
     arrays["trail"] = np.zeros((2, 3, 4, 2))
-    check_trail_arrays("x.shard", EnvConfig(n_robots=3, trail_length=4), arrays)
+    check_history_arrays("x.shard", EnvConfig(n_robots=3, trail_length=4), arrays)
     with pytest.raises(ShardError, match=r"trail_length=0 needs no trail array, the shard has one"):
-        check_trail_arrays("x.shard", EnvConfig(n_robots=3), arrays)
+        check_history_arrays("x.shard", EnvConfig(n_robots=3), arrays)
 
 
 def test_d4_symmetries_move_the_trail_cells_like_every_channel() -> None:
