@@ -1,5 +1,6 @@
-"""Capability: the own-trail channel (``EnvConfig.trail_length``) lets a policy escape
-where a memoryless one oscillates (issue 29, item 1).
+"""Capability: a memory channel — the own trail (``EnvConfig.trail_length``) or the
+obstacle memory (``EnvConfig.memory_scale``) — lets a policy escape where a memoryless
+one oscillates (issue 29, item 1).
 
 World pair
     One robot under a long straight wall (12.5 m of a 16 m arena, far longer than the
@@ -10,23 +11,26 @@ World pair
     bearing, the same in both worlds: whichever way it starts, in one world it walks
     to the closed end, and coming back it meets the bearings at which it chose to walk
     there, so it turns round again — it oscillates. A policy that sees its own trail
-    can learn "keep going away from where you came from".
+    can learn "keep going away from where you came from"; one that remembers the
+    obstacles it has seen can learn "go away from the closed end I have seen" (on its
+    ±8 m memory map, in 2 m cells, the arena border there and the wall it walked along).
 Demonstrations
     The package's expert on both worlds from 11 starts along the wall, each once
     directly and once after a scripted excursion that drives the robot to the closed
     end first (only the expert's states are kept: the turn at the closed end and the
     walk back). The same states train both policies; the control has channel 3 (the
-    trail) zeroed in training and in closed loop, so it differs only by the memory.
+    memory) zeroed in training and in closed loop, so it differs only by the memory.
 Policies
     A tiny :class:`~mrpp_agents.nn.PolicyNet` (CNN, encoder (8, 16, 32), 32 features,
     8 × 8 map), 300 Adam steps; closed loop is :func:`mrpp_env.run_episode` with
     :class:`~mrpp_agents.policies.protocol.TorchPolicy` from the middle of the wall.
 
-Measured (seed 0, one thread, ~15 s): memory policy SR 1 in both worlds (revisit rate
-0.0 and 0.08: it turns once at the closed end), memoryless SR 0 in both (revisit rate
-0.92: it oscillates in place). Over torch seeds 1-5 the memory policy reached the goal
-in both worlds with 4 of 5 seeds (one missed the closed-end world), the memoryless one
-with none.
+Measured (seed 0, one thread, ~15 s per memory): memory policy SR 1 in both worlds
+(revisit rate 0.0 and 0.08: it turns once at the closed end), memoryless SR 0 in both
+(revisit rate 0.92: it oscillates in place). Over torch seeds 1-5 the trail policy
+reached the goal in both worlds with 4 of 5 seeds (one missed the closed-end world),
+the obstacle-memory policy with 5 of 5 (revisit rates 0.0 and 0.08 each time), the
+memoryless ones with none (revisit rates 0.92-0.97).
 """
 
 from __future__ import annotations
@@ -43,7 +47,7 @@ from mrpp_agents.nn import PolicyNet  # noqa: E402
 from mrpp_agents.policies.protocol import TorchPolicy  # noqa: E402
 
 W, WALL_Y, GAP = 16.0, 6.5, 3.5
-CONFIG = EnvConfig(
+BASE = EnvConfig(
     arena_size=W,
     n_obstacles=1,
     n_robots=1,
@@ -53,11 +57,14 @@ CONFIG = EnvConfig(
     r_com=2.0,
     local_map_size=8,
     max_cycles=60,
-    trail_length=8,
     physics_substeps=4,
     settle_substeps=1,
 )
 MOVE = {+1: 0, -1: 4}  # action towards +x / -x
+MEMORIES = {  # the memory channel under test: the last of 4
+    "trail": BASE.replace(trail_length=8),
+    "obstacles": BASE.replace(memory_scale=4),  # +-8 m in 2 m cells
+}
 
 
 def _world(open_side: int, x0: float) -> WorldLayout:
@@ -91,8 +98,8 @@ def _demonstrations(env) -> tuple[torch.Tensor, torch.Tensor]:
     return torch.from_numpy(np.stack(maps)), torch.tensor(labels)
 
 
-class _ZeroTrail(torch.nn.Module):
-    """The memoryless control: ``net`` with map channel 3 (the trail) zeroed."""
+class _ZeroMemory(torch.nn.Module):
+    """The memoryless control: ``net`` with map channel 3 (the memory) zeroed."""
 
     def __init__(self, net: PolicyNet) -> None:
         super().__init__()
@@ -121,18 +128,19 @@ def _train(maps: torch.Tensor, labels: torch.Tensor, steps: int = 300) -> Policy
     return net.eval()
 
 
-def test_the_trail_channel_lets_a_policy_escape_where_a_memoryless_one_oscillates() -> None:
+@pytest.mark.parametrize("memory", sorted(MEMORIES))
+def test_a_memory_channel_lets_a_policy_escape_where_a_memoryless_one_oscillates(memory) -> None:
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        env = mrpp_env.parallel_env(CONFIG)
+        env = mrpp_env.parallel_env(MEMORIES[memory])
         maps, labels = _demonstrations(env)
         assert maps.shape[1:] == (4, 8, 8) and maps[:, 3].any()
         memoryless_maps = maps.clone()
         memoryless_maps[:, 3] = 0.0
         policies = {
             "memory": TorchPolicy(_train(maps, labels)),
-            "memoryless": TorchPolicy(_ZeroTrail(_train(memoryless_maps, labels)).eval()),
+            "memoryless": TorchPolicy(_ZeroMemory(_train(memoryless_maps, labels)).eval()),
         }
         results = {
             (name, side): mrpp_env.run_episode(env, policy, options={"layout": _world(side, W / 2)})
