@@ -21,6 +21,11 @@ What the env figures mean
     pymunk, and the ratio of the two. Random walkers touch walls and each other in most steps, so the random
     cases above rarely take the fast path (their ``fast_path_fraction`` is in
     ``details``).
+``env, labels off, N obstacles: obstacle memory off ÷ on``
+    ``parallel_env`` with labels off, without and with the obstacle memory
+    (``memory_scale`` = :data:`MEMORY_SCALE`, :mod:`mrpp_env.obstacle_memory`: the
+    remembered hits and their channel each step), stepped in lockstep
+    (:func:`time_envs`): the cost of the memory as a ratio of env-steps/s.
 ``lidar, N obstacles``
     :func:`mrpp_env.lidar.lidar_scan` of all robots of a generated world (one call =
     robots × rays against the obstacle edges, the walls and the other robots), cycling
@@ -119,6 +124,8 @@ SCALES: tuple[tuple[int, float, int], ...] = ((15, 20.0, 30), (60, 40.0, 120), (
 """(robots, arena side in metres, obstacles) of the scaling cases: 4x robots and obstacles
 per 2x side, so the density stays that of the first."""
 TARGET_EXPERT_MS = 50.0  # ms per build
+MEMORY_SCALE = 2
+"""``EnvConfig.memory_scale`` of the obstacle-memory case (timed side by side with it off)."""
 TARGET_VMAS_RATIO = 20.0  # × VMAS single env
 
 
@@ -223,6 +230,13 @@ def measure_env(
         block["expert_acting"], block["expert_acting_pymunk"] = timed
         cfg = settings.config(n_obs, False)
         if log:
+            log(
+                f"[{time.perf_counter() - start:6.1f}s] env {n_obs} obstacles, labels off, "
+                f"obstacle memory off and memory_scale={MEMORY_SCALE} interleaved ..."
+            )
+        configs = [cfg, cfg.replace(memory_scale=MEMORY_SCALE)]
+        block["memory_off"], block["memory_on"] = time_envs(configs, settings.steps, settings.seed)
+        if log:
             log(f"[{time.perf_counter() - start:6.1f}s] lidar + expert, {n_obs} obstacles ...")
         block["lidar"] = time_lidar(cfg, settings.seed, settings.lidar_calls)
         block["expert_build"] = time_expert(cfg, settings.seed, settings.expert_worlds)
@@ -271,6 +285,15 @@ def env_figures(details: dict[str, Any]) -> tuple[Figure, ...]:
                     f"{subject}: fast path ÷ pymunk every step",
                     "×",
                     fast["env_steps_per_s"] / slow["env_steps_per_s"],
+                )
+            )
+        if "memory_on" in b:
+            figures.append(
+                Figure(
+                    f"env, labels off, {n} obstacles: obstacle memory off ÷ on "
+                    f"(memory_scale={MEMORY_SCALE}, side by side)",
+                    "×",
+                    b["memory_off"]["env_steps_per_s"] / b["memory_on"]["env_steps_per_s"],
                 )
             )
         figures.append(Figure(f"env reset, {n} obstacles", "ms", b["labels_on"]["reset_ms_mean"]))

@@ -76,6 +76,9 @@ def test_measure_env_tiny_scene() -> None:
     assert [b["config"]["physics_fast_path"] for b in acting] == [True, False]
     assert acting[1]["fast_path_fraction"] == 0.0 and all(b["actions"] == "expert" for b in acting)
     assert ("env, labels on, expert acting, 4 obstacles", "fast-path steps") in names
+    memory = block["memory_off"], block["memory_on"]
+    assert [b["config"].get("memory_scale", 0) for b in memory] == [0, 2]
+    assert any(s.startswith("env, labels off, 4 obstacles: obstacle memory off") for s, _ in names)
     # with a VMAS block the ratio figure appears, computed from the two rates
     rate = block["labels_off"]["env_steps_per_s"]
     details["vmas"] = {"single": {"num_envs": 1, "env_steps_per_s": rate / 50},
