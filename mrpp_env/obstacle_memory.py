@@ -53,10 +53,16 @@ def empty(config: EnvConfig) -> np.ndarray:
 @njit
 def _remember_kernel(ids, ranges, cos_t, sin_t, lidar_range, discs, reach, cell, memory):
     g = memory.shape[1]
+    near = np.empty(discs.shape[0], dtype=np.int64)
     for row in range(ids.shape[0]):
         i = ids[row]
         ox = discs[i, 0]
         oy = discs[i, 1]
+        n_near = 0  # the robots a ray of this scan can end on
+        for j in range(discs.shape[0]):
+            if j != i and math.hypot(discs[j, 0] - ox, discs[j, 1] - oy) <= lidar_range + reach:
+                near[n_near] = j
+                n_near += 1
         for k in range(ranges.shape[1]):
             r = ranges[row, k]
             if r >= lidar_range:
@@ -64,8 +70,9 @@ def _remember_kernel(ids, ranges, cos_t, sin_t, lidar_range, discs, reach, cell,
             x = ox + r * cos_t[k]
             y = oy + r * sin_t[k]
             on_robot = False
-            for j in range(discs.shape[0]):
-                if j != i and math.hypot(x - discs[j, 0], y - discs[j, 1]) <= reach:
+            for m in range(n_near):
+                j = near[m]
+                if math.hypot(x - discs[j, 0], y - discs[j, 1]) <= reach:
                     on_robot = True
                     break
             if on_robot:
