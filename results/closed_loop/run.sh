@@ -12,6 +12,8 @@ gen() {  # gen DATASET OUT [ENV...]
 }
 gen walls-grid $DATA/walls-grid-rollout; gen walls-grid $DATA/walls-grid-rollout-trail10 trail_length=10
 gen complex-random $DATA/complex-random-rollout; gen complex-random $DATA/complex-random-rollout-trail10 trail_length=10
+# the obstacle memory (REPORT.md, rules 5-7): the same snapshots plus the memory array
+gen walls-grid $DATA/walls-grid-rollout-memory2 memory_scale=2; gen complex-random $DATA/complex-random-rollout-memory2 memory_scale=2
 bc() {  # bc DATA OUT SEED
   [ -f $2/test_metrics.json ] && return; RES=; [ -f $2/last.pt ] && RES=--resume
   mrpp train --model cnn --data $1 --out $2 $RECIPE --seed $3 $RES
@@ -26,8 +28,10 @@ for s in 0 1 2; do
   dg $DATA/walls-grid-rollout-trail10 $R/memory/cnn-trail-s$s $R/dagger29/trail-s$s $s
   # the step control of DAgger + trail (REPORT.md, question 2): the same rounds on the expert data alone
   dg $DATA/walls-grid-rollout-trail10 $R/memory/cnn-trail-s$s $R/dagger29/sc-walls-trail-s$s $s $R/dagger29/trail-s$s
-  for arm in plain trail; do
-    D=$DATA/complex-random-rollout; [ $arm = trail ] && D=$D-trail10
+  bc $DATA/walls-grid-rollout-memory2 $R/memory/cnn-mem-s$s $s
+  dg $DATA/walls-grid-rollout-memory2 $R/memory/cnn-mem-s$s $R/dagger29/mem-s$s $s
+  for arm in plain trail mem; do
+    D=$DATA/complex-random-rollout; [ $arm = trail ] && D=$D-trail10; [ $arm = mem ] && D=$D-memory2
     bc $D $R/dagger29/bc-complex-$arm-s$s $s
     dg $D $R/dagger29/bc-complex-$arm-s$s $R/dagger29/dg-complex-$arm-s$s $s
   done
@@ -42,7 +46,10 @@ python benchmarks/closed_loop_table.py --data $DATA/walls-grid-rollout --maps 20
   --arm BC=$(arms $R/memory/cnn-plain) --arm "BC+trail=$(arms $R/memory/cnn-trail)" \
   --arm DAgger=$(arms $R/dagger29/plain) --arm "DAgger+trail=$(arms $R/dagger29/trail)" \
   --arm "BC+trail continued=$(arms $R/dagger29/sc-walls-trail)" \
-  --baseline BC --pair DAgger+trail:DAgger --pair DAgger+trail:BC+trail \
+  --arm "BC+obstacle memory=$(arms $R/memory/cnn-mem)" --arm "DAgger+obstacle memory=$(arms $R/dagger29/mem)" \
+  --baseline BC --pair "DAgger+obstacle memory:DAgger" --pair "BC+obstacle memory:BC" \
+  --pair "DAgger+obstacle memory:DAgger+trail" --pair "expert-own-memory:DAgger+obstacle memory" \
+  --pair DAgger+trail:DAgger --pair DAgger+trail:BC+trail \
   --pair "DAgger+trail:BC+trail continued" --pair "BC+trail continued:BC+trail" \
   --pair expert-own:DAgger+trail --pair expert-own-memory:expert-own --pair expert-1-hop:expert-own \
   --out results/closed_loop/walls-grid
@@ -51,5 +58,7 @@ python benchmarks/closed_loop_table.py --data $DATA/complex-random-rollout --map
   --arm expert-own=expert-own --arm expert-own-memory=expert-own-memory \
   --arm BC=$(arms $R/dagger29/bc-complex-plain) --arm DAgger=$(arms $R/dagger29/dg-complex-plain) \
   --arm "BC+trail=$(arms $R/dagger29/bc-complex-trail)" --arm "DAgger+trail=$(arms $R/dagger29/dg-complex-trail)" \
+  --arm "BC+obstacle memory=$(arms $R/dagger29/bc-complex-mem)" --arm "DAgger+obstacle memory=$(arms $R/dagger29/dg-complex-mem)" \
+  --pair "DAgger+obstacle memory:DAgger" --pair "BC+obstacle memory:BC" --pair "expert-own-memory:DAgger+obstacle memory" \
   --baseline BC --pair DAgger+trail:DAgger --pair DAgger+trail:BC+trail --pair expert-own:DAgger \
   --out results/closed_loop/complex-random
