@@ -27,6 +27,7 @@ from mrpp_agents.dagger import run as dagger_run  # noqa: E402
 from mrpp_agents.data.loading import MultiRootDataset  # noqa: E402
 from mrpp_agents.evaluation.worlds import EVAL_STREAM  # noqa: E402
 from mrpp_agents.runs.rundir import ResumeError  # noqa: E402
+from mrpp_env import obstacle_memory  # noqa: E402
 from mrpp_env.datasets import DatasetReader, generate_dataset  # noqa: E402
 from mrpp_env.datasets.families import DATASETS  # noqa: E402
 from mrpp_env.datasets.shards import read_shard  # noqa: E402
@@ -408,3 +409,34 @@ def test_cli_runs_and_reports_bad_input(setup, tmp_path, capsys) -> None:
     assert "nodata" in err and "--data" in err
     assert main([*base, "--beta", "2", "--init", str(bc), "--out", str(tmp_path / "z")]) == 2
     assert "--beta" in capsys.readouterr().err
+
+
+def test_collected_states_keep_the_learners_own_obstacle_memory(tmp_path) -> None:
+    """With ``memory_scale`` the aggregate stores each collected state's obstacle memory
+    — the env's, on the learner's own route — and the rounds train on it."""
+    env_config = ENV.replace(memory_scale=2)
+    generate_dataset("simple-grid", 24, tmp_path / "data", base_config=env_config,
+                     source="rollout", snapshots_per_world=4, progress=False)  # fmt: skip
+    config = TrainConfig(epochs=1, iterations=2, batch_size=4, seed=0)
+    train("cnn", tmp_path / "data", tmp_path / "bc", config=config, progress=False)
+    cfg = DaggerConfig(**{**TINY.to_json(), "rounds": 1, "safety": False})
+    dagger(tmp_path / "bc", tmp_path / "data", tmp_path / "run", cfg, progress=False)
+    folder = round_folder(tmp_path / "run", 1)
+    reader = DatasetReader(folder)
+    assert reader.config.memory_scale == 2
+    checked = 0
+    for shard in sorted(folder.glob("*.shard")):
+        arrays, meta = read_shard(shard)
+        for e in meta["worlds"][:1]:
+            rows = np.flatnonzero(arrays["world_ids"][arrays["world_row"]] == e)
+            rng = np.random.default_rng([cfg.seed, DAGGER_STREAM, 1, e])
+            env = MRPPParallelEnv(reader.config.replace(expert_labels=True))
+            env.reset(options={"layout": mrpp_env.generate_world(reader.config, rng)})
+            for r in rows:
+                live = arrays["active"][r]
+                memory = obstacle_memory.unpack(arrays["memory"][r], env_config.memory_grid_size)
+                np.testing.assert_array_equal(memory[live], env.memory[live])
+                checked += int(memory[live].any())
+                executed = arrays["executed_actions"][r]
+                env.step({a: int(executed[env.possible_agents.index(a)]) for a in env.agents})
+    assert checked > 0
