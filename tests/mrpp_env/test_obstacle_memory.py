@@ -7,15 +7,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from rollout_support import replay_to, rollout_dataset, starts_record
 
 import mrpp_env
 from mrpp_env import EnvConfig, WorldLayout, obstacle_memory
-from mrpp_env.datasets import DatasetReader, generate_dataset
 from mrpp_env.datasets.reader import Snapshot, check_history_arrays
 from mrpp_env.datasets.shards import ShardError
-from mrpp_env.datasets.sources import snapshot_builder, team_record
+from mrpp_env.datasets.sources import snapshot_builder
 from mrpp_env.datasets.symmetry import ELEMENTS, transform_observation, transform_snapshot
-from mrpp_env.planner import build_distance_field, expert_decisions
 
 SMALL = {"n_robots": 3, "n_obstacles": 6, "arena_size": 12.0, "lidar_rays": 64}
 # one robot west of a north-south wall (x in [14.75, 15.25], y in [8, 12]), 20 m arena
@@ -126,17 +125,8 @@ def test_default_env_is_unchanged_by_the_option() -> None:
 
 
 def test_rollout_data_set_stores_memories_that_reassemble_the_env_maps(tmp_path) -> None:
-    base = EnvConfig(**SMALL, memory_scale=2, trail_length=2, local_map_size=20)
-    generate_dataset(
-        "simple-random",
-        6,
-        tmp_path,
-        source="rollout",
-        snapshots_per_world=3,
-        base_config=base,
-        progress=False,
-    )
-    reader = DatasetReader(tmp_path)
+    reader = rollout_dataset(tmp_path, EnvConfig(**SMALL, memory_scale=2, trail_length=2,
+                                                 local_map_size=20), 6, 3)  # fmt: skip
     assert reader.config.memory_scale == 2
     grown = 0
     for split in ("train", "test", "val"):
@@ -144,13 +134,7 @@ def test_rollout_data_set_stores_memories_that_reassemble_the_env_maps(tmp_path)
             snapshot = reader.snapshot(split, index)
             maps = snapshot.observations().local_map
             assert maps.shape == (len(snapshot.robot_ids), 5, 20, 20)
-            layout = WorldLayout(snapshot.obstacles, snapshot.starts, snapshot.goals)
-            env = mrpp_env.parallel_env(reader.config)
-            observations, infos = env.reset(options={"layout": layout})
-            first = env.memory
-            for _ in range(snapshot.step):
-                actions = {a: infos[a]["expert_action"] for a in env.agents}
-                observations, _, _, _, infos = env.step(actions)
+            env, observations, first = replay_to(snapshot)
             for row, i in enumerate(snapshot.robot_ids):
                 np.testing.assert_array_equal(snapshot.memory[i], env.memory[i])
                 np.testing.assert_array_equal(maps[row], observations[f"robot_{i}"]["local_map"])
@@ -181,16 +165,7 @@ def test_pack_round_trips_and_checks_the_size() -> None:
 
 def test_d4_symmetries_move_the_memory_like_every_channel() -> None:
     config = EnvConfig(**SMALL, memory_scale=2)
-    layout = mrpp_env.generate_world(config, np.random.default_rng(5))
-    n = config.n_robots
-    field = build_distance_field(config, layout.obstacles, layout.goals)
-    labels, distance, costs = expert_decisions(
-        field, layout.starts, np.arange(n), layout.obstacles, config
-    )
-    record = team_record(config, snapshot_builder(config, layout.obstacles), layout.starts,
-                         layout.starts, layout.goals, np.ones(n, dtype=bool), labels,
-                         distance, costs, 0)  # fmt: skip
-    record.pop("step")
+    layout, record = starts_record(config, 5)
     memory = obstacle_memory.unpack(record.pop("memory"), config.memory_grid_size)
     memory |= np.random.default_rng(1).random(memory.shape) < 0.05  # hits from "earlier"
     snapshot = Snapshot(config=config, world=0, obstacles=layout.obstacles, step=0,

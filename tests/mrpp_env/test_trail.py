@@ -6,16 +6,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from rollout_support import replay_to, rollout_dataset, starts_record
 
 import mrpp_env
 from mrpp_env import EnvConfig
-from mrpp_env.datasets import DatasetReader, generate_dataset
 from mrpp_env.datasets.reader import Snapshot, check_history_arrays
 from mrpp_env.datasets.shards import ShardError
-from mrpp_env.datasets.sources import snapshot_builder, team_record
 from mrpp_env.datasets.symmetry import ELEMENTS, transform_observation, transform_snapshot
 from mrpp_env.observation import assemble_observations, observation_space, trail_positions
-from mrpp_env.planner import build_distance_field, expert_decisions
 
 SMALL = {"n_robots": 3, "n_obstacles": 6, "arena_size": 12.0, "lidar_rays": 64}
 
@@ -160,16 +158,7 @@ def test_team_env_has_the_trail_channel() -> None:
 
 def test_rollout_data_set_stores_trails_that_reassemble_the_env_maps(tmp_path) -> None:
     base = EnvConfig(**SMALL, trail_length=4, local_map_size=20)
-    generate_dataset(
-        "simple-random",
-        8,
-        tmp_path,
-        source="rollout",
-        snapshots_per_world=4,
-        base_config=base,
-        progress=False,
-    )
-    reader = DatasetReader(tmp_path)
+    reader = rollout_dataset(tmp_path, base, 8, 4)
     assert reader.config.trail_length == 4
     checked = 0
     for split in ("train", "test", "val"):
@@ -178,13 +167,7 @@ def test_rollout_data_set_stores_trails_that_reassemble_the_env_maps(tmp_path) -
             assert snapshot.trail.shape == (3, 4, 2)
             maps = snapshot.observations().local_map
             assert maps.shape == (len(snapshot.robot_ids), 4, 20, 20)
-            # replay the expert episode of the snapshot's world up to its step
-            layout = mrpp_env.WorldLayout(snapshot.obstacles, snapshot.starts, snapshot.goals)
-            env = mrpp_env.parallel_env(reader.config)
-            observations, infos = env.reset(options={"layout": layout})
-            for _ in range(snapshot.step):
-                actions = {a: infos[a]["expert_action"] for a in env.agents}
-                observations, _, _, _, infos = env.step(actions)
+            _, observations, _ = replay_to(snapshot)
             for row, i in enumerate(snapshot.robot_ids):
                 np.testing.assert_array_equal(maps[row], observations[f"robot_{i}"]["local_map"])
             checked += int(snapshot.step > 0)
@@ -204,21 +187,12 @@ def test_shard_trail_array_is_validated() -> None:
 
 def test_d4_symmetries_move_the_trail_cells_like_every_channel() -> None:
     config = EnvConfig(**SMALL, trail_length=6)
-    layout = mrpp_env.generate_world(config, np.random.default_rng(5))
-    n = config.n_robots
-    field = build_distance_field(config, layout.obstacles, layout.goals)
-    labels, distance, costs = expert_decisions(
-        field, layout.starts, np.arange(n), layout.obstacles, config
-    )
+    starts = mrpp_env.generate_world(config, np.random.default_rng(5)).starts
     rng = np.random.default_rng(0)
     # off-lattice points: none lies on a cell border, where the two transforms may differ
-    trails = layout.starts[:, None, :] + rng.uniform(-1.7, 1.7, size=(n, 6, 2))
+    trails = starts[:, None, :] + rng.uniform(-1.7, 1.7, size=(config.n_robots, 6, 2))
     trails[0, 4:] = np.nan  # a robot with fewer past steps
-    active = np.ones(n, dtype=bool)
-    record = team_record(config, snapshot_builder(config, layout.obstacles), layout.starts,
-                         layout.starts, layout.goals, active, labels, distance, costs, 0,
-                         trails)  # fmt: skip
-    record.pop("step")
+    layout, record = starts_record(config, 5, trails=trails)
     snapshot = Snapshot(config=config, world=0, obstacles=layout.obstacles, step=0, **record)
     observed = snapshot.observations()
     assert observed.local_map[:, 3].any()
