@@ -51,9 +51,8 @@ def empty(config: EnvConfig) -> np.ndarray:
 
 
 @njit
-def _remember_kernel(ids, ranges, cos_t, sin_t, lidar_range, discs, reach, cell, memory):
+def _remember_kernel(ids, ranges, cos_t, sin_t, lidar_range, discs, reach, cell, near, memory):
     g = memory.shape[1]
-    near = np.empty(discs.shape[0], dtype=np.int64)
     for row in range(ids.shape[0]):
         i = ids[row]
         ox = discs[i, 0]
@@ -109,6 +108,7 @@ def remember(
         np.ascontiguousarray(positions, dtype=np.float64),
         float(config.robot_radius) + ROBOT_HIT_TOLERANCE,
         config.arena_size / memory.shape[1],
+        np.empty(len(positions), dtype=np.int64),  # work: the robots near one scanner
         memory,
     )
 
