@@ -176,7 +176,7 @@ def _memory_kernel(memory, centres, cell_world, half, channel, out):
 
 
 @njit
-def _trail_kernel(offsets, half, out):
+def _trail_kernel(offsets, half, channel, out):
     k_rows, length = offsets.shape[0], offsets.shape[1]
     d = out.shape[2]
     cell = 2.0 * half / d
@@ -190,8 +190,8 @@ def _trail_kernel(offsets, half, out):
             cy = _cell(y, half, cell, d)
             if 0 <= cx < d and 0 <= cy < d:
                 value = 1.0 - age / length
-                if value > out[row, 3, cy, cx]:
-                    out[row, 3, cy, cx] = value
+                if value > out[row, channel, cy, cx]:
+                    out[row, channel, cy, cx] = value
 
 
 def trail_positions(trajectories, ids: np.ndarray, length: int) -> np.ndarray:
@@ -456,7 +456,7 @@ def _draw_trails(
             f"(K observers, T, 2), got {got}"
         )
     offsets = np.asarray(trails, dtype=np.float64) - centres[:, None, :]
-    _trail_kernel(np.ascontiguousarray(offsets), float(config.r_fov), maps)
+    _trail_kernel(np.ascontiguousarray(offsets), float(config.r_fov), config.trail_channel, maps)
 
 
 def _draw_memory(

@@ -109,8 +109,8 @@ def policy_episodes(
     """The episodes of ``policy`` on ``maps`` worlds of ``config`` (stream ``seed``),
     inside the safe execution: a run folder through :func:`run_episodes` (cached in the
     run folder; a run trained with extra map channels plays on ``config`` with their
-    fields (``trail_length``, ``memory_scale``), as every evaluation of it does, and its cache is named by that
-    config — the same worlds), or a named policy of :func:`mrpp_agents.policies.registry.resolve_policy`
+    fields (``trail_length``, ``memory_scale``), as every evaluation of it does, and its
+    cache is named by that config — the same worlds), or a named policy of :func:`mrpp_agents.policies.registry.resolve_policy`
     (``"expert"``, ``"greedy-safe"``, a shipped pretrained name; cached in
     ``cache/<name>--<file>``; the expert runs without the layer, as every evaluation
     does), or a knowing expert of :data:`KNOWING_EXPERTS` (the expert on ``config`` with

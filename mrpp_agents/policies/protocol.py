@@ -313,7 +313,8 @@ class TorchPolicy(Policy):
             module is moved there once, at construction.
         env_overrides: :class:`~mrpp_env.EnvConfig` fields the network's observations
             need (a run trained with the own-trail channel: ``{"trail_length": T}``,
-            with the obstacle memory ``{"memory_scale": S}``, from its ``config.json``); an evaluation builds its env with them
+            with the obstacle memory ``{"memory_scale": S}``, from its
+            ``config.json``); an evaluation builds its env with them
             (:func:`mrpp_agents.evaluation.worlds.policy_env_config`). Default none.
     """
 

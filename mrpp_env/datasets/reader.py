@@ -176,8 +176,8 @@ def load_checked_shard(
 ) -> dict[str, np.ndarray]:
     """Read the shard of manifest ``entry`` under ``root``, checking it against the
     manifest (file SHA-256 when ``verify_files``, snapshot count; with the data set's
-    ``config``, the trail and memory arrays, :func:`check_history_arrays`) on top of the shard's own
-    validation. Raises :class:`ShardError` naming the file."""
+    ``config``, the trail and memory arrays, :func:`check_history_arrays`) on top of
+    the shard's own validation. Raises :class:`ShardError` naming the file."""
     path = Path(root) / entry["file"]
     if verify_files and path.exists() and file_sha256(path) != entry["sha256"]:
         raise ShardError(f"{path}: file checksum differs from the manifest")

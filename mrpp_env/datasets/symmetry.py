@@ -308,8 +308,7 @@ def transform_layout(layout: WorldLayout, g: Symmetry, arena_size: float) -> Wor
 def transform_snapshot(snapshot: Snapshot, g: Symmetry) -> Snapshot:
     """The stored team state of the transformed world: obstacles, starts, positions,
     goals and trails about the arena centre, the obstacle memory's grid re-indexed about
-    it, lidar rays re-indexed, ``visible`` / ``active`` /
-    ``distance`` kept, labels and costs permuted. Its :meth:`~Snapshot.observations`
+    it, lidar rays re-indexed, ``visible`` / ``active`` / ``distance`` kept, labels and costs permuted. Its :meth:`~Snapshot.observations`
     are re-assembled by the env's rasteriser; the identity returns ``snapshot`` (module docstring: they follow the env's
     cell-border convention) and its :meth:`~Snapshot.graph` from the mapped positions.
 
